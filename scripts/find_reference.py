@@ -1,0 +1,83 @@
+"""Find the controllers shipped in ``prefevo/data/`` with CMA-ES (the ``cma`` package).
+
+``--objective around`` (the reference controller) minimises dEdge + dEnd (eq. 6 and
+7): the robot must reach the barrier's right edge by T/2 and the target by T. This
+is an oracle that knows the robot's absolute position, used only to show that the
+calibrated robot can solve the task; the search variants never see it.
+
+``--objective fitness`` maximises eq. 1 alone, which walks the robot into the
+barrier: the deceptive local optimum (``barrier_controller.npy``).
+
+    python scripts/find_reference.py --objective around --seed 3 --generations 400
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from prefevo.robot.controller import N_WEIGHTS
+from prefevo.robot.evaluate import evaluate
+from prefevo.task import load_task, paper_task
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--generations", type=int, default=300)
+    parser.add_argument("--popsize", type=int, default=24)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--objective",
+        choices=["around", "end", "fitness"],
+        default="around",
+        help="around: dEdge + dEnd; end: dEnd (polish a controller that goes around); "
+        "fitness: eq. 1",
+    )
+    parser.add_argument("--task", help="task TOML file (default: the paper's task)")
+    parser.add_argument("--x0", help="start from these weights (.npy), e.g. to polish")
+    parser.add_argument("--sigma", type=float, default=1.0)
+    parser.add_argument("--out", default="reference.npy")
+    args = parser.parse_args()
+    try:
+        import cma
+    except ImportError:
+        message = "this script needs the 'cma' package: pip install 'prefevo[search]'"
+        raise SystemExit(message) from None
+
+    task = load_task(args.task) if args.task else paper_task()
+    x0 = np.load(args.x0) if args.x0 else np.zeros(N_WEIGHTS)
+    strategy = cma.CMAEvolutionStrategy(
+        x0, args.sigma, {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
+    )
+    best_loss, best = np.inf, np.zeros(N_WEIGHTS)
+    start = time.time()
+    for generation in range(args.generations):
+        candidates = np.array(strategy.ask())
+        behaviors = evaluate(candidates, task, threads=args.threads)
+        if args.objective == "around":
+            loss = behaviors.d_edge + behaviors.d_end
+        elif args.objective == "end":
+            # stay on the way around: keep passing near the edge at T/2
+            loss = behaviors.d_end + np.maximum(behaviors.d_edge - 1.0, 0.0)
+        else:
+            loss = -behaviors.fitness
+        strategy.tell(list(candidates), list(loss))
+        i = int(np.argmin(loss))
+        if loss[i] < best_loss:
+            best_loss, best = float(loss[i]), candidates[i].copy()
+            print(
+                f"gen {generation:4d} {time.time() - start:6.0f}s d_edge "
+                f"{behaviors.d_edge[i]:.2f} d_end {behaviors.d_end[i]:.2f} "
+                f"fitness {behaviors.fitness[i]:.4f} max_y {behaviors.max_y[i]:.2f}",
+                flush=True,
+            )
+    np.save(args.out, best)
+    check = evaluate(best, task)
+    print(f"saved {args.out}: d_end {check.d_end[0]:.3f} fitness {check.fitness[0]:.4f}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,301 @@
+"""The ``prefevo`` command line: thin commands over the library.
+
+User mistakes (bad arguments, bad files) print one line per problem on stderr and
+exit with code 2; they never show a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from prefevo.errors import ConfigError
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A mistake in how a command was called; printed as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+        raise SystemExit(EXIT_USAGE)
+
+
+def _task(args: argparse.Namespace) -> Any:
+    from prefevo.task import load_task, paper_task
+
+    return load_task(args.task) if args.task else paper_task()
+
+
+def _print_json(payload: dict[str, Any]) -> None:
+    print(json.dumps(payload, sort_keys=True))
+
+
+# --- simulate -------------------------------------------------------------------------
+
+
+def _load_weights(path: str) -> np.ndarray:
+    from prefevo.robot.controller import validate_genomes
+
+    try:
+        weights = np.load(path, allow_pickle=False)
+    except FileNotFoundError:
+        raise UsageError(f"weights file {path!r} does not exist") from None
+    except (OSError, ValueError) as error:
+        raise UsageError(f"weights file {path!r} is not a .npy array: {error}") from None
+    try:
+        genomes = validate_genomes(weights)
+    except ValueError as error:
+        raise UsageError(f"weights file {path!r}: {error}") from None
+    if genomes.shape[0] != 1:
+        raise UsageError(f"weights file {path!r} holds {genomes.shape[0]} genomes, expected 1")
+    return genomes[0]
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from prefevo.robot.controller import random_genomes
+    from prefevo.robot.evaluate import evaluate
+    from prefevo.robot.reference import reference_genome
+
+    task = _task(args)
+    if args.reference:
+        genome = reference_genome()
+    elif args.weights is not None:
+        genome = _load_weights(args.weights)
+    else:
+        genome = random_genomes(np.random.default_rng(args.random), 1)[0]
+    behavior = evaluate(genome[None, :], task)
+    result = {
+        "fitness": float(behavior.fitness[0]),
+        "d_edge": float(behavior.d_edge[0]),
+        "d_end": float(behavior.d_end[0]),
+        "max_y": float(behavior.max_y[0]),
+        "x_half": float(behavior.position_half[0, 0]),
+        "y_half": float(behavior.position_half[0, 1]),
+        "x_end": float(behavior.position_end[0, 0]),
+        "y_end": float(behavior.position_end[0, 1]),
+        "steps": task.steps,
+    }
+    if args.json:
+        _print_json(result)
+    else:
+        print(f"fitness (eq. 1)         {result['fitness']:.4f}")
+        print(f"position at T/2         ({result['x_half']:.2f}, {result['y_half']:.2f})")
+        print(f"position at T           ({result['x_end']:.2f}, {result['y_end']:.2f})")
+        print(f"dEdge (eq. 6)           {result['d_edge']:.3f}")
+        print(f"dEnd (eq. 7)            {result['d_end']:.3f}")
+        print(f"highest y reached       {result['max_y']:.2f}")
+    return 0
+
+
+# --- bench ----------------------------------------------------------------------------
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from prefevo.robot.bench import run_benchmark
+
+    if args.population < 1 or args.steps < 2 or args.steps % 2:
+        raise UsageError("--population must be >= 1 and --steps an even number >= 2")
+    result = run_benchmark(population=args.population, steps=args.steps, repeats=args.repeats)
+    if args.json:
+        _print_json(result)
+    else:
+        for key, value in result.items():
+            print(f"{key:28s} {value:,.1f}" if isinstance(value, float) else f"{key:28s} {value}")
+    return 0
+
+
+# --- trial ----------------------------------------------------------------------------
+
+
+def _trial_config_from_args(args: argparse.Namespace) -> Any:
+    from prefevo.config import trial_config
+
+    raw: dict[str, Any] = {
+        "variant": args.variant,
+        "user_model": args.user_model,
+        "seed": args.seed,
+        "generations": args.generations,
+    }
+    for option in ("population", "noise", "latency", "fatigue", "query_interval", "cpu_seconds"):
+        value = getattr(args, option)
+        if value is not None:
+            raw[option] = value
+    if args.query_strategy is not None:
+        raw["query_strategy"] = args.query_strategy
+    if args.combine is not None:
+        raw["combine"] = args.combine
+    if args.stop_rule is not None:
+        raw["stop_rule"] = args.stop_rule
+    if args.task:
+        raw["task"] = _task(args).model_dump()
+    return trial_config(raw, source="trial options")
+
+
+def cmd_trial(args: argparse.Namespace) -> int:
+    from prefevo.trial import run_trial
+
+    config = _trial_config_from_args(args)
+    store = None
+    trial_id = None
+    if args.out:
+        from prefevo.experiment import register_single_trial
+        from prefevo.store import Store, StoreError
+
+        try:
+            store = Store(args.out)
+            trial_id = register_single_trial(store, config)
+        except StoreError as error:
+            raise UsageError(str(error)) from None
+    progress = None
+    if not args.json:
+        from tqdm import tqdm
+
+        progress = tqdm(total=config.generations, unit="gen", desc=f"{config.variant} seed {config.seed}")
+
+    def on_generation(record: Any) -> None:
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(
+                best_d_end=f"{record.best_d_end:.2f}",
+                prefs=record.preferences,
+                user="on" if record.user_active else "off",
+            )
+
+    try:
+        result = run_trial(config, threads=args.threads, on_generation=on_generation)
+    finally:
+        if progress is not None:
+            progress.close()
+    if store is not None and trial_id is not None:
+        store.mark_running(trial_id)
+        store.finish(trial_id, result)
+        store.close()
+    summary = result.summary()
+    if trial_id is not None:
+        summary["trial_id"] = trial_id
+    if args.json:
+        _print_json(summary)
+    else:
+        stopped = summary["user_stopped_at"]
+        print(f"best dEnd in the final population  {summary['best_d_end']:.3f}")
+        print(f"best fitness                       {summary['best_fitness']:.4f}")
+        print(f"preferences given                  {summary['preferences']}")
+        print(f"user stopped at generation         {'never' if stopped is None else stopped}")
+        print(f"cpu seconds                        {summary['cpu_seconds']:.1f}")
+        if trial_id is not None:
+            print(f"stored as trial {trial_id} in {args.out}")
+    return 0
+
+
+# --- parser ---------------------------------------------------------------------------
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="prefevo", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=_version())
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    simulate = commands.add_parser("simulate", help="evaluate one controller on a task")
+    simulate.add_argument("--task", help="task TOML file (default: the paper's task)")
+    which = simulate.add_mutually_exclusive_group(required=True)
+    which.add_argument("--reference", action="store_true", help="the shipped reference")
+    which.add_argument("--weights", metavar="FILE.npy", help="40 weights in a .npy file")
+    which.add_argument("--random", type=_seed, metavar="SEED", help="a random controller")
+    simulate.add_argument("--json", action="store_true", help="print one JSON object")
+    simulate.set_defaults(handler=cmd_simulate)
+
+    bench = commands.add_parser("bench", help="measure simulation throughput")
+    bench.add_argument("--population", type=_positive_int, default=30)
+    bench.add_argument("--steps", type=_positive_int, default=1000)
+    bench.add_argument("--repeats", type=_positive_int, default=3)
+    bench.add_argument("--json", action="store_true", help="print one JSON object")
+    bench.set_defaults(handler=cmd_bench)
+
+    trial = commands.add_parser("trial", help="run one trial of a search variant")
+    trial.add_argument("--variant", choices=["fs", "ppl", "fs-ppl"], required=True)
+    trial.add_argument("--user-model", choices=["mlp", "linear", "no-compass"], default="mlp")
+    trial.add_argument("--seed", type=_seed, required=True)
+    trial.add_argument("--generations", type=_positive_int, default=300)
+    trial.add_argument("--cpu-seconds", type=float, help="also stop after this CPU time")
+    trial.add_argument("--population", type=_positive_int)
+    trial.add_argument("--query-interval", type=_positive_int)
+    trial.add_argument("--query-strategy", choices=["highest-score", "committee"])
+    trial.add_argument("--combine", choices=["product", "mean"], help="FS-PPL's quality")
+    trial.add_argument("--stop-rule", choices=["shown", "any"], help="FS-PPL user's stop")
+    trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
+    trial.add_argument("--latency", type=_positive_int, help="surrogate: iterations per answer")
+    trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
+    trial.add_argument("--threads", type=_positive_int, default=1, help="simulation threads")
+    trial.add_argument("--task", help="task TOML file (default: the paper's task)")
+    trial.add_argument("--out", metavar="RESULTS.db", help="store the trial in this database")
+    trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
+    trial.set_defaults(handler=cmd_trial)
+
+    for register in _EXTRA_COMMANDS:
+        register(commands)
+    return parser
+
+
+#: Functions that add further subcommands (search, experiments, web, analysis).
+_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
+
+
+def _version() -> str:
+    from prefevo import __version__
+
+    return f"prefevo {__version__}"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args))
+    except ConfigError as error:
+        for problem in error.problems:
+            sys.stderr.write(f"prefevo {args.command}: error: {problem}\n")
+        return EXIT_USAGE
+    except UsageError as error:
+        sys.stderr.write(f"prefevo {args.command}: error: {error}\n")
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        sys.stderr.write(f"prefevo {args.command}: interrupted\n")
+        return 130
+
+
+def _path(text: str) -> Path:
+    return Path(text)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,30 @@
+"""Errors for bad input from outside: config files, CLI arguments, HTTP bodies."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+from pydantic import ValidationError
+
+
+class ConfigError(ValueError):
+    """Bad user input; ``problems`` holds one human-readable line per problem."""
+
+    def __init__(self, problems: Iterable[str]) -> None:
+        self.problems = list(problems)
+        super().__init__("; ".join(self.problems))
+
+
+def format_validation_error(error: ValidationError, prefix: str = "") -> list[str]:
+    """One line per pydantic error: ``prefix: field.path: message (got value)``."""
+    lines = []
+    for item in error.errors():
+        where = ".".join(str(part) for part in item["loc"]) or "(top level)"
+        message = item["msg"]
+        if item["type"] == "extra_forbidden":
+            message = "unknown field (check the spelling)"
+        got = item.get("input")
+        shown = "" if item["type"] in ("missing", "extra_forbidden") else f" (got {got!r})"
+        head = f"{prefix}: " if prefix else ""
+        lines.append(f"{head}{where}: {message}{shown}")
+    return lines

@@ -1,0 +1,360 @@
+"""Many trials on an executor: local processes, or a Dask distributed cluster.
+
+An experiment is a grid (variants x user-model conditions x replicates) with a
+budget, a task and per-trial options, read from TOML (:func:`load_experiment`) or a
+preset (``paper``, ``demo``). FS does not use a user model, so it runs once per
+replicate and its curves serve every condition's figure, as in the paper's Fig. 3.
+
+The driver (:func:`run_experiment`) is the store's only writer. Trials run in
+chunks of ``chunk`` generations: a worker continues a trial from its checkpoint
+and returns the new records and checkpoint, which the driver writes in one
+transaction. Killing the driver loses at most the chunks in flight; running the
+same command again resumes every trial from its last checkpoint and, since a trial
+is deterministic, ends with exactly the results of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import tomllib
+import traceback
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from prefevo.config import TrialConfig, trial_config
+from prefevo.errors import ConfigError, format_validation_error
+from prefevo.store import Store, StoreError
+from prefevo.task import Task, load_task
+from prefevo.users.model import CONDITIONS, Condition
+from prefevo.variants import VARIANTS, VariantName
+
+PRESETS = ("paper", "demo")
+_PER_TRIAL_FORBIDDEN = {"variant", "user_model", "seed", "generations", "cpu_seconds", "task"}
+
+
+class ExperimentConfig(BaseModel):
+    """A grid of trials. Unknown fields are errors."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, max_length=200, pattern=r"^[\w.-]+$")]
+    """The experiment's name in the results database."""
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
+    """Every trial's seed derives from this and the trial's place in the grid."""
+    variants: tuple[VariantName, ...] = VARIANTS
+    user_models: tuple[Condition, ...] = CONDITIONS
+    trials: Annotated[int, Field(ge=1, le=100_000)] = 20
+    """Replicates per variant and condition (paper: 100)."""
+    generations: Annotated[int, Field(ge=1, le=1_000_000)] = 300
+    cpu_seconds: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = None
+    """Optional per-trial CPU budget (the paper's: 9 hours)."""
+    chunk: Annotated[int, Field(ge=1, le=100_000)] = 25
+    """Generations a worker runs before the driver checkpoints the trial."""
+    task: Task = Task()
+    trial: dict[str, Any] = Field(default_factory=dict)
+    """Further TrialConfig options for every trial (population, latency, combine, ...)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> ExperimentConfig:
+        if not self.variants:
+            raise ValueError("variants must not be empty")
+        if len(set(self.variants)) != len(self.variants):
+            raise ValueError("variants must not repeat")
+        if not self.user_models and set(self.variants) != {"fs"}:
+            raise ValueError("user_models must not be empty when ppl or fs-ppl runs")
+        if len(set(self.user_models)) != len(self.user_models):
+            raise ValueError("user_models must not repeat")
+        clash = _PER_TRIAL_FORBIDDEN & set(self.trial)
+        if clash:
+            raise ValueError(f"trial options {sorted(clash)} are set by the grid, not [trial]")
+        return self
+
+
+@dataclass(frozen=True)
+class GridTrial:
+    grid_index: int
+    variant: str
+    user_model: str | None
+    replicate: int
+    config: TrialConfig
+
+
+def trial_seed(experiment_seed: int, variant: str, user_model: str | None, replicate: int) -> int:
+    """The seed of the trial at this place in the grid (independent of the grid's size)."""
+    place = (
+        VARIANTS.index(variant),  # type: ignore[arg-type]
+        0 if user_model is None else 1 + CONDITIONS.index(user_model),  # type: ignore[arg-type]
+        replicate,
+    )
+    sequence = np.random.SeedSequence(experiment_seed, spawn_key=place)
+    return int(sequence.generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def grid(config: ExperimentConfig) -> list[GridTrial]:
+    """Every trial of the experiment, in a fixed order."""
+    cells: list[tuple[str, str | None]] = []
+    for name in config.variants:
+        if name == "fs":
+            cells.append((name, None))
+        else:
+            cells.extend((name, condition) for condition in config.user_models)
+    out = []
+    for replicate in range(config.trials):  # replicates outermost: partial grids are balanced
+        for name, condition in cells:
+            raw = dict(config.trial)
+            raw.update(
+                variant=name,
+                user_model=condition or "mlp",
+                seed=trial_seed(config.seed, name, condition, replicate),
+                generations=config.generations,
+                cpu_seconds=config.cpu_seconds,
+                checkpoint_every=config.chunk,
+                task=config.task.model_dump(),
+            )
+            out.append(
+                GridTrial(
+                    len(out), name, condition, replicate, trial_config(raw, f"{name} trial")
+                )
+            )
+    return out
+
+
+def experiment_from_dict(raw: Any, source: str = "experiment") -> ExperimentConfig:
+    try:
+        config = ExperimentConfig.model_validate(raw)
+    except ValidationError as error:
+        raise ConfigError(format_validation_error(error, prefix=source)) from None
+    try:  # the per-trial options must be valid TrialConfig fields
+        trial_config({**config.trial}, source=f"{source}: [trial]")
+    except ConfigError as error:
+        raise ConfigError(error.problems) from None
+    return config
+
+
+def load_experiment(path: str | Path) -> ExperimentConfig:
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([f"experiment file {str(path)!r} does not exist"]) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError([f"experiment file {str(path)!r} cannot be read: {error}"]) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError([f"experiment file {str(path)!r} is not valid TOML: {error}"]) from None
+    if isinstance(raw.get("task"), str):  # task = "stairs.toml", relative to the file
+        raw["task"] = load_task(path.parent / raw["task"]).model_dump()
+    return experiment_from_dict(raw, source=str(path))
+
+
+def preset(name: str) -> ExperimentConfig:
+    if name not in PRESETS:
+        raise ConfigError([f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}"])
+    text = resources.files("prefevo.presets").joinpath(f"{name}.toml").read_text()
+    return experiment_from_dict(tomllib.loads(text), source=f"preset {name}")
+
+
+def override(config: ExperimentConfig, **changes: Any) -> ExperimentConfig:
+    """The config with some fields replaced (None leaves a field), validated again."""
+    raw = config.model_dump()
+    raw.update({k: v for k, v in changes.items() if v is not None})
+    return experiment_from_dict(raw, source="experiment options")
+
+
+# --- workers ---------------------------------------------------------------------------
+
+
+def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> dict[str, Any]:
+    """Continue one trial for up to ``generations`` generations (runs on a worker).
+
+    Returns the new generation records, all preferences so far, the new checkpoint,
+    and the final result once the trial is done.
+    """
+    from prefevo.trial import Trial
+
+    config = TrialConfig.model_validate_json(config_json)
+    trial = Trial(config) if checkpoint is None else Trial.restore(checkpoint, config)
+    start = trial.generation
+    while not trial.done and trial.generation < start + generations:
+        trial.step()
+    result = trial.result()
+    return {
+        "records": [r.as_dict() for r in result.records[start:]],
+        "preferences": result.preferences,
+        "checkpoint": (trial.generation, trial.checkpoint()),
+        "result": result if trial.done else None,
+    }
+
+
+@contextmanager
+def _executor(workers: int, scheduler: str | None) -> Iterator[cf.Executor]:
+    if scheduler is None:
+        import multiprocessing
+
+        # spawn: workers start clean, without the driver's threads or open database
+        context = multiprocessing.get_context("spawn")
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            yield pool
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise ConfigError(
+            ["--scheduler needs Dask distributed: pip install 'prefevo[cluster]'"]
+        ) from None
+    try:
+        client = Client(scheduler, timeout=30)
+    except (OSError, TimeoutError) as error:
+        raise ConfigError([f"cannot reach the Dask scheduler at {scheduler!r}: {error}"]) from None
+    try:
+        yield client.get_executor(pure=False)
+    finally:
+        client.close()
+
+
+@dataclass
+class Progress:
+    total_trials: int
+    done: int = 0
+    running: int = 0
+    failed: int = 0
+    generations_done: int = 0
+    generations_total: int = 0
+
+
+def register_single_trial(store: Store, config: TrialConfig) -> int:
+    """Add one stand-alone trial (``prefevo trial --out``) to the store; returns its id."""
+    store.ensure_experiment("single", {"kind": "single trials, one row each"})
+    index = len(store.trials("single"))
+    store.add_trials(
+        "single",
+        [
+            {
+                "grid_index": index,
+                "variant": config.variant,
+                "user_model": None if config.variant == "fs" else config.user_model,
+                "replicate": 0,
+                "seed": config.seed,
+                "config_json": config.model_dump_json(),
+            }
+        ],
+    )
+    return store.trials("single")[index].id
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    store: Store,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    on_progress: Callable[[Progress], None] | None = None,
+    retry_failed: bool = True,
+) -> Progress:
+    """Run (or resume) every unfinished trial of the experiment; see the module docstring."""
+    store.ensure_experiment(config.name, config.model_dump(mode="json"))
+    plan = grid(config)
+    store.add_trials(
+        config.name,
+        [
+            {
+                "grid_index": t.grid_index,
+                "variant": t.variant,
+                "user_model": t.user_model,
+                "replicate": t.replicate,
+                "seed": t.config.seed,
+                "config_json": t.config.model_dump_json(),
+            }
+            for t in plan
+        ],
+    )
+    if retry_failed:
+        store.reset_failed(config.name)
+    rows = {row.grid_index: row for row in store.trials(config.name)}
+    progress = Progress(total_trials=len(plan))
+    progress.generations_total = len(plan) * config.generations
+    todo = []
+    for t in plan:
+        row = rows[t.grid_index]
+        if row.status == "done":
+            progress.done += 1
+            progress.generations_done += config.generations
+        else:
+            todo.append(row)
+            progress.generations_done += row.generations_done
+
+    def report() -> None:
+        if on_progress is not None:
+            on_progress(progress)
+
+    report()
+    if not todo:
+        return progress
+    with _executor(workers, scheduler) as pool:
+        futures: dict[cf.Future, Any] = {}
+
+        def submit(row: Any) -> None:
+            saved = store.checkpoint(row.id)
+            blob = None if saved is None else saved[1]
+            future = pool.submit(run_chunk, row.config_json, blob, config.chunk)
+            futures[future] = row
+
+        queue = list(todo)
+        while queue and len(futures) < max(1, workers):
+            row = queue.pop(0)
+            store.mark_running(row.id)
+            submit(row)
+        progress.running = len(futures)
+        report()
+        while futures:
+            finished, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+            for future in finished:
+                row = futures.pop(future)
+                try:
+                    chunk = future.result()
+                except Exception as error:  # a trial that raises does not stop the others
+                    message = "".join(traceback.format_exception_only(type(error), error))
+                    store.fail(row.id, message.strip())
+                    progress.failed += 1
+                    chunk = None
+                if chunk is not None:
+                    store.save_chunk(row.id, chunk["records"], chunk["preferences"], chunk["checkpoint"])
+                    progress.generations_done += len(chunk["records"])
+                    if chunk["result"] is not None:
+                        store.finish(row.id, chunk["result"])
+                        progress.done += 1
+                    else:
+                        submit(row)  # the trial goes on from its new checkpoint
+                        continue
+                if queue:
+                    nxt = queue.pop(0)
+                    store.mark_running(nxt.id)
+                    submit(nxt)
+            progress.running = len(futures)
+            report()
+    return progress
+
+
+def experiment_summary(store: Store, name: str) -> dict[str, Any]:
+    rows = store.trials(name)
+    by_status: dict[str, int] = {}
+    for row in rows:
+        by_status[row.status] = by_status.get(row.status, 0) + 1
+    return {"experiment": name, "trials": len(rows), **by_status}
+
+
+__all__ = [
+    "ExperimentConfig",
+    "StoreError",
+    "experiment_summary",
+    "grid",
+    "load_experiment",
+    "preset",
+    "run_experiment",
+]

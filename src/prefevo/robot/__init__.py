@@ -1,0 +1,1 @@
+"""The simulated quadruped: its MJCF model, sensors, controller and batched evaluation."""

@@ -1,0 +1,83 @@
+"""Throughput of :func:`~prefevo.robot.evaluate.evaluate` against plain Python loops.
+
+A robot-step is one control step of one robot (``substeps`` physics steps). All
+three are measured in one run on the same model, best of ``repeats``:
+
+1. ``engine``: :func:`evaluate` on a population (batched, threaded, vectorised);
+2. ``bare loop``: a Python loop calling ``mujoco.mj_step`` per robot, no controller;
+3. ``naive loop``: a Python loop per robot with the same sensors and controller.
+"""
+
+from __future__ import annotations
+
+import time
+
+import mujoco
+import numpy as np
+
+from prefevo.robot import sensors
+from prefevo.robot.controller import N_MOTORS, random_genomes
+from prefevo.robot.evaluate import default_threads, evaluate
+from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_model
+from prefevo.task import paper_task
+
+
+def _bare_loop(model: mujoco.MjModel, robots: int, steps: int, substeps: int) -> None:
+    for _ in range(robots):
+        data = mujoco.MjData(model)
+        for _ in range(steps * substeps):
+            mujoco.mj_step(model, data)
+
+
+def _naive_loop(
+    model: mujoco.MjModel, genomes: np.ndarray, steps: int, substeps: int, task_target: tuple
+) -> None:
+    task = paper_task()
+    photo_ids = [model.body(name).id for name in PHOTO_BODIES]
+    torso = model.body("torso").id
+    touch_adr = [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
+    motor_range = np.radians(DEFAULT_ROBOT.motor_range_deg)
+    for genome in genomes:
+        weights = genome.reshape(N_MOTORS, sensors.N_INPUTS)
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        for _ in range(steps):
+            touch = sensors.touch(data.sensordata[touch_adr])
+            photo = sensors.photo(data.xpos[None, photo_ids, :2], task_target, task.light_falloff)
+            heading = sensors.compass(data.xmat[torso, [1, 4]][None, :])
+            inputs = np.concatenate([touch, photo[0], heading])
+            data.ctrl[:] = np.tanh(weights @ inputs) * motor_range
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+
+
+def _best_time(run, repeats: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 3) -> dict:
+    """Robot-steps per second of the engine, the bare loop and the naive loop."""
+    task = paper_task().model_copy(update={"steps": steps})
+    model = build_model(task)
+    genomes = random_genomes(np.random.default_rng(0), population)
+    substeps = DEFAULT_ROBOT.substeps
+    robot_steps = population * steps
+    engine = _best_time(lambda: evaluate(genomes, task), repeats)
+    bare = _best_time(lambda: _bare_loop(model, population, steps, substeps), repeats)
+    naive = _best_time(lambda: _naive_loop(model, genomes, steps, substeps, task.target), repeats)
+    return {
+        "population": population,
+        "steps": steps,
+        "substeps": substeps,
+        "threads": default_threads(),
+        "engine_steps_per_s": robot_steps / engine,
+        "bare_loop_steps_per_s": robot_steps / bare,
+        "naive_loop_steps_per_s": robot_steps / naive,
+        "ratio_vs_bare": bare / engine,
+        "ratio_vs_naive": naive / engine,
+    }

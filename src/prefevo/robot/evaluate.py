@@ -1,0 +1,274 @@
+"""Evaluate many controllers at once on MuJoCo's batched simulator.
+
+:func:`evaluate` runs every genome of an ``(n, 40)`` array for T control steps in
+one :class:`mujoco.batch.Batch`: MuJoCo steps the simulations on a thread pool
+(releasing the GIL) while the controller and the sensors are numpy expressions
+vectorised over robots, so Python stays out of the inner loop. A simulation's
+result does not depend on the batch size, its other members or the thread count.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from prefevo.robot import sensors
+from prefevo.robot.controller import N_MOTORS, motor_outputs, validate_genomes
+from prefevo.robot.model import (
+    DEFAULT_ROBOT,
+    LEG_NAMES,
+    PHOTO_BODIES,
+    RobotParameters,
+    build_model,
+)
+from prefevo.task import Task
+
+#: Number of user-model features per read-out: five photosensors and the compass.
+N_FEATURES = sensors.N_PHOTO + 1
+
+
+@dataclass(frozen=True)
+class Behaviors:
+    """What ``n`` evaluated controllers did. Every array has ``n`` rows."""
+
+    fitness: np.ndarray
+    """Eq. 1, ``(n,)``, in (0, 1]; higher is better."""
+    position_half: np.ndarray
+    """Torso (x, y) at T/2, ``(n, 2)``."""
+    position_end: np.ndarray
+    """Torso (x, y) at T, ``(n, 2)``."""
+    d_edge: np.ndarray
+    """Eq. 6: distance at T/2 to the task's edge point, ``(n,)``."""
+    d_end: np.ndarray
+    """Eq. 7: distance at T to the target, ``(n,)``."""
+    max_y: np.ndarray
+    """Highest torso y at any control step, ``(n,)``."""
+    sensors_half: np.ndarray
+    """Photosensors s1..s5 and compass s6 at T/2, ``(n, 6)``."""
+    sensors_end: np.ndarray
+    """Photosensors s1..s5 and compass s6 at T, ``(n, 6)``."""
+    poses: np.ndarray | None = None
+    """Optional replay: ``(n, frames, 5, 7)`` position and quaternion of the torso and
+    the four legs, every ``pose_every`` control steps starting at step 0."""
+    pose_every: int | None = None
+
+    def __len__(self) -> int:
+        return int(self.fitness.shape[0])
+
+    def take(self, index: np.ndarray | list[int] | slice) -> Behaviors:
+        """The behaviours of a subset of the robots (rows ``index``)."""
+        return Behaviors(
+            fitness=self.fitness[index],
+            position_half=self.position_half[index],
+            position_end=self.position_end[index],
+            d_edge=self.d_edge[index],
+            d_end=self.d_end[index],
+            max_y=self.max_y[index],
+            sensors_half=self.sensors_half[index],
+            sensors_end=self.sensors_end[index],
+            poses=None if self.poses is None else self.poses[index],
+            pose_every=self.pose_every,
+        )
+
+
+def default_threads() -> int:
+    """Threads for the batch: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def distance(points: np.ndarray, to: tuple[float, float]) -> np.ndarray:
+    """Euclidean distance of ``(n, 2)`` points to one point, as eq. 6 and 7."""
+    dx = points[:, 0] - to[0]
+    dy = points[:, 1] - to[1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def fitness_from_photo_error(photo_error: np.ndarray, steps: int) -> np.ndarray:
+    """Eq. 1: ``f = 1 / (1 + sum_i sum_t |s_i^(t) - s_i^(r)| / 5T)``.
+
+    ``photo_error`` is the double sum over the five photosensors and t = 1..T.
+    """
+    return 1.0 / (1.0 + photo_error / (sensors.N_PHOTO * steps))
+
+
+class _Readout:
+    """Reads the named sensors of every simulation of a batch."""
+
+    def __init__(self, model: mujoco.MjModel, batch: mujoco.batch.Batch, task: Task) -> None:
+        self.task = task
+        self.xpos = batch.bind("xpos")
+        self.xmat = batch.bind("xmat")
+        self.xquat = batch.bind("xquat")
+        self.sensordata = batch.bind("sensordata")
+        self.photo_ids = np.array([model.body(name).id for name in PHOTO_BODIES])
+        self.torso_id = model.body("torso").id
+        self.touch_adr = np.array([model.sensor(f"{n}_touch").adr[0] for n in LEG_NAMES])
+
+    def torso_xy(self) -> np.ndarray:
+        return self.xpos[:, self.torso_id, :2].copy()
+
+    def photo(self) -> np.ndarray:
+        return sensors.photo(
+            self.xpos[:, self.photo_ids, :2], self.task.target, self.task.light_falloff
+        )
+
+    def compass(self) -> np.ndarray:
+        # xmat is row-major: column 1 is the torso's local +y (forward) in the world.
+        forward = self.xmat[:, self.torso_id, [1, 4]]
+        return sensors.compass(forward)
+
+    def touch(self) -> np.ndarray:
+        return sensors.touch(self.sensordata[:, self.touch_adr])
+
+    def pose(self) -> np.ndarray:
+        return np.concatenate(
+            [self.xpos[:, self.photo_ids, :], self.xquat[:, self.photo_ids, :]], axis=2
+        )
+
+
+def end_state_photo(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> np.ndarray:
+    """s^(r) of eq. 1: the photosensors of the robot standing over the target, ``(5,)``.
+
+    The robot is placed in its rest pose with its torso on the target, facing the
+    start heading (the light green robot of the paper's Fig. 1).
+    """
+    model = build_model(task, robot)
+    data = mujoco.MjData(model)
+    data.qpos[0] = task.target[0]
+    data.qpos[1] = task.target[1]
+    mujoco.mj_forward(model, data)
+    ids = [model.body(name).id for name in PHOTO_BODIES]
+    return sensors.photo(data.xpos[None, ids, :2], task.target, task.light_falloff)[0]
+
+
+def evaluate(
+    genomes: object,
+    task: Task,
+    robot: RobotParameters = DEFAULT_ROBOT,
+    *,
+    threads: int | None = None,
+    pose_every: int | None = None,
+) -> Behaviors:
+    """Simulate each genome for ``task.steps`` control steps; see :class:`Behaviors`.
+
+    Args:
+        genomes: ``(n, 40)`` weights (a single ``(40,)`` genome is accepted too).
+        task: the world and T.
+        robot: physical parameters (the calibrated defaults unless studying them).
+        threads: simulation threads; default, the cores available.
+        pose_every: record body poses every this many control steps, for replay.
+
+    Each control step reads the sensors (touch, photo, compass), sets the motor
+    targets ``tanh(W x) * 45 deg`` and advances the physics by ``robot.substeps``
+    steps. Readings after step t are s^(t) of eq. 1; they are MuJoCo's derived
+    quantities of the last physics substep.
+    """
+    weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
+    if threads is None:
+        threads = default_threads()
+    if not isinstance(threads, int) or threads < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    if pose_every is not None and (not isinstance(pose_every, int) or pose_every < 1):
+        raise ValueError(f"pose_every must be a positive integer or None, got {pose_every!r}")
+    n = weights.shape[0]
+    model = build_model(task, robot)
+    batch = mujoco.batch.Batch(model, nsim=n, nthread=min(threads, n))
+    readout = _Readout(model, batch, task)  # bind before any call: outputs fill on calls
+    ctrl = batch.bind("ctrl")
+    batch.reset()
+    target_photo = end_state_photo(task, robot)
+    motor_range = np.radians(robot.motor_range_deg)
+
+    steps, half = task.steps, task.half_step
+    photo_error = np.zeros(n)
+    max_y = readout.torso_xy()[:, 1]
+    poses = []
+    touch = readout.touch()
+    photo = readout.photo()
+    heading = readout.compass()
+    position_half = sensors_half = None
+    if pose_every is not None:
+        poses.append(readout.pose())
+    inputs = np.empty((n, sensors.N_INPUTS))
+    for step in range(1, steps + 1):
+        inputs[:, : sensors.N_TOUCH] = touch
+        inputs[:, sensors.N_TOUCH : sensors.N_TOUCH + sensors.N_PHOTO] = photo
+        inputs[:, -1] = heading
+        ctrl[:] = motor_outputs(weights, inputs) * motor_range
+        batch.step(nstep=robot.substeps)
+        touch = readout.touch()
+        photo = readout.photo()
+        heading = readout.compass()
+        xy = readout.torso_xy()
+        photo_error += np.abs(photo - target_photo).sum(axis=1)  # eq. 1, inner sums
+        max_y = np.maximum(max_y, xy[:, 1])
+        if step == half:
+            position_half = xy
+            sensors_half = np.column_stack([photo, heading])
+        if pose_every is not None and step % pose_every == 0:
+            poses.append(readout.pose())
+    assert position_half is not None and sensors_half is not None  # steps >= 2
+    position_end = xy
+    fitness = fitness_from_photo_error(photo_error, steps)
+    return Behaviors(
+        fitness=fitness,
+        position_half=position_half,
+        position_end=position_end,
+        d_edge=distance(position_half, task.edge_point),  # eq. 6
+        d_end=distance(position_end, task.target),  # eq. 7
+        max_y=max_y,
+        sensors_half=sensors_half,
+        sensors_end=np.column_stack([photo, heading]),
+        poses=None if pose_every is None else np.stack(poses, axis=1),
+        pose_every=pose_every,
+    )
+
+
+@dataclass(frozen=True)
+class Readings:
+    """Sensor values of ``n`` robots: touch ``(n, 4)``, photo ``(n, 5)``, compass ``(n,)``."""
+
+    touch: np.ndarray
+    photo: np.ndarray
+    compass: np.ndarray
+
+
+def sense_at(
+    task: Task,
+    placements: np.ndarray,
+    robot: RobotParameters = DEFAULT_ROBOT,
+    settle_steps: int = 0,
+) -> Readings:
+    """Place robots by hand and read their sensors (for tests and figures).
+
+    Args:
+        placements: ``(n, 4)`` rows of torso x, y, height above the standing pose,
+            and heading in degrees counter-clockwise from +y.
+        settle_steps: physics steps to run first with the motors at 0 (lets the
+            robot come to rest on its feet).
+    """
+    placements = np.atleast_2d(np.asarray(placements, dtype=np.float64))
+    if placements.ndim != 2 or placements.shape[1] != 4 or not np.isfinite(placements).all():
+        raise ValueError(f"placements must be finite (n, 4) rows, got {placements.shape}")
+    model = build_model(task, robot)
+    n = placements.shape[0]
+    batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
+    readout = _Readout(model, batch, task)  # bind before any call: outputs fill on calls
+    batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+    qpos = batch.bind("qpos")
+    base_z = model.body("torso").pos[2]
+    for i, (x, y, lift, heading_deg) in enumerate(placements):
+        half = np.radians(heading_deg) / 2.0
+        qpos[i, :7] = [x, y, base_z + lift, np.cos(half), 0.0, 0.0, np.sin(half)]
+    batch.forward()
+    if settle_steps:
+        batch.step(nstep=settle_steps)
+        batch.forward()
+    return Readings(touch=readout.touch(), photo=readout.photo(), compass=readout.compass())

@@ -1,0 +1,148 @@
+"""The MJCF of the quadruped and its world, built from a :class:`~prefevo.task.Task`.
+
+Section 2.1.1 of the paper: a torso and four legs, each on a one-degree-of-freedom
+hinge whose axis makes the leg sweep through the vertical plane along the torso's
+diagonal, so that the robot has a holonomic drive. Each motor moves its joint
+through [-45 deg, +45 deg]. The calibration of every number here is explained in
+docs/calibration.md.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import mujoco
+
+from prefevo.task import Task
+
+#: Leg order used everywhere (touch sensors, photosensors 2-5, motors).
+LEG_NAMES = ("front_left", "front_right", "back_right", "back_left")
+#: Corner of the torso each leg hangs from, in the torso frame (x right, y forward).
+LEG_CORNERS = ((-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+#: Bodies carrying a photosensor, in sensor order s1..s5 (paper: one in each body).
+PHOTO_BODIES = ("torso", *LEG_NAMES)
+
+
+@dataclass(frozen=True)
+class RobotParameters:
+    """Physical parameters of the quadruped; the defaults are the calibrated ones."""
+
+    torso_half: tuple[float, float, float] = (0.35, 0.35, 0.08)
+    """Torso half extents (x, y, z): a 0.7 x 0.7 body."""
+    torso_mass: float = 2.0
+    leg_length: float = 0.5
+    """Hip to foot centre."""
+    leg_radius: float = 0.05
+    foot_radius: float = 0.07
+    leg_mass: float = 0.3
+    motor_range_deg: float = 45.0
+    """Joint and target range, +/- (paper: 45 deg)."""
+    motor_kp: float = 40.0
+    """Position servo gain, N m / rad."""
+    motor_force: float = 12.0
+    """Servo torque limit, N m."""
+    joint_damping: float = 0.5
+    friction: float = 1.0
+    """Sliding friction of feet and floor."""
+    timestep: float = 0.02
+    """Physics step, seconds."""
+    substeps: int = 1
+    """Physics steps per control step; T = 1000 control steps is 20 s of simulated time."""
+
+
+DEFAULT_ROBOT = RobotParameters()
+
+
+def leg_axis(corner: tuple[float, float]) -> tuple[float, float, float]:
+    """Hinge axis of the leg at ``corner``: horizontal, perpendicular to the diagonal.
+
+    Turning about it sweeps the leg through the vertical plane that contains the
+    torso's diagonal through that corner (paper, Fig. 1b.a).
+    """
+    cx, cy = corner
+    norm = math.hypot(cx, cy)
+    return (-cy / norm, cx / norm, 0.0)
+
+
+def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
+    """The MJCF XML of the floor, the task's obstacles, the light and the robot."""
+    hx, hy, hz = robot.torso_half
+    standing_height = robot.leg_length + robot.foot_radius + 0.005
+    heading = task.start_heading_rad
+    # MuJoCo quaternion for a rotation of `heading` about +z (counter-clockwise).
+    quat = f"{math.cos(heading / 2)!r} 0 0 {math.sin(heading / 2)!r}"
+    rng = robot.motor_range_deg
+    legs = []
+    for name, corner in zip(LEG_NAMES, LEG_CORNERS, strict=True):
+        px, py = corner[0] * hx, corner[1] * hy
+        ax, ay, az = leg_axis(corner)
+        foot_z = -robot.leg_length
+        legs.append(
+            f"""
+      <body name="{name}" pos="{px!r} {py!r} {-hz!r}">
+        <joint name="{name}_hip" type="hinge" axis="{ax!r} {ay!r} {az!r}"
+               range="{-rng!r} {rng!r}" damping="{robot.joint_damping!r}"/>
+        <geom name="{name}_leg" type="capsule" fromto="0 0 0 0 0 {foot_z!r}"
+              size="{robot.leg_radius!r}" mass="{robot.leg_mass!r}"/>
+        <geom name="{name}_foot" type="sphere" pos="0 0 {foot_z!r}"
+              size="{robot.foot_radius!r}" mass="0.01" rgba="0.9 0.4 0.2 1"/>
+        <site name="{name}_touch" type="sphere" pos="0 0 {foot_z!r}"
+              size="{robot.foot_radius * 1.1!r}"/>
+      </body>"""
+        )
+    obstacles = "\n".join(
+        f'    <geom name="obstacle_{i}" type="box" pos="{b.center[0]!r} {b.center[1]!r} '
+        f'{b.half_size[2]!r}" size="{b.half_size[0]!r} {b.half_size[1]!r} {b.half_size[2]!r}" '
+        f'rgba="0.55 0.55 0.6 1"/>'
+        for i, b in enumerate(task.obstacles)
+    )
+    actuators = "\n".join(
+        f'    <position name="{name}_motor" joint="{name}_hip" kp="{robot.motor_kp!r}" '
+        f'kv="0" ctrlrange="{-math.radians(rng)!r} {math.radians(rng)!r}" '
+        f'forcerange="{-robot.motor_force!r} {robot.motor_force!r}"/>'
+        for name in LEG_NAMES
+    )
+    touches = "\n".join(
+        f'    <touch name="{name}_touch" site="{name}_touch"/>' for name in LEG_NAMES
+    )
+    tx, ty = task.target
+    return f"""<mujoco model="prefevo_quadruped">
+  <compiler angle="degree"/>
+  <option timestep="{robot.timestep!r}" integrator="implicitfast"/>
+  <default>
+    <geom friction="{robot.friction!r} 0.01 0.001" condim="3"/>
+  </default>
+  <worldbody>
+    <geom name="floor" type="plane" size="50 50 0.1" rgba="0.8 0.85 0.8 1"/>
+{obstacles}
+    <geom name="light" type="sphere" pos="{tx!r} {ty!r} 0.15" size="0.15"
+          contype="0" conaffinity="0" rgba="1 0.9 0.2 1"/>
+    <body name="torso" pos="{task.start[0]!r} {task.start[1]!r} {standing_height + hz!r}"
+          quat="{quat}">
+      <freejoint name="root"/>
+      <geom name="torso" type="box" size="{hx!r} {hy!r} {hz!r}" mass="{robot.torso_mass!r}"
+            rgba="0.2 0.4 0.8 1"/>
+      <site name="heading" type="box" pos="0 {hy!r} 0" size="0.05 0.05 0.05"/>
+{"".join(legs)}
+    </body>
+  </worldbody>
+  <actuator>
+{actuators}
+  </actuator>
+  <sensor>
+{touches}
+  </sensor>
+</mujoco>
+"""
+
+
+@lru_cache(maxsize=16)
+def _compile(xml: str) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(xml)
+
+
+def build_model(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> mujoco.MjModel:
+    """The compiled MjModel (cached per task and robot; do not modify it)."""
+    return _compile(build_mjcf(task, robot))

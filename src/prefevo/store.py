@@ -1,0 +1,441 @@
+"""The SQLite results store: the only module that writes results.
+
+One database holds experiments, their trials, each trial's per-generation records,
+every preference, the latest checkpoint of each running trial and the final
+results. It runs in WAL mode so that readers (``prefevo plot``, ``report``) may read
+while the single writer (the experiment driver) runs. Each chunk of a trial is
+written in one transaction together with its checkpoint, so a killed driver leaves
+every trial at a consistent generation from which it resumes.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import platform
+import sqlite3
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS experiments (
+    name TEXT PRIMARY KEY,
+    config_json TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS trials (
+    id INTEGER PRIMARY KEY,
+    experiment TEXT NOT NULL REFERENCES experiments(name),
+    grid_index INTEGER NOT NULL,
+    variant TEXT NOT NULL,
+    user_model TEXT,
+    replicate INTEGER NOT NULL,
+    seed INTEGER NOT NULL,
+    config_json TEXT NOT NULL,
+    status TEXT NOT NULL DEFAULT 'pending'
+        CHECK (status IN ('pending', 'running', 'done', 'failed')),
+    error TEXT,
+    generations_done INTEGER NOT NULL DEFAULT 0,
+    best_d_end REAL,
+    user_stopped_at INTEGER,
+    cpu_seconds REAL,
+    wall_seconds REAL,
+    started REAL,
+    finished REAL,
+    prefevo_version TEXT,
+    numpy_version TEXT,
+    mujoco_version TEXT,
+    machine TEXT,
+    UNIQUE (experiment, grid_index)
+);
+CREATE TABLE IF NOT EXISTS generations (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    best_d_end REAL NOT NULL,
+    best_fitness REAL NOT NULL,
+    best_model_score REAL,
+    best_quality REAL NOT NULL,
+    preferences INTEGER NOT NULL,
+    user_active INTEGER NOT NULL,
+    evaluations INTEGER NOT NULL,
+    best_d_end_genome_id INTEGER NOT NULL,
+    PRIMARY KEY (trial_id, generation)
+);
+CREATE TABLE IF NOT EXISTS preferences (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    seq INTEGER NOT NULL,
+    first_id INTEGER NOT NULL,
+    second_id INTEGER NOT NULL,
+    answer INTEGER NOT NULL,
+    generation INTEGER NOT NULL,
+    PRIMARY KEY (trial_id, seq)
+);
+CREATE TABLE IF NOT EXISTS checkpoints (
+    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    blob BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS results (
+    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
+    summary_json TEXT NOT NULL,
+    final_genomes BLOB NOT NULL,
+    final_ages BLOB NOT NULL,
+    final_qualities BLOB NOT NULL,
+    final_ids BLOB NOT NULL,
+    final_d_end BLOB NOT NULL,
+    user_model BLOB
+);
+"""
+
+GENERATION_FIELDS = (
+    "generation",
+    "best_d_end",
+    "best_fitness",
+    "best_model_score",
+    "best_quality",
+    "preferences",
+    "user_active",
+    "evaluations",
+    "best_d_end_genome_id",
+)
+
+
+class StoreError(ValueError):
+    """The database cannot be used as asked (another config, not a prefevo store)."""
+
+
+def array_to_blob(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def blob_to_array(blob: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(blob), allow_pickle=False)
+
+
+def environment() -> dict[str, str]:
+    """Versions and machine recorded with each trial."""
+    import mujoco
+
+    from prefevo import __version__
+
+    return {
+        "prefevo_version": __version__,
+        "numpy_version": np.__version__,
+        "mujoco_version": mujoco.__version__,
+        "machine": f"{platform.node()} {platform.machine()} {platform.system()} "
+        f"{platform.release()} python {platform.python_version()}",
+    }
+
+
+@dataclass(frozen=True)
+class TrialRow:
+    id: int
+    experiment: str
+    grid_index: int
+    variant: str
+    user_model: str | None
+    replicate: int
+    seed: int
+    config_json: str
+    status: str
+    error: str | None
+    generations_done: int
+    best_d_end: float | None
+    user_stopped_at: int | None
+
+
+class Store:
+    """A results database. Open one per process; only one process should write."""
+
+    def __init__(self, path: str | Path, readonly: bool = False) -> None:
+        self.path = Path(path)
+        if readonly:
+            if not self.path.exists():
+                raise StoreError(f"results database {str(self.path)!r} does not exist")
+            uri = f"file:{self.path.resolve()}?mode=ro"
+            self._db = sqlite3.connect(uri, uri=True, timeout=30.0)
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._db = sqlite3.connect(self.path, timeout=30.0)
+        self._db.row_factory = sqlite3.Row
+        try:
+            if not readonly:
+                self._db.execute("PRAGMA journal_mode=WAL")
+                self._db.execute("PRAGMA synchronous=NORMAL")
+                self._db.executescript(_SCHEMA)
+                self._db.execute(
+                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                    (str(SCHEMA_VERSION),),
+                )
+                self._db.commit()
+            row = self._db.execute(
+                "SELECT value FROM meta WHERE key = 'schema_version'"
+            ).fetchone()
+        except sqlite3.DatabaseError as error:
+            raise StoreError(f"{str(self.path)!r} is not a prefevo results database: {error}")
+        if row is None or int(row[0]) != SCHEMA_VERSION:
+            raise StoreError(f"{str(self.path)!r} has an unknown schema version")
+
+    def close(self) -> None:
+        self._db.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _transaction(self) -> Iterator[sqlite3.Connection]:
+        with self._db:  # commits, or rolls back on error
+            yield self._db
+
+    # --- experiments and trials -------------------------------------------------------
+
+    def ensure_experiment(self, name: str, config: dict[str, Any]) -> None:
+        """Register an experiment, or check that it was registered with this config."""
+        text = json.dumps(config, sort_keys=True)
+        row = self._db.execute(
+            "SELECT config_json FROM experiments WHERE name = ?", (name,)
+        ).fetchone()
+        if row is None:
+            with self._transaction() as db:
+                db.execute("INSERT INTO experiments VALUES (?, ?, ?)", (name, text, time.time()))
+        elif row[0] != text:
+            raise StoreError(
+                f"experiment {name!r} in {str(self.path)!r} was run with another "
+                "configuration; use another --out database or another experiment name"
+            )
+
+    def experiment_config(self, name: str) -> dict[str, Any]:
+        row = self._db.execute(
+            "SELECT config_json FROM experiments WHERE name = ?", (name,)
+        ).fetchone()
+        if row is None:
+            raise StoreError(f"no experiment {name!r} in {str(self.path)!r}")
+        return dict(json.loads(row[0]))
+
+    def experiments(self) -> list[str]:
+        return [r[0] for r in self._db.execute("SELECT name FROM experiments ORDER BY created")]
+
+    def add_trials(self, experiment: str, trials: Sequence[dict[str, Any]]) -> None:
+        """Insert the grid's trials that are not there yet (dicts of TrialRow fields)."""
+        with self._transaction() as db:
+            db.executemany(
+                "INSERT OR IGNORE INTO trials (experiment, grid_index, variant, user_model, "
+                "replicate, seed, config_json) VALUES (:experiment, :grid_index, :variant, "
+                ":user_model, :replicate, :seed, :config_json)",
+                [{"experiment": experiment, **t} for t in trials],
+            )
+
+    def trials(self, experiment: str | None = None) -> list[TrialRow]:
+        query = (
+            "SELECT id, experiment, grid_index, variant, user_model, replicate, seed, "
+            "config_json, status, error, generations_done, best_d_end, user_stopped_at "
+            "FROM trials"
+        )
+        args: tuple[Any, ...] = ()
+        if experiment is not None:
+            query += " WHERE experiment = ?"
+            args = (experiment,)
+        rows = self._db.execute(query + " ORDER BY experiment, grid_index", args)
+        return [TrialRow(*row) for row in rows]
+
+    def trial(self, trial_id: int) -> TrialRow:
+        for row in self._db.execute(
+            "SELECT id, experiment, grid_index, variant, user_model, replicate, seed, "
+            "config_json, status, error, generations_done, best_d_end, user_stopped_at "
+            "FROM trials WHERE id = ?",
+            (trial_id,),
+        ):
+            return TrialRow(*row)
+        raise StoreError(f"no trial {trial_id} in {str(self.path)!r}")
+
+    def mark_running(self, trial_id: int) -> None:
+        with self._transaction() as db:
+            db.execute(
+                "UPDATE trials SET status = 'running', started = COALESCE(started, ?), "
+                "prefevo_version = :v, numpy_version = :n, mujoco_version = :m, machine = :h "
+                "WHERE id = :id".replace("?", ":t"),
+                {"t": time.time(), "id": trial_id, **_env_params()},
+            )
+
+    def save_chunk(
+        self,
+        trial_id: int,
+        records: Sequence[dict[str, Any]],
+        preferences: Sequence[dict[str, int]],
+        checkpoint: tuple[int, bytes] | None,
+    ) -> None:
+        """Append generation records and preferences, and replace the checkpoint, atomically.
+
+        Rows already stored (a chunk re-run after a crash) are left as they were.
+        """
+        with self._transaction() as db:
+            db.executemany(
+                "INSERT OR IGNORE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [
+                    (trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS])
+                    for r in records
+                ],
+            )
+            db.executemany(
+                "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
+                [
+                    (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
+                    for seq, p in enumerate(preferences)
+                ],
+            )
+            if checkpoint is not None:
+                generation, blob = checkpoint
+                db.execute(
+                    "INSERT OR REPLACE INTO checkpoints VALUES (?, ?, ?)",
+                    (trial_id, generation, blob),
+                )
+                db.execute(
+                    "UPDATE trials SET generations_done = ? WHERE id = ?", (generation, trial_id)
+                )
+
+    def checkpoint(self, trial_id: int) -> tuple[int, bytes] | None:
+        row = self._db.execute(
+            "SELECT generation, blob FROM checkpoints WHERE trial_id = ?", (trial_id,)
+        ).fetchone()
+        return None if row is None else (int(row[0]), bytes(row[1]))
+
+    def finish(self, trial_id: int, result: Any) -> None:
+        """Store a TrialResult and mark the trial done; its checkpoint is dropped."""
+        summary = result.summary()
+        records = [r.as_dict() for r in result.records]
+        with self._transaction() as db:
+            db.executemany(
+                "INSERT OR IGNORE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
+            )
+            db.executemany(
+                "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
+                [
+                    (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
+                    for seq, p in enumerate(result.preferences)
+                ],
+            )
+            db.execute(
+                "INSERT OR REPLACE INTO results VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    trial_id,
+                    json.dumps(summary, sort_keys=True),
+                    array_to_blob(result.final_genomes),
+                    array_to_blob(result.final_ages),
+                    array_to_blob(result.final_qualities),
+                    array_to_blob(result.final_ids),
+                    array_to_blob(result.final_d_end),
+                    result.user_model,
+                ),
+            )
+            db.execute(
+                "UPDATE trials SET status = 'done', error = NULL, generations_done = ?, "
+                "best_d_end = ?, user_stopped_at = ?, cpu_seconds = ?, wall_seconds = ?, "
+                "finished = ? WHERE id = ?",
+                (
+                    result.generations,
+                    result.best_d_end,
+                    result.user_stopped_at,
+                    result.cpu_seconds,
+                    result.wall_seconds,
+                    time.time(),
+                    trial_id,
+                ),
+            )
+            db.execute("DELETE FROM checkpoints WHERE trial_id = ?", (trial_id,))
+
+    def fail(self, trial_id: int, error: str) -> None:
+        with self._transaction() as db:
+            db.execute(
+                "UPDATE trials SET status = 'failed', error = ?, finished = ? WHERE id = ?",
+                (error, time.time(), trial_id),
+            )
+
+    def reset_failed(self, experiment: str) -> int:
+        """Put failed trials back to pending (a rerun retries them); returns how many."""
+        with self._transaction() as db:
+            cursor = db.execute(
+                "UPDATE trials SET status = 'pending', error = NULL "
+                "WHERE experiment = ? AND status = 'failed'",
+                (experiment,),
+            )
+            return cursor.rowcount
+
+    # --- reading ----------------------------------------------------------------------
+
+    def generations(self, trial_id: int) -> list[dict[str, Any]]:
+        rows = self._db.execute(
+            "SELECT * FROM generations WHERE trial_id = ? ORDER BY generation", (trial_id,)
+        )
+        return [dict(row) for row in rows]
+
+    def curves(self, experiment: str) -> dict[int, np.ndarray]:
+        """best_d_end per generation of every done trial of an experiment."""
+        rows = self._db.execute(
+            "SELECT g.trial_id, g.best_d_end FROM generations g JOIN trials t "
+            "ON t.id = g.trial_id WHERE t.experiment = ? AND t.status = 'done' "
+            "ORDER BY g.trial_id, g.generation",
+            (experiment,),
+        )
+        curves: dict[int, list[float]] = {}
+        for trial_id, value in rows:
+            curves.setdefault(trial_id, []).append(value)
+        return {k: np.array(v) for k, v in curves.items()}
+
+    def preferences(self, trial_id: int) -> list[dict[str, int]]:
+        rows = self._db.execute(
+            "SELECT first_id AS first, second_id AS second, answer, generation "
+            "FROM preferences WHERE trial_id = ? ORDER BY seq",
+            (trial_id,),
+        )
+        return [dict(row) for row in rows]
+
+    def result(self, trial_id: int) -> dict[str, Any]:
+        row = self._db.execute("SELECT * FROM results WHERE trial_id = ?", (trial_id,)).fetchone()
+        if row is None:
+            raise StoreError(f"trial {trial_id} has no final result (not finished)")
+        out: dict[str, Any] = {"summary": json.loads(row["summary_json"])}
+        for name in ("final_genomes", "final_ages", "final_qualities", "final_ids", "final_d_end"):
+            out[name] = blob_to_array(row[name])
+        out["user_model"] = row["user_model"]
+        return out
+
+    def environment_of(self, trial_id: int) -> dict[str, str | None]:
+        row = self._db.execute(
+            "SELECT prefevo_version, numpy_version, mujoco_version, machine FROM trials "
+            "WHERE id = ?",
+            (trial_id,),
+        ).fetchone()
+        return dict(row) if row else {}
+
+
+def _env_params() -> dict[str, str]:
+    env = environment()
+    return {
+        "v": env["prefevo_version"],
+        "n": env["numpy_version"],
+        "m": env["mujoco_version"],
+        "h": env["machine"],
+    }
+
+
+def _sql(value: Any) -> Any:
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,127 @@
+"""The robot's world: obstacles, the light to reach, the start pose, scoring points.
+
+A :class:`Task` is plain, validated data. The paper's task (section 2, Fig. 1) is
+:func:`paper_task`; any other layout (stairs, a maze of boxes) is a TOML file
+loaded with :func:`load_task`, so a new environment needs no code.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from prefevo.errors import ConfigError, format_validation_error
+
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+Point2 = tuple[FiniteFloat, FiniteFloat]
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Box(_Frozen):
+    """An axis-aligned static box resting on the floor (a barrier, a step, a wall)."""
+
+    center: Point2
+    """(x, y) of the box's centre on the floor."""
+    half_size: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
+    """Half extents (x, y, z); the box spans z in [0, 2 * half_size[2]]."""
+
+    @property
+    def x_range(self) -> tuple[float, float]:
+        return (self.center[0] - self.half_size[0], self.center[0] + self.half_size[0])
+
+    @property
+    def y_range(self) -> tuple[float, float]:
+        return (self.center[1] - self.half_size[1], self.center[1] + self.half_size[1])
+
+
+class Task(_Frozen):
+    """Geometry and scoring of one evaluation. Lengths are in robot units (metres)."""
+
+    obstacles: tuple[Box, ...] = (Box(center=(0.0, 3.0), half_size=(4.5, 0.1, 0.5)),)
+    """Static boxes. The paper's barrier spans x in [-4.5, 4.5] across y = 3."""
+    target: Point2 = (0.0, 6.0)
+    """The light source and the end position of eq. 7 (paper: (0, 6))."""
+    start: Point2 = (0.0, 0.0)
+    """Where the robot's torso starts (paper: the origin)."""
+    start_heading_deg: FiniteFloat = 0.0
+    """Start heading, counter-clockwise from +y (0 faces +y, as in the paper)."""
+    edge_point: Point2 = (4.5, 3.0)
+    """The waypoint of eq. 6 the surrogate users reward at T/2 (the barrier's right edge)."""
+    cleared_y: FiniteFloat = 3.0
+    """FS-PPL's surrogate user stops answering once any robot's y exceeds this (section 2.3)."""
+    steps: Annotated[int, Field(ge=2, le=1_000_000)] = 1000
+    """T, the number of control steps of an evaluation (paper: 1000). Must be even."""
+    light_falloff: PositiveFloat = 2.0
+    """Distance at which a photosensor reads 0.5 (see ``prefevo.robot.sensors.photo``)."""
+
+    @field_validator("steps")
+    @classmethod
+    def _even_steps(cls, value: int) -> int:
+        if value % 2:
+            raise ValueError(f"must be even so that T/2 is a control step, got {value}")
+        return value
+
+    @property
+    def half_step(self) -> int:
+        """T/2, the control step at which eq. 6 and the user models read the robot."""
+        return self.steps // 2
+
+    @property
+    def start_heading_rad(self) -> float:
+        return math.radians(self.start_heading_deg)
+
+
+def paper_task() -> Task:
+    """The task of the paper's section 2: barrier across y = 3, light at (0, 6)."""
+    return Task()
+
+
+def load_task(path: str | Path) -> Task:
+    """Read a Task from a TOML file; every problem is listed in one ConfigError."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([f"task file {str(path)!r} does not exist"]) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError([f"task file {str(path)!r} cannot be read: {error}"]) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError([f"task file {str(path)!r} is not valid TOML: {error}"]) from None
+    return task_from_dict(raw, source=str(path))
+
+
+def task_from_dict(raw: object, source: str = "task") -> Task:
+    """Validate a mapping (from TOML or JSON) into a Task."""
+    try:
+        return Task.model_validate(raw)
+    except ValidationError as error:
+        raise ConfigError(format_validation_error(error, prefix=source)) from None
+
+
+def task_to_toml(task: Task) -> str:
+    """The TOML text that :func:`load_task` reads back into ``task``."""
+    lines = [
+        f"target = [{task.target[0]!r}, {task.target[1]!r}]",
+        f"start = [{task.start[0]!r}, {task.start[1]!r}]",
+        f"start_heading_deg = {task.start_heading_deg!r}",
+        f"edge_point = [{task.edge_point[0]!r}, {task.edge_point[1]!r}]",
+        f"cleared_y = {task.cleared_y!r}",
+        f"steps = {task.steps}",
+        f"light_falloff = {task.light_falloff!r}",
+    ]
+    for box in task.obstacles:
+        lines += [
+            "",
+            "[[obstacles]]",
+            f"center = [{box.center[0]!r}, {box.center[1]!r}]",
+            "half_size = [" + ", ".join(repr(v) for v in box.half_size) + "]",
+        ]
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,438 @@
+"""One trial of a search variant: AFPO with fitness, a user model, or both (section 2).
+
+:class:`Trial` runs generation by generation (:meth:`Trial.step`) and can be saved
+and restored at any generation boundary (:meth:`Trial.checkpoint`,
+:meth:`Trial.restore`); :func:`run_trial` runs one to the end. The same config and
+seed give the same result bit for bit, resumed or not.
+
+Each generation: AFPO asks for genomes (the whole population at first, then the
+offspring and the newcomer); they are simulated; the user sees how high they got
+(FS-PPL's stop rule); on the schedule's generations the user is queried while the
+user model trains; then every member's quality is (re)computed and told to AFPO.
+"""
+
+from __future__ import annotations
+
+import pickle
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from prefevo.config import TrialConfig
+from prefevo.robot.controller import N_WEIGHTS, random_genomes
+from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.users.base import ShownPolicy, User
+from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
+from prefevo.users.query import HighestPredictedScore, QueryByCommittee
+from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
+from prefevo.variants import Variant, variant
+
+CHECKPOINT_FORMAT = 1
+
+
+@dataclass
+class GenerationRecord:
+    """What a generation ended with (one row of the results store)."""
+
+    generation: int
+    best_d_end: float
+    """Smallest dEnd (eq. 7) in the population: the paper's Fig. 3 measure."""
+    best_fitness: float
+    best_model_score: float | None
+    """Highest predicted user-model score in the population (None for FS)."""
+    best_quality: float
+    preferences: int
+    """Preferences given so far."""
+    user_active: bool
+    evaluations: int
+    """Simulations run so far."""
+    best_d_end_genome_id: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class TrialResult:
+    config: TrialConfig
+    records: list[GenerationRecord]
+    preferences: list[dict[str, int]]
+    """Every answer: first and second policy ids, answer (+1 first, -1 second, 0), generation."""
+    user_stopped_at: int | None
+    """Generation at which the user stopped answering for good (None: never)."""
+    final_genomes: np.ndarray
+    final_ages: np.ndarray
+    final_qualities: np.ndarray
+    final_ids: np.ndarray
+    final_d_end: np.ndarray
+    user_model: bytes | None
+    """The pickled UserModel (None for FS)."""
+    cpu_seconds: float
+    wall_seconds: float
+
+    @property
+    def generations(self) -> int:
+        return len(self.records)
+
+    @property
+    def best_d_end(self) -> float:
+        return float(self.final_d_end.min())
+
+    @property
+    def final_best_genome(self) -> np.ndarray:
+        return self.final_genomes[int(np.argmin(self.final_d_end))]
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary ``prefevo trial --json`` prints."""
+        return {
+            "variant": self.config.variant,
+            "user_model": None if self.config.variant == "fs" else self.config.user_model,
+            "seed": self.config.seed,
+            "generations": self.generations,
+            "best_d_end": self.best_d_end,
+            "best_fitness": self.records[-1].best_fitness,
+            "preferences": len(self.preferences),
+            "user_stopped_at": self.user_stopped_at,
+            "final_best_genome": [float(w) for w in self.final_best_genome],
+            "cpu_seconds": self.cpu_seconds,
+            "wall_seconds": self.wall_seconds,
+        }
+
+
+@dataclass
+class _Population:
+    """Behaviours of the current population, aligned with AFPO's slots."""
+
+    fitness: np.ndarray
+    d_edge: np.ndarray
+    d_end: np.ndarray
+    max_y: np.ndarray
+    sensors_half: np.ndarray
+    sensors_end: np.ndarray
+    position_half: np.ndarray
+    position_end: np.ndarray
+
+    @classmethod
+    def empty(cls, n: int) -> _Population:
+        return cls(
+            *(np.full(shape, np.nan) for shape in [n, n, n, n, (n, 6), (n, 6), (n, 2), (n, 2)])
+        )
+
+    def update(self, slots: np.ndarray, behaviors: Behaviors) -> None:
+        for name in self.__dataclass_fields__:
+            getattr(self, name)[slots] = getattr(behaviors, name)
+
+    def as_behaviors(self) -> Behaviors:
+        return Behaviors(**{name: getattr(self, name) for name in self.__dataclass_fields__})
+
+
+@dataclass
+class _Shown:
+    """The policies shown to the user, in P's row order."""
+
+    ids: list[int] = field(default_factory=list)
+    policies: list[ShownPolicy] = field(default_factory=list)
+    inputs: list[np.ndarray] = field(default_factory=list)
+
+
+def _quality_fs_ppl(fitness: np.ndarray, score: np.ndarray, combine: str) -> np.ndarray:
+    score = np.clip(score, 0.0, 1.0)  # c lies in [0, 1] (eq. 4)
+    if combine == "product":
+        return fitness * score
+    return (fitness + score) / 2.0
+
+
+class Trial:
+    """A running trial; see the module docstring."""
+
+    def __init__(self, config: TrialConfig, user: User | None = None, threads: int = 1) -> None:
+        self.config = config
+        self.variant: Variant = variant(config.variant)
+        self.threads = threads
+        seeds = np.random.SeedSequence(config.seed).spawn(5)
+        search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
+        model_seed = int(seeds[3].generate_state(1)[0])
+        committee_seeds = seeds[4].generate_state(config.committee_size)
+        self.search = AgeFitnessPareto(
+            SearchConfig(config.population, config.mutation_rate, config.mutation_sigma),
+            search_rng,
+            random_genomes,
+        )
+        self._query_rng = query_rng
+        self.population = _Population.empty(config.population)
+        self.preferences = PreferenceMatrix()
+        self.shown = _Shown()
+        self.records: list[GenerationRecord] = []
+        self.user_stopped_at: int | None = None
+        self.evaluations = 0
+        self.cpu_seconds = 0.0
+        self.wall_seconds = 0.0
+        self.model: UserModel | None = None
+        self.committee: QueryByCommittee | None = None
+        self.user: User | None = None
+        if self.variant.uses_user:
+            model_config = UserModelConfig(
+                condition=config.user_model,
+                hidden=config.hidden,
+                learning_rate=config.learning_rate,
+            )
+            self.model = UserModel(model_config, model_seed)
+            if config.query_strategy == "committee":
+                members = [UserModel(model_config, int(s)) for s in committee_seeds[1:]]
+                self.committee = QueryByCommittee(self.model, members)
+            if user is None:
+                assert self.variant.surrogate_rule is not None
+                user = SurrogateUser(
+                    self.variant.surrogate_rule,
+                    SurrogateConfig(config.noise, config.latency, config.fatigue),
+                    user_rng,
+                    stop_above_y=config.task.cleared_y
+                    if self.variant.user_stops_past_barrier
+                    else None,
+                )
+            self.user = user
+        elif user is not None:
+            raise ValueError("the fs variant takes no user")
+
+    # --- the loop ---------------------------------------------------------------------
+
+    @property
+    def generation(self) -> int:
+        """Generations completed."""
+        return len(self.records)
+
+    @property
+    def done(self) -> bool:
+        if self.generation >= self.config.generations:
+            return True
+        budget = self.config.cpu_seconds
+        return budget is not None and self.cpu_seconds >= budget
+
+    def step(self) -> GenerationRecord:
+        """Run one generation and return its record."""
+        if self.done:
+            raise RuntimeError("the trial's budget is spent")
+        cpu, wall = time.process_time(), time.perf_counter()
+        generation = self.generation
+        genomes = self.search.ask()
+        slots = self.search.pending
+        assert slots is not None
+        behaviors = evaluate(genomes, self.config.task, threads=self.threads)
+        self.evaluations += len(genomes)
+        self.population.update(slots, behaviors)
+        retrained = False
+        if self.user is not None:
+            if self.config.stop_rule == "any":
+                self._observe(behaviors.max_y, generation)
+            if self.user.active and generation % self.config.query_interval == 0:
+                self._query_round(generation)
+                retrained = True
+        qualities, scores = self._qualities()
+        self.search.tell(qualities[slots])
+        if retrained:
+            self.search.requalify(qualities)  # no stale scores stay in the population
+        best = int(np.argmin(self.population.d_end))
+        record = GenerationRecord(
+            generation=generation,
+            best_d_end=float(self.population.d_end[best]),
+            best_fitness=float(self.population.fitness.max()),
+            best_model_score=None if scores is None else float(scores.max()),
+            best_quality=float(qualities.max()),
+            preferences=len(self.preferences.history),
+            user_active=bool(self.user is not None and self.user.active),
+            evaluations=self.evaluations,
+            best_d_end_genome_id=int(self.search.ids[best]),
+        )
+        self.records.append(record)
+        self.cpu_seconds += time.process_time() - cpu
+        self.wall_seconds += time.perf_counter() - wall
+        return record
+
+    def _observe(self, max_y: np.ndarray, generation: int) -> None:
+        assert self.user is not None
+        was_active = self.user.active
+        self.user.observe(max_y)
+        if was_active and not self.user.active:
+            self.user_stopped_at = generation
+
+    def _features(self, behaviors: Behaviors) -> np.ndarray:
+        assert self.variant.model_inputs is not None
+        return features(behaviors, self.variant.model_inputs, self.config.user_model)
+
+    def _qualities(self) -> tuple[np.ndarray, np.ndarray | None]:
+        fitness = self.population.fitness
+        if self.model is None:
+            return fitness.copy(), None
+        scores = self.model.predict(self._features(self.population.as_behaviors()))
+        if self.variant.uses_fitness:
+            return _quality_fs_ppl(fitness, scores, self.config.combine), scores
+        return scores, scores
+
+    # --- queries (section 2.2) --------------------------------------------------------
+
+    def _show(self, slot: int) -> int:
+        p = self.population
+        policy = ShownPolicy(
+            key=int(self.search.ids[slot]),
+            d_edge=float(p.d_edge[slot]),
+            d_end=float(p.d_end[slot]),
+            max_y=float(p.max_y[slot]),
+            position_half=(float(p.position_half[slot, 0]), float(p.position_half[slot, 1])),
+            position_end=(float(p.position_end[slot, 0]), float(p.position_end[slot, 1])),
+            genome=self.search.genomes[slot].copy(),
+        )
+        row = self.preferences.add(policy.key)
+        self.shown.ids.append(policy.key)
+        self.shown.policies.append(policy)
+        self.shown.inputs.append(self._features(p.as_behaviors().take([slot]))[0])
+        return row
+
+    def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
+        if self.config.stop_rule == "shown":
+            # the user has now watched both robots of the pair
+            pair = [self.shown.policies[first_row].max_y, self.shown.policies[second_row].max_y]
+            self._observe(np.array(pair), generation)
+
+    def _train(self, iterations: int, rows: int) -> None:
+        """Backpropagation on the first ``rows`` shown policies and their scores c."""
+        assert self.model is not None
+        if rows < 2 or iterations < 1:
+            return  # one policy has no rank yet
+        c = self.preferences.scores()[:rows] if rows == len(self.preferences) else None
+        if c is None:
+            c = _scores_of_first(self.preferences.matrix, rows)
+        x = np.array(self.shown.inputs[:rows])
+        self.model.train(x, c, iterations)
+        if self.committee is not None:
+            self.committee.train(x, c, iterations)
+
+    def _ask(self, first_row: int, second_row: int, generation: int, trained_rows: int) -> None:
+        assert self.user is not None
+        if not self.user.active:
+            return  # the user stopped answering during this round
+        pending = self.user.request(self.shown.policies[first_row], self.shown.policies[second_row])
+        trained = 0
+        while (answer := pending.poll(trained)) is None:
+            # the model trains while the user considers the pair (section 2.2.1)
+            self._train(self.config.train_burst, trained_rows)
+            trained = self.config.train_burst
+        self.preferences.record(first_row, second_row, answer, generation)
+        self._after_answer(first_row, second_row, generation)
+
+    def _query_round(self, generation: int) -> None:
+        if len(self.preferences) == 0:
+            # Section 2.2: two policies chosen at random are shown first.
+            first, second = self._query_rng.choice(self.config.population, 2, replace=False)
+            a, b = self._show(int(first)), self._show(int(second))
+            self._ask(a, b, generation, trained_rows=0)
+        else:
+            shown = set(self.shown.ids)
+            unseen = np.array([int(i) not in shown for i in self.search.ids])
+            if not unseen.any():
+                return  # every member was shown already: nothing new to ask
+            inputs = self._features(self.population.as_behaviors())
+            strategy = self.committee or HighestPredictedScore(self._model())
+            new_row = self._show(strategy.choose(inputs, unseen))
+            for earlier, new in pairs_for_new_policy(new_row):
+                self._ask(earlier, new, generation, trained_rows=new_row)
+        # c is recomputed now that P is complete; train on it before evolving on.
+        self._train(self.config.train_after_round, len(self.preferences))
+
+    def _model(self) -> UserModel:
+        assert self.model is not None
+        return self.model
+
+    # --- results and checkpoints ------------------------------------------------------
+
+    def result(self) -> TrialResult:
+        ids = self.shown.ids
+        return TrialResult(
+            config=self.config,
+            records=list(self.records),
+            preferences=[
+                {
+                    "first": ids[p.first],
+                    "second": ids[p.second],
+                    "answer": p.answer,
+                    "generation": p.generation,
+                }
+                for p in self.preferences.history
+            ],
+            user_stopped_at=self.user_stopped_at,
+            final_genomes=self.search.genomes.copy(),
+            final_ages=self.search.ages.copy(),
+            final_qualities=self.search.qualities.copy(),
+            final_ids=self.search.ids.copy(),
+            final_d_end=self.population.d_end.copy(),
+            user_model=None if self.model is None else pickle.dumps(self.model),
+            cpu_seconds=self.cpu_seconds,
+            wall_seconds=self.wall_seconds,
+        )
+
+    def checkpoint(self) -> bytes:
+        """Everything needed to continue this trial exactly, as bytes."""
+        state = {
+            "format": CHECKPOINT_FORMAT,
+            "config": self.config.model_dump(mode="json"),
+            "trial": {k: v for k, v in self.__dict__.items() if k not in ("config", "variant")},
+        }
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @classmethod
+    def restore(cls, blob: bytes, config: TrialConfig) -> Trial:
+        """A trial continued from :meth:`checkpoint` (``config`` must be the same)."""
+        state = pickle.loads(blob)
+        if state.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError("checkpoint written by an incompatible version of prefevo")
+        if state["config"] != config.model_dump(mode="json"):
+            raise ValueError("checkpoint belongs to a different trial configuration")
+        trial = cls.__new__(cls)
+        trial.config = config
+        trial.variant = variant(config.variant)
+        trial.__dict__.update(state["trial"])
+        return trial
+
+
+def _scores_of_first(matrix: np.ndarray, rows: int) -> np.ndarray:
+    from prefevo.users.preferences import scores
+
+    return scores(matrix[:rows, :rows])
+
+
+def run_trial(
+    config: TrialConfig,
+    *,
+    threads: int = 1,
+    resume_from: bytes | None = None,
+    on_generation: Callable[[GenerationRecord], None] | None = None,
+    on_checkpoint: Callable[[int, bytes], None] | None = None,
+) -> TrialResult:
+    """Run a trial to the end of its budget.
+
+    Args:
+        resume_from: a checkpoint to continue from.
+        on_generation: called with each generation's record.
+        on_checkpoint: called with (generation, checkpoint bytes) every
+            ``config.checkpoint_every`` generations.
+    """
+    trial = (
+        Trial(config, threads=threads)
+        if resume_from is None
+        else Trial.restore(resume_from, config)
+    )
+    trial.threads = threads
+    while not trial.done:
+        record = trial.step()
+        if on_generation is not None:
+            on_generation(record)
+        if on_checkpoint is not None and trial.generation % config.checkpoint_every == 0:
+            on_checkpoint(trial.generation, trial.checkpoint())
+    return trial.result()
+
+
+__all__ = ["N_WEIGHTS", "GenerationRecord", "Trial", "TrialResult", "run_trial"]

@@ -1,0 +1,1 @@
+"""Users and what they teach: preferences, scores, surrogate users and user models."""

@@ -1,0 +1,61 @@
+"""One protocol for every user: a surrogate program or a person at a web page.
+
+The search asks a user to compare two shown policies with :meth:`User.request`,
+then polls the returned :class:`PendingAnswer` and trains the user model between
+polls, as the paper trains "until the user supplies a new preference". A
+surrogate answers after a set number of polls (its latency, in training
+iterations); a person answers when they click.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ShownPolicy:
+    """What a user is shown of one policy: its key and what it did."""
+
+    key: int
+    """The policy's unique id in the search."""
+    d_edge: float
+    """Eq. 6 (surrogates read it; a person judges the replay)."""
+    d_end: float
+    """Eq. 7."""
+    max_y: float
+    position_half: tuple[float, float]
+    position_end: tuple[float, float]
+    genome: np.ndarray
+    """The 40 weights, so that a replay can be simulated for a person."""
+
+
+class PendingAnswer(Protocol):
+    """A comparison in progress."""
+
+    def poll(self, trained: int) -> int | None:
+        """The answer (+1 first preferred, -1 second, 0 can't tell) once given, else None.
+
+        ``trained`` is the number of training iterations the user model ran since
+        the pair was shown or since the previous poll (a surrogate's clock).
+        """
+        ...
+
+
+class User(Protocol):
+    """Anyone who compares policies: a surrogate user or a person."""
+
+    @property
+    def active(self) -> bool:
+        """False once the user has stopped answering for good."""
+        ...
+
+    def observe(self, max_y: np.ndarray) -> None:
+        """See the highest y each newly evaluated policy reached (FS-PPL's stop rule)."""
+        ...
+
+    def request(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
+        """Show a pair; answer through the returned :class:`PendingAnswer`."""
+        ...

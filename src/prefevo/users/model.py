@@ -1,0 +1,113 @@
+"""Small neural user models (sections 2.2.1, 2.3 and 3), on scikit-learn's MLPRegressor.
+
+A user model maps a policy's sensor read-outs to a predicted score c (eq. 4):
+
+* inputs ``"half_and_end"`` (PPL): s1..s5 and the compass s6 at T/2 and at T, 12 inputs;
+* inputs ``"half"`` (FS-PPL): the six values at T/2 only.
+
+The conditions of Fig. 3: ``mlp`` (one hidden layer of three logistic units),
+``linear`` (no hidden layer) and ``no-compass`` (the mlp with every compass input
+replaced by the constant 1). Training is backpropagation (Adam, full batch) over
+every policy shown so far, in bursts of epochs while the user considers a pair.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from sklearn.exceptions import ConvergenceWarning
+from sklearn.neural_network import MLPRegressor
+
+from prefevo.robot.evaluate import N_FEATURES, Behaviors
+
+Condition = Literal["mlp", "linear", "no-compass"]
+Inputs = Literal["half", "half_and_end"]
+CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
+COMPASS_COLUMN = N_FEATURES - 1
+
+
+@dataclass(frozen=True)
+class UserModelConfig:
+    """The user model's architecture and training."""
+
+    condition: Condition = "mlp"
+    hidden: int = 3
+    """Hidden units of the mlp and no-compass conditions (paper: 3)."""
+    learning_rate: float = 0.01
+    """Adam's step size."""
+    activation: Literal["logistic", "tanh", "relu"] = "logistic"
+
+    def __post_init__(self) -> None:
+        if self.condition not in CONDITIONS:
+            raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
+        if not isinstance(self.hidden, int) or self.hidden < 1:
+            raise ValueError(f"hidden must be a positive integer, got {self.hidden!r}")
+        if not (self.learning_rate > 0 and np.isfinite(self.learning_rate)):
+            raise ValueError(f"learning_rate must be positive, got {self.learning_rate!r}")
+
+
+def features(behaviors: Behaviors, inputs: Inputs, condition: Condition) -> np.ndarray:
+    """The model's input rows: ``(n, 6)`` for ``"half"``, ``(n, 12)`` for ``"half_and_end"``."""
+    if inputs == "half":
+        x = behaviors.sensors_half.copy()
+    elif inputs == "half_and_end":
+        x = np.hstack([behaviors.sensors_half, behaviors.sensors_end])
+    else:
+        raise ValueError(f"inputs must be 'half' or 'half_and_end', got {inputs!r}")
+    if condition == "no-compass":
+        x[:, COMPASS_COLUMN::N_FEATURES] = 1.0  # section 3: a constant 1 instead
+    return x
+
+
+class UserModel:
+    """A trained-as-you-go regressor from sensor features to the user's score."""
+
+    def __init__(self, config: UserModelConfig, seed: int) -> None:
+        self.config = config
+        hidden = () if config.condition == "linear" else (config.hidden,)
+        self._net = MLPRegressor(
+            hidden_layer_sizes=hidden,
+            activation=config.activation,
+            solver="adam",
+            learning_rate_init=config.learning_rate,
+            alpha=0.0,
+            warm_start=True,
+            shuffle=False,
+            tol=0.0,
+            n_iter_no_change=2**31 - 1,
+            random_state=seed,
+        )
+        self.iterations = 0
+        self.trained = False
+
+    def train(self, inputs: np.ndarray, scores: np.ndarray, iterations: int) -> None:
+        """Run ``iterations`` epochs of backpropagation on ``(inputs, scores)``."""
+        if iterations < 1:
+            return
+        x = np.asarray(inputs, dtype=np.float64)
+        y = np.asarray(scores, dtype=np.float64)
+        if x.ndim != 2 or y.shape != (x.shape[0],) or x.shape[0] == 0:
+            raise ValueError(
+                f"train() needs (n, d) inputs and (n,) scores, got {x.shape}, {y.shape}"
+            )
+        self._net.set_params(max_iter=iterations, batch_size=x.shape[0])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            self._net.fit(x, y)
+        self.iterations += iterations
+        self.trained = True
+
+    def predict(self, inputs: np.ndarray) -> np.ndarray:
+        """Predicted scores, ``(n,)``; 0.5 (no opinion) for every policy before training."""
+        x = np.asarray(inputs, dtype=np.float64)
+        if not self.trained:
+            return np.full(x.shape[0], 0.5)
+        return np.asarray(self._net.predict(x), dtype=np.float64).reshape(-1)
+
+    @property
+    def network(self) -> MLPRegressor:
+        """The underlying scikit-learn estimator (for saving and explaining)."""
+        return self._net

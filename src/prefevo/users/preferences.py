@@ -1,0 +1,143 @@
+"""The preference matrix P and the scores c of section 2.2 (eq. 4), and the query schedule.
+
+Policies enter P in the order they are shown to the user; ``P[i, j] = +1`` if the
+user preferred policy i over policy j, ``-1`` for the reverse, and 0 on the
+diagonal and for "can't tell" (an answer a person may give; the paper's surrogate
+never does).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Hashable
+from dataclasses import dataclass
+
+import numpy as np
+
+PREFER_FIRST = 1
+PREFER_SECOND = -1
+CANT_TELL = 0
+ANSWERS = (PREFER_FIRST, PREFER_SECOND, CANT_TELL)
+
+
+def scores(matrix: np.ndarray) -> np.ndarray:
+    """Eq. 4: ``c_i = (rowsum_i - min rowsum) / (max rowsum - min rowsum)``.
+
+    The lowest-ranked policy scores 0 and the highest 1. When every row sum is
+    equal (no preference yet, or answers that cancel out) the preferences rank no
+    policy above another, and every score is 0.5, the middle of the scale.
+    """
+    p = np.asarray(matrix, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] != p.shape[1]:
+        raise ValueError(f"P must be square, got shape {p.shape}")
+    if p.shape[0] == 0:
+        return np.zeros(0)
+    rowsum = p.sum(axis=1)
+    low, high = rowsum.min(), rowsum.max()
+    if high == low:
+        return np.full(p.shape[0], 0.5)
+    return (rowsum - low) / (high - low)
+
+
+@dataclass(frozen=True)
+class Preference:
+    """One answer: ``answer`` is +1 if ``first`` was preferred, -1 if ``second``, 0 can't tell."""
+
+    first: int
+    """Row of P of the first policy of the pair."""
+    second: int
+    answer: int
+    generation: int
+
+
+class PreferenceMatrix:
+    """P, growing by a row and a column for each policy shown (section 2.2.2)."""
+
+    def __init__(self) -> None:
+        self._keys: list[Hashable] = []
+        self._index: dict[Hashable, int] = {}
+        self._matrix = np.zeros((0, 0))
+        self.history: list[Preference] = []
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    @property
+    def keys(self) -> list[Hashable]:
+        """The shown policies' keys, in row order."""
+        return list(self._keys)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        return self._matrix.copy()
+
+    def __contains__(self, key: Hashable) -> bool:
+        return key in self._index
+
+    def index(self, key: Hashable) -> int:
+        return self._index[key]
+
+    def add(self, key: Hashable) -> int:
+        """Add a newly shown policy; returns its row. Showing one twice is an error."""
+        if key in self._index:
+            raise ValueError(f"policy {key!r} has already been shown")
+        n = len(self._keys)
+        grown = np.zeros((n + 1, n + 1))
+        grown[:n, :n] = self._matrix
+        self._matrix = grown
+        self._keys.append(key)
+        self._index[key] = n
+        return n
+
+    def record(self, first: int, second: int, answer: int, generation: int = 0) -> None:
+        """Fill ``P[first, second] = answer`` and ``P[second, first] = -answer``."""
+        n = len(self._keys)
+        if not (0 <= first < n and 0 <= second < n) or first == second:
+            raise ValueError(f"pair ({first}, {second}) is not two distinct rows of a {n}x{n} P")
+        if answer not in ANSWERS:
+            raise ValueError(f"answer must be +1, -1 or 0, got {answer!r}")
+        self._matrix[first, second] = answer
+        self._matrix[second, first] = -answer
+        self.history.append(Preference(first, second, int(answer), generation))
+
+    def scores(self) -> np.ndarray:
+        """c of eq. 4, one score per shown policy."""
+        return scores(self._matrix)
+
+    def state(self) -> dict:
+        return {
+            "keys": list(self._keys),
+            "history": [(p.first, p.second, p.answer, p.generation) for p in self.history],
+        }
+
+    @classmethod
+    def from_state(cls, state: dict) -> PreferenceMatrix:
+        matrix = cls()
+        for key in state["keys"]:
+            matrix.add(key)
+        for first, second, answer, generation in state["history"]:
+            matrix.record(first, second, answer, generation)
+        return matrix
+
+
+def pairs_for_new_policy(new_row: int) -> list[tuple[int, int]]:
+    """The m comparisons of the m-th new policy: against every policy shown before it.
+
+    Section 2.2.1: "whenever a new policy is drawn from the population, the user must
+    supply m new preferences, where m is the number of policies already shown".
+    """
+    return [(earlier, new_row) for earlier in range(new_row)]
+
+
+@dataclass(frozen=True)
+class QuerySchedule:
+    """When to ask (section 2.2.2): at the start, then every ``interval`` generations."""
+
+    interval: int = 10
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.interval, int) or self.interval < 1:
+            raise ValueError(f"query interval must be a positive integer, got {self.interval!r}")
+
+    def due(self, generation: int) -> bool:
+        """Whether a query round happens after ``generation`` (0 is the initial population)."""
+        return generation % self.interval == 0

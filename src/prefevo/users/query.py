@@ -1,0 +1,57 @@
+"""Which policy to show the user next (section 2.2.2). Strategies are pluggable.
+
+* :class:`HighestPredictedScore` (the paper's): the population member with the
+  highest predicted score that has not been shown before.
+* :class:`QueryByCommittee`: the member on which a committee of user models,
+  trained on the same preferences from different initial weights, disagrees most
+  (largest standard deviation of their predictions).
+"""
+
+from __future__ import annotations
+
+from typing import Literal, Protocol
+
+import numpy as np
+
+from prefevo.users.model import UserModel
+
+Strategy = Literal["highest-score", "committee"]
+STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
+
+
+class QueryStrategy(Protocol):
+    def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
+        """Index (into ``features``) of the policy to show; ``unseen`` masks candidates."""
+        ...
+
+
+class HighestPredictedScore:
+    """The paper's query: the best-scored policy not shown before."""
+
+    def __init__(self, model: UserModel) -> None:
+        self.model = model
+
+    def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
+        if not unseen.any():
+            raise ValueError("every policy of the population has been shown already")
+        predicted = np.where(unseen, self.model.predict(features), -np.inf)
+        return int(np.argmax(predicted))
+
+
+class QueryByCommittee:
+    """Disagreement of a committee: the main model plus ``members`` trained alongside."""
+
+    def __init__(self, model: UserModel, members: list[UserModel]) -> None:
+        self.model = model
+        self.members = members
+
+    def train(self, inputs: np.ndarray, scores: np.ndarray, iterations: int) -> None:
+        for member in self.members:
+            member.train(inputs, scores, iterations)
+
+    def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
+        if not unseen.any():
+            raise ValueError("every policy of the population has been shown already")
+        predictions = np.stack([m.predict(features) for m in [self.model, *self.members]])
+        disagreement = np.where(unseen, predictions.std(axis=0), -np.inf)
+        return int(np.argmax(disagreement))

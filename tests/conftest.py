@@ -1,0 +1,20 @@
+import numpy as np
+import pytest
+
+from prefevo.task import Task, paper_task
+
+
+@pytest.fixture(scope="session")
+def task() -> Task:
+    return paper_task()
+
+
+@pytest.fixture(scope="session")
+def short_task() -> Task:
+    """The paper's world with T = 200: enough to walk, fast enough for many tests."""
+    return paper_task().model_copy(update={"steps": 200})
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)

@@ -1,0 +1,111 @@
+import numpy as np
+import pytest
+
+from prefevo.robot.controller import motor_outputs, random_genomes, validate_genomes
+from prefevo.robot.evaluate import (
+    distance,
+    end_state_photo,
+    evaluate,
+    fitness_from_photo_error,
+)
+from prefevo.robot.reference import reference_genome
+from prefevo.robot.sensors import photo
+
+
+def test_eq1_hand_computed():
+    # every sensor exactly at s^(r): f = 1
+    assert fitness_from_photo_error(np.array([0.0]), 1000)[0] == 1.0
+    # each of the 5 sensors off by 0.2 at each of T steps: f = 1 / (1 + 0.2)
+    steps = 10
+    error = np.array([5 * steps * 0.2])
+    assert fitness_from_photo_error(error, steps)[0] == pytest.approx(1.0 / 1.2)
+
+
+def test_eq6_eq7_hand_computed():
+    points = np.array([[7.5, 7.0], [4.5, 3.0]])
+    np.testing.assert_allclose(distance(points, (4.5, 3.0)), [5.0, 0.0])  # eq. 6
+    np.testing.assert_allclose(distance(np.array([[3.0, 2.0]]), (0.0, 6.0)), [5.0])  # eq. 7
+
+
+def test_fitness_equals_eq1_over_recorded_poses(short_task):
+    genomes = random_genomes(np.random.default_rng(3), 3)
+    behaviors = evaluate(genomes, short_task, pose_every=1)
+    assert behaviors.poses is not None
+    bodies_xy = behaviors.poses[:, 1:, :, :2]  # steps 1..T, the five bodies
+    values = photo(bodies_xy, short_task.target, short_task.light_falloff)
+    error = np.abs(values - end_state_photo(short_task)).sum(axis=(1, 2))
+    np.testing.assert_allclose(
+        behaviors.fitness, fitness_from_photo_error(error, short_task.steps), rtol=1e-12
+    )
+    # positions at T/2 and T are the recorded torso positions
+    half = short_task.half_step
+    np.testing.assert_array_equal(behaviors.position_half, behaviors.poses[:, half, 0, :2])
+    np.testing.assert_array_equal(behaviors.position_end, behaviors.poses[:, -1, 0, :2])
+    np.testing.assert_array_equal(
+        behaviors.max_y, np.maximum(behaviors.poses[:, :, 0, 1].max(axis=1), 0.0)
+    )
+
+
+def test_result_shapes(short_task):
+    b = evaluate(random_genomes(np.random.default_rng(0), 4), short_task)
+    assert b.fitness.shape == (4,) and b.d_edge.shape == (4,)
+    assert b.sensors_half.shape == (4, 6) and b.sensors_end.shape == (4, 6)
+    assert ((b.sensors_half[:, 5] >= 0) & (b.sensors_half[:, 5] < 1)).all()
+    assert ((b.fitness > 0) & (b.fitness <= 1)).all()
+
+
+def test_bit_identical_whatever_batch_and_threads(short_task):
+    genomes = random_genomes(np.random.default_rng(7), 9)
+    alone = evaluate(genomes[4:5], short_task, threads=1)
+    in_batch = evaluate(genomes, short_task, threads=2)
+    reordered = evaluate(genomes[::-1], short_task, threads=1)
+    for field in ("fitness", "position_half", "position_end", "sensors_half", "sensors_end"):
+        a = getattr(alone, field)[0]
+        assert getattr(in_batch, field)[4].tobytes() == a.tobytes(), field
+        assert getattr(reordered, field)[4].tobytes() == a.tobytes(), field
+
+
+def test_controller_outputs_independent_of_batch():
+    rng = np.random.default_rng(1)
+    weights = rng.normal(size=(33, 4, 10))
+    inputs = rng.uniform(size=(33, 10))
+    together = motor_outputs(weights, inputs)
+    for i in (0, 17, 32):
+        assert motor_outputs(weights[i : i + 1], inputs[i : i + 1]).tobytes() == (
+            together[i : i + 1].tobytes()
+        )
+    np.testing.assert_allclose(together[5], np.tanh(weights[5] @ inputs[5]))
+
+
+@pytest.mark.parametrize(
+    "bad, message",
+    [
+        (np.zeros((3, 39)), "shape"),
+        (np.zeros((2, 4, 10)), "shape"),
+        (np.zeros((0, 40)), "at least one"),
+        (np.full((2, 40), np.nan), "NaN"),
+        (np.where(np.eye(2, 40) > 0, np.inf, 0.0), "infinite"),
+    ],
+)
+def test_bad_genomes(short_task, bad, message):
+    with pytest.raises(ValueError, match=message):
+        evaluate(bad, short_task)
+
+
+def test_bad_options(short_task):
+    genome = np.zeros(40)
+    with pytest.raises(ValueError, match="threads"):
+        evaluate(genome, short_task, threads=0)
+    with pytest.raises(ValueError, match="pose_every"):
+        evaluate(genome, short_task, pose_every=0)
+
+
+def test_single_genome_accepted():
+    assert validate_genomes(np.zeros(40)).shape == (1, 40)
+
+
+def test_reference_controller_walks_around_the_barrier(task):
+    b = evaluate(reference_genome(), task)
+    assert b.d_end[0] < 1.0, "ends within a body length of the target"
+    assert b.max_y[0] > task.cleared_y, "gets past the barrier"
+    assert b.position_half[0, 0] > 3.0, "passes the barrier's right edge"

@@ -1,0 +1,201 @@
+import hashlib
+import pickle
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from prefevo.config import TrialConfig, trial_config
+from prefevo.errors import ConfigError
+from prefevo.trial import Trial, run_trial
+from prefevo.users.base import ShownPolicy
+
+
+def small(variant="fs-ppl", **overrides):
+    task = {"steps": 100}
+    base = dict(
+        variant=variant,
+        seed=5,
+        generations=12,
+        population=8,
+        latency=20,
+        train_after_round=20,
+        query_interval=3,
+        task=task,
+    )
+    base.update(overrides)
+    return trial_config(base)
+
+
+def digest(result):
+    h = hashlib.sha256()
+    for r in result.records:
+        h.update(repr(r.as_dict()).encode())
+    h.update(result.final_genomes.tobytes())
+    h.update(repr(result.preferences).encode())
+    return h.hexdigest()
+
+
+@pytest.mark.parametrize("variant", ["fs", "ppl", "fs-ppl"])
+def test_same_seed_same_trial(variant):
+    assert digest(run_trial(small(variant))) == digest(run_trial(small(variant)))
+
+
+def test_different_seed_different_trial():
+    assert digest(run_trial(small(seed=1))) != digest(run_trial(small(seed=2)))
+
+
+def test_resume_from_checkpoint_is_bit_identical():
+    config = small("ppl", generations=9, checkpoint_every=3)
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert sorted(checkpoints) == [3, 6, 9]
+    resumed = run_trial(config, resume_from=checkpoints[3])
+    assert digest(resumed) == digest(whole)
+
+
+def test_checkpoint_refuses_other_config():
+    trial = Trial(small())
+    trial.step()
+    with pytest.raises(ValueError, match="different"):
+        Trial.restore(trial.checkpoint(), small(seed=99))
+
+
+def test_query_schedule_in_a_trial():
+    result = run_trial(small("ppl", generations=10, query_interval=3))
+    by_generation = {}
+    for p in result.preferences:
+        by_generation.setdefault(p["generation"], []).append(p)
+    # gen 0: the two random policies; gens 3, 6, 9: the m-th new policy meets all m before
+    assert sorted(by_generation) == [0, 3, 6, 9]
+    assert [len(by_generation[g]) for g in (0, 3, 6, 9)] == [1, 2, 3, 4]
+    shown_order = [by_generation[0][0]["first"], by_generation[0][0]["second"]]
+    for g in (3, 6, 9):
+        new = {p["second"] for p in by_generation[g]}
+        assert len(new) == 1
+        assert [p["first"] for p in by_generation[g]] == shown_order
+        shown_order.append(new.pop())
+    assert len(set(shown_order)) == len(shown_order)  # nobody shown twice
+
+
+def test_fs_asks_nobody():
+    result = run_trial(small("fs"))
+    assert result.preferences == [] and result.user_model is None
+    assert all(r.best_model_score is None for r in result.records)
+
+
+class _Recorder:
+    """A user who answers at once, stops on request and counts the requests."""
+
+    def __init__(self):
+        self.requests = 0
+        self._active = True
+
+    @property
+    def active(self):
+        return self._active
+
+    def observe(self, max_y):
+        if np.any(max_y > 3.0):
+            self._active = False
+
+    def request(self, first: ShownPolicy, second: ShownPolicy):
+        assert self._active, "a stopped user was asked"
+        self.requests += 1
+
+        class Now:
+            def poll(self, trained):
+                return 1
+
+        return Now()
+
+
+def test_fs_ppl_user_never_asked_after_stopping():
+    config = small("fs-ppl", generations=15, stop_rule="any")
+    trial = Trial(config, user=_Recorder())
+    # the population is made to reach past the barrier right away
+    trial.step()
+    trial.population.max_y[:] = 0.0
+    trial.user.observe(np.array([3.5]))
+    before = trial.user.requests
+    for _ in range(10):
+        trial.step()
+    assert trial.user.requests == before
+
+
+def test_surrogate_stops_when_a_robot_gets_past(monkeypatch):
+    import prefevo.trial as trial_module
+
+    real = trial_module.evaluate
+
+    def past_the_barrier_from_gen_4(genomes, task, threads=1):
+        b = real(genomes, task, threads=threads)
+        if trial.generation >= 4:
+            b.max_y[:] = 3.5
+        return b
+
+    monkeypatch.setattr(trial_module, "evaluate", past_the_barrier_from_gen_4)
+    trial = Trial(small("fs-ppl", generations=12, stop_rule="any", query_interval=2))
+    while not trial.done:
+        trial.step()
+    result = trial.result()
+    assert result.user_stopped_at == 4
+    assert max(p["generation"] for p in result.preferences) < 4
+    assert not result.records[-1].user_active
+
+
+def test_retrained_model_rescores_the_population():
+    trial = Trial(small("ppl", generations=8, query_interval=4))
+    for _ in range(4):
+        trial.step()
+    stale = trial.search.qualities.copy()
+    trial.step()  # generation 4: a query round retrains the model
+    fresh_scores = trial.model.predict(trial._features(trial.population.as_behaviors()))
+    np.testing.assert_array_equal(trial.search.qualities, fresh_scores)
+    assert not np.array_equal(stale, trial.search.qualities)
+
+
+def test_fs_ppl_combination(monkeypatch):
+    from prefevo.trial import _quality_fs_ppl
+
+    f, s = np.array([0.6, 0.5]), np.array([1.4, 0.5])
+    np.testing.assert_allclose(_quality_fs_ppl(f, s, "product"), [0.6, 0.25])
+    np.testing.assert_allclose(_quality_fs_ppl(f, s, "mean"), [0.8, 0.5])
+
+
+def test_cpu_budget_stops_early():
+    result = run_trial(small("fs", generations=1000, cpu_seconds=0.5))
+    assert 1 <= result.generations < 1000
+
+
+def test_result_carries_everything():
+    result = run_trial(small("fs-ppl"))
+    summary = result.summary()
+    for key in (
+        "variant",
+        "seed",
+        "generations",
+        "best_d_end",
+        "preferences",
+        "user_stopped_at",
+        "final_best_genome",
+    ):
+        assert key in summary
+    assert len(summary["final_best_genome"]) == 40
+    assert result.final_genomes.shape == (8, 40)
+    model = pickle.loads(result.user_model)
+    assert model.trained
+
+
+def test_config_lists_every_problem():
+    with pytest.raises(ConfigError) as info:
+        trial_config({"variant": "gp", "population": -3, "noise": float("nan"), "seeed": 1})
+    problems = info.value.problems
+    assert len(problems) == 4
+    assert any("variant" in p for p in problems) and any("seeed" in p for p in problems)
+
+
+def test_config_is_frozen():
+    config = TrialConfig()
+    with pytest.raises(ValidationError):
+        config.seed = 3  # type: ignore[misc]
