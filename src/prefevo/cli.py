@@ -7,21 +7,18 @@ exit with code 2; they never show a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import numpy as np
 
-from prefevo.errors import ConfigError
+from prefevo.errors import ConfigError, UsageError
 
 EXIT_USAGE = 2
-
-
-class UsageError(Exception):
-    """A mistake in how a command was called; printed as one line, exit code 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -160,7 +157,9 @@ def cmd_trial(args: argparse.Namespace) -> int:
     if not args.json:
         from tqdm import tqdm
 
-        progress = tqdm(total=config.generations, unit="gen", desc=f"{config.variant} seed {config.seed}")
+        progress = tqdm(
+            total=config.generations, unit="gen", desc=f"{config.variant} seed {config.seed}"
+        )
 
     def on_generation(record: Any) -> None:
         if progress is not None:
@@ -244,16 +243,17 @@ def build_parser() -> argparse.ArgumentParser:
     trial = commands.add_parser("trial", help="run one trial of a search variant")
     trial.add_argument("--variant", choices=["fs", "ppl", "fs-ppl"], required=True)
     trial.add_argument("--user-model", choices=["mlp", "linear", "no-compass"], default="mlp")
-    trial.add_argument("--seed", type=_seed, required=True)
-    trial.add_argument("--generations", type=_positive_int, default=300)
+    trial.add_argument("--seed", type=int, required=True)
+    # Numbers are checked by TrialConfig, which lists every problem together.
+    trial.add_argument("--generations", type=int, default=300)
     trial.add_argument("--cpu-seconds", type=float, help="also stop after this CPU time")
-    trial.add_argument("--population", type=_positive_int)
-    trial.add_argument("--query-interval", type=_positive_int)
+    trial.add_argument("--population", type=int)
+    trial.add_argument("--query-interval", type=int)
     trial.add_argument("--query-strategy", choices=["highest-score", "committee"])
     trial.add_argument("--combine", choices=["product", "mean"], help="FS-PPL's quality")
     trial.add_argument("--stop-rule", choices=["shown", "any"], help="FS-PPL user's stop")
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
-    trial.add_argument("--latency", type=_positive_int, help="surrogate: iterations per answer")
+    trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
     trial.add_argument("--threads", type=_positive_int, default=1, help="simulation threads")
     trial.add_argument("--task", help="task TOML file (default: the paper's task)")
@@ -261,13 +261,25 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
     trial.set_defaults(handler=cmd_trial)
 
-    for register in _EXTRA_COMMANDS:
-        register(commands)
+    for module_name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as error:
+            if error.name and (module_name + ".").startswith(error.name + "."):
+                continue  # that part of prefevo is not installed in this build
+            raise
+        module.register(commands)
     return parser
 
 
-#: Functions that add further subcommands (search, experiments, web, analysis).
-_EXTRA_COMMANDS: list[Callable[[Any], None]] = []
+#: Modules that add further subcommands: each has ``register(commands)``, which calls
+#: ``commands.add_parser(...)`` and sets ``handler``. They must import optional
+#: dependencies (web, plotting, symbolic regression) inside their handlers only.
+COMMAND_MODULES = (
+    "prefevo.analysis.report_cli",  # plot, report, export
+    "prefevo.analysis.explain_cli",  # explain, show
+    "prefevo.web.cli",  # serve
+)
 
 
 def _version() -> str:

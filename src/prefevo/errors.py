@@ -15,6 +15,10 @@ class ConfigError(ValueError):
         super().__init__("; ".join(self.problems))
 
 
+class UsageError(Exception):
+    """A mistake in how a command was called; the CLI prints it as one line, exit code 2."""
+
+
 def format_validation_error(error: ValidationError, prefix: str = "") -> list[str]:
     """One line per pydantic error: ``prefix: field.path: message (got value)``."""
     lines = []

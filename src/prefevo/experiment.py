@@ -119,9 +119,7 @@ def grid(config: ExperimentConfig) -> list[GridTrial]:
                 task=config.task.model_dump(),
             )
             out.append(
-                GridTrial(
-                    len(out), name, condition, replicate, trial_config(raw, f"{name} trial")
-                )
+                GridTrial(len(out), name, condition, replicate, trial_config(raw, f"{name} trial"))
             )
     return out
 
@@ -188,6 +186,7 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
         "records": [r.as_dict() for r in result.records[start:]],
         "preferences": result.preferences,
         "checkpoint": (trial.generation, trial.checkpoint()),
+        "snapshot": (trial.generation, result.final_genomes, result.final_ids, result.final_ages),
         "result": result if trial.done else None,
     }
 
@@ -324,7 +323,13 @@ def run_experiment(
                     progress.failed += 1
                     chunk = None
                 if chunk is not None:
-                    store.save_chunk(row.id, chunk["records"], chunk["preferences"], chunk["checkpoint"])
+                    store.save_chunk(
+                        row.id,
+                        chunk["records"],
+                        chunk["preferences"],
+                        chunk["checkpoint"],
+                        chunk["snapshot"],
+                    )
                     progress.generations_done += len(chunk["records"])
                     if chunk["result"] is not None:
                         store.finish(row.id, chunk["result"])

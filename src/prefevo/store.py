@@ -84,6 +84,14 @@ CREATE TABLE IF NOT EXISTS checkpoints (
     generation INTEGER NOT NULL,
     blob BLOB NOT NULL
 );
+CREATE TABLE IF NOT EXISTS snapshots (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    genomes BLOB NOT NULL,
+    ids BLOB NOT NULL,
+    ages BLOB NOT NULL,
+    PRIMARY KEY (trial_id, generation)
+);
 CREATE TABLE IF NOT EXISTS results (
     trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
     summary_json TEXT NOT NULL,
@@ -179,9 +187,7 @@ class Store:
                     (str(SCHEMA_VERSION),),
                 )
                 self._db.commit()
-            row = self._db.execute(
-                "SELECT value FROM meta WHERE key = 'schema_version'"
-            ).fetchone()
+            row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except sqlite3.DatabaseError as error:
             raise StoreError(f"{str(self.path)!r} is not a prefevo results database: {error}")
         if row is None or int(row[0]) != SCHEMA_VERSION:
@@ -277,18 +283,30 @@ class Store:
         records: Sequence[dict[str, Any]],
         preferences: Sequence[dict[str, int]],
         checkpoint: tuple[int, bytes] | None,
+        snapshot: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """Append generation records and preferences, and replace the checkpoint, atomically.
 
+        ``snapshot`` is (generation, genomes, ids, ages) of the population at the
+        chunk's end, kept for later analysis (``prefevo explain`` samples from it).
         Rows already stored (a chunk re-run after a crash) are left as they were.
         """
         with self._transaction() as db:
+            if snapshot is not None:
+                generation, genomes, ids, ages = snapshot
+                db.execute(
+                    "INSERT OR IGNORE INTO snapshots VALUES (?, ?, ?, ?, ?)",
+                    (
+                        trial_id,
+                        generation,
+                        array_to_blob(genomes),
+                        array_to_blob(ids),
+                        array_to_blob(ages),
+                    ),
+                )
             db.executemany(
                 "INSERT OR IGNORE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [
-                    (trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS])
-                    for r in records
-                ],
+                [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
             )
             db.executemany(
                 "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
@@ -395,6 +413,23 @@ class Store:
         for trial_id, value in rows:
             curves.setdefault(trial_id, []).append(value)
         return {k: np.array(v) for k, v in curves.items()}
+
+    def snapshots(self, trial_id: int) -> list[dict[str, Any]]:
+        """Population snapshots (generation, genomes (n, 40), ids, ages), oldest first."""
+        rows = self._db.execute(
+            "SELECT generation, genomes, ids, ages FROM snapshots WHERE trial_id = ? "
+            "ORDER BY generation",
+            (trial_id,),
+        )
+        return [
+            {
+                "generation": int(r[0]),
+                "genomes": blob_to_array(r[1]),
+                "ids": blob_to_array(r[2]),
+                "ages": blob_to_array(r[3]),
+            }
+            for r in rows
+        ]
 
     def preferences(self, trial_id: int) -> list[dict[str, int]]:
         rows = self._db.execute(
