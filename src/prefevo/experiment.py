@@ -89,8 +89,8 @@ class GridTrial:
 def trial_seed(experiment_seed: int, variant: str, user_model: str | None, replicate: int) -> int:
     """The seed of the trial at this place in the grid (independent of the grid's size)."""
     place = (
-        VARIANTS.index(variant),  # type: ignore[arg-type]
-        0 if user_model is None else 1 + CONDITIONS.index(user_model),  # type: ignore[arg-type]
+        VARIANTS.index(variant),
+        0 if user_model is None else 1 + CONDITIONS.index(user_model),
         replicate,
     )
     sequence = np.random.SeedSequence(experiment_seed, spawn_key=place)
@@ -100,12 +100,13 @@ def trial_seed(experiment_seed: int, variant: str, user_model: str | None, repli
 def grid(config: ExperimentConfig) -> list[GridTrial]:
     """Every trial of the experiment, in a fixed order."""
     cells: list[tuple[str, str | None]] = []
+    name: str
     for name in config.variants:
         if name == "fs":
             cells.append((name, None))
         else:
             cells.extend((name, condition) for condition in config.user_models)
-    out = []
+    out: list[GridTrial] = []
     for replicate in range(config.trials):  # replicates outermost: partial grids are balanced
         for name, condition in cells:
             raw = dict(config.trial)

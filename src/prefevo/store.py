@@ -189,7 +189,8 @@ class Store:
                 self._db.commit()
             row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
         except sqlite3.DatabaseError as error:
-            raise StoreError(f"{str(self.path)!r} is not a prefevo results database: {error}")
+            message = f"{str(self.path)!r} is not a prefevo results database: {error}"
+            raise StoreError(message) from None
         if row is None or int(row[0]) != SCHEMA_VERSION:
             raise StoreError(f"{str(self.path)!r} has an unknown schema version")
 
