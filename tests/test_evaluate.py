@@ -109,3 +109,16 @@ def test_reference_controller_walks_around_the_barrier(task):
     assert b.d_end[0] < 1.0, "ends within a body length of the target"
     assert b.max_y[0] > task.cleared_y, "gets past the barrier"
     assert b.position_half[0, 0] > 3.0, "passes the barrier's right edge"
+
+
+def test_walking_into_the_barrier_is_worse_than_going_around(task):
+    """Calibration (b): the fitness-only optimum found by CMA-ES is stuck at the
+    barrier, and the reference controller that goes around scores higher (eq. 1),
+    so the barrier is a local, not the global, optimum."""
+    from importlib import resources
+
+    with resources.files("prefevo.data").joinpath("barrier_controller.npy").open("rb") as f:
+        barrier = np.load(f)
+    b = evaluate(np.stack([reference_genome(), barrier]), task)
+    assert b.max_y[1] < task.cleared_y and b.d_end[1] > 3.0  # stuck in front of the barrier
+    assert b.fitness[0] > b.fitness[1]

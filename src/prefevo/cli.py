@@ -196,6 +196,88 @@ def cmd_trial(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- experiment and demo -------------------------------------------------------------
+
+
+def _experiment_config(args: argparse.Namespace) -> Any:
+    from prefevo.experiment import load_experiment, override, preset
+
+    if (args.file is None) == (args.preset is None):
+        raise UsageError("give an experiment file or --preset NAME (one of them)")
+    config = preset(args.preset) if args.preset else load_experiment(args.file)
+    return override(config, trials=args.trials, generations=args.generations, name=args.name)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from prefevo.experiment import grid, run_experiment
+    from prefevo.store import Store, StoreError
+
+    config = _experiment_config(args)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    workers = args.workers or _default_workers()
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    total = len(grid(config))
+    with store:
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=total * config.generations, unit="gen", desc=config.name, smoothing=0.05
+            )
+
+        def on_progress(progress: Any) -> None:
+            if bar is None:
+                return
+            bar.n = progress.generations_done
+            bar.set_postfix(
+                done=f"{progress.done}/{total}", running=progress.running, failed=progress.failed
+            )
+            bar.refresh()
+
+        try:
+            progress = run_experiment(
+                config, store, workers=workers, scheduler=args.scheduler, on_progress=on_progress
+            )
+        except StoreError as error:
+            raise UsageError(str(error)) from None
+        finally:
+            if bar is not None:
+                bar.close()
+    print(
+        f"experiment {config.name!r}: {progress.done}/{total} trials done, "
+        f"{progress.failed} failed; results in {args.out}"
+    )
+    return 1 if progress.failed else 0
+
+
+def _default_workers() -> int:
+    from prefevo.robot.evaluate import default_threads
+
+    return default_threads()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The demo preset end to end: run it (resumable), then the figures and the report."""
+    out = Path(args.out)
+    db = out / "demo.db"
+    code = main(["experiment", "--preset", "demo", "--out", str(db)])
+    if code not in (0, 1):
+        return code
+    for follow_up in (["plot", str(db), "--out", str(out)], ["report", str(db), "--out", str(out)]):
+        try:
+            main(follow_up)
+        except SystemExit as error:  # a command not built into this installation
+            if error.code not in (0, None):
+                print(f"skipped: prefevo {follow_up[0]} is not available here")
+    print(f"demo results: {out}/ (database {db})")
+    return code
+
+
 # --- parser ---------------------------------------------------------------------------
 
 
@@ -261,6 +343,26 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
     trial.set_defaults(handler=cmd_trial)
 
+    experiment = commands.add_parser(
+        "experiment", help="run (or resume) a grid of trials", description=_EXPERIMENT_HELP
+    )
+    experiment.add_argument("file", nargs="?", help="experiment TOML file")
+    experiment.add_argument("--preset", help="a shipped experiment: paper or demo")
+    experiment.add_argument("--trials", type=int, help="replicates per variant and condition")
+    experiment.add_argument("--generations", type=int, help="generations per trial")
+    experiment.add_argument("--name", help="experiment name in the database")
+    experiment.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    experiment.add_argument(
+        "--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:8786"
+    )
+    experiment.add_argument("--out", default="results.db", help="results database")
+    experiment.add_argument("--quiet", action="store_true", help="no progress bar")
+    experiment.set_defaults(handler=cmd_experiment)
+
+    demo = commands.add_parser("demo", help="a ten-minute experiment, its figures and report")
+    demo.add_argument("--out", default="demo", help="folder for the database and figures")
+    demo.set_defaults(handler=cmd_demo)
+
     for module_name in COMMAND_MODULES:
         try:
             module = importlib.import_module(module_name)
@@ -288,11 +390,20 @@ def _version() -> str:
     return f"prefevo {__version__}"
 
 
+_EXPERIMENT_HELP = """Run every trial of an experiment grid, in parallel, into a SQLite database.
+Interrupted runs resume where they stopped when the same command is given again."""
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from prefevo.store import StoreError
+
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args))
+    except StoreError as error:
+        sys.stderr.write(f"prefevo {args.command}: error: {error}\n")
+        return EXIT_USAGE
     except ConfigError as error:
         for problem in error.problems:
             sys.stderr.write(f"prefevo {args.command}: error: {problem}\n")
@@ -303,10 +414,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"prefevo {args.command}: interrupted\n")
         return 130
-
-
-def _path(text: str) -> Path:
-    return Path(text)
 
 
 if __name__ == "__main__":

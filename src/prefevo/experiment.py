@@ -193,7 +193,9 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
 
 
 @contextmanager
-def _executor(workers: int, scheduler: str | None) -> Iterator[cf.Executor]:
+def _executor(
+    workers: int, scheduler: str | None, timeout: float = 30.0
+) -> Iterator[cf.Executor]:
     if scheduler is None:
         import multiprocessing
 
@@ -209,7 +211,7 @@ def _executor(workers: int, scheduler: str | None) -> Iterator[cf.Executor]:
             ["--scheduler needs Dask distributed: pip install 'prefevo[cluster]'"]
         ) from None
     try:
-        client = Client(scheduler, timeout=30)
+        client = Client(scheduler, timeout=timeout)
     except (OSError, TimeoutError) as error:
         raise ConfigError([f"cannot reach the Dask scheduler at {scheduler!r}: {error}"]) from None
     try:
@@ -256,6 +258,7 @@ def run_experiment(
     scheduler: str | None = None,
     on_progress: Callable[[Progress], None] | None = None,
     retry_failed: bool = True,
+    scheduler_timeout: float = 30.0,
 ) -> Progress:
     """Run (or resume) every unfinished trial of the experiment; see the module docstring."""
     store.ensure_experiment(config.name, config.model_dump(mode="json"))
@@ -296,7 +299,7 @@ def run_experiment(
     report()
     if not todo:
         return progress
-    with _executor(workers, scheduler) as pool:
+    with _executor(workers, scheduler, scheduler_timeout) as pool:
         futures: dict[cf.Future, Any] = {}
 
         def submit(row: Any) -> None:

@@ -1,0 +1,142 @@
+"""Fig. 3-style figures: mean best distance to the target per generation.
+
+One figure per user-model condition (Fig. 3a mlp, 3b linear, 3c no-compass), each
+with FS, PPL and FS-PPL. Thick lines are the mean over finished trials of the best
+dEnd (eq. 7) in the population; pairs of thin lines bracket +/- one standard error
+of the mean, as in the paper's caption. Line styles follow that caption: FS
+dashed, PPL solid, FS-PPL dotted (the paper's text says otherwise for FS and PPL;
+the legend says which is which). FS uses no user model, so the same FS trials
+appear in every condition's figure.
+
+matplotlib (extra ``plot``) is imported when a figure is drawn, on the Agg
+backend, through :class:`matplotlib.figure.Figure` rather than pyplot, so drawing
+keeps no global state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from prefevo.analysis.stats import (
+    CONDITION_TITLES,
+    ExperimentData,
+    curve_band,
+    load,
+    optional_import,
+)
+
+if TYPE_CHECKING:
+    from prefevo.store import Store
+
+#: Fig. 3's caption: FS dashed, PPL solid, FS-PPL dotted; colours help on screen.
+STYLES: dict[str, dict[str, str]] = {
+    "fs": {"linestyle": "--", "color": "#1f77b4", "style": "dashed"},
+    "ppl": {"linestyle": "-", "color": "#d62728", "style": "solid"},
+    "fs-ppl": {"linestyle": ":", "color": "#2ca02c", "style": "dotted"},
+}
+FIGSIZE = (6.4, 4.0)
+"""Inches; at DPI the PNG is 960 x 600 pixels, the PDF page 460.8 x 288 points."""
+DPI = 150
+FORMATS = ("png", "pdf")
+
+
+@dataclass(frozen=True)
+class FigureFiles:
+    """One condition's figure as written."""
+
+    condition: str | None
+    paths: dict[str, Path]
+    """Format ("png", "pdf") to file."""
+    counts: dict[str, int]
+    """Variant label to the number of finished trials in its curve."""
+    unfinished: int
+    """Trials of the figure's variants that are not done and so not shown."""
+
+
+def _matplotlib_figure() -> Any:
+    matplotlib = optional_import("matplotlib", "plot", "drawing figures")
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    return Figure
+
+
+def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, FigureFiles]:
+    """Draw one condition's Fig. 3 panel; returns the matplotlib Figure and its counts."""
+    figure_class = _matplotlib_figure()
+    figure = figure_class(figsize=FIGSIZE, dpi=DPI, layout="constrained")
+    axes = figure.add_subplot()
+    counts: dict[str, int] = {}
+    unfinished = 0
+    for cell in data.cells_of(condition):
+        unfinished += len(cell.rows) - len(cell.done)
+        band = curve_band(cell.curves)
+        counts[cell.label] = band.n
+        if band.n == 0:
+            continue
+        style = STYLES.get(cell.variant, {"linestyle": "-.", "color": "black", "style": "dash-dot"})
+        common = {"linestyle": style["linestyle"], "color": style["color"]}
+        held = f", {band.held} ended early" if band.held else ""
+        label = f"{cell.label}, {style['style']} (n = {band.n}{held})"
+        if band.generations.size == 1:  # a one-generation curve is a point
+            common["marker"] = "o"
+        axes.plot(band.generations, band.mean, linewidth=2.0, label=label, **common)
+        if band.n > 1:
+            for sign in (-1.0, 1.0):
+                axes.plot(
+                    band.generations, band.mean + sign * band.sem, linewidth=0.7, alpha=0.9, **common
+                )
+    axes.plot([], [], color="0.4", linewidth=0.7, label="thin lines: mean \u00b1 1 s.e.m.")
+    from matplotlib.ticker import MaxNLocator
+
+    axes.xaxis.set_major_locator(MaxNLocator(integer=True))
+    axes.set_xlabel("generation")
+    axes.set_ylabel("best distance to target, dEnd (eq. 7)")
+    axes.set_title(
+        f"{data.name}: {CONDITION_TITLES.get(condition, str(condition))}", fontsize="medium"
+    )
+    axes.legend(fontsize="small", frameon=False)
+    axes.grid(True, linewidth=0.3, alpha=0.5)
+    if unfinished:
+        figure.text(
+            0.01,
+            0.005,
+            f"finished trials only; {unfinished} pending, running or failed not shown",
+            fontsize="x-small",
+            color="0.35",
+        )
+    files = FigureFiles(condition, {}, counts, unfinished)
+    return figure, files
+
+
+def figure_stem(experiment: str, condition: str | None) -> str:
+    return f"fig3-{experiment}-{condition or 'fs'}"
+
+
+def save_figures(
+    store_or_data: Store | ExperimentData,
+    out_dir: str | Path,
+    experiment: str | None = None,
+    formats: tuple[str, ...] = FORMATS,
+) -> list[FigureFiles]:
+    """Write one Fig. 3-style figure per condition as PNG and PDF under ``out_dir``.
+
+    Raises StoreError if the experiment is absent or has no finished trial.
+    """
+    data = store_or_data if isinstance(store_or_data, ExperimentData) else load(store_or_data, experiment)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for condition in data.conditions:
+        figure, files = condition_figure(data, condition)
+        for fmt in formats:
+            path = out / f"{figure_stem(data.name, condition)}.{fmt}"
+            # No creation date in the PDF: the same data give the same file.
+            metadata = {"CreationDate": None} if fmt == "pdf" else None
+            figure.savefig(path, format=fmt, metadata=metadata)
+            files.paths[fmt] = path
+        written.append(files)
+    return written
+

@@ -1,0 +1,396 @@
+"""Statistics of an experiment's results: the numbers behind Fig. 3 and the report.
+
+The measure is the paper's: the best (smallest) distance to the target, dEnd
+(eq. 7), in the population at each generation; a trial's *final* distance is that
+value at its last generation. Only finished trials (status ``done``) count: the
+store may be read while the experiment driver is still writing, and a running
+trial's curve is not yet comparable with the others.
+
+FS uses no user model, so it runs once per replicate and its trials belong to
+every user-model condition, as in Fig. 3 (a: mlp, b: linear, c: no-compass).
+
+Everything here is numpy; :func:`compare` imports scipy (extra ``plot``) when called.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from prefevo.store import StoreError, TrialRow
+
+if TYPE_CHECKING:
+    from prefevo.store import Store
+
+#: The variants in the order of the paper (section 2); mirrors prefevo.variants.VARIANTS,
+#: repeated here so that reading a database does not import scikit-learn.
+VARIANT_ORDER: tuple[str, ...] = ("fs", "ppl", "fs-ppl")
+VARIANT_LABELS = {"fs": "FS", "ppl": "PPL", "fs-ppl": "FS-PPL"}
+#: The user-model conditions of Fig. 3a, 3b and 3c; mirrors prefevo.users.model.CONDITIONS.
+CONDITION_ORDER: tuple[str, ...] = ("mlp", "linear", "no-compass")
+CONDITION_TITLES = {
+    "mlp": "user model with one hidden layer of three neurons (Fig. 3a)",
+    "linear": "user model with no hidden layer (Fig. 3b)",
+    "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
+    None: "fitness-based search only",
+}
+#: "Reached the target": final best dEnd below this, about one body length.
+DEFAULT_REACHED_BELOW = 1.0
+#: Fewer trials than this in a group and a Mann-Whitney p-value says little.
+SMALL_N = 10
+STATUSES = ("pending", "running", "done", "failed")
+
+
+class MissingExtraError(ImportError):
+    """An optional dependency is not installed; the message names the extra."""
+
+
+def optional_import(module: str, extra: str, purpose: str) -> ModuleType:
+    """Import an optional dependency, or fail with the ``pip install`` line to fix it."""
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise MissingExtraError(
+            f"{purpose} needs {module.split('.')[0]}: pip install 'prefevo[{extra}]'"
+        ) from None
+
+
+# --- numbers ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Summary:
+    """Mean, standard error of the mean, median and count of some values."""
+
+    n: int
+    mean: float
+    sem: float
+    """Sample standard deviation (ddof 1) over sqrt(n); NaN for fewer than two values."""
+    median: float
+    minimum: float
+
+
+def summarize(values: Sequence[float] | np.ndarray) -> Summary:
+    """The Summary of a 1-d set of values (NaN everywhere when it is empty)."""
+    array = np.asarray(values, dtype=float).ravel()
+    n = int(array.size)
+    if n == 0:
+        return Summary(0, math.nan, math.nan, math.nan, math.nan)
+    sem = float(array.std(ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    return Summary(n, float(array.mean()), sem, float(np.median(array)), float(array.min()))
+
+
+@dataclass(frozen=True)
+class CurveBand:
+    """Mean best dEnd per generation with +/- one s.e.m. (Fig. 3's thick and thin lines)."""
+
+    generations: np.ndarray
+    """(n_generations,) generation numbers, from 0."""
+    mean: np.ndarray
+    sem: np.ndarray
+    """(n_generations,); NaN where fewer than two trials."""
+    n: int
+    """Trials in the band."""
+    held: int
+    """Trials that ended before the longest one and hold their last value."""
+
+
+def curve_band(curves: Sequence[np.ndarray]) -> CurveBand:
+    """Average per-generation curves of several trials.
+
+    Trials that ended early (a CPU-time budget, as in the paper's 9 hours) keep
+    their last value for the remaining generations: a trial's result is its best
+    policy at the end, so it still counts there instead of leaving the mean.
+    """
+    arrays = [np.asarray(c, dtype=float).ravel() for c in curves if len(c) > 0]
+    if not arrays:
+        empty = np.zeros(0)
+        return CurveBand(np.zeros(0, dtype=int), empty, empty, 0, 0)
+    length = max(a.size for a in arrays)
+    matrix = np.empty((len(arrays), length))
+    for row, array in zip(matrix, arrays, strict=True):
+        row[: array.size] = array
+        row[array.size :] = array[-1]
+    n = len(arrays)
+    mean = matrix.mean(axis=0)
+    if n > 1:
+        sem = matrix.std(axis=0, ddof=1) / math.sqrt(n)
+    else:
+        sem = np.full(length, math.nan)
+    held = sum(1 for a in arrays if a.size < length)
+    return CurveBand(np.arange(length), mean, sem, n, held)
+
+
+def cliffs_delta(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray) -> float:
+    """Cliff's delta: P(a > b) - P(a < b) over all pairs, in [-1, 1].
+
+    It equals the rank-biserial correlation 2 U_a / (n_a n_b) - 1 of the
+    Mann-Whitney U of ``a``. For distances to the target a negative delta means
+    that ``a`` tends to get closer than ``b``.
+    """
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    if x.size == 0 or y.size == 0:
+        raise ValueError("Cliff's delta needs at least one value in each group")
+    greater = int(np.sum(x[:, None] > y[None, :]))
+    less = int(np.sum(x[:, None] < y[None, :]))
+    return (greater - less) / (x.size * y.size)
+
+
+def delta_magnitude(delta: float) -> str:
+    """Romano et al. (2006)'s words for |Cliff's delta|: negligible, small, medium, large."""
+    size = abs(delta)
+    if size < 0.147:
+        return "negligible"
+    if size < 0.33:
+        return "small"
+    if size < 0.474:
+        return "medium"
+    return "large"
+
+
+def smallest_p(n_a: int, n_b: int) -> float:
+    """The smallest two-sided exact Mann-Whitney p-value that groups of these sizes allow."""
+    return min(1.0, 2.0 / math.comb(n_a + n_b, n_a))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A two-sided Mann-Whitney U test of two groups' final distances."""
+
+    first: str
+    second: str
+    n_first: int
+    n_second: int
+    u: float
+    """U of the first group (scipy's statistic)."""
+    p: float
+    delta: float
+    """Cliff's delta, first against second (negative: the first gets closer)."""
+
+    @property
+    def small(self) -> bool:
+        return min(self.n_first, self.n_second) < SMALL_N
+
+    @property
+    def note(self) -> str:
+        if not self.small:
+            return ""
+        return (
+            f"small n ({self.n_first} vs {self.n_second}): the smallest p these sizes "
+            f"allow is {smallest_p(self.n_first, self.n_second):.3g}"
+        )
+
+
+def compare(
+    first: str, a: Sequence[float] | np.ndarray, second: str, b: Sequence[float] | np.ndarray
+) -> Comparison:
+    """Mann-Whitney U (scipy.stats.mannwhitneyu, two-sided) with Cliff's delta."""
+    scipy_stats = optional_import("scipy.stats", "plot", "the Mann-Whitney U test")
+    x = np.asarray(a, dtype=float).ravel()
+    y = np.asarray(b, dtype=float).ravel()
+    if x.size == 0 or y.size == 0:
+        raise ValueError(f"cannot compare {first} and {second}: a group has no values")
+    result = scipy_stats.mannwhitneyu(x, y, alternative="two-sided")
+    return Comparison(
+        first,
+        second,
+        int(x.size),
+        int(y.size),
+        float(result.statistic),
+        float(result.pvalue),
+        cliffs_delta(x, y),
+    )
+
+
+# --- an experiment's data ----------------------------------------------------------------
+
+
+def resolve_experiment(store: Store, name: str | None) -> str:
+    """The experiment to read: ``name``, or the store's only one."""
+    names = store.experiments()
+    if name is not None:
+        if name not in names:
+            have = ", ".join(names) if names else "none"
+            raise StoreError(f"no experiment {name!r} in {str(store.path)!r} (it has: {have})")
+        return name
+    if not names:
+        raise StoreError(f"{str(store.path)!r} holds no experiments yet")
+    if len(names) > 1:
+        raise StoreError(
+            f"{str(store.path)!r} holds several experiments ({', '.join(names)}); "
+            "choose one with --experiment"
+        )
+    return names[0]
+
+
+def final_distance(row: TrialRow, curve: np.ndarray | None) -> float:
+    """A finished trial's final best dEnd (its row, else its curve's last value)."""
+    if row.best_d_end is not None:
+        return float(row.best_d_end)
+    if curve is not None and curve.size:
+        return float(curve[-1])
+    raise StoreError(f"trial {row.id} is done but has no final distance")
+
+
+@dataclass
+class Cell:
+    """The trials of one variant in one condition (FS: the same trials in every one)."""
+
+    variant: str
+    condition: str | None
+    rows: list[TrialRow]
+    """All of the cell's trials, whatever their status."""
+    curves: list[np.ndarray]
+    """Per-generation best dEnd of the done trials, in the order of ``done``."""
+    done: list[TrialRow]
+    finals: np.ndarray
+    """(len(done),) final best dEnd of each done trial."""
+
+    @property
+    def label(self) -> str:
+        return VARIANT_LABELS.get(self.variant, self.variant)
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(STATUSES, 0)
+        for row in self.rows:
+            out[row.status] = out.get(row.status, 0) + 1
+        return out
+
+
+@dataclass
+class ExperimentData:
+    """What the figures and the report need, read once from a store."""
+
+    name: str
+    rows: list[TrialRow]
+    curves: dict[int, np.ndarray]
+    conditions: list[str | None]
+    """User-model conditions present, in Fig. 3's order; [None] for an FS-only run."""
+    variants: list[str]
+    cells: dict[tuple[str, str | None], Cell] = field(default_factory=dict)
+
+    def cell(self, variant: str, condition: str | None) -> Cell:
+        """The variant's trials in a condition (FS ignores the condition)."""
+        return self.cells[(variant, None if variant == "fs" else condition)]
+
+    def cells_of(self, condition: str | None) -> list[Cell]:
+        """The cells shown in one condition's figure and table, in the paper's order."""
+        out = []
+        for variant in self.variants:
+            if variant != "fs" and condition is None:
+                continue
+            key = (variant, None if variant == "fs" else condition)
+            if key in self.cells:
+                out.append(self.cells[key])
+        return out
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(STATUSES, 0)
+        for row in self.rows:
+            out[row.status] = out.get(row.status, 0) + 1
+        return out
+
+    @property
+    def finished(self) -> int:
+        return sum(1 for row in self.rows if row.status == "done")
+
+
+def _order(values: set[Any], order: Sequence[Any]) -> list[Any]:
+    known = [v for v in order if v in values]
+    return known + sorted(v for v in values if v not in order)
+
+
+def load(store: Store, experiment: str | None = None, *, require_done: bool = True) -> ExperimentData:
+    """Read an experiment's trials and the curves of its finished ones.
+
+    Raises StoreError if the experiment is absent or, with ``require_done``, has no
+    finished trial yet (the message says how many are running or pending).
+    """
+    name = resolve_experiment(store, experiment)
+    rows = store.trials(name)
+    curves = store.curves(name)
+    variants = _order({row.variant for row in rows}, VARIANT_ORDER)
+    present = {row.user_model for row in rows if row.variant != "fs"}
+    present.discard(None)
+    conditions: list[str | None] = list(_order(present, CONDITION_ORDER)) or [None]
+    data = ExperimentData(name, rows, curves, conditions, variants)
+    for row in rows:
+        key = (row.variant, None if row.variant == "fs" else row.user_model)
+        cell = data.cells.get(key)
+        if cell is None:
+            cell = data.cells[key] = Cell(row.variant, key[1], [], [], [], np.zeros(0))
+        cell.rows.append(row)
+        if row.status == "done":
+            curve = curves.get(row.id)
+            cell.done.append(row)
+            cell.curves.append(curve if curve is not None else np.zeros(0))
+    for cell in data.cells.values():
+        cell.finals = np.array(
+            [final_distance(r, c) for r, c in zip(cell.done, cell.curves, strict=True)]
+        )
+    if require_done and data.finished == 0:
+        counts = data.counts()
+        raise StoreError(
+            f"experiment {name!r} has no finished trials yet ({counts['running']} running, "
+            f"{counts['pending']} pending, {counts['failed']} failed)"
+        )
+    return data
+
+
+# --- the report's table ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class VariantRow:
+    """One line of a condition's table."""
+
+    variant: str
+    label: str
+    final: Summary
+    reached: int
+    """Done trials whose final best dEnd is below the threshold."""
+    unfinished: int
+    """Trials of the cell not (yet) done: pending, running or failed."""
+
+    @property
+    def reached_share(self) -> float:
+        return self.reached / self.final.n if self.final.n else math.nan
+
+
+@dataclass(frozen=True)
+class ConditionTable:
+    condition: str | None
+    rows: list[VariantRow]
+    comparisons: list[Comparison]
+    reached_below: float
+
+
+def condition_table(
+    data: ExperimentData, condition: str | None, reached_below: float = DEFAULT_REACHED_BELOW
+) -> ConditionTable:
+    """Final distances per variant and pairwise Mann-Whitney tests, for one condition."""
+    cells = data.cells_of(condition)
+    rows = []
+    for cell in cells:
+        rows.append(
+            VariantRow(
+                cell.variant,
+                cell.label,
+                summarize(cell.finals),
+                int(np.sum(cell.finals < reached_below)),
+                len(cell.rows) - len(cell.done),
+            )
+        )
+    comparisons = []
+    for i, first in enumerate(cells):
+        for second in cells[i + 1 :]:
+            if first.finals.size and second.finals.size:
+                comparisons.append(compare(first.label, first.finals, second.label, second.finals))
+    return ConditionTable(condition, rows, comparisons, reached_below)

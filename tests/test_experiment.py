@@ -1,0 +1,239 @@
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import sys
+import time
+
+import pytest
+
+from prefevo.errors import ConfigError
+from prefevo.experiment import (
+    experiment_from_dict,
+    grid,
+    load_experiment,
+    preset,
+    run_chunk,
+    run_experiment,
+    trial_seed,
+)
+from prefevo.store import Store, StoreError
+
+SMALL = {
+    "name": "small",
+    "seed": 11,
+    "variants": ["fs", "ppl", "fs-ppl"],
+    "user_models": ["mlp"],
+    "trials": 1,
+    "generations": 6,
+    "chunk": 2,
+    "task": {"steps": 60},
+    "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
+}
+
+
+def toml_of(raw):
+    lines = []
+    tables = {}
+    for key, value in raw.items():
+        if isinstance(value, dict):
+            tables[key] = value
+        else:
+            lines.append(f"{key} = {json.dumps(value)}")
+    for name, table in tables.items():
+        lines.append(f"[{name}]")
+        lines += [f"{k} = {json.dumps(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def snapshot(path):
+    """Everything a trial produced, without timings: what must not change on resume."""
+    db = sqlite3.connect(path)
+    out = {
+        "trials": db.execute(
+            "SELECT grid_index, variant, user_model, seed, status, generations_done, best_d_end,"
+            " user_stopped_at FROM trials ORDER BY grid_index"
+        ).fetchall(),
+        "generations": db.execute(
+            "SELECT t.grid_index, g.* FROM generations g JOIN trials t ON t.id = g.trial_id "
+            "ORDER BY t.grid_index, g.generation"
+        ).fetchall(),
+        "preferences": db.execute(
+            "SELECT t.grid_index, p.seq, p.first_id, p.second_id, p.answer, p.generation "
+            "FROM preferences p JOIN trials t ON t.id = p.trial_id ORDER BY 1, 2"
+        ).fetchall(),
+        "results": [],
+    }
+    for grid_index, summary, genomes in db.execute(
+        "SELECT t.grid_index, r.summary_json, r.final_genomes FROM results r "
+        "JOIN trials t ON t.id = r.trial_id ORDER BY 1"
+    ):
+        summary = json.loads(summary)
+        summary.pop("cpu_seconds"), summary.pop("wall_seconds")
+        out["results"].append((grid_index, summary, bytes(genomes)))
+    db.close()
+    # generation rows minus trial ids (ids may differ between databases)
+    out["generations"] = [row[:1] + row[2:] for row in out["generations"]]
+    return out
+
+
+def test_grid_and_seeds():
+    config = experiment_from_dict({**SMALL, "user_models": ["mlp", "linear"], "trials": 3})
+    trials = grid(config)
+    assert len(trials) == 3 * (1 + 2 + 2)  # fs once per replicate, ppl and fs-ppl per condition
+    assert sum(t.variant == "fs" and t.user_model is None for t in trials) == 3
+    seeds = [t.config.seed for t in trials]
+    assert len(set(seeds)) == len(seeds)
+    # a trial's seed depends on its place only, not on the grid's size
+    bigger = grid(experiment_from_dict({**SMALL, "user_models": ["mlp", "linear"], "trials": 9}))
+    assert {(t.variant, t.user_model, t.replicate, t.config.seed) for t in trials} <= {
+        (t.variant, t.user_model, t.replicate, t.config.seed) for t in bigger
+    }
+    assert trial_seed(11, "ppl", "mlp", 2) == trial_seed(11, "ppl", "mlp", 2)
+
+
+def test_bad_experiment_files(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text('name = "x"\ntrials = 0\nvariants = ["fs", "gp"]\n[trial]\nnoise = 2.0\n')
+    with pytest.raises(ConfigError) as info:
+        load_experiment(path)
+    assert len(info.value.problems) == 2  # trials and variants (then [trial] is checked)
+    path.write_text('name = "x"\n[trial]\nnoise = 2.0\nseed = 1\n')
+    with pytest.raises(ConfigError, match="set by the grid"):
+        load_experiment(path)
+    path.write_text('name = "x"\n[trial]\nnoise = 2.0\n')
+    with pytest.raises(ConfigError, match="noise"):
+        load_experiment(path)
+
+
+def test_presets_are_valid():
+    paper = preset("paper")
+    assert paper.trials == 100 and len(grid(paper)) == 100 * 7
+    assert len(grid(preset("demo"))) == 14
+
+
+def test_experiment_runs_and_refuses_another_config(tmp_path):
+    config = experiment_from_dict(SMALL)
+    with Store(tmp_path / "r.db") as store:
+        progress = run_experiment(config, store, workers=1)
+        assert progress.done == 3 and progress.failed == 0
+        rows = store.trials("small")
+        assert all(r.status == "done" and r.generations_done == 6 for r in rows)
+        for row in rows:
+            assert len(store.generations(row.id)) == 6
+            env = store.environment_of(row.id)
+            assert env["mujoco_version"] and env["numpy_version"] and env["machine"]
+            assert store.snapshots(row.id)[-1]["genomes"].shape == (6, 40)
+        # running again does nothing more
+        again = run_experiment(config, store, workers=1)
+        assert again.done == 3
+        other = experiment_from_dict({**SMALL, "generations": 7})
+        with pytest.raises(StoreError, match="another configuration"):
+            run_experiment(other, store, workers=1)
+
+
+def test_a_failing_trial_is_recorded_and_others_finish(tmp_path, monkeypatch):
+    import prefevo.experiment as experiment
+
+    real = experiment.run_chunk
+
+    def flaky(config_json, checkpoint, generations):
+        if '"variant":"ppl"' in config_json:
+            raise RuntimeError("simulated crash in a worker")
+        return real(config_json, checkpoint, generations)
+
+    monkeypatch.setattr(experiment, "run_chunk", flaky)
+    monkeypatch.setattr(experiment, "_executor", _inline_executor)
+    with Store(tmp_path / "r.db") as store:
+        progress = run_experiment(experiment_from_dict(SMALL), store, workers=2)
+        assert progress.failed == 1 and progress.done == 2
+        failed = [r for r in store.trials("small") if r.status == "failed"]
+        assert len(failed) == 1 and "simulated crash" in failed[0].error
+
+
+def _inline_executor(workers, scheduler, timeout=30.0):
+    import concurrent.futures as cf
+    from contextlib import contextmanager
+
+    @contextmanager
+    def pool():
+        with cf.ThreadPoolExecutor(max_workers=workers) as executor:
+            yield executor
+
+    return pool()
+
+
+def test_chunks_continue_a_trial_exactly():
+    config = grid(experiment_from_dict(SMALL))[1].config
+    whole = run_chunk(config.model_dump_json(), None, 6)
+    first = run_chunk(config.model_dump_json(), None, 4)
+    rest = run_chunk(config.model_dump_json(), first["checkpoint"][1], 6)
+    assert first["records"] + rest["records"] == whole["records"]
+    assert rest["result"] is not None and whole["result"] is not None
+    assert rest["result"].final_genomes.tobytes() == whole["result"].final_genomes.tobytes()
+
+
+def test_sigkill_and_resume_gives_identical_results(tmp_path):
+    raw = {**SMALL, "generations": 40, "chunk": 2, "task": {"steps": 100}}
+    config_file = tmp_path / "exp.toml"
+    config_file.write_text(toml_of(raw))
+    reference = tmp_path / "reference.db"
+    with Store(reference) as store:
+        run_experiment(experiment_from_dict(raw), store, workers=1)
+
+    killed = tmp_path / "killed.db"
+    command = [sys.executable, "-m", "prefevo.cli", "experiment", str(config_file),
+               "--out", str(killed), "--workers", "1", "--quiet"]
+    driver = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 120
+    stored = 0
+    while time.time() < deadline and driver.poll() is None:
+        if killed.exists():
+            try:
+                db = sqlite3.connect(f"file:{killed}?mode=ro", uri=True)
+                stored = db.execute("SELECT COUNT(*) FROM generations").fetchone()[0]
+                db.close()
+            except sqlite3.OperationalError:
+                stored = 0
+            if stored >= 10:
+                break
+        time.sleep(0.02)
+    assert driver.poll() is None, "the driver finished before it could be killed"
+    os.kill(driver.pid, signal.SIGKILL)
+    driver.wait(timeout=30)
+    assert driver.returncode == -signal.SIGKILL
+    partial = snapshot(killed)
+    assert len(partial["generations"]) < 3 * 40  # it really was cut short
+
+    finish = subprocess.run(command, capture_output=True, text=True, timeout=300)
+    assert finish.returncode == 0, finish.stderr
+    resumed = snapshot(killed)
+    expected = snapshot(reference)
+    assert resumed == expected
+    assert len(resumed["generations"]) == 3 * 40  # no generation stored twice or lost
+
+
+def test_dask_local_cluster_gives_the_same_results(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    config = experiment_from_dict(SMALL)
+    with Store(tmp_path / "local.db") as store:
+        run_experiment(config, store, workers=1)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster, Store(tmp_path / "dask.db") as store:
+        progress = run_experiment(config, store, workers=2, scheduler=cluster.scheduler_address)
+        assert progress.done == 3
+    assert snapshot(tmp_path / "dask.db") == snapshot(tmp_path / "local.db")
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path):
+    pytest.importorskip("distributed")
+    with Store(tmp_path / "r.db") as store, pytest.raises(ConfigError, match="Dask scheduler"):
+        run_experiment(
+            experiment_from_dict(SMALL),
+            store,
+            workers=1,
+            scheduler="tcp://127.0.0.1:9",
+            scheduler_timeout=2.0,
+        )
