@@ -94,7 +94,6 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
     """
     row = store.trial(trial_id)
     config = TrialConfig.model_validate_json(row.config_json)
-    common = {"trial_id": trial_id, "variant": row.variant, "user_model": row.user_model}
     if generation is None:
         if row.status != "done":
             raise StoreError(
@@ -103,7 +102,9 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
             )
         result = store.result(trial_id)
         return Population(
-            **common,
+            trial_id=trial_id,
+            variant=row.variant,
+            user_model=row.user_model,
             config=config,
             generation=row.generations_done,
             genomes=result["final_genomes"],
@@ -114,7 +115,9 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
     for snapshot in snapshots:
         if snapshot["generation"] == generation:
             return Population(
-                **common,
+                trial_id=trial_id,
+                variant=row.variant,
+                user_model=row.user_model,
                 config=config,
                 generation=generation,
                 genomes=snapshot["genomes"],
@@ -133,12 +136,18 @@ def pose_interval(task_steps: int, at_most: int = 10) -> int:
     return math.gcd(task_steps // 2, at_most)
 
 
-def simulate_population(population: Population, threads: int | None = None) -> Behaviors:
-    """Re-run every genome of ``population`` on its trial's task, recording poses."""
+def simulate_population(
+    population: Population, threads: int | None = None, at_most: int = 10
+) -> Behaviors:
+    """Re-run every genome of ``population`` on its trial's task, recording poses.
+
+    Poses are kept every :func:`pose_interval` (``at_most``) control steps.
+    """
     from prefevo.robot.evaluate import evaluate
 
     task = population.config.task
-    return evaluate(population.genomes, task, threads=threads, pose_every=pose_interval(task.steps))
+    every = pose_interval(task.steps, at_most)
+    return evaluate(population.genomes, task, threads=threads, pose_every=every)
 
 
 # --- the top-down figure (Fig. 1) ----------------------------------------------------------
@@ -256,11 +265,11 @@ def draw_paths(
         labels.append(label)
     ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8.5)
 
-    xs = [poses[..., 0, 0].ravel(), [sx, tx, px]]
-    ys = [poses[..., 0, 1].ravel(), [sy, ty, py]]
+    xs: list[np.ndarray] = [poses[..., 0, 0].ravel(), np.array([sx, tx, px])]
+    ys: list[np.ndarray] = [poses[..., 0, 1].ravel(), np.array([sy, ty, py])]
     for box in task.obstacles:
-        xs.append(list(box.x_range))
-        ys.append(list(box.y_range))
+        xs.append(np.array(box.x_range))
+        ys.append(np.array(box.y_range))
     all_x, all_y = np.concatenate(xs), np.concatenate(ys)
     cx, cy = (all_x.max() + all_x.min()) / 2, (all_y.max() + all_y.min()) / 2
     half = max(all_x.max() - all_x.min(), all_y.max() - all_y.min()) / 2 + 1.0
@@ -372,12 +381,12 @@ def save_video(
 ) -> Path:
     """Render an MP4 of the population's best policy (smallest dEnd) with MuJoCo.
 
-    One frame per recorded pose (every :func:`pose_interval` control steps); a
-    tracking camera follows the torso from behind and above. ``backend`` is the
-    OpenGL backend ("egl" or "osmesa"); None honours ``MUJOCO_GL`` if it is set and
-    otherwise tries :data:`GL_BACKENDS` in order. Raises UsageError naming the
-    system package to install when no backend works, or the ``video`` extra when
-    imageio is missing.
+    One frame per recorded pose (every second control step, so 25 fps is real
+    time with the default 0.02 s physics step); a tracking camera follows the
+    torso from behind and above. ``backend`` is the OpenGL backend ("egl" or
+    "osmesa"); None honours ``MUJOCO_GL`` if it is set and otherwise tries
+    :data:`GL_BACKENDS` in order. Raises UsageError naming the system package to
+    install when no backend works, or the ``video`` extra when imageio is missing.
     """
     _require_video_writer()
     if width < 16 or height < 16 or width % 2 or height % 2:
@@ -387,7 +396,8 @@ def save_video(
     from prefevo.robot.model import LEG_CORNERS, build_mjcf, leg_axis
 
     population = population_at(store, trial_id, generation)
-    behaviors = simulate_population(population, threads=threads)
+    # every 2 control steps of 0.02 s: 25 frames per simulated second
+    behaviors = simulate_population(population, threads=threads, at_most=2)
     assert behaviors.poses is not None
     best = int(np.argmin(behaviors.d_end))
     axes = np.array([leg_axis(corner) for corner in LEG_CORNERS])
@@ -450,6 +460,9 @@ def _render_main(job: str, out: str) -> int:
         width, height, fps = (int(v) for v in data["size"])
         model.vis.global_.offwidth = max(width, model.vis.global_.offwidth)
         model.vis.global_.offheight = max(height, model.vis.global_.offheight)
+        # The world has no light of its own: a brighter headlight shows it in daylight.
+        model.vis.headlight.ambient[:] = 0.45
+        model.vis.headlight.diffuse[:] = 0.6
         renderer = mujoco.Renderer(model, height=height, width=width)
     except Exception as error:  # the backend's library is missing or cannot start
         sys.stderr.write(f"{type(error).__name__}: {error}\n")
@@ -470,7 +483,7 @@ def _render_main(job: str, out: str) -> int:
             state.qpos[:] = qpos
             mujoco.mj_forward(model, state)
             renderer.update_scene(state, camera=camera)
-            writer.append_data(renderer.render())
+            writer.append_data(renderer.render())  # type: ignore[attr-defined]
     renderer.close()
     return 0
 
