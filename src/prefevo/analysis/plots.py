@@ -86,7 +86,11 @@ def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, 
         if band.n > 1:
             for sign in (-1.0, 1.0):
                 axes.plot(
-                    band.generations, band.mean + sign * band.sem, linewidth=0.7, alpha=0.9, **common
+                    band.generations,
+                    band.mean + sign * band.sem,
+                    linewidth=0.7,
+                    alpha=0.9,
+                    **common,
                 )
     axes.plot([], [], color="0.4", linewidth=0.7, label="thin lines: mean \u00b1 1 s.e.m.")
     from matplotlib.ticker import MaxNLocator
@@ -125,7 +129,11 @@ def save_figures(
 
     Raises StoreError if the experiment is absent or has no finished trial.
     """
-    data = store_or_data if isinstance(store_or_data, ExperimentData) else load(store_or_data, experiment)
+    data = (
+        store_or_data
+        if isinstance(store_or_data, ExperimentData)
+        else load(store_or_data, experiment)
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
@@ -139,4 +147,3 @@ def save_figures(
             files.paths[fmt] = path
         written.append(files)
     return written
-

@@ -119,10 +119,7 @@ def curve_band(curves: Sequence[np.ndarray]) -> CurveBand:
         row[array.size :] = array[-1]
     n = len(arrays)
     mean = matrix.mean(axis=0)
-    if n > 1:
-        sem = matrix.std(axis=0, ddof=1) / math.sqrt(n)
-    else:
-        sem = np.full(length, math.nan)
+    sem = matrix.std(axis=0, ddof=1) / math.sqrt(n) if n > 1 else np.full(length, math.nan)
     held = sum(1 for a in arrays if a.size < length)
     return CurveBand(np.arange(length), mean, sem, n, held)
 
@@ -307,7 +304,9 @@ def _order(values: set[Any], order: Sequence[Any]) -> list[Any]:
     return known + sorted(v for v in values if v not in order)
 
 
-def load(store: Store, experiment: str | None = None, *, require_done: bool = True) -> ExperimentData:
+def load(
+    store: Store, experiment: str | None = None, *, require_done: bool = True
+) -> ExperimentData:
     """Read an experiment's trials and the curves of its finished ones.
 
     Raises StoreError if the experiment is absent or, with ``require_done``, has no

@@ -1,0 +1,179 @@
+"""Export a results database as flat tables for pandas or R: CSV or Parquet.
+
+Three tables, one file each:
+
+* ``trials``: one row per trial of every status, with the versions and machine that
+  ran it and, for finished trials, CPU and wall time and the number of preferences;
+* ``generations``: one row per trial and generation (the Fig. 3 measure is
+  ``best_d_end``), with the trial's experiment, variant, user model, replicate,
+  seed and status, so it can be grouped without a join;
+* ``preferences``: every answer the user gave, with the same trial columns.
+
+Trials that are still running are exported too (filter on ``status == "done"``
+for comparable results). CSV uses the standard library (empty field for a missing
+value); Parquet needs pyarrow (extra ``export``) and keeps the column types below.
+"""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from prefevo.analysis.stats import optional_import, resolve_experiment
+
+if TYPE_CHECKING:
+    from prefevo.store import Store, TrialRow
+
+FORMATS = ("csv", "parquet")
+
+_TRIAL_KEYS = ("experiment", "variant", "user_model", "replicate", "seed", "status")
+
+#: Columns and their Arrow types (``string``, ``int64``, ``float64``).
+TRIAL_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("id", "int64"),
+    ("experiment", "string"),
+    ("grid_index", "int64"),
+    ("variant", "string"),
+    ("user_model", "string"),
+    ("replicate", "int64"),
+    ("seed", "int64"),
+    ("status", "string"),
+    ("error", "string"),
+    ("generations_done", "int64"),
+    ("best_d_end", "float64"),
+    ("user_stopped_at", "int64"),
+    ("preferences", "int64"),
+    ("cpu_seconds", "float64"),
+    ("wall_seconds", "float64"),
+    ("prefevo_version", "string"),
+    ("numpy_version", "string"),
+    ("mujoco_version", "string"),
+    ("machine", "string"),
+    ("config_json", "string"),
+)
+GENERATION_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("trial_id", "int64"),
+    ("experiment", "string"),
+    ("variant", "string"),
+    ("user_model", "string"),
+    ("replicate", "int64"),
+    ("seed", "int64"),
+    ("status", "string"),
+    ("generation", "int64"),
+    ("best_d_end", "float64"),
+    ("best_fitness", "float64"),
+    ("best_model_score", "float64"),
+    ("best_quality", "float64"),
+    ("preferences", "int64"),
+    ("user_active", "int64"),
+    ("evaluations", "int64"),
+    ("best_d_end_genome_id", "int64"),
+)
+PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("trial_id", "int64"),
+    ("experiment", "string"),
+    ("variant", "string"),
+    ("user_model", "string"),
+    ("replicate", "int64"),
+    ("seed", "int64"),
+    ("status", "string"),
+    ("seq", "int64"),
+    ("first", "int64"),
+    ("second", "int64"),
+    ("answer", "int64"),
+    ("generation", "int64"),
+)
+TABLES: dict[str, tuple[tuple[str, str], ...]] = {
+    "trials": TRIAL_COLUMNS,
+    "generations": GENERATION_COLUMNS,
+    "preferences": PREFERENCE_COLUMNS,
+}
+
+
+def _trial_rows(store: Store, experiment: str | None) -> list[TrialRow]:
+    if experiment is None:
+        return store.trials()
+    return store.trials(resolve_experiment(store, experiment))
+
+
+def _trial_record(store: Store, row: TrialRow) -> dict[str, Any]:
+    record: dict[str, Any] = {name: getattr(row, name, None) for name, _ in TRIAL_COLUMNS}
+    record.update(store.environment_of(row.id))
+    record.update(preferences=None, cpu_seconds=None, wall_seconds=None)
+    if row.status == "done":
+        summary = store.result(row.id)["summary"]
+        for key in ("preferences", "cpu_seconds", "wall_seconds"):
+            record[key] = summary.get(key)
+    return record
+
+
+def _generation_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict[str, Any]]:
+    for row in rows:
+        common = {key: getattr(row, key) for key in _TRIAL_KEYS}
+        for generation in store.generations(row.id):
+            yield {**common, **generation}
+
+
+def _preference_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict[str, Any]]:
+    for row in rows:
+        common = {"trial_id": row.id, **{key: getattr(row, key) for key in _TRIAL_KEYS}}
+        for seq, answer in enumerate(store.preferences(row.id)):
+            yield {**common, "seq": seq, **answer}
+
+
+def _write_csv(path: Path, columns: tuple[tuple[str, str], ...], records: Iterable[dict]) -> int:
+    names = [name for name, _ in columns]
+    count = 0
+    with path.open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(names)
+        for record in records:
+            writer.writerow(["" if record.get(n) is None else record.get(n) for n in names])
+            count += 1
+    return count
+
+
+def _write_parquet(
+    path: Path, columns: tuple[tuple[str, str], ...], records: Iterable[dict]
+) -> int:
+    pa = optional_import("pyarrow", "export", "--format parquet")
+    parquet = optional_import("pyarrow.parquet", "export", "--format parquet")
+    data: dict[str, list[Any]] = {name: [] for name, _ in columns}
+    for record in records:
+        for name in data:
+            data[name].append(record.get(name))
+    schema = pa.schema([(name, getattr(pa, kind)()) for name, kind in columns])
+    table = pa.table(data, schema=schema)
+    parquet.write_table(table, path)
+    return int(table.num_rows)
+
+
+def export_tables(
+    store: Store, out_dir: str | Path, fmt: str = "csv", experiment: str | None = None
+) -> dict[str, tuple[Path, int]]:
+    """Write trials, generations and preferences as ``<table>.<fmt>`` under ``out_dir``.
+
+    ``experiment`` limits the export to one experiment (default: all). Returns each
+    table's path and row count. Raises StoreError for an unknown experiment and
+    MissingExtraError when Parquet is asked for without pyarrow.
+    """
+    if fmt not in FORMATS:
+        raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if fmt == "parquet":  # fail before writing anything
+        optional_import("pyarrow.parquet", "export", "--format parquet")
+    rows = _trial_rows(store, experiment)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    writer = _write_csv if fmt == "csv" else _write_parquet
+    sources = {
+        "trials": (_trial_record(store, row) for row in rows),
+        "generations": _generation_records(store, rows),
+        "preferences": _preference_records(store, rows),
+    }
+    written = {}
+    for name, records in sources.items():
+        path = out / f"{name}.{fmt}"
+        written[name] = (path, writer(path, TABLES[name], records))
+    return written

@@ -1,0 +1,481 @@
+"""The experiment report: Markdown and HTML from the same data, with the Fig. 3 figures.
+
+For each user-model condition the report shows the Fig. 3-style figure and a table
+of final best distances to the target (dEnd, eq. 7) per variant: mean +/- s.e.m.,
+the share of trials that reached the target (final best dEnd below a threshold,
+about one body length), and pairwise two-sided Mann-Whitney U tests with Cliff's
+delta as the effect size. It also lists the experiment's configuration, the
+versions and machines that ran its trials, trial counts by status, failed trials'
+errors and, where :mod:`prefevo.analysis.show` is installed, a top-down picture of
+the robot paths of one finished trial per variant and condition (issue 6).
+
+Only finished trials count; the store is opened read-only, so a report may be
+written while the experiment still runs. Both files are written by the small
+:class:`Document` below rather than a Markdown library: the HTML needs no extra
+dependency and says exactly what the Markdown says.
+"""
+
+from __future__ import annotations
+
+import datetime
+import html
+import json
+import math
+import platform
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from prefevo.analysis.plots import FigureFiles, save_figures
+from prefevo.analysis.stats import (
+    CONDITION_TITLES,
+    DEFAULT_REACHED_BELOW,
+    STATUSES,
+    Cell,
+    ConditionTable,
+    ExperimentData,
+    condition_table,
+    delta_magnitude,
+    load,
+)
+from prefevo.store import TrialRow
+
+if TYPE_CHECKING:
+    from prefevo.store import Store
+
+PICKS = ("median", "best")
+MAX_FAILED_LISTED = 50
+MAX_ERROR_CHARS = 2000
+
+
+# --- a tiny document model, rendered twice ------------------------------------------------
+
+
+_MD_SPECIAL = re.compile(r"([\\`*_\[\]<>|#])")
+
+
+def _md(text: str) -> str:
+    """Escape text for Markdown so that names like ``a_b_c`` show as written."""
+    return _MD_SPECIAL.sub(r"\\\1", text)
+
+
+@dataclass
+class Document:
+    """Blocks of a report: headings, paragraphs, tables, figures, code, lists."""
+
+    title: str
+    blocks: list[tuple[str, Any]] = field(default_factory=list)
+
+    def heading(self, level: int, text: str) -> None:
+        self.blocks.append(("heading", (level, text)))
+
+    def paragraph(self, text: str) -> None:
+        self.blocks.append(("paragraph", text))
+
+    def bullets(self, items: Sequence[str]) -> None:
+        self.blocks.append(("bullets", list(items)))
+
+    def table(self, header: Sequence[str], rows: Sequence[Sequence[str]]) -> None:
+        self.blocks.append(("table", (list(header), [list(r) for r in rows])))
+
+    def figure(self, image: str, caption: str, link: str | None = None) -> None:
+        """An image by relative path, with a caption and an optional link (the PDF)."""
+        self.blocks.append(("figure", (image, caption, link)))
+
+    def code(self, text: str, language: str = "") -> None:
+        self.blocks.append(("code", (text, language)))
+
+    def markdown(self) -> str:
+        out = [f"# {_md(self.title)}", ""]
+        for kind, value in self.blocks:
+            if kind == "heading":
+                level, text = value
+                out += ["#" * (level + 1) + " " + _md(text), ""]
+            elif kind == "paragraph":
+                out += [_md(value), ""]
+            elif kind == "bullets":
+                out += [f"- {_md(item)}" for item in value] + [""]
+            elif kind == "table":
+                header, rows = value
+                out.append("| " + " | ".join(_md(h) for h in header) + " |")
+                out.append("|" + "|".join("---" for _ in header) + "|")
+                out += ["| " + " | ".join(_md(c) for c in row) + " |" for row in rows]
+                out.append("")
+            elif kind == "figure":
+                image, caption, link = value
+                out += [f"![{_md(caption)}]({image})", ""]
+                tail = f" ([PDF]({link}))" if link else ""
+                out += [f"*{_md(caption)}*{tail}", ""]
+            elif kind == "code":
+                text, language = value
+                longest = max((len(m) for m in re.findall(r"`+", text)), default=0)
+                fence = "`" * max(3, longest + 1)
+                out += [fence + language, text.rstrip("\n"), fence, ""]
+        return "\n".join(out).rstrip("\n") + "\n"
+
+    def html(self) -> str:
+        e = html.escape
+        body = [f"<h1>{e(self.title)}</h1>"]
+        for kind, value in self.blocks:
+            if kind == "heading":
+                level, text = value
+                body.append(f"<h{level + 1}>{e(text)}</h{level + 1}>")
+            elif kind == "paragraph":
+                body.append(f"<p>{e(value)}</p>")
+            elif kind == "bullets":
+                body.append("<ul>" + "".join(f"<li>{e(i)}</li>" for i in value) + "</ul>")
+            elif kind == "table":
+                header, rows = value
+                head = "".join(f"<th>{e(h)}</th>" for h in header)
+                lines = "".join(
+                    "<tr>" + "".join(f"<td>{e(c)}</td>" for c in row) + "</tr>" for row in rows
+                )
+                body.append(f"<table><thead><tr>{head}</tr></thead><tbody>{lines}</tbody></table>")
+            elif kind == "figure":
+                image, caption, link = value
+                tail = f' (<a href="{e(link)}">PDF</a>)' if link else ""
+                body.append(
+                    f'<figure><img src="{e(image)}" alt="{e(caption)}">'
+                    f"<figcaption>{e(caption)}{tail}</figcaption></figure>"
+                )
+            elif kind == "code":
+                text, _ = value
+                body.append(f"<pre><code>{e(text)}</code></pre>")
+        style = (
+            "body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;"
+            "line-height:1.4}table{border-collapse:collapse;margin:1em 0}"
+            "th,td{border:1px solid #bbb;padding:.25em .6em;text-align:left}"
+            "th{background:#eee}img{max-width:100%}pre{background:#f5f5f5;padding:.6em;"
+            "overflow-x:auto}figure{margin:1em 0}figcaption{font-style:italic}"
+        )
+        return (
+            '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+            f"<title>{e(self.title)}</title>\n<style>{style}</style>\n</head>\n<body>\n"
+            + "\n".join(body)
+            + "\n</body>\n</html>\n"
+        )
+
+
+# --- numbers as text ---------------------------------------------------------------------
+
+
+def _num(value: float, digits: int = 3) -> str:
+    return "n/a" if not math.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _p(value: float) -> str:
+    return "n/a" if not math.isfinite(value) else f"{value:.3g}"
+
+
+def _mean_sem(mean: float, sem: float, n: int) -> str:
+    if n == 0:
+        return "n/a"
+    if not math.isfinite(sem):
+        return f"{_num(mean)} (s.e.m. n/a, n = {n})"
+    return f"{_num(mean)} \u00b1 {_num(sem)}"
+
+
+def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
+    """The per-variant table of one condition, as header and text rows."""
+    threshold = f"{table.reached_below:g}"
+    header = [
+        "variant",
+        "finished trials",
+        "final dEnd, mean \u00b1 s.e.m.",
+        "median",
+        "best",
+        f"reached target (dEnd < {threshold})",
+        "not finished",
+    ]
+    rows = []
+    for row in table.rows:
+        share = (
+            f"{row.reached}/{row.final.n} ({100 * row.reached_share:.0f}%)"
+            if row.final.n
+            else "n/a"
+        )
+        rows.append(
+            [
+                row.label,
+                str(row.final.n),
+                _mean_sem(row.final.mean, row.final.sem, row.final.n),
+                _num(row.final.median),
+                _num(row.final.minimum),
+                share,
+                str(row.unfinished),
+            ]
+        )
+    return header, rows
+
+
+def comparison_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
+    """The pairwise Mann-Whitney table of one condition, as header and text rows."""
+    header = ["pair", "n", "U", "p (two-sided)", "Cliff's delta", "note"]
+    rows = []
+    for c in table.comparisons:
+        rows.append(
+            [
+                f"{c.first} vs {c.second}",
+                f"{c.n_first} vs {c.n_second}",
+                f"{c.u:g}",
+                _p(c.p),
+                f"{c.delta:+.2f} ({delta_magnitude(c.delta)})",
+                c.note,
+            ]
+        )
+    return header, rows
+
+
+# --- pictures of robot paths (issue 6) -------------------------------------------------
+
+
+def pick_trial(cell: Cell, pick: str = "median") -> tuple[TrialRow, float] | None:
+    """The finished trial of a cell to picture: the median (lower median) or the best.
+
+    Ties in final distance go to the lower trial id, so the choice is repeatable.
+    """
+    if pick not in PICKS:
+        raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
+    if not cell.done:
+        return None
+    order = sorted(range(len(cell.done)), key=lambda i: (cell.finals[i], cell.done[i].id))
+    index = order[0] if pick == "best" else order[(len(order) - 1) // 2]
+    return cell.done[index], float(cell.finals[index])
+
+
+@dataclass(frozen=True)
+class Picture:
+    cell: Cell
+    trial: TrialRow
+    final: float
+    path: Path | None
+    problem: str | None
+
+
+def path_pictures(
+    store: Store, data: ExperimentData, out_dir: Path, pick: str
+) -> tuple[list[Picture], str | None]:
+    """Draw one trial's robot paths per cell; returns them, or why they are unavailable."""
+    try:
+        from prefevo.analysis.show import save_paths_figure
+    except ImportError as error:
+        return [], f"prefevo.analysis.show cannot be imported ({error})"
+    pictures = []
+    for variant in data.variants:
+        for condition in [None] if variant == "fs" else data.conditions:
+            cell = data.cells.get((variant, condition))
+            chosen = None if cell is None else pick_trial(cell, pick)
+            if cell is None or chosen is None:
+                continue
+            row, final = chosen
+            target = out_dir / f"paths-{variant}-{condition or 'all'}-trial{row.id}.png"
+            try:
+                path: Path | None = Path(save_paths_figure(store, row.id, target))
+                problem = None
+            except Exception as error:  # another module's failure must not lose the report
+                path, problem = None, f"{type(error).__name__}: {error}"
+            pictures.append(Picture(cell, row, final, path, problem))
+    return pictures, None
+
+
+# --- the report ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReportFiles:
+    markdown: Path
+    html: Path
+    figures: list[FigureFiles]
+    pictures: list[Picture]
+    pictures_unavailable: str | None
+
+
+def _relative(path: Path, base: Path) -> str:
+    return path.resolve().relative_to(base.resolve()).as_posix()
+
+
+def _condition_name(condition: str | None) -> str:
+    return "FS only" if condition is None else condition
+
+
+def _environments(store: Store, rows: Sequence[TrialRow]) -> list[list[str]]:
+    groups: dict[tuple[str, ...], int] = {}
+    for row in rows:
+        if row.status == "pending":
+            continue
+        env = store.environment_of(row.id)
+        key = tuple(
+            str(env.get(k) or "unknown")
+            for k in ("prefevo_version", "numpy_version", "mujoco_version", "machine")
+        )
+        groups[key] = groups.get(key, 0) + 1
+    return [[*key, str(count)] for key, count in sorted(groups.items())]
+
+
+def _reporter_versions() -> str:
+    from prefevo import __version__
+
+    parts = [f"prefevo {__version__}", f"python {platform.python_version()}"]
+    parts.append(f"numpy {np.__version__}")
+    for name in ("scipy", "matplotlib"):
+        try:
+            module = __import__(name)
+            parts.append(f"{name} {module.__version__}")
+        except ImportError:
+            pass
+    return ", ".join(parts)
+
+
+def build_document(
+    store: Store,
+    data: ExperimentData,
+    out_dir: Path,
+    figures: list[FigureFiles],
+    pictures: list[Picture],
+    pictures_unavailable: str | None,
+    reached_below: float,
+    pick: str,
+) -> Document:
+    """The report's content; see the module docstring."""
+    counts = data.counts()
+    doc = Document(f"prefevo experiment report: {data.name}")
+    now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
+    doc.paragraph(
+        f"Results database {store.path} (read-only), experiment {data.name}. "
+        f"Written {now} with {_reporter_versions()}. "
+        f"{counts['done']} of {len(data.rows)} trials have finished; figures and tables "
+        "show finished trials only."
+    )
+    if counts["pending"] or counts["running"]:
+        doc.paragraph(
+            f"The experiment is not complete ({counts['running']} running, "
+            f"{counts['pending']} pending): the numbers below will change."
+        )
+
+    doc.heading(1, "Results per user-model condition")
+    doc.paragraph(
+        "The measure is the best (smallest) distance to the target, dEnd (eq. 7), in "
+        "the population at each generation; a trial's final distance is that value at "
+        "its last generation. FS uses no user model: the same FS trials appear in every "
+        "condition. Cliff's delta is P(first > second) - P(first < second) over pairs "
+        "of final distances (the rank-biserial correlation of U): negative means the "
+        "first variant got closer to the target. Magnitudes follow Romano et al. "
+        "(2006). p-values are two-sided Mann-Whitney U (scipy.stats.mannwhitneyu), "
+        "not corrected for multiple comparisons."
+    )
+    by_condition = {f.condition: f for f in figures}
+    for condition in data.conditions:
+        doc.heading(2, f"{_condition_name(condition)}: {CONDITION_TITLES.get(condition, '')}")
+        files = by_condition.get(condition)
+        if files is not None and "png" in files.paths:
+            counts_text = ", ".join(f"{k} n = {v}" for k, v in files.counts.items())
+            pdf = files.paths.get("pdf")
+            doc.figure(
+                _relative(files.paths["png"], out_dir),
+                f"Mean best dEnd per generation, thin lines \u00b1 1 s.e.m. ({counts_text}).",
+                None if pdf is None else _relative(pdf, out_dir),
+            )
+        table = condition_table(data, condition, reached_below)
+        doc.table(*table_rows(table))
+        if table.comparisons:
+            doc.table(*comparison_rows(table))
+        else:
+            doc.paragraph("No pair of variants has finished trials to compare.")
+
+    doc.heading(1, "Robot paths")
+    if pictures_unavailable is not None:
+        doc.paragraph(f"Pictures of robot paths are unavailable: {pictures_unavailable}.")
+    elif not pictures:
+        doc.paragraph("No finished trial to picture.")
+    else:
+        which = "median" if pick == "median" else "best (smallest)"
+        doc.paragraph(
+            f"Top-down robot paths of one finished trial per variant and condition: the "
+            f"one with the {which} final distance to the target."
+        )
+        for pic in pictures:
+            where = "all conditions" if pic.cell.condition is None else pic.cell.condition
+            caption = (
+                f"{pic.cell.label} ({where}): trial {pic.trial.id}, replicate "
+                f"{pic.trial.replicate}, final dEnd {pic.final:.3f} ({which} of "
+                f"{len(pic.cell.done)})"
+            )
+            if pic.path is not None:
+                doc.figure(_relative(pic.path, out_dir), caption)
+            else:
+                doc.paragraph(f"{caption}: picture failed ({pic.problem}).")
+
+    doc.heading(1, "Trials")
+    status_rows = []
+    for variant in data.variants:
+        for condition in [None] if variant == "fs" else data.conditions:
+            cell = data.cells.get((variant, condition))
+            if cell is None:
+                continue
+            c = cell.counts()
+            status_rows.append(
+                [cell.label, condition or "-"]
+                + [str(c[s]) for s in STATUSES]
+                + [str(len(cell.rows))]
+            )
+    status_rows.append(["all", ""] + [str(counts[s]) for s in STATUSES] + [str(len(data.rows))])
+    doc.table(["variant", "user model", *STATUSES, "total"], status_rows)
+    failed = [row for row in data.rows if row.status == "failed"]
+    if failed:
+        doc.heading(2, f"Failed trials ({len(failed)})")
+        for row in failed[:MAX_FAILED_LISTED]:
+            doc.paragraph(
+                f"Trial {row.id}: {row.variant}, user model {row.user_model or '-'}, "
+                f"replicate {row.replicate}, seed {row.seed}, after "
+                f"{row.generations_done} generations."
+            )
+            doc.code((row.error or "(no error recorded)")[:MAX_ERROR_CHARS])
+        if len(failed) > MAX_FAILED_LISTED:
+            doc.paragraph(f"... and {len(failed) - MAX_FAILED_LISTED} more failed trials.")
+
+    doc.heading(1, "Versions and machines")
+    env_rows = _environments(store, data.rows)
+    if env_rows:
+        doc.table(["prefevo", "numpy", "mujoco", "machine", "trials"], env_rows)
+    else:
+        doc.paragraph("No trial has started yet.")
+
+    doc.heading(1, "Configuration")
+    doc.code(json.dumps(store.experiment_config(data.name), indent=2, sort_keys=True), "json")
+    return doc
+
+
+def write_report(
+    store: Store,
+    out_dir: str | Path,
+    experiment: str | None = None,
+    *,
+    reached_below: float = DEFAULT_REACHED_BELOW,
+    pick: str = "median",
+) -> ReportFiles:
+    """Write ``report.md``, ``report.html``, ``figures/`` and ``paths/`` under ``out_dir``.
+
+    Raises StoreError if the experiment is absent or has no finished trial, and
+    ValueError for a bad threshold or pick.
+    """
+    if not math.isfinite(reached_below) or reached_below <= 0:
+        raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")
+    if pick not in PICKS:
+        raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
+    data = load(store, experiment)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = save_figures(data, out / "figures")
+    paths_dir = out / "paths"
+    paths_dir.mkdir(exist_ok=True)
+    pictures, unavailable = path_pictures(store, data, paths_dir, pick)
+    doc = build_document(store, data, out, figures, pictures, unavailable, reached_below, pick)
+    markdown = out / "report.md"
+    markdown.write_text(doc.markdown(), encoding="utf-8")
+    page = out / "report.html"
+    page.write_text(doc.html(), encoding="utf-8")
+    return ReportFiles(markdown, page, figures, pictures, unavailable)
