@@ -183,8 +183,18 @@ def test_sigkill_and_resume_gives_identical_results(tmp_path):
         run_experiment(experiment_from_dict(raw), store, workers=1)
 
     killed = tmp_path / "killed.db"
-    command = [sys.executable, "-m", "prefevo.cli", "experiment", str(config_file),
-               "--out", str(killed), "--workers", "1", "--quiet"]
+    command = [
+        sys.executable,
+        "-m",
+        "prefevo.cli",
+        "experiment",
+        str(config_file),
+        "--out",
+        str(killed),
+        "--workers",
+        "1",
+        "--quiet",
+    ]
     driver = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.time() + 120
     stored = 0
@@ -219,9 +229,12 @@ def test_dask_local_cluster_gives_the_same_results(tmp_path):
     config = experiment_from_dict(SMALL)
     with Store(tmp_path / "local.db") as store:
         run_experiment(config, store, workers=1)
-    with distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    ) as cluster, Store(tmp_path / "dask.db") as store:
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        Store(tmp_path / "dask.db") as store,
+    ):
         progress = run_experiment(config, store, workers=2, scheduler=cluster.scheduler_address)
         assert progress.done == 3
     assert snapshot(tmp_path / "dask.db") == snapshot(tmp_path / "local.db")

@@ -193,9 +193,7 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
 
 
 @contextmanager
-def _executor(
-    workers: int, scheduler: str | None, timeout: float = 30.0
-) -> Iterator[cf.Executor]:
+def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iterator[cf.Executor]:
     if scheduler is None:
         import multiprocessing
 

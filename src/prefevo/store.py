@@ -61,6 +61,8 @@ CREATE TABLE IF NOT EXISTS generations (
     trial_id INTEGER NOT NULL REFERENCES trials(id),
     generation INTEGER NOT NULL,
     best_d_end REAL NOT NULL,
+    best_d_edge REAL NOT NULL,
+    highest_y REAL NOT NULL,
     best_fitness REAL NOT NULL,
     best_model_score REAL,
     best_quality REAL NOT NULL,
@@ -107,6 +109,8 @@ CREATE TABLE IF NOT EXISTS results (
 GENERATION_FIELDS = (
     "generation",
     "best_d_end",
+    "best_d_edge",
+    "highest_y",
     "best_fitness",
     "best_model_score",
     "best_quality",
@@ -114,6 +118,12 @@ GENERATION_FIELDS = (
     "user_active",
     "evaluations",
     "best_d_end_genome_id",
+)
+
+
+_INSERT_GENERATION = (
+    f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "
+    f"VALUES ({', '.join('?' * (len(GENERATION_FIELDS) + 1))})"
 )
 
 
@@ -306,7 +316,7 @@ class Store:
                     ),
                 )
             db.executemany(
-                "INSERT OR IGNORE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                _INSERT_GENERATION,
                 [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
             )
             db.executemany(
@@ -338,7 +348,7 @@ class Store:
         records = [r.as_dict() for r in result.records]
         with self._transaction() as db:
             db.executemany(
-                "INSERT OR IGNORE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                _INSERT_GENERATION,
                 [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
             )
             db.executemany(

@@ -42,6 +42,10 @@ class GenerationRecord:
     generation: int
     best_d_end: float
     """Smallest dEnd (eq. 7) in the population: the paper's Fig. 3 measure."""
+    best_d_edge: float
+    """Smallest dEdge (eq. 6) in the population: how near the barrier's edge at T/2."""
+    highest_y: float
+    """Highest y any member reached (above task.cleared_y: past the barrier)."""
     best_fitness: float
     best_model_score: float | None
     """Highest predicted user-model score in the population (None for FS)."""
@@ -240,6 +244,8 @@ class Trial:
         record = GenerationRecord(
             generation=generation,
             best_d_end=float(self.population.d_end[best]),
+            best_d_edge=float(self.population.d_edge.min()),
+            highest_y=float(self.population.max_y.max()),
             best_fitness=float(self.population.fitness.max()),
             best_model_score=None if scores is None else float(scores.max()),
             best_quality=float(qualities.max()),
