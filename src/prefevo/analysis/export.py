@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from prefevo.analysis.stats import optional_import, resolve_experiment
+from prefevo.store import GENERATION_FIELDS
 
 if TYPE_CHECKING:
     from prefevo.store import Store, TrialRow
@@ -53,6 +54,8 @@ TRIAL_COLUMNS: tuple[tuple[str, str], ...] = (
     ("machine", "string"),
     ("config_json", "string"),
 )
+#: Integer fields of a generation record; the others (distances, scores) are floats.
+_INTEGER_FIELDS = {"generation", "preferences", "user_active", "evaluations"}
 GENERATION_COLUMNS: tuple[tuple[str, str], ...] = (
     ("trial_id", "int64"),
     ("experiment", "string"),
@@ -61,15 +64,9 @@ GENERATION_COLUMNS: tuple[tuple[str, str], ...] = (
     ("replicate", "int64"),
     ("seed", "int64"),
     ("status", "string"),
-    ("generation", "int64"),
-    ("best_d_end", "float64"),
-    ("best_fitness", "float64"),
-    ("best_model_score", "float64"),
-    ("best_quality", "float64"),
-    ("preferences", "int64"),
-    ("user_active", "int64"),
-    ("evaluations", "int64"),
-    ("best_d_end_genome_id", "int64"),
+) + tuple(  # every field the store records, so the export follows the schema
+    (name, "int64" if name in _INTEGER_FIELDS or name.endswith("_id") else "float64")
+    for name in GENERATION_FIELDS
 )
 PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = (
     ("trial_id", "int64"),
