@@ -36,7 +36,7 @@ def test_no_compass_replaces_compass_by_one(rng):
 
 @pytest.mark.parametrize("condition, n_layers", [("mlp", 3), ("linear", 2), ("no-compass", 3)])
 def test_architectures(rng, condition, n_layers):
-    model = UserModel(UserModelConfig(condition=condition), seed=0)
+    model = UserModel(UserModelConfig(condition=condition, standardize=False), seed=0)
     x = rng.random((6, 6))
     model.train(x, rng.random(6), iterations=5)
     assert model.network.n_layers_ == n_layers
@@ -49,7 +49,7 @@ def test_training_reduces_error_and_is_seeded(rng):
     y = x[:, 0]
     errors = []
     for _ in range(2):
-        model = UserModel(UserModelConfig(learning_rate=0.05), seed=3)
+        model = UserModel(UserModelConfig(learning_rate=0.05, standardize=False), seed=3)
         before = np.mean((model.predict(x) - y) ** 2)
         model.train(x, y, iterations=2000)
         errors.append(np.mean((model.predict(x) - y) ** 2))
@@ -67,3 +67,23 @@ def test_bad_model_config():
         UserModelConfig(condition="deep")  # type: ignore[arg-type]
     with pytest.raises(ValueError):
         UserModelConfig(hidden=0)
+
+
+def test_standardising_lets_the_model_read_small_differences(rng):
+    """Like leg photosensors: a common level plus differences of a few hundredths."""
+    level = rng.uniform(0.1, 0.3, size=(40, 1))
+    x = level + rng.normal(0.0, 0.01, size=(40, 6))
+    y = (x[:, 1] > x[:, 4]).astype(float)  # which of two legs is brighter
+    errors = {}
+    for standardize in (False, True):
+        model = UserModel(UserModelConfig(standardize=standardize), seed=0)
+        model.fit_scaling(x)
+        model.train(x, y, iterations=1500)
+        errors[standardize] = float(np.mean((model.predict(x) - y) ** 2))
+    assert errors[True] < errors[False] / 2
+
+
+def test_standardising_model_needs_its_scaling(rng):
+    model = UserModel(UserModelConfig(), seed=0)
+    with pytest.raises(RuntimeError, match="fit_scaling"):
+        model.train(rng.random((3, 6)), rng.random(3), iterations=1)

@@ -66,6 +66,8 @@ class TrialConfig(BaseModel):
     steered by a model never trained on c)."""
     hidden: Annotated[int, Field(ge=1, le=1000)] = 3
     learning_rate: PositiveFloat = 0.01
+    standardize_inputs: bool = True
+    """Z-score the user model's inputs against the first generation (see UserModelConfig)."""
     checkpoint_every: Annotated[int, Field(ge=1)] = 10
     """Generations between two checkpoints."""
     task: Task = Task()

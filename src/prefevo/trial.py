@@ -184,6 +184,7 @@ class Trial:
                 condition=config.user_model,
                 hidden=config.hidden,
                 learning_rate=config.learning_rate,
+                standardize=config.standardize_inputs,
             )
             self.model = UserModel(model_config, model_seed)
             if config.query_strategy == "committee":
@@ -332,6 +333,7 @@ class Trial:
 
     def _query_round(self, generation: int) -> None:
         if len(self.preferences) == 0:
+            self._fit_scaling()
             # Section 2.2: two policies chosen at random are shown first.
             first, second = self._query_rng.choice(self.config.population, 2, replace=False)
             a, b = self._show(int(first)), self._show(int(second))
@@ -348,6 +350,11 @@ class Trial:
                 self._ask(earlier, new, generation, trained_rows=new_row)
         # c is recomputed now that P is complete; train on it before evolving on.
         self._train(self.config.train_after_round, len(self.preferences))
+
+    def _fit_scaling(self) -> None:
+        inputs = self._features(self.population.as_behaviors())
+        for model in [self._model(), *(self.committee.members if self.committee else [])]:
+            model.fit_scaling(inputs)
 
     def _model(self) -> UserModel:
         assert self.model is not None

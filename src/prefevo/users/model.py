@@ -39,6 +39,12 @@ class UserModelConfig:
     learning_rate: float = 0.01
     """Adam's step size."""
     activation: Literal["logistic", "tanh", "relu"] = "logistic"
+    standardize: bool = True
+    """Feed each input as a z-score against the first generation's sensor values
+    (fixed for the whole trial). Raw photosensor values differ between the legs by a
+    few hundredths, which a small network only picks up after its weights have grown
+    large; standardised, the differences that encode the robot's bearing are of
+    order one. False feeds the raw values, as the paper's text does."""
 
     def __post_init__(self) -> None:
         if self.condition not in CONDITIONS:
@@ -82,12 +88,30 @@ class UserModel:
         )
         self.iterations = 0
         self.trained = False
+        self._mean: np.ndarray | None = None
+        self._scale: np.ndarray | None = None
+
+    def fit_scaling(self, reference_inputs: np.ndarray) -> None:
+        """Fix the z-score of each input from ``reference_inputs`` (first generation)."""
+        x = np.asarray(reference_inputs, dtype=np.float64)
+        self._mean = x.mean(axis=0)
+        spread = x.std(axis=0)
+        # constant inputs (no-compass's 1s) keep unit scale: nothing to standardise
+        self._scale = np.where(spread > 1e-9, spread, 1.0)
+
+    def _prepare(self, inputs: np.ndarray) -> np.ndarray:
+        x = np.asarray(inputs, dtype=np.float64)
+        if not self.config.standardize:
+            return x
+        if self._mean is None or self._scale is None:
+            raise RuntimeError("fit_scaling() must be called before a standardising model is used")
+        return (x - self._mean) / self._scale
 
     def train(self, inputs: np.ndarray, scores: np.ndarray, iterations: int) -> None:
         """Run ``iterations`` epochs of backpropagation on ``(inputs, scores)``."""
         if iterations < 1:
             return
-        x = np.asarray(inputs, dtype=np.float64)
+        x = self._prepare(inputs)
         y = np.asarray(scores, dtype=np.float64)
         if x.ndim != 2 or y.shape != (x.shape[0],) or x.shape[0] == 0:
             raise ValueError(
@@ -102,9 +126,9 @@ class UserModel:
 
     def predict(self, inputs: np.ndarray) -> np.ndarray:
         """Predicted scores, ``(n,)``; 0.5 (no opinion) for every policy before training."""
-        x = np.asarray(inputs, dtype=np.float64)
         if not self.trained:
-            return np.full(x.shape[0], 0.5)
+            return np.full(np.asarray(inputs).shape[0], 0.5)
+        x = self._prepare(inputs)
         return np.asarray(self._net.predict(x), dtype=np.float64).reshape(-1)
 
     @property
