@@ -9,7 +9,7 @@ import pytest
 from prefevo.analysis import plots, stats
 from prefevo.cli import main
 from prefevo.store import Store
-from test_stats import fill_store  # the hand-made store shared by the analysis tests
+from test_stats import fake_result, fill_store  # the hand-made store shared by the analysis tests
 
 
 def png_size(path):
@@ -131,3 +131,19 @@ def test_plot_of_a_folder_is_one_line(tmp_path, capsys):
     assert main(["plot", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "is a folder" in err
+
+
+def test_plot_while_the_writer_runs(tmp_path, capsys):
+    """A reader sees the finished trials so far, and more once the writer finishes one."""
+    spec = [("fs", None, [4.0, 3.0]), ("fs", None, "running"), ("ppl", "mlp", [5.0, 4.0])]
+    writer = fill_store(tmp_path / "r.db", "live", spec)  # kept open, as the driver does
+    try:
+        assert main(["plot", str(tmp_path / "r.db"), "--out", str(tmp_path / "a")]) == 0
+        assert "FS n=1, PPL n=1; 1 unfinished not shown" in capsys.readouterr().out
+        running = [t for t in writer.trials("live") if t.status == "running"][0]
+        writer.finish(running.id, fake_result("fs", None, [2.0, 1.0], 7))
+        assert main(["plot", str(tmp_path / "r.db"), "--out", str(tmp_path / "b")]) == 0
+        out = capsys.readouterr().out
+        assert "FS n=2, PPL n=1)" in out and "unfinished" not in out
+    finally:
+        writer.close()
