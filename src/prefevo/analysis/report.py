@@ -395,7 +395,8 @@ def build_document(
         which = "median" if pick == "median" else "best (smallest)"
         doc.paragraph(
             f"Top-down robot paths of one finished trial per variant and condition: the "
-            f"one with the {which} final distance to the target."
+            f"one with the {which} final distance to the target"
+            + (" (of an even count, the lower middle one)." if pick == "median" else ".")
         )
         for pic in pictures:
             where = "all conditions" if pic.cell.condition is None else pic.cell.condition
