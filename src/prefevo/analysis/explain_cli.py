@@ -1,0 +1,215 @@
+"""``prefevo explain`` and ``prefevo show``: what a trial's user model learned, what its robots did.
+
+Registered by :mod:`prefevo.cli`. Optional dependencies (pyoperon, matplotlib,
+imageio) are imported inside the handlers, so the rest of the CLI works without them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from prefevo.errors import UsageError
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
+    return value
+
+
+def _open(path: str) -> Any:
+    from prefevo.store import Store, StoreError
+
+    try:
+        return Store(path, readonly=True)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+
+
+def cmd_explain(args: argparse.Namespace) -> int:
+    from prefevo.analysis import explain
+    from prefevo.store import StoreError
+
+    try:
+        config = explain.RegressionConfig(
+            generations=args.generations,
+            population_size=args.population,
+            progress_every=min(args.progress_every, args.generations),
+            seed=args.seed,
+            seconds=args.seconds,
+        )
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    explain.require_pyoperon()
+    store = _open(args.results)
+    try:
+        explain.load_user_model(store, args.trial)  # fail before the bar starts
+    except StoreError as error:
+        store.close()
+        raise UsageError(str(error)) from None
+    progress = None
+    if not args.json:
+        from tqdm import tqdm
+
+        progress = tqdm(total=args.generations, unit="gen", desc="symbolic regression")
+
+    def on_progress(point: Any) -> None:
+        if progress is not None:
+            progress.update(point.generation - progress.n)
+            progress.set_postfix(best_r2=f"{point.best_r2:.4f}", front=point.front_size)
+
+    try:
+        result = explain.explain_trial(
+            store, args.trial, policies=args.policies, config=config, on_progress=on_progress
+        )
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    finally:
+        if progress is not None:
+            progress.close()
+        store.close()
+    out = Path(args.out) if args.out else Path(f"explain-trial-{args.trial}")
+    files = explain.save_explanation(result, out)
+    if args.json:
+        payload = {
+            "trial": result.trial_id,
+            "variant": result.variant,
+            "user_model": result.user_model,
+            "policies": result.policies,
+            "generation_range": list(result.generation_range),
+            "names": list(result.names),
+            "engine": result.regression.engine,
+            "generations": result.regression.generations,
+            "deterministic": result.regression.deterministic,
+            "front": [
+                {"size": m.size, "r2": m.r2, "expression": m.expression, "exact": m.exact}
+                for m in result.regression.front
+            ],
+            "files": {k: str(v) for k, v in files.items()},
+        }
+        print(json.dumps(payload, sort_keys=True))
+    else:
+        print(explain.describe(result))
+        print()
+        print(explain.format_table(result.regression.front))
+        print()
+        for path in files.values():
+            print(f"wrote {path}")
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from prefevo.analysis import show
+    from prefevo.store import StoreError
+
+    out = Path(args.out) if args.out else Path(".")
+    suffix = "" if args.generation is None else f"-gen{args.generation}"
+    store = _open(args.results)
+    try:
+        figure = show.save_paths_figure(
+            store,
+            args.trial,
+            out / f"trial-{args.trial}{suffix}-paths.png",
+            generation=args.generation,
+            best=args.best,
+        )
+        print(f"wrote {figure}")
+        if args.video:
+            sys.stdout.flush()
+            video = show.save_video(store, args.trial, Path(args.video), generation=args.generation)
+            print(f"wrote {video}")
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    finally:
+        store.close()
+    return 0
+
+
+def register(commands: Any) -> None:
+    """Add ``explain`` and ``show`` to the ``prefevo`` subcommands."""
+    explain = commands.add_parser(
+        "explain",
+        help="symbolic regression of a trial's user model (section 4.1, Table 1)",
+        description="Re-run policies from a finished PPL or FS-PPL trial's later generations, "
+        "read its user model's output for each and explain it with symbolic regression "
+        "(+ - * / only): prints a Table 1-style Pareto front and writes CSVs and figures.",
+    )
+    explain.add_argument("results", metavar="RESULTS.db", help="results database")
+    explain.add_argument("--trial", type=_positive_int, required=True, metavar="ID")
+    explain.add_argument(
+        "--policies", type=_positive_int, default=200, help="policies to re-run (paper: 200)"
+    )
+    explain.add_argument(
+        "--generations",
+        type=_positive_int,
+        default=200,
+        help="generations of the symbolic regression (the deterministic budget)",
+    )
+    explain.add_argument(
+        "--population", type=_positive_int, default=1000, help="symbolic regression population"
+    )
+    explain.add_argument(
+        "--progress-every",
+        type=_positive_int,
+        default=10,
+        help="generations between progress records (Fig. 4a)",
+    )
+    explain.add_argument(
+        "--seconds",
+        type=_positive_float,
+        help="also stop after this wall-clock time (the result is then not reproducible)",
+    )
+    explain.add_argument("--seed", type=_non_negative_int, default=0)
+    explain.add_argument("--out", metavar="DIR", help="output folder (default explain-trial-ID)")
+    explain.add_argument("--json", action="store_true", help="print one JSON object, no bar")
+    explain.set_defaults(handler=cmd_explain)
+
+    show = commands.add_parser(
+        "show",
+        help="top-down picture (Fig. 1) and video of a trial's best policies",
+        description="Re-simulate a trial's final population (or the snapshot at --generation) "
+        "and draw the paths of its best policies from above, like the paper's Fig. 1.",
+    )
+    show.add_argument("results", metavar="RESULTS.db", help="results database")
+    show.add_argument("--trial", type=_positive_int, required=True, metavar="ID")
+    show.add_argument(
+        "--generation",
+        type=_non_negative_int,
+        help="a stored snapshot's generation (default: the final population)",
+    )
+    show.add_argument("--best", type=_positive_int, default=3, help="paths to highlight")
+    show.add_argument("--out", metavar="DIR", help="folder for the PNG (default: here)")
+    show.add_argument(
+        "--video",
+        metavar="FILE.mp4",
+        help="also render the best policy with MuJoCo (needs EGL or OSMesa, prefevo[video])",
+    )
+    show.set_defaults(handler=cmd_show)
