@@ -1,0 +1,18 @@
+"""A person in the loop: ``prefevo serve``, a local web page where a human gives the preferences.
+
+The paper's surrogate user (section 2.2.3) stands in for a person; this package puts
+the person back. The search is unchanged: :class:`prefevo.web.human.HumanUser` answers
+the same :class:`prefevo.users.base.User` protocol as the surrogate, and the web app
+only queues pairs and records answers (DESIGN.md: "the web app is only an adapter").
+
+* :mod:`prefevo.web.db`: the session's SQLite file (answers, checkpoints, generations).
+* :mod:`prefevo.web.human`: the user a person plays, one per line of search.
+* :mod:`prefevo.web.session`: runs the search in background threads, looks ahead at
+  the end of each query round, resumes and undoes from checkpoints.
+* :mod:`prefevo.web.replay`: body poses of a policy for the browser's 3D replay.
+* :mod:`prefevo.web.app`: the HTTP API and the page (FastAPI), with its guards.
+* :mod:`prefevo.web.cli`: the ``serve`` command.
+
+FastAPI and uvicorn are the ``web`` extra; only :mod:`app` and :mod:`cli`'s handler
+import them.
+"""

@@ -1,0 +1,194 @@
+"""``prefevo serve``: start the web page where a person gives the preferences.
+
+Prints a URL with a token made for this run, as Jupyter does. FastAPI and uvicorn
+are imported inside the handler only, so the rest of prefevo works without the
+``web`` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import secrets
+import socket
+import sys
+from pathlib import Path
+from typing import Any
+
+from prefevo.errors import UsageError
+
+DEFAULT_DB = "prefevo-session.db"
+DEFAULT_PORT = 8765
+
+
+def register(commands: Any) -> None:
+    serve = commands.add_parser(
+        "serve",
+        help="a local web page where you give the preferences",
+        description="Start a local web page where you steer the search by saying which "
+        "of two robots you like more. Answers are kept in --db; run the same command "
+        "again to resume.",
+    )
+    serve.add_argument("--variant", choices=["ppl", "fs-ppl"], help="default: fs-ppl")
+    serve.add_argument("--task", metavar="FILE", help="task TOML file (default: the paper's)")
+    serve.add_argument("--db", default=DEFAULT_DB, help=f"session file (default: {DEFAULT_DB})")
+    serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    serve.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}; 0 picks one"
+    )
+    serve.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="another name this server may be reached by (Host header); repeatable",
+    )
+    # Numbers are checked by TrialConfig, which lists every problem together.
+    serve.add_argument("--seed", type=int, help="default 0")
+    serve.add_argument("--generations", type=int, help="default 300")
+    serve.add_argument("--population", type=int, help="default 30")
+    serve.add_argument("--query-interval", type=int, help="generations between rounds (10)")
+    serve.set_defaults(handler=cmd_serve)
+
+
+def _requested(args: argparse.Namespace) -> dict[str, Any]:
+    """The trial options given on the command line (not their defaults)."""
+    raw: dict[str, Any] = {}
+    for option in ("variant", "seed", "generations", "population", "query_interval"):
+        value = getattr(args, option)
+        if value is not None:
+            raw[option] = value
+    if args.task:
+        from prefevo.task import load_task
+
+        raw["task"] = load_task(args.task).model_dump(mode="json")
+    return raw
+
+
+def session_config(db: Path, requested: dict[str, Any]) -> Any:
+    """The TrialConfig to serve: the stored session's (options given must agree with
+    it), or a new one from the options, variant fs-ppl by default."""
+    from prefevo.config import trial_config
+    from prefevo.web.db import SessionDB, SessionDBError
+
+    stored: dict[str, Any] | None = None
+    if db.exists():
+        try:
+            sdb = SessionDB(db)
+            try:
+                meta = sdb.meta()
+            finally:
+                sdb.close()
+        except SessionDBError as error:
+            raise UsageError(str(error)) from None
+        if meta:
+            if "config_json" not in meta:
+                raise UsageError(f"{str(db)!r} is not a prefevo web session")
+            stored = json.loads(meta["config_json"])
+    if stored is None:
+        return trial_config({"variant": "fs-ppl", **requested}, source="serve options")
+    config = trial_config(stored, source=str(db))
+    dumped = config.model_dump(mode="json")
+    for key, value in requested.items():
+        if dumped.get(key) != value:
+            flag = "--" + key.replace("_", "-")
+            shown = "another task" if key == "task" else repr(dumped.get(key))
+            raise UsageError(
+                f"the session in {str(db)!r} was started with {flag} {shown}; leave "
+                f"{flag} out to resume it, or give another --db for a new session"
+            )
+    return config
+
+
+def _url_host(host: str) -> str:
+    try:
+        address = ipaddress.ip_address(host)
+    except ValueError:
+        return host
+    if address.is_unspecified:
+        return "127.0.0.1"
+    return f"[{host}]" if address.version == 6 else host
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def bind(host: str, port: int) -> socket.socket:
+    """A listening socket, so that the URL is printed only once the port is ours."""
+    if not 0 <= port <= 65535:
+        raise UsageError(f"--port must be in 0..65535, got {port}")
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as error:
+        raise UsageError(f"cannot resolve --host {host!r}: {error}") from None
+    family, _, _, _, address = infos[0]
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind(address)
+    except OSError as error:
+        sock.close()
+        raise UsageError(f"cannot listen on {host}:{port}: {error.strerror}") from None
+    sock.listen(128)
+    sock.set_inheritable(True)
+    return sock
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    try:
+        import fastapi  # noqa: F401
+        import uvicorn
+    except ModuleNotFoundError:
+        raise UsageError("prefevo serve needs the web extra: pip install 'prefevo[web]'") from None
+    from prefevo.web.app import allowed_hosts, create_app
+    from prefevo.web.db import SessionDBError
+    from prefevo.web.session import Session
+
+    db = Path(args.db)
+    config = session_config(db, _requested(args))
+    sock = bind(args.host, args.port)
+    port = int(sock.getsockname()[1])
+    try:
+        try:
+            session = Session(config, db)
+        except SessionDBError as error:
+            raise UsageError(str(error)) from None
+        try:
+            try:
+                session.start()
+            except SessionDBError as error:
+                raise UsageError(str(error)) from None
+            token = secrets.token_urlsafe(32)
+            app = create_app(
+                session,
+                token=token,
+                csrf_token=secrets.token_urlsafe(32),
+                hosts=allowed_hosts(args.host, port, args.allow_host),
+                port=port,
+            )
+            server = uvicorn.Server(
+                uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+            )
+            if not _is_loopback(args.host):
+                sys.stderr.write(
+                    f"prefevo serve: warning: listening on {args.host}, beyond this machine; "
+                    "the token is all that keeps others out\n"
+                )
+            url = f"http://{_url_host(args.host)}:{port}/?token={token}"
+            print(f"prefevo serve: {config.variant}, session file {db}")
+            print(f"    Open this link in a browser:  {url}")
+            print("    Stop with Ctrl+C; every answer is kept, and the same command resumes.")
+            sys.stdout.flush()
+            server.run(sockets=[sock])
+        finally:
+            session.close()
+    finally:
+        sock.close()
+    return 0

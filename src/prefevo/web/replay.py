@@ -1,0 +1,112 @@
+"""What the browser draws: the scene of a task and a policy's whole evaluation as body poses.
+
+A person judges behaviour, not numbers (section 2.2: the user "indicates which
+behaviors they like more"), so a replay carries the poses of the torso and the four
+legs through the evaluation and nothing of the scores the search sees.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+
+from prefevo.robot.evaluate import evaluate
+from prefevo.robot.model import DEFAULT_ROBOT, LEG_CORNERS, LEG_NAMES, RobotParameters, leg_axis
+from prefevo.task import Task
+
+#: Bodies of a pose row, in ``Behaviors.poses`` order.
+BODY_NAMES = ("torso", *LEG_NAMES)
+
+
+def pose_every(task: Task, at_most: int = 5) -> int:
+    """Control steps between two frames: at most ``at_most``, dividing T/2 so that the
+    T/2 instant (eq. 6) is a frame. T = 1000 gives 200 frames of 0.1 s."""
+    return math.gcd(task.half_step, at_most)
+
+
+def scene(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> dict[str, Any]:
+    """The static world and the robot's shape, for the 3D view and the map."""
+    return {
+        "obstacles": [
+            {"center": list(box.center), "half_size": list(box.half_size)} for box in task.obstacles
+        ],
+        "target": list(task.target),
+        "start": list(task.start),
+        "edge_point": list(task.edge_point),
+        "cleared_y": task.cleared_y,
+        "steps": task.steps,
+        "half_step": task.half_step,
+        "robot": {
+            "torso_half": list(robot.torso_half),
+            "leg_length": robot.leg_length,
+            "leg_radius": robot.leg_radius,
+            "foot_radius": robot.foot_radius,
+            "legs": [
+                {"name": name, "corner": list(corner), "axis": list(leg_axis(corner))}
+                for name, corner in zip(LEG_NAMES, LEG_CORNERS, strict=True)
+            ],
+        },
+        "bodies": list(BODY_NAMES),
+    }
+
+
+def replay(poses: np.ndarray, every: int, task: Task, robot: RobotParameters) -> dict[str, Any]:
+    """One policy's replay from its ``(frames, 5, 7)`` poses (x, y, z, qw, qx, qy, qz)."""
+    frames = int(poses.shape[0])
+    return {
+        "frames": frames,
+        "pose_every": every,
+        "frame_seconds": robot.timestep * robot.substeps * every,
+        "half_frame": task.half_step // every,
+        # 4 decimals: 0.1 mm and 1e-4 of a unit quaternion, far below what is seen
+        "poses": np.round(poses.reshape(frames, -1).astype(np.float64), 4).tolist(),
+    }
+
+
+def simulate(
+    genomes: np.ndarray, task: Task, robot: RobotParameters = DEFAULT_ROBOT
+) -> list[dict[str, Any]]:
+    """Replays of ``(n, 40)`` genomes (one simulation batch, one thread)."""
+    every = pose_every(task)
+    behaviors = evaluate(np.atleast_2d(genomes), task, robot, threads=1, pose_every=every)
+    assert behaviors.poses is not None
+    return [replay(p, every, task, robot) for p in behaviors.poses]
+
+
+class ReplayCache:
+    """Replays by policy key, computed once (a policy is shown in many pairs).
+
+    Simulations are deterministic, so a key's replay never goes stale. The oldest
+    entries are dropped beyond ``capacity``.
+    """
+
+    def __init__(self, task: Task, capacity: int = 512) -> None:
+        self.task = task
+        self.capacity = capacity
+        self._items: OrderedDict[int, dict[str, Any]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: int) -> dict[str, Any] | None:
+        with self._lock:
+            return self._items.get(key)
+
+    def ensure(self, keys: list[int], genomes: list[np.ndarray]) -> list[dict[str, Any]]:
+        """The replays of ``keys``, simulating (together) those not cached yet."""
+        with self._lock:
+            missing = [i for i, k in enumerate(keys) if k not in self._items]
+        if missing:
+            computed = simulate(np.stack([genomes[i] for i in missing]), self.task)
+            with self._lock:
+                for i, item in zip(missing, computed, strict=True):
+                    self._items[keys[i]] = item
+                while len(self._items) > self.capacity:
+                    self._items.popitem(last=False)
+        with self._lock:
+            found = [self._items.get(k) for k in keys]
+        if any(item is None for item in found):  # evicted meanwhile: a tiny cache
+            return simulate(np.stack(genomes), self.task)
+        return [item for item in found if item is not None]
