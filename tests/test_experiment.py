@@ -131,6 +131,9 @@ def test_experiment_runs_and_refuses_another_config(tmp_path):
         other = experiment_from_dict({**SMALL, "generations": 7})
         with pytest.raises(StoreError, match="another configuration"):
             run_experiment(other, store, workers=1)
+        # more replicates of the same experiment extend it; the first ones are kept
+        extended = run_experiment(experiment_from_dict({**SMALL, "trials": 2}), store, workers=1)
+        assert extended.done == 6 and len(store.trials("small")) == 6
 
 
 def test_a_failing_trial_is_recorded_and_others_finish(tmp_path, monkeypatch):

@@ -259,7 +259,10 @@ def run_experiment(
     scheduler_timeout: float = 30.0,
 ) -> Progress:
     """Run (or resume) every unfinished trial of the experiment; see the module docstring."""
-    store.ensure_experiment(config.name, config.model_dump(mode="json"))
+    # The number of replicates is not part of the experiment's identity: a trial's
+    # seed depends only on its place, so a later run may add replicates (--trials).
+    identity = config.model_dump(mode="json", exclude={"trials"})
+    store.ensure_experiment(config.name, identity)
     plan = grid(config)
     store.add_trials(
         config.name,
