@@ -2,6 +2,7 @@
 
 import re
 import struct
+import sys
 
 import numpy as np
 import pytest
@@ -147,3 +148,10 @@ def test_plot_while_the_writer_runs(tmp_path, capsys):
         assert "FS n=2, PPL n=1)" in out and "unfinished" not in out
     finally:
         writer.close()
+
+
+def test_plot_without_matplotlib_names_the_extra(hand_db, tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # the import fails
+    assert main(["plot", str(hand_db), "--out", str(tmp_path / "f")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install 'prefevo[plot]'" in err
