@@ -209,7 +209,7 @@ def _experiment_config(args: argparse.Namespace) -> Any:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from prefevo.experiment import grid, run_experiment
+    from prefevo.experiment import ExperimentInterrupted, grid, run_experiment
     from prefevo.store import Store, StoreError
 
     config = _experiment_config(args)
@@ -245,6 +245,9 @@ def cmd_experiment(args: argparse.Namespace) -> int:
             )
         except StoreError as error:
             raise UsageError(str(error)) from None
+        except ExperimentInterrupted as error:
+            sys.stderr.write(f"prefevo experiment: {error}\n")
+            return 1
         finally:
             if bar is not None:
                 bar.close()
@@ -262,19 +265,16 @@ def _default_workers() -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    """The demo preset end to end: run it (resumable), then the figures and the report."""
+    """The demo preset end to end: run it (resumable), then its report with the figures."""
     out = Path(args.out)
     db = out / "demo.db"
     code = main(["experiment", "--preset", "demo", "--out", str(db)])
-    if code not in (0, 1):
+    if code not in (0, 1):  # 1: some trial failed; the report shows which
         return code
-    for follow_up in (["plot", str(db), "--out", str(out)], ["report", str(db), "--out", str(out)]):
-        try:
-            main(follow_up)
-        except SystemExit as error:  # a command not built into this installation
-            if error.code not in (0, None):
-                print(f"skipped: prefevo {follow_up[0]} is not available here")
-    print(f"demo results: {out}/ (database {db})")
+    report = main(["report", str(db), "--out", str(out / "report")])
+    if report != 0:
+        return report
+    print(f"demo: database {db}, report {out / 'report' / 'report.html'}")
     return code
 
 

@@ -196,6 +196,12 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
 def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iterator[cf.Executor]:
     if scheduler is None:
         import multiprocessing
+        import os
+
+        # One trial per core: keep BLAS (the user model's training) from spawning
+        # threads of its own in every worker. Workers inherit this environment.
+        for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(variable, "1")
 
         # spawn: workers start clean, without the driver's threads or open database
         context = multiprocessing.get_context("spawn")
@@ -216,6 +222,10 @@ def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Ite
         yield client.get_executor(pure=False)
     finally:
         client.close()
+
+
+class ExperimentInterrupted(RuntimeError):
+    """The run stopped before its end; the same command resumes it."""
 
 
 @dataclass
@@ -306,7 +316,13 @@ def run_experiment(
         def submit(row: Any) -> None:
             saved = store.checkpoint(row.id)
             blob = None if saved is None else saved[1]
-            future = pool.submit(run_chunk, row.config_json, blob, config.chunk)
+            try:
+                future = pool.submit(run_chunk, row.config_json, blob, config.chunk)
+            except cf.BrokenExecutor:
+                raise ExperimentInterrupted(
+                    "the worker pool broke (a worker was killed, or ran out of memory); "
+                    "run the same command again to resume from the last checkpoints"
+                ) from None
             futures[future] = row
 
         queue = list(todo)
@@ -322,6 +338,11 @@ def run_experiment(
                 row = futures.pop(future)
                 try:
                     chunk = future.result()
+                except cf.BrokenExecutor:
+                    raise ExperimentInterrupted(
+                        "the worker pool broke (a worker was killed, or ran out of memory); "
+                        "run the same command again to resume from the last checkpoints"
+                    ) from None
                 except Exception as error:  # a trial that raises does not stop the others
                     message = "".join(traceback.format_exception_only(type(error), error))
                     store.fail(row.id, message.strip())

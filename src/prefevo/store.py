@@ -182,10 +182,18 @@ class Store:
             if not self.path.exists():
                 raise StoreError(f"results database {str(self.path)!r} does not exist")
             uri = f"file:{self.path.resolve()}?mode=ro"
-            self._db = sqlite3.connect(uri, uri=True, timeout=30.0)
+            try:
+                self._db = sqlite3.connect(uri, uri=True, timeout=30.0)
+            except sqlite3.Error as error:
+                raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
         else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._db = sqlite3.connect(self.path, timeout=30.0)
+            if self.path.is_dir():
+                raise StoreError(f"{str(self.path)!r} is a folder, not a results database")
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._db = sqlite3.connect(self.path, timeout=30.0)
+            except (OSError, sqlite3.Error) as error:
+                raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
         self._db.row_factory = sqlite3.Row
         try:
             if not readonly:
@@ -282,10 +290,10 @@ class Store:
     def mark_running(self, trial_id: int) -> None:
         with self._transaction() as db:
             db.execute(
-                "UPDATE trials SET status = 'running', started = COALESCE(started, ?), "
-                "prefevo_version = :v, numpy_version = :n, mujoco_version = :m, machine = :h "
-                "WHERE id = :id".replace("?", ":t"),
-                {"t": time.time(), "id": trial_id, **_env_params()},
+                "UPDATE trials SET status = 'running', started = COALESCE(started, :now), "
+                "prefevo_version = :prefevo, numpy_version = :numpy, mujoco_version = :mujoco, "
+                "machine = :machine WHERE id = :id",
+                {"now": time.time(), "id": trial_id, **_env_params()},
             )
 
     def save_chunk(
@@ -472,10 +480,10 @@ class Store:
 def _env_params() -> dict[str, str]:
     env = environment()
     return {
-        "v": env["prefevo_version"],
-        "n": env["numpy_version"],
-        "m": env["mujoco_version"],
-        "h": env["machine"],
+        "prefevo": env["prefevo_version"],
+        "numpy": env["numpy_version"],
+        "mujoco": env["mujoco_version"],
+        "machine": env["machine"],
     }
 
 
