@@ -1,0 +1,128 @@
+import json
+
+import numpy as np
+import pytest
+
+from prefevo.cli import main
+
+SIMULATE_KEYS = {"fitness", "d_edge", "d_end", "max_y", "x_half", "y_half", "x_end", "y_end"}
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_simulate_reference_json(capsys):
+    code, out, _ = run(capsys, "simulate", "--reference", "--json")
+    assert code == 0
+    result = json.loads(out)
+    assert set(result) >= SIMULATE_KEYS
+    assert result["d_end"] < 1.0
+
+
+def test_simulate_weights_file_and_random(tmp_path, capsys):
+    path = tmp_path / "w.npy"
+    np.save(path, np.zeros(40))
+    code, out, _ = run(capsys, "simulate", "--weights", str(path), "--json")
+    assert code == 0 and json.loads(out)["max_y"] < 1.0  # a still robot stays near the start
+    code, out, _ = run(capsys, "simulate", "--random", "3", "--json")
+    again = run(capsys, "simulate", "--random", "3", "--json")[1]
+    assert code == 0 and out == again  # same seed, same controller, same result
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["simulate", "--weights", "/nonexistent.npy"], "does not exist"),
+        (["simulate", "--reference", "--task", "/nonexistent.toml"], "does not exist"),
+        (["simulate"], "one of the arguments"),
+        (["trial", "--variant", "gp", "--seed", "1"], "invalid choice"),
+        (["experiment", "--preset", "nope"], "unknown preset"),
+        (["experiment"], "experiment file or --preset"),
+    ],
+)
+def test_user_mistakes_exit_2_with_one_line(argv, message, capsys):
+    with pytest.raises(SystemExit) as info:
+        code = main(argv)
+        raise SystemExit(code)
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
+
+
+def test_bad_weights_shape(tmp_path, capsys):
+    path = tmp_path / "w.npy"
+    np.save(path, np.zeros(39))
+    code, _, err = run(capsys, "simulate", "--weights", str(path))
+    assert code == 2 and "shape" in err
+
+
+def test_trial_lists_every_bad_value(capsys):
+    code, _, err = run(
+        capsys, "trial", "--variant", "fs", "--seed", "-1", "--population", "-3", "--noise", "nan"
+    )
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 3 and all(line.startswith("prefevo trial: error:") for line in lines)
+
+
+def test_trial_json_and_store(tmp_path, capsys):
+    task = tmp_path / "short.toml"
+    task.write_text("steps = 60\n")
+    db = tmp_path / "r.db"
+    code, out, _ = run(
+        capsys,
+        "trial",
+        "--variant",
+        "fs-ppl",
+        "--seed",
+        "4",
+        "--generations",
+        "3",
+        "--population",
+        "6",
+        "--latency",
+        "5",
+        "--task",
+        str(task),
+        "--out",
+        str(db),
+        "--json",
+    )
+    assert code == 0
+    result = json.loads(out)
+    for key in (
+        "variant",
+        "seed",
+        "generations",
+        "best_d_end",
+        "preferences",
+        "user_stopped_at",
+        "final_best_genome",
+    ):
+        assert key in result
+    assert result["generations"] == 3 and len(result["final_best_genome"]) == 40
+    from prefevo.store import Store
+
+    with Store(db) as store:
+        (row,) = store.trials("single")
+        assert row.status == "done" and len(store.generations(row.id)) == 3
+
+
+def test_bench_json_keys(capsys):
+    code, out, _ = run(
+        capsys, "bench", "--population", "2", "--steps", "10", "--repeats", "1", "--json"
+    )
+    assert code == 0
+    result = json.loads(out)
+    for key in (
+        "engine_steps_per_s",
+        "bare_loop_steps_per_s",
+        "naive_loop_steps_per_s",
+        "ratio_vs_bare",
+        "ratio_vs_naive",
+    ):
+        assert result[key] > 0
