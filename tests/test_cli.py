@@ -126,3 +126,23 @@ def test_bench_json_keys(capsys):
         "ratio_vs_naive",
     ):
         assert result[key] > 0
+
+
+def test_demo_runs_an_experiment_and_writes_its_report(tmp_path, monkeypatch, capsys):
+    import prefevo.experiment as experiment
+
+    tiny = {
+        "name": "demo",
+        "trials": 1,
+        "user_models": ["mlp"],
+        "generations": 4,
+        "chunk": 2,
+        "task": {"steps": 60},
+        "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
+    }
+    monkeypatch.setattr(experiment, "preset", lambda name: experiment.experiment_from_dict(tiny))
+    code = main(["demo", "--out", str(tmp_path / "demo")])
+    assert code == 0
+    assert (tmp_path / "demo" / "demo.db").exists()
+    assert (tmp_path / "demo" / "report" / "report.html").stat().st_size > 0
+    assert "demo: database" in capsys.readouterr().out
