@@ -323,17 +323,7 @@ class Store:
                         array_to_blob(ages),
                     ),
                 )
-            db.executemany(
-                _INSERT_GENERATION,
-                [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
-            )
-            db.executemany(
-                "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
-                [
-                    (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
-                    for seq, p in enumerate(preferences)
-                ],
-            )
+            _append(db, trial_id, records, preferences)
             if checkpoint is not None:
                 generation, blob = checkpoint
                 db.execute(
@@ -355,17 +345,7 @@ class Store:
         summary = result.summary()
         records = [r.as_dict() for r in result.records]
         with self._transaction() as db:
-            db.executemany(
-                _INSERT_GENERATION,
-                [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
-            )
-            db.executemany(
-                "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
-                [
-                    (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
-                    for seq, p in enumerate(result.preferences)
-                ],
-            )
+            _append(db, trial_id, records, result.preferences)
             db.execute(
                 "INSERT OR REPLACE INTO results VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
                 (
@@ -475,6 +455,26 @@ class Store:
             (trial_id,),
         ).fetchone()
         return dict(row) if row else {}
+
+
+def _append(
+    db: sqlite3.Connection,
+    trial_id: int,
+    records: Sequence[dict[str, Any]],
+    preferences: Sequence[dict[str, int]],
+) -> None:
+    """Insert generation records and preferences; rows already there are kept as they are."""
+    db.executemany(
+        _INSERT_GENERATION,
+        [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
+    )
+    db.executemany(
+        "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
+        [
+            (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
+            for seq, p in enumerate(preferences)
+        ],
+    )
 
 
 def _env_params() -> dict[str, str]:
