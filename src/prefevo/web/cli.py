@@ -8,6 +8,7 @@ are imported inside the handler only, so the rest of prefevo works without the
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ipaddress
 import json
 import secrets
@@ -147,10 +148,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
         import uvicorn
     except ModuleNotFoundError:
         raise UsageError("prefevo serve needs the web extra: pip install 'prefevo[web]'") from None
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
     from prefevo.web.app import allowed_hosts, create_app
     from prefevo.web.db import SessionDBError
     from prefevo.web.session import Session
 
+    # the model trains in short bursts that never "converge": not news for the console
+    # (catch_warnings in UserModel.train is not thread-safe, so filter for the process)
+    warnings.filterwarnings("ignore", category=ConvergenceWarning)
     db = Path(args.db)
     config = session_config(db, _requested(args))
     sock = bind(args.host, args.port)
@@ -186,7 +194,10 @@ def cmd_serve(args: argparse.Namespace) -> int:
             print(f"    Open this link in a browser:  {url}")
             print("    Stop with Ctrl+C; every answer is kept, and the same command resumes.")
             sys.stdout.flush()
-            server.run(sockets=[sock])
+            # uvicorn re-raises the Ctrl+C it shut down on: here that is a normal stop
+            with contextlib.suppress(KeyboardInterrupt):
+                server.run(sockets=[sock])
+            print(f"prefevo serve: stopped; the session is kept in {db}")
         finally:
             session.close()
     finally:

@@ -104,10 +104,9 @@ class HumanPending:
     A line that is only a look-ahead always waits until it becomes live.
     """
 
-    #: A poll this soon after the previous one means nothing was trained in between
-    #: (a model with one ranked policy cannot train): sleep instead of spinning.
     _MIN_GAP = 0.002
     _IDLE_SLEEP = 0.02
+    _YIELD = 0.001
 
     def __init__(self, line: LineHandle, slot: AnswerSlot, block: bool) -> None:
         self._line = line
@@ -128,10 +127,12 @@ class HumanPending:
         # section 2.2.1: the model trains until the answer arrives (the caller trains
         # one burst whenever this returns None)
         now = time.perf_counter()
-        if now - self._last_poll < self._MIN_GAP:
-            time.sleep(self._IDLE_SLEEP)
-            now = time.perf_counter()
-        self._last_poll = now
+        # Training is pure Python in bursts and holds the GIL; a short sleep between
+        # bursts lets the HTTP server's thread in at once instead of after a switch
+        # interval per system call. A poll right after the previous one means nothing
+        # was trained (one ranked policy cannot train): sleep longer instead of spinning.
+        time.sleep(self._IDLE_SLEEP if now - self._last_poll < self._MIN_GAP else self._YIELD)
+        self._last_poll = time.perf_counter()
         return None
 
 

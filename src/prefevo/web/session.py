@@ -271,6 +271,7 @@ class Session:
         if any(a.generation != checkpoint.generation for a in replay):
             raise SessionDBError("stored answers and checkpoints disagree; the file is damaged")
         trial = Trial.restore(checkpoint.blob, self.config)
+        self._best = _best_of(trial)
         line = self._new_line(trial, [_given(a) for a in replay], live=True)
         self.live = line
         line.start()
@@ -304,13 +305,7 @@ class Session:
         trial = line.trial
         blob = trial.checkpoint()
         checkpoint = Checkpoint(trial.generation, len(trial.preferences.history), blob)
-        slot = int(np.argmin(trial.population.d_end))
-        best = _Best(
-            key=int(trial.search.ids[slot]),
-            genome=trial.search.genomes[slot].copy(),
-            d_end=float(trial.population.d_end[slot]),
-            generation=record.generation,
-        )
+        best = _best_of(trial)
         with self.cond:
             line.check()
             line.records.append(record.as_dict())
@@ -492,7 +487,6 @@ class Session:
             self.pending = None
             self.error = None
             self._records = self.db.records()
-            self._best = None
             self._start_live(checkpoint)
             self.cond.notify_all()
             return undone, False
@@ -573,6 +567,20 @@ class Session:
                     return False
                 self.cond.wait(min(left, 0.2))
         return True
+
+
+def _best_of(trial: Trial) -> _Best | None:
+    """The member of the population ending nearest the target (eq. 7), if evaluated."""
+    d_end = trial.population.d_end
+    if trial.generation == 0 or not np.isfinite(d_end).any():
+        return None
+    slot = int(np.nanargmin(d_end))
+    return _Best(
+        key=int(trial.search.ids[slot]),
+        genome=trial.search.genomes[slot].copy(),
+        d_end=float(d_end[slot]),
+        generation=trial.generation - 1,
+    )
 
 
 def _given(answer: StoredAnswer) -> GivenAnswer:

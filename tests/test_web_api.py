@@ -1,0 +1,609 @@
+"""The web session and its HTTP API: answers stored once, guards, restart, undo, look-ahead."""
+
+from __future__ import annotations
+
+import json
+import re
+import sqlite3
+import sys
+import threading
+import time
+import uuid
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("fastapi")
+pytest.importorskip("httpx")
+
+from fastapi.testclient import TestClient  # noqa: E402
+
+from prefevo.config import trial_config  # noqa: E402
+from prefevo.users.base import ShownPolicy  # noqa: E402
+from prefevo.web.app import allowed_hosts, create_app  # noqa: E402
+from prefevo.web.db import SessionDBError  # noqa: E402
+from prefevo.web.human import GivenAnswer, HumanUser, ReplayMismatch  # noqa: E402
+from prefevo.web.session import Session  # noqa: E402
+
+PORT = 8765
+BASE = f"http://127.0.0.1:{PORT}"
+TOKEN = "test-token-0123456789abcdef"
+CSRF = "test-csrf-0123456789abcdef"
+WAIT = 30.0
+
+
+def small_config(variant="ppl", **overrides):
+    """A round every 2 generations of 10 robots walking T = 100 steps: pairs come fast."""
+    raw = dict(
+        variant=variant,
+        seed=4,
+        generations=80,
+        population=10,
+        query_interval=2,
+        train_after_round=20,
+        train_burst=5,
+        task={"steps": 100},
+    )
+    raw.update(overrides)
+    return trial_config(raw)
+
+
+def rid() -> str:
+    return uuid.uuid4().hex
+
+
+def wait_pending(session: Session, question: int | None = None) -> dict:
+    def ready(s: Session) -> bool:
+        return s.pending is not None and (question is None or s.pending.question == question)
+
+    assert session.wait_for(ready, WAIT), f"no pair came (state: {session.state()['status']})"
+    pair = session.pair()
+    assert pair is not None
+    return pair
+
+
+@dataclass
+class Served:
+    client: TestClient
+    session: Session
+    db: Path
+
+    def post(self, path, body, **headers):
+        headers.setdefault("X-CSRF-Token", CSRF)
+        if isinstance(body, (dict, list)):
+            body = json.dumps(body)
+        return self.client.post(
+            path, content=body, headers={"Content-Type": "application/json", **headers}
+        )
+
+    def answer(self, question, choice, request_id=None):
+        return self.post(
+            "/api/answer",
+            {"question": question, "choice": choice, "request_id": request_id or rid()},
+        )
+
+
+def make_app(session: Session):
+    return create_app(
+        session,
+        token=TOKEN,
+        csrf_token=CSRF,
+        hosts=allowed_hosts("127.0.0.1", PORT),
+        port=PORT,
+    )
+
+
+@pytest.fixture
+def served(tmp_path):
+    db = tmp_path / "session.db"
+    session = Session(small_config(), db)
+    session.start()
+    with TestClient(make_app(session), base_url=BASE) as client:
+        login = client.get(f"/?token={TOKEN}", follow_redirects=False)
+        assert login.status_code == 303
+        yield Served(client, session, db)
+    session.close()
+
+
+def stored_rows(db: Path) -> list[dict]:
+    conn = sqlite3.connect(db)
+    conn.row_factory = sqlite3.Row
+    try:
+        return [dict(r) for r in conn.execute("SELECT * FROM answers ORDER BY id")]
+    finally:
+        conn.close()
+
+
+# --- the token, Host, Origin and CSRF guards -----------------------------------------
+
+
+def test_first_visit_trades_the_token_for_a_cookie(tmp_path):
+    session = Session(small_config(), tmp_path / "s.db")
+    session.start()
+    try:
+        with TestClient(make_app(session), base_url=BASE) as client:
+            first = client.get(f"/?token={TOKEN}", follow_redirects=False)
+            assert first.status_code == 303 and first.headers["location"] == "/"
+            cookie = first.headers["set-cookie"].lower()
+            assert f"prefevo-token-{PORT}={TOKEN}".lower() in cookie
+            assert "httponly" in cookie and "samesite=strict" in cookie
+            page = client.get("/")  # the cookie alone now
+            assert page.status_code == 200
+            assert f'<meta name="csrf-token" content="{CSRF}">' in page.text
+            assert "Left is better" in page.text and "Can't tell" in page.text
+            assert "script-src 'self'" in page.headers["content-security-policy"]
+            assert client.get("/static/app.js").status_code == 200
+            assert client.get("/static/vendor/three.module.min.js").status_code == 200
+    finally:
+        session.close()
+
+
+@pytest.mark.parametrize(
+    ("path", "kind"),
+    [("/", "html"), ("/api/state", "json"), ("/api/pair", "json"), ("/static/app.js", "html")],
+)
+def test_no_token_no_entry(tmp_path, path, kind):
+    session = Session(small_config(), tmp_path / "s.db")
+    try:
+        with TestClient(make_app(session), base_url=BASE) as client:
+            for attempt in (client.get(path), client.get(path + "?token=wrong-token")):
+                assert attempt.status_code == 401
+                if kind == "json":
+                    assert "token" in attempt.json()["error"]
+                else:
+                    assert "?token=" in attempt.text
+            scripted = client.get("/api/scene", headers={"Authorization": f"token {TOKEN}"})
+            assert scripted.status_code == 200
+    finally:
+        session.close()
+
+
+def test_foreign_host_is_refused_even_with_the_token(served):
+    for host in ("evil.example", f"evil.example:{PORT}", "127.0.0.1:9999"):
+        response = served.client.get("/api/state", headers={"Host": host})
+        assert response.status_code == 403
+        assert "Host" in response.json()["error"]
+    assert served.client.get("/api/state", headers={"Host": f"localhost:{PORT}"}).status_code == 200
+
+
+def test_foreign_origin_is_refused(served):
+    pair = wait_pending(served.session)
+    evil = {"Origin": "http://evil.example"}
+    assert served.client.get("/api/state", headers=evil).status_code == 403
+    refused = served.post(
+        "/api/answer",
+        {"question": pair["question"], "choice": "left", "request_id": rid()},
+        **evil,
+    )
+    assert refused.status_code == 403 and "evil.example" in refused.json()["error"]
+    cross = served.client.get("/api/state", headers={"Sec-Fetch-Site": "cross-site"})
+    assert cross.status_code == 403
+    assert served.client.get("/api/state", headers={"Origin": BASE}).status_code == 200
+    assert stored_rows(served.db) == []
+
+
+def test_state_changes_need_the_csrf_token(served):
+    pair = wait_pending(served.session)
+    body = {"question": pair["question"], "choice": "left", "request_id": rid()}
+    for headers in ({"X-CSRF-Token": ""}, {"X-CSRF-Token": "wrong"}):
+        response = served.post("/api/answer", body, **headers)
+        assert response.status_code == 403 and "CSRF" in response.json()["error"]
+    assert (
+        served.post("/api/undo", {"request_id": rid()}, **{"X-CSRF-Token": "no"}).status_code == 403
+    )
+    assert stored_rows(served.db) == []
+    assert served.session.pending is not None and served.session.pending.question == 0
+
+
+def test_allowed_hosts_names_the_port():
+    hosts = allowed_hosts("127.0.0.1", 8000)
+    assert {"127.0.0.1:8000", "localhost:8000", "[::1]:8000"} <= hosts
+    assert "127.0.0.1" not in hosts and "evil.example:8000" not in hosts
+    assert "[::1]:8000" in allowed_hosts("::1", 8000)
+    assert "box.lan:8000" in allowed_hosts("0.0.0.0", 8000, ["box.lan"])
+
+
+# --- every endpoint -------------------------------------------------------------------
+
+
+def test_scene_state_pair_best_answers(served):
+    scene = served.client.get("/api/scene").json()
+    assert scene["variant"] == "ppl"
+    assert scene["obstacles"][0]["half_size"] == [4.5, 0.1, 0.5]
+    assert scene["target"] == [0.0, 6.0] and scene["half_step"] == 50
+    assert len(scene["robot"]["legs"]) == 4
+    pair = wait_pending(served.session)
+    got = served.client.get("/api/pair").json()["pair"]
+    assert got["question"] == 0 and got["generation"] == 0
+    assert got["left"]["key"] != got["right"]["key"]
+    for side in ("left", "right"):
+        replay = got[side]["replay"]
+        # T = 100, a frame every 5 steps, step 0 included; 5 bodies x 7 numbers
+        assert replay["frames"] == 21 and len(replay["poses"]) == 21
+        assert all(len(frame) == 35 for frame in replay["poses"])
+        assert replay["half_frame"] == 10
+        assert replay["frame_seconds"] == pytest.approx(0.1)
+    assert got["left"]["key"] == pair["left"]["key"]
+    state = served.client.get("/api/state").json()
+    assert state["status"] == "answer" and state["question"] == 0
+    assert state["preferences"] == 0 and state["generation"] == 0
+    assert state["generations"] == 80 and not state["can_undo"]
+    assert served.client.get("/api/best").json() == {"best": None}  # no generation yet
+    assert served.client.get("/api/answers").json() == {"answers": []}
+    assert served.answer(0, "left").status_code == 200
+    assert served.session.wait_for(lambda s: s.state()["generation"] >= 1, WAIT)
+    best = served.client.get("/api/best").json()["best"]
+    assert best["replay"]["frames"] == 21 and best["d_end"] > 0
+    state = served.client.get("/api/state").json()
+    assert state["preferences"] == 1 and state["can_undo"]
+    assert state["history"][0][0] == 0 and state["best_d_end"] == min(
+        h[1] for h in state["history"]
+    )
+
+
+def test_an_answer_is_stored_with_the_pair_and_the_order_shown(served):
+    pair = wait_pending(served.session)
+    request_id = rid()
+    response = served.answer(0, "right", request_id)
+    assert response.status_code == 200
+    body = response.json()
+    assert body["stored"] and not body["duplicate"]
+    (row,) = stored_rows(served.db)
+    assert row["request_id"] == request_id and row["question"] == 0 and row["generation"] == 0
+    assert (row["left_key"], row["right_key"]) == (pair["left"]["key"], pair["right"]["key"])
+    assert {row["first_key"], row["second_key"]} == {row["left_key"], row["right_key"]}
+    # "right is better": +1 if the search's first policy was on the right
+    assert row["answer"] == (1 if row["first_key"] == row["right_key"] else -1)
+    assert row["choice"] == "right" and row["undone_at"] is None
+    assert row["shown_at"] <= row["answered_at"]
+    # the search got it: P holds it once the round is over
+    wait_pending(served.session, question=1)
+    trial = served.session.live.trial
+    first, second = (trial.preferences.index(row[k]) for k in ("first_key", "second_key"))
+    assert trial.preferences.matrix[first, second] == row["answer"]
+
+
+def test_the_same_request_id_is_stored_once(served):
+    wait_pending(served.session)
+    request_id = rid()
+    first = served.answer(0, "left", request_id)
+    again = served.answer(0, "left", request_id)
+    assert first.status_code == again.status_code == 200
+    assert (
+        again.json()["duplicate"] and again.json()["answer"]["id"] == first.json()["answer"]["id"]
+    )
+    other = served.answer(0, "right", request_id)
+    assert other.status_code == 409 and "another answer" in other.json()["error"]
+    assert len(stored_rows(served.db)) == 1
+
+
+BAD_BODIES = [
+    ({"question": 0, "choice": "up", "request_id": "abcdefgh12"}, 422, "choice"),
+    ({"question": 0, "choice": "left"}, 422, "request_id"),
+    ({"question": 0, "choice": "left", "request_id": "abcdefgh12", "extra": 1}, 422, "unknown"),
+    ({"question": "0", "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
+    ({"question": True, "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
+    ({"question": -1, "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
+    ({"question": 0, "choice": "left", "request_id": "short"}, 422, "request_id"),
+    ({"question": 0, "choice": "left", "request_id": "no spaces allowed"}, 422, "request_id"),
+    ([0, "left"], 422, "body"),
+    ("{not json", 422, "JSON"),
+    ("", 422, "body"),
+    (json.dumps({"question": 0, "choice": "left", "request_id": "a" * 5000}), 413, "bytes"),
+]
+
+
+@pytest.mark.parametrize(("body", "status", "says"), BAD_BODIES)
+def test_malformed_answers_get_4xx_and_change_nothing(served, body, status, says):
+    wait_pending(served.session)
+    response = served.post("/api/answer", body)
+    assert response.status_code == status
+    error = response.json()["error"]
+    assert says.lower() in error.lower()
+    assert "Traceback" not in response.text
+    assert stored_rows(served.db) == []
+    assert served.session.pending is not None and served.session.pending.question == 0
+
+
+def test_an_answer_to_a_pair_not_on_screen_is_refused(served):
+    wait_pending(served.session)
+    response = served.answer(5, "left")
+    assert response.status_code == 409 and "not the pair on screen" in response.json()["error"]
+    assert stored_rows(served.db) == []
+    assert served.client.post("/api/answer").status_code in (403, 413)  # no body, no CSRF
+    assert served.client.get("/api/nowhere").status_code == 404
+    assert served.client.put("/api/answer", headers={"X-CSRF-Token": CSRF}).status_code in (
+        405,
+        413,
+    )
+
+
+def test_undo_takes_back_the_last_answer(served):
+    pair0 = wait_pending(served.session)
+    keys0 = (pair0["left"]["key"], pair0["right"]["key"])
+    assert served.answer(0, "left").status_code == 200
+    wait_pending(served.session, question=1)
+    undo_id = rid()
+    response = served.post("/api/undo", {"request_id": undo_id})
+    assert response.status_code == 200 and response.json()["undone"]["question"] == 0
+    again = served.post("/api/undo", {"request_id": undo_id})
+    assert again.status_code == 200 and again.json()["duplicate"]
+    # the same pair comes back, in the same order
+    back = wait_pending(served.session, question=0)
+    assert (back["left"]["key"], back["right"]["key"]) == keys0
+    state = served.client.get("/api/state").json()
+    assert state["preferences"] == 0 and not state["can_undo"]
+    nothing = served.post("/api/undo", {"request_id": rid()})
+    assert nothing.status_code == 409 and "no answer" in nothing.json()["error"]
+    rows = stored_rows(served.db)
+    assert len(rows) == 1 and rows[0]["undone_at"] is not None  # kept, marked undone
+    assert rows[0]["undo_request_id"] == undo_id
+    assert served.answer(0, "right").status_code == 200  # the question can be answered anew
+    assert [r["choice"] for r in stored_rows(served.db)] == ["left", "right"]
+
+
+# --- concurrency ------------------------------------------------------------------------
+
+
+def run_server(session: Session):
+    """A real uvicorn server on a free port, in a thread; returns (base_url, stop)."""
+    import uvicorn
+
+    from prefevo.web.cli import bind
+
+    sock = bind("127.0.0.1", 0)
+    port = sock.getsockname()[1]
+    app = create_app(
+        session, token=TOKEN, csrf_token=CSRF, hosts=allowed_hosts("127.0.0.1", port), port=port
+    )
+    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="off"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+
+    def stop():
+        server.should_exit = True
+        thread.join(10)
+        sock.close()
+
+    return f"http://127.0.0.1:{port}", stop
+
+
+def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
+    import httpx
+
+    session = Session(small_config(generations=200), tmp_path / "s.db")
+    session.start()
+    base, stop = run_server(session)
+    headers = {"Authorization": f"token {TOKEN}", "X-CSRF-Token": CSRF}
+    accepted: list[str] = []
+    lock = threading.Lock()
+
+    def worker(n: int) -> None:
+        with httpx.Client(base_url=base, headers=headers, timeout=30) as client:
+            while True:
+                with lock:
+                    if len(accepted) >= 50:
+                        return
+                pair = client.get("/api/pair").json()["pair"]
+                if pair is None:
+                    time.sleep(0.01)  # the search is still on its way to the next pair
+                    continue
+                request_id = rid()
+                body = {"question": pair["question"], "choice": "left", "request_id": request_id}
+                response = client.post("/api/answer", json=body)
+                assert response.status_code in (200, 409), response.text
+                if response.status_code == 409:
+                    time.sleep(0.01)  # another worker answered first
+                if response.status_code == 200:
+                    assert not response.json()["duplicate"]
+                    with lock:
+                        accepted.append(request_id)
+
+    try:
+        with ThreadPoolExecutor(4) as pool:
+            list(pool.map(worker, range(4)))
+        # and a burst at one pair: 25 copies of one request, 25 different requests
+        pair = wait_pending(session)
+        same = rid()
+        bodies = [same] * 25 + [rid() for _ in range(25)]
+
+        def send(request_id: str) -> httpx.Response:
+            with httpx.Client(base_url=base, headers=headers, timeout=30) as client:
+                body = {"question": pair["question"], "choice": "right", "request_id": request_id}
+                return client.post("/api/answer", json=body)
+
+        with ThreadPoolExecutor(50) as pool:
+            responses = list(pool.map(send, bodies))
+    finally:
+        stop()
+        session.close()
+    winners = {b for b, r in zip(bodies, responses, strict=True) if r.status_code == 200}
+    assert len(winners) == 1  # one answer for the pair, whichever came first
+    assert all(r.status_code in (200, 409) for r in responses)
+    rows = stored_rows(tmp_path / "s.db")
+    request_ids = [r["request_id"] for r in rows]
+    assert len(request_ids) == len(set(request_ids)) == len(accepted) + 1
+    assert set(request_ids) == set(accepted) | winners
+    assert [r["question"] for r in rows] == list(range(len(rows)))  # each question once
+
+
+# --- restart, look-ahead, stop rule -----------------------------------------------------
+
+
+def test_a_restart_resumes_the_same_session(tmp_path):
+    db = tmp_path / "s.db"
+    config = small_config()
+    session = Session(config, db)
+    session.start()
+    choices = ["left", "right", "cant_tell", "left", "right"]
+    for question, choice in enumerate(choices):  # three rounds and a bit of a fourth
+        wait_pending(session, question)
+        session.answer(question, choice, rid())
+    before = wait_pending(session, len(choices))
+    trial = session.live.trial
+    matrix, genomes = trial.preferences.matrix, trial.search.genomes.copy()
+    ids, generation = trial.search.ids.copy(), trial.generation
+    records = session.state()["history"]
+    session.close()
+
+    again = Session(config, db)
+    again.start()
+    try:
+        after = wait_pending(again, len(choices))
+        assert (after["left"]["key"], after["right"]["key"]) == (
+            before["left"]["key"],
+            before["right"]["key"],
+        )
+        assert after["left"]["replay"] == before["left"]["replay"]
+        resumed = again.live.trial
+        assert resumed.generation == generation
+        np.testing.assert_array_equal(resumed.preferences.matrix, matrix)
+        np.testing.assert_array_equal(resumed.search.genomes, genomes)
+        np.testing.assert_array_equal(resumed.search.ids, ids)
+        assert resumed.model is not None and resumed.model.trained
+        assert again.state()["history"] == records
+        assert again.state()["preferences"] == len(choices)
+    finally:
+        again.close()
+    with pytest.raises(SessionDBError, match="another configuration"):
+        Session(small_config(seed=5), db)
+
+
+def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
+    session = Session(small_config(), tmp_path / "s.db")
+    session.start()
+    try:
+        wait_pending(session, 0)  # generation 0: one pair, the last of its round
+        line = session.pending.line
+
+        def looked_ahead(s: Session) -> bool:
+            return len(line.forks) == 3 and all(f.parked for f in line.forks.values())
+
+        assert session.wait_for(looked_ahead, WAIT)
+        forks = dict(line.forks)
+        stored, _ = session.answer(0, "left", rid())
+        # the look-ahead that assumed this answer is live, with its pair already out
+        assert session.pending is not None and session.pending.question == 1
+        assert session.live is forks[stored.answer] and session.live.live
+        assert line.cancelled and [f.cancelled for f in forks.values()].count(False) == 1
+        # and it is the pair a restart from the stored state gives
+        expected = session.pair()
+    finally:
+        session.close()
+    again = Session(small_config(), tmp_path / "s.db")
+    again.start()
+    try:
+        got = wait_pending(again, 1)
+        assert (got["left"]["key"], got["right"]["key"]) == (
+            expected["left"]["key"],
+            expected["right"]["key"],
+        )
+    finally:
+        again.close()
+
+
+def test_without_look_ahead_the_model_trains_until_the_answer(tmp_path):
+    session = Session(small_config(), tmp_path / "s.db", lookahead=False)
+    session.start()
+    try:
+        for question in range(2):
+            wait_pending(session, question)
+            session.answer(question, "left", rid())
+        wait_pending(session, 2)  # the second pair of round 2: policies 0 and 1 are ranked
+        model = session.live.trial.model
+        start = model.iterations
+        assert session.wait_for(lambda s: model.iterations > start + 50, WAIT)
+    finally:
+        session.close()
+
+
+def test_fs_ppl_stops_asking_once_a_robot_gets_past(tmp_path):
+    # every robot counts as past the barrier: the first answer is the last
+    config = small_config("fs-ppl", task={"steps": 100, "cleared_y": -50.0}, generations=8)
+    session = Session(config, tmp_path / "s.db")
+    session.start()
+    try:
+        wait_pending(session, 0)
+        session.answer(0, "left", rid())
+        assert session.wait_for(lambda s: s.state()["status"] == "finished", WAIT)
+        assert session.pending is None and session.state()["generation"] == 8
+    finally:
+        session.close()
+
+
+def shown(key: int) -> ShownPolicy:
+    return ShownPolicy(key, 1.0, 1.0, 0.0, (0.0, 0.0), (0.0, 0.0), np.zeros(40))
+
+
+def test_a_replayed_pair_must_match_the_stored_one():
+    class Line:
+        live = True
+
+        def check(self):
+            pass
+
+    user = HumanUser(None, [GivenAnswer(1, 2, -1, 0), GivenAnswer(1, 2, 1, 0)])
+    user.attach(Line())
+    assert user.request(shown(1), shown(2)).poll(0) == -1  # given back, nobody asked
+    with pytest.raises(ReplayMismatch, match="different version"):
+        user.request(shown(1), shown(3))
+
+
+def test_fs_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="asks no one"):
+        Session(small_config("fs"), tmp_path / "s.db")
+
+
+# --- the command ------------------------------------------------------------------------
+
+
+def test_serve_names_the_extra_when_it_is_missing(monkeypatch, capsys, tmp_path):
+    from prefevo.cli import main
+
+    monkeypatch.setitem(sys.modules, "uvicorn", None)
+    code = main(["serve", "--db", str(tmp_path / "s.db"), "--port", "0"])
+    assert code == 2
+    assert "pip install 'prefevo[web]'" in capsys.readouterr().err
+
+
+def test_serve_refuses_options_that_disagree_with_the_stored_session(tmp_path):
+    from prefevo.errors import UsageError
+    from prefevo.web.cli import session_config
+
+    db = tmp_path / "s.db"
+    Session(small_config("ppl"), db).close()
+    stored = session_config(db, {})
+    assert stored.variant == "ppl" and stored.population == 10
+    assert session_config(db, {"variant": "ppl"}) == stored
+    with pytest.raises(UsageError, match="--variant 'ppl'"):
+        session_config(db, {"variant": "fs-ppl"})
+    fresh = session_config(tmp_path / "new.db", {"population": 12})
+    assert fresh.variant == "fs-ppl" and fresh.population == 12
+    (tmp_path / "junk.db").write_text("not a database at all, just text" * 10)
+    with pytest.raises(UsageError):
+        session_config(tmp_path / "junk.db", {})
+
+
+def test_serve_reports_a_taken_port(tmp_path):
+    from prefevo.errors import UsageError
+    from prefevo.web.cli import bind
+
+    taken = bind("127.0.0.1", 0)
+    try:
+        with pytest.raises(UsageError, match="cannot listen"):
+            bind("127.0.0.1", taken.getsockname()[1])
+    finally:
+        taken.close()
+
+
+def test_the_three_js_licence_ships_with_it():
+    import prefevo.web
+
+    static = Path(prefevo.web.__file__).parent / "static"
+    licence = (static / "vendor" / "three.LICENSE").read_text()
+    assert "MIT License" in licence
+    head = (static / "vendor" / "three.module.min.js").read_text()[:200]
+    assert re.search(r"SPDX-License-Identifier: MIT", head)
