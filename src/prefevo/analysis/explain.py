@@ -131,6 +131,10 @@ def _coefficient(e: Expr) -> tuple[float, Expr]:
     return 1.0, e
 
 
+def _finite(value: float) -> bool:
+    return math.isfinite(value)
+
+
 def _scaled(k: float, e: Expr) -> Expr:
     """``k * e``, simplified."""
     return simplify(("*", ("c", k), e))
@@ -153,9 +157,12 @@ def _additive_terms(e: Expr, sign: int, out: list[tuple[int, Expr]]) -> None:
 def _sum(terms: Sequence[tuple[int, Expr]]) -> Expr:
     """Rebuild signed terms: constants summed first (as "0.991 - s4 - 0.308*s6")."""
     constant = sum(sign * float(t[1]) for sign, t in terms if t[0] == "c")
+    keep_constants = not _finite(constant)  # an overflow stays written out
+    if keep_constants:
+        constant = 0.0
     others: list[tuple[int, Expr]] = []
     for sign, term in terms:
-        if term[0] == "c":
+        if term[0] == "c" and not keep_constants:
             continue
         k, rest = _coefficient(term)
         if k < 0:  # show the sign on the operator: "- 0.2*s6", not "+ -0.2*s6"
@@ -199,14 +206,16 @@ def _product(a: Expr, b: Expr) -> Expr:
     _factors(b, factors)
     constant = math.prod(float(f[1]) for f in factors if f[0] == "c")
     others = [f for f in factors if f[0] != "c"]
+    if not _finite(constant):
+        return ("*", a, b)  # an overflow stays written out
     if not others:
         return ("c", constant)
     if constant == 0:
         return ("c", 0.0)
     if len(others) == 1:
         only = others[0]
-        if only[0] == "/" and only[1][0] == "c":  # c * (d / x) = (c d) / x
-            return simplify(("/", ("c", constant * only[1][1]), only[2]))
+        if only[0] == "/" and constant != 1:  # c * (n / d) = (c n) / d
+            return ("/", _scaled(constant, only[1]), only[2])
         if only[0] in ("+", "-") and constant != 1 and _distributable(only):
             terms: list[tuple[int, Expr]] = []
             _additive_terms(only, 1, terms)
@@ -229,12 +238,12 @@ def _quotient(a: Expr, b: Expr) -> Expr:
     """
     if b[0] == "c" and b[1] == 1:
         return a
-    if b[0] == "c" and b[1] != 0:
+    if b[0] == "c" and b[1] != 0 and _finite(_coefficient(a)[0] / b[1]):
         return _scaled(1.0 / b[1], a)
     k_a, rest_a = _coefficient(a)
     k_b, rest_b = _coefficient(b)
-    if k_b not in (0, 1) and math.isfinite(1.0 / k_b):  # a / (k x) = (a / k) / x
-        if k_a != 1:
+    if k_b not in (0, 1) and _finite(1.0 / k_b):  # a / (k x) = (a / k) / x
+        if k_a != 1 and _finite(k_a / k_b):
             return ("/", _scaled(k_a / k_b, rest_a), rest_b)
         if a[0] in ("+", "-") and _distributable(a):
             return ("/", _scaled(1.0 / k_b, a), rest_b)
@@ -244,9 +253,15 @@ def _quotient(a: Expr, b: Expr) -> Expr:
         variables = [t for _, t in terms if t[0] != "c"]
         if variables and all(_coefficient(t)[0] != 1 for t in variables):
             k = _coefficient(variables[0])[0]
-            if k != 0 and math.isfinite(1.0 / k):
+            if k != 0 and _finite(1.0 / k) and _finite(k_a / k):
                 scaled = [(sign, _scaled(1.0 / k, t)) for sign, t in terms]
                 return ("/", _scaled(k_a / k, rest_a), _sum(scaled))
+    if b[0] in ("+", "-") and (k_a != 1 or a[0] == "c"):
+        terms = []
+        _additive_terms(b, 1, terms)
+        signs = [sign * (-1 if _coefficient(t)[0] < 0 else 1) for sign, t in terms]
+        if signs[0] < 0 and sum(signs) <= 0:  # -a / (-c - x) = a / (c + x)
+            return ("/", _scaled(-1.0, a), _sum([(-sign, t) for sign, t in terms]))
     return ("/", a, b)
 
 
@@ -267,7 +282,9 @@ def simplify(e: Expr) -> Expr:
         raise ValueError(f"unknown operator {kind!r} in expression")
     a, b = simplify(e[1]), simplify(e[2])
     if a[0] == "c" and b[0] == "c" and not (kind == "/" and b[1] == 0):
-        return ("c", _apply(kind, a[1], b[1]))
+        folded = _apply(kind, a[1], b[1])
+        if math.isfinite(folded):  # an overflow stays written out
+            return ("c", folded)
     if kind == "*":
         return _product(a, b)
     if kind == "/":
@@ -471,8 +488,8 @@ def pareto_front(models: Sequence[FrontModel]) -> list[FrontModel]:
 
 def _front_model(e: Expr, inputs: np.ndarray, y: np.ndarray, names: Sequence[str]) -> FrontModel:
     exact = simplify(e)
-    # an offset of 1e-5 of the output's size is invisible at three digits
-    negligible = 1e-5 * float(np.abs(y).max())
+    # an offset of 1e-4 of the output's size is invisible at three digits
+    negligible = 1e-4 * float(np.abs(y).max())
     shown = simplify(round_constants(exact, negligible=negligible))
     return FrontModel(
         size=size(shown),
@@ -545,7 +562,8 @@ def symbolic_regression(
     )
     constant = _front_model(("c", float(y.mean())), x, y, names)
     front = [constant]
-    progress: list[ProgressPoint] = []
+    # the first point is the constant model, before the search: r^2 = 0
+    progress = [ProgressPoint(generation=0, seconds=0.0, best_r2=constant.r2, front_size=1)]
     start = time.perf_counter()
     done = 0
     for chunk in range(chunks):
@@ -856,6 +874,9 @@ def save_progress_figure(progress: Sequence[ProgressPoint], path: Path, title: s
         label="models on the front",
     )
     twin.set_ylabel("models on the front")
+    from matplotlib.ticker import MaxNLocator
+
+    twin.yaxis.set_major_locator(MaxNLocator(integer=True))
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right")

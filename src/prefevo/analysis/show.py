@@ -29,12 +29,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.config import TrialConfig
 from prefevo.errors import UsageError
-from prefevo.store import Store, StoreError
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # imported where used: the render process (python -m) starts light
+    from prefevo.config import TrialConfig
     from prefevo.robot.evaluate import Behaviors
+    from prefevo.store import Store
 
 #: Size of the paths figure in inches (the legend sits right of the map) and its resolution.
 FIGURE_INCHES = (11.0, 8.0)
@@ -82,6 +82,8 @@ class Population:
 
 def trial_config(store: Store, trial_id: int) -> TrialConfig:
     """The stored trial's config (its task, T, variant); StoreError for unknown ids."""
+    from prefevo.config import TrialConfig
+
     row = store.trial(trial_id)
     return TrialConfig.model_validate_json(row.config_json)
 
@@ -92,6 +94,9 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
     The final population needs a finished trial; a snapshot can come from a trial
     still running. Raises StoreError naming the generations that are stored.
     """
+    from prefevo.config import TrialConfig
+    from prefevo.store import StoreError
+
     row = store.trial(trial_id)
     config = TrialConfig.model_validate_json(row.config_json)
     if generation is None:
@@ -486,6 +491,32 @@ def _render_main(job: str, out: str) -> int:
             writer.append_data(renderer.render())  # type: ignore[attr-defined]
     renderer.close()
     return 0
+
+
+_PROBE = (
+    "import mujoco\n"
+    "model = mujoco.MjModel.from_xml_string('<mujoco><worldbody/></mujoco>')\n"
+    "mujoco.Renderer(model, height=16, width=16).close()\n"
+)
+"""Python run with a candidate MUJOCO_GL: does MuJoCo's offscreen renderer start?"""
+
+
+def available_gl_backend() -> str | None:
+    """The first of :data:`GL_BACKENDS` with which MuJoCo can render here, or None.
+
+    Each is tried in a fresh process (the backend is fixed when mujoco is imported).
+    """
+    for name in GL_BACKENDS:
+        env = {**os.environ, "MUJOCO_GL": name, "PYOPENGL_PLATFORM": name}
+        done = subprocess.run(
+            [sys.executable, "-c", _PROBE],
+            env=env,
+            capture_output=True,
+            check=False,
+        )
+        if done.returncode == 0:
+            return name
+    return None
 
 
 if __name__ == "__main__":
