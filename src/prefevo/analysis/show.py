@@ -262,7 +262,7 @@ def draw_paths(
         (Line2D([], [], marker="s", ls="", color="w", mec="k", ms=8), "position at T"),
         (
             Line2D([], [], marker="o", ls="-", color="k", lw=1.2, ms=4),
-            "best robot's body, back-left leg (s5) dotted",
+            "best robot's body at T/2 and T;\ndot: its back-left leg (s5)",
         ),
     ]
     for handle, label in extra:
@@ -317,10 +317,10 @@ def save_paths_figure(
     behaviors = simulate_population(population, threads=threads)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    figure = Figure(figsize=FIGURE_INCHES, dpi=FIGURE_DPI)
+    # constrained layout keeps the legend right of the map inside the picture
+    figure = Figure(figsize=FIGURE_INCHES, dpi=FIGURE_DPI, layout="constrained")
     ax = figure.add_subplot()
     draw_paths(ax, population, behaviors, best=best)
-    figure.tight_layout()
     figure.savefig(path, format="png", dpi=FIGURE_DPI)
     return path
 
@@ -411,6 +411,8 @@ def save_video(
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     if backend is not None:
+        if backend not in GL_BACKENDS:
+            raise UsageError(f"backend must be one of {', '.join(GL_BACKENDS)}, got {backend!r}")
         candidates: tuple[str, ...] = (backend,)
     elif os.environ.get("MUJOCO_GL", "").strip().lower() in GL_BACKENDS:
         candidates = (os.environ["MUJOCO_GL"].strip().lower(),)
