@@ -47,6 +47,7 @@ from typing import Any, Literal
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.robot.evaluate import default_threads
 from prefevo.trial import GenerationRecord, Trial
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
@@ -157,7 +158,8 @@ class Line(threading.Thread):
             user._stopped = True
         user.attach(self)
         trial.user = user
-        trial.threads = 1
+        # a look-ahead shares the cores with two others; the live line has them all
+        trial.threads = session.threads if live else 1
 
     # --- LineHandle ---------------------------------------------------------------
 
@@ -206,13 +208,23 @@ class Session:
             must hold this same configuration.
         lookahead: run the next generations ahead for each possible answer at the
             end of a round (see the module docstring).
+        threads: simulation threads of the live line (default: the cores available);
+            look-aheads use one each.
     """
 
-    def __init__(self, config: TrialConfig, db_path: str | Path, *, lookahead: bool = True):
+    def __init__(
+        self,
+        config: TrialConfig,
+        db_path: str | Path,
+        *,
+        lookahead: bool = True,
+        threads: int | None = None,
+    ) -> None:
         if not variant(config.variant).uses_user:
             raise ValueError(f"the {config.variant} variant asks no one; use ppl or fs-ppl")
         self.config = config
         self.lookahead = lookahead
+        self.threads = default_threads() if threads is None else threads
         self.db = SessionDB(db_path)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
@@ -453,6 +465,7 @@ class Session:
         replaced.forks = {}
         self._cancel(replaced)
         fork._live = True
+        fork.trial.threads = self.threads  # read at its next generation
         self.live = fork
         self._flush(fork)
         if fork.error is not None:

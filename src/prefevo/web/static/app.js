@@ -317,7 +317,7 @@ async function main() {
   const poll = async () => {
     await refresh();
     // quicker while a pair is awaited, so the next one shows as soon as it is ready
-    setTimeout(poll, ui.status === "answer" ? 1000 : 300);
+    setTimeout(poll, ui.status === "answer" ? 1000 : 200);
   };
   setTimeout(poll, 300);
 }
