@@ -381,9 +381,11 @@ def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
     accepted: list[str] = []
     lock = threading.Lock()
 
+    deadline = time.monotonic() + 120
+
     def worker(n: int) -> None:
         with httpx.Client(base_url=base, headers=headers, timeout=30) as client:
-            while True:
+            while time.monotonic() < deadline:
                 with lock:
                     if len(accepted) >= 50:
                         return
@@ -405,6 +407,7 @@ def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
     try:
         with ThreadPoolExecutor(4) as pool:
             list(pool.map(worker, range(4)))
+        assert len(accepted) >= 50, f"only {len(accepted)} answers in two minutes"
         # and a burst at one pair: 25 copies of one request, 25 different requests
         pair = wait_pending(session)
         same = rid()
@@ -472,6 +475,34 @@ def test_a_restart_resumes_the_same_session(tmp_path):
         Session(small_config(seed=5), db)
 
 
+def test_a_restarted_server_shows_the_same_pending_pair(tmp_path):
+    db = tmp_path / "s.db"
+    seen = []
+    for run in range(2):
+        session = Session(small_config(), db)
+        session.start()
+        try:
+            with TestClient(make_app(session), base_url=BASE) as client:
+                client.get(f"/?token={TOKEN}")
+                served = Served(client, session, db)
+                if run == 0:
+                    for question, choice in enumerate(["left", "cant_tell"]):
+                        wait_pending(session, question)
+                        assert served.answer(question, choice).status_code == 200
+                wait_pending(session, 2)
+                pair = client.get("/api/pair").json()["pair"]
+                seen.append((pair["question"], pair["left"]["key"], pair["right"]["key"]))
+                state = client.get("/api/state").json()
+                assert state["preferences"] == 2 and state["can_undo"]
+                assert [a["choice"] for a in client.get("/api/answers").json()["answers"]] == [
+                    "left",
+                    "cant_tell",
+                ]
+        finally:
+            session.close()
+    assert seen[0] == seen[1]
+
+
 def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
     session = Session(small_config(), tmp_path / "s.db")
     session.start()
@@ -484,11 +515,19 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
 
         assert session.wait_for(looked_ahead, WAIT)
         forks = dict(line.forks)
+        # each has run generations 0 and 1 and is in 2, where it asks the next pair;
+        # nothing of it is stored before the answer
+        assert all(f.steps_run == 2 for f in forks.values())
+        assert session.db.records() == [] and session.state()["generation"] == 0
         stored, _ = session.answer(0, "left", rid())
         # the look-ahead that assumed this answer is live, with its pair already out
         assert session.pending is not None and session.pending.question == 1
         assert session.live is forks[stored.answer] and session.live.live
         assert line.cancelled and [f.cancelled for f in forks.values()].count(False) == 1
+        assert [r["generation"] for r in session.db.records()] == [0, 1]
+        for other in (f for f in forks.values() if f.cancelled):
+            other.join(WAIT)
+            assert not other.is_alive()  # a line not chosen ends
         # and it is the pair a restart from the stored state gives
         expected = session.pair()
     finally:

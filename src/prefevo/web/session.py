@@ -234,6 +234,9 @@ class Session:
         self.live: Line | None = None
         self.error: str | None = None
         self._lines: set[Line] = set()
+        """Lines that may still be chosen (the live one and its look-aheads)."""
+        self._threads: list[Line] = []
+        """Every line started, cancelled ones included, to be joined on close."""
         self._records: list[dict[str, Any]] = []
         self._best: _Best | None = None
         self._closed = False
@@ -293,6 +296,7 @@ class Session:
         kind = "live" if options.get("live") else "ahead"
         line = Line(self, trial, replay, name=f"prefevo-{kind}-{self._line_count}", **options)
         self._lines.add(line)
+        self._threads = [t for t in self._threads if t.is_alive()] + [line]
         return line
 
     def close(self, timeout: float = 10.0) -> None:
@@ -301,7 +305,7 @@ class Session:
             if self._closed:
                 return
             self._closed = True
-            lines = list(self._lines)
+            lines = list(self._threads)
             for line in lines:
                 line.cancelled = True
             self.cond.notify_all()
