@@ -16,6 +16,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
+from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.errors import ConfigError, UsageError
 
 EXIT_USAGE = 2
@@ -281,26 +282,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
 # --- parser ---------------------------------------------------------------------------
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="prefevo", description=__doc__.splitlines()[0])
     parser.add_argument("--version", action="version", version=_version())
@@ -311,14 +292,16 @@ def build_parser() -> argparse.ArgumentParser:
     which = simulate.add_mutually_exclusive_group(required=True)
     which.add_argument("--reference", action="store_true", help="the shipped reference")
     which.add_argument("--weights", metavar="FILE.npy", help="40 weights in a .npy file")
-    which.add_argument("--random", type=_seed, metavar="SEED", help="a random controller")
+    which.add_argument(
+        "--random", type=non_negative_int, metavar="SEED", help="a random controller"
+    )
     simulate.add_argument("--json", action="store_true", help="print one JSON object")
     simulate.set_defaults(handler=cmd_simulate)
 
     bench = commands.add_parser("bench", help="measure simulation throughput")
-    bench.add_argument("--population", type=_positive_int, default=30)
-    bench.add_argument("--steps", type=_positive_int, default=1000)
-    bench.add_argument("--repeats", type=_positive_int, default=3)
+    bench.add_argument("--population", type=positive_int, default=30)
+    bench.add_argument("--steps", type=positive_int, default=1000)
+    bench.add_argument("--repeats", type=positive_int, default=3)
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(handler=cmd_bench)
 
@@ -337,7 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
     trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
-    trial.add_argument("--threads", type=_positive_int, default=1, help="simulation threads")
+    trial.add_argument("--threads", type=positive_int, default=1, help="simulation threads")
     trial.add_argument("--task", help="task TOML file (default: the paper's task)")
     trial.add_argument("--out", metavar="RESULTS.db", help="store the trial in this database")
     trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")

@@ -12,37 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from prefevo.argtypes import non_negative_int, positive_float, positive_int
 from prefevo.errors import UsageError
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
-    return value
 
 
 def _open(path: str) -> Any:
@@ -163,31 +134,31 @@ def register(commands: Any) -> None:
         "(+ - * / only): prints a Table 1-style Pareto front and writes CSVs and figures.",
     )
     explain.add_argument("results", metavar="RESULTS.db", help="results database")
-    explain.add_argument("--trial", type=_positive_int, required=True, metavar="ID")
+    explain.add_argument("--trial", type=positive_int, required=True, metavar="ID")
     explain.add_argument(
-        "--policies", type=_positive_int, default=200, help="policies to re-run (paper: 200)"
+        "--policies", type=positive_int, default=200, help="policies to re-run (paper: 200)"
     )
     explain.add_argument(
         "--generations",
-        type=_positive_int,
+        type=positive_int,
         default=200,
         help="generations of the symbolic regression (the deterministic budget)",
     )
     explain.add_argument(
-        "--population", type=_positive_int, default=1000, help="symbolic regression population"
+        "--population", type=positive_int, default=1000, help="symbolic regression population"
     )
     explain.add_argument(
         "--progress-every",
-        type=_positive_int,
+        type=positive_int,
         default=10,
         help="generations between progress records (Fig. 4a)",
     )
     explain.add_argument(
         "--seconds",
-        type=_positive_float,
+        type=positive_float,
         help="also stop after this wall-clock time (the result is then not reproducible)",
     )
-    explain.add_argument("--seed", type=_non_negative_int, default=0)
+    explain.add_argument("--seed", type=non_negative_int, default=0)
     explain.add_argument("--out", metavar="DIR", help="output folder (default explain-trial-ID)")
     explain.add_argument("--json", action="store_true", help="print one JSON object, no bar")
     explain.set_defaults(handler=cmd_explain)
@@ -199,13 +170,13 @@ def register(commands: Any) -> None:
         "and draw the paths of its best policies from above, like the paper's Fig. 1.",
     )
     show.add_argument("results", metavar="RESULTS.db", help="results database")
-    show.add_argument("--trial", type=_positive_int, required=True, metavar="ID")
+    show.add_argument("--trial", type=positive_int, required=True, metavar="ID")
     show.add_argument(
         "--generation",
-        type=_non_negative_int,
+        type=non_negative_int,
         help="a stored snapshot's generation (default: the final population)",
     )
-    show.add_argument("--best", type=_positive_int, default=3, help="paths to highlight")
+    show.add_argument("--best", type=positive_int, default=3, help="paths to highlight")
     show.add_argument("--out", metavar="DIR", help="folder for the PNG (default: here)")
     show.add_argument(
         "--video",
