@@ -242,7 +242,7 @@ def _make_trial(store, variant, generations=6, chunk=2, seed=3):
     while True:  # what run_experiment's driver does, without a process pool
         out = run_chunk(config.model_dump_json(), blob, chunk)
         store.save_chunk(
-            trial_id, out["records"], out["preferences"], out["checkpoint"], out["snapshot"]
+            trial_id, out["records"], out["preferences"], out["checkpoint"], out["snapshots"]
         )
         blob = out["checkpoint"][1]
         if out["result"] is not None:

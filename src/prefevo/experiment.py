@@ -169,25 +169,36 @@ def override(config: ExperimentConfig, **changes: Any) -> ExperimentConfig:
 # --- workers ---------------------------------------------------------------------------
 
 
+SNAPSHOT_EVERY = 5
+"""Generations between two stored population snapshots (what ``prefevo explain`` samples)."""
+
+
 def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> dict[str, Any]:
     """Continue one trial for up to ``generations`` generations (runs on a worker).
 
     Returns the new generation records, all preferences so far, the new checkpoint,
-    and the final result once the trial is done.
+    population snapshots every :data:`SNAPSHOT_EVERY` generations and at the chunk's
+    end, and the final result once the trial is done.
     """
     from prefevo.trial import Trial
 
     config = TrialConfig.model_validate_json(config_json)
     trial = Trial(config) if checkpoint is None else Trial.restore(checkpoint, config)
     start = trial.generation
+    snapshots = []
     while not trial.done and trial.generation < start + generations:
         trial.step()
+        if trial.generation % SNAPSHOT_EVERY == 0 or trial.done:
+            search = trial.search
+            snapshots.append(
+                (trial.generation, search.genomes.copy(), search.ids.copy(), search.ages.copy())
+            )
     result = trial.result()
     return {
         "records": [r.as_dict() for r in result.records[start:]],
         "preferences": result.preferences,
         "checkpoint": (trial.generation, trial.checkpoint()),
-        "snapshot": (trial.generation, result.final_genomes, result.final_ids, result.final_ages),
+        "snapshots": snapshots,
         "result": result if trial.done else None,
     }
 
@@ -354,7 +365,7 @@ def run_experiment(
                         chunk["records"],
                         chunk["preferences"],
                         chunk["checkpoint"],
-                        chunk["snapshot"],
+                        chunk["snapshots"],
                     )
                     progress.generations_done += len(chunk["records"])
                     if chunk["result"] is not None:

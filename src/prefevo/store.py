@@ -302,27 +302,22 @@ class Store:
         records: Sequence[dict[str, Any]],
         preferences: Sequence[dict[str, int]],
         checkpoint: tuple[int, bytes] | None,
-        snapshot: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None,
+        snapshots: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = (),
     ) -> None:
         """Append generation records and preferences, and replace the checkpoint, atomically.
 
-        ``snapshot`` is (generation, genomes, ids, ages) of the population at the
-        chunk's end, kept for later analysis (``prefevo explain`` samples from it).
+        ``snapshots`` are (generation, genomes, ids, ages) of the population, kept for
+        later analysis (``prefevo explain`` samples policies from them).
         Rows already stored (a chunk re-run after a crash) are left as they were.
         """
         with self._transaction() as db:
-            if snapshot is not None:
-                generation, genomes, ids, ages = snapshot
-                db.execute(
-                    "INSERT OR IGNORE INTO snapshots VALUES (?, ?, ?, ?, ?)",
-                    (
-                        trial_id,
-                        generation,
-                        array_to_blob(genomes),
-                        array_to_blob(ids),
-                        array_to_blob(ages),
-                    ),
-                )
+            db.executemany(
+                "INSERT OR IGNORE INTO snapshots VALUES (?, ?, ?, ?, ?)",
+                [
+                    (trial_id, g, array_to_blob(genomes), array_to_blob(ids), array_to_blob(ages))
+                    for g, genomes, ids, ages in snapshots
+                ],
+            )
             _append(db, trial_id, records, preferences)
             if checkpoint is not None:
                 generation, blob = checkpoint
