@@ -544,6 +544,31 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
         again.close()
 
 
+def test_a_look_ahead_keeps_the_training_done_while_the_person_watched(tmp_path):
+    session = Session(small_config(), tmp_path / "s.db")
+    session.start()
+    try:
+        wait_pending(session, 0)
+        session.answer(0, "left", rid())
+        wait_pending(session, 1)  # generation 2, pair (0, 2): the model trains meanwhile
+        model = session.live.trial.model
+        before = model.iterations
+        assert session.wait_for(lambda s: model.iterations >= before + 100, WAIT)
+        session.answer(1, "left", rid())
+        wait_pending(session, 2)  # pair (1, 2), the round's last: look-aheads start
+        line = session.pending.line
+        assert session.wait_for(lambda s: len(line.forks) == 3, WAIT)
+        watched = line.forks[1].trial  # restored from generation 2's checkpoint
+        assert watched.model.iterations < before + 100
+        session.answer(2, "right", rid())
+        wait_pending(session, 3)
+        # the chosen look-ahead continued from the live model, not the checkpoint's,
+        # and trained on the full P after the round (train_after_round = 20)
+        assert session.live.trial.model.iterations >= before + 100 + 20
+    finally:
+        session.close()
+
+
 def test_without_look_ahead_the_model_trains_until_the_answer(tmp_path):
     session = Session(small_config(), tmp_path / "s.db", lookahead=False)
     session.start()
