@@ -18,12 +18,14 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from pathlib import Path
 from urllib.parse import urljoin
 
 import pytest
 
-CHROMIUM = os.environ.get("PREFEVO_CHROMIUM", "/usr/bin/chromium")
+#: Debian's chromium; PREFEVO_CHROMIUM names another executable.
+CHROMIUM = os.environ.get("PREFEVO_CHROMIUM") or shutil.which("chromium") or "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"]
 IN_CI = os.environ.get("PREFEVO_CI") == "1"
 SCREENSHOT = os.environ.get("PREFEVO_SCREENSHOT")  # also save the screenshot here
@@ -34,7 +36,7 @@ def _missing() -> str | None:
         import playwright.sync_api  # noqa: F401
     except ModuleNotFoundError:
         return "the browser test needs playwright: pip install -e '.[dev]'"
-    if not (os.access(CHROMIUM, os.X_OK) or shutil.which("chromium")):
+    if not os.access(CHROMIUM, os.X_OK):
         return f"the browser test needs Debian's chromium at {CHROMIUM}: apt-get install chromium"
     for module in ("fastapi", "uvicorn"):
         try:
@@ -50,6 +52,8 @@ def browser_ready():
     if reason is not None:
         if IN_CI:
             pytest.fail(f"CI must run the browser test, but {reason}")
+        # shown in pytest's warnings summary even without -rs
+        warnings.warn(f"browser test skipped: {reason}", stacklevel=1)
         pytest.skip(reason)
 
 
