@@ -293,7 +293,7 @@ def test_sampling_takes_later_generations_first(stored):
         many, many_range = explain.sample_policies(
             store, ids["fs-ppl"], 1000, np.random.default_rng(0)
         )
-    later = np.vstack([snapshots[4]["genomes"], snapshots[6]["genomes"]])
+    later = np.vstack([s["genomes"] for g, s in snapshots.items() if g >= 4])
     assert few_range == (4, 6)
     assert all((later == g).all(axis=1).any() for g in few)
     assert len({g.tobytes() for g in few}) == 5

@@ -188,7 +188,8 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
     snapshots = []
     while not trial.done and trial.generation < start + generations:
         trial.step()
-        if trial.generation % SNAPSHOT_EVERY == 0 or trial.done:
+        chunk_ends = trial.done or trial.generation == start + generations
+        if trial.generation % SNAPSHOT_EVERY == 0 or chunk_ends:
             search = trial.search
             snapshots.append(
                 (trial.generation, search.genomes.copy(), search.ids.copy(), search.ages.copy())
