@@ -122,3 +122,15 @@ def test_walking_into_the_barrier_is_worse_than_going_around(task):
     b = evaluate(np.stack([reference_genome(), barrier]), task)
     assert b.max_y[1] < task.cleared_y and b.d_end[1] > 3.0  # stuck in front of the barrier
     assert b.fitness[0] > b.fitness[1]
+
+
+def test_controller_sum_is_the_sequential_loop_bit_for_bit():
+    from prefevo.robot.controller import motor_outputs_reference
+
+    rng = np.random.default_rng(5)
+    for n in (1, 7, 30, 64):
+        weights = rng.normal(0, 3, size=(n, 4, 10))
+        inputs = rng.uniform(size=(n, 10))
+        assert motor_outputs(weights, inputs).tobytes() == (
+            motor_outputs_reference(weights, inputs).tobytes()
+        )

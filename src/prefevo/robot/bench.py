@@ -1,10 +1,15 @@
 """Throughput of :func:`~prefevo.robot.evaluate.evaluate` against plain Python loops.
 
 A robot-step is one control step of one robot (``substeps`` physics steps). All
-three are measured in one run on the same model, best of ``repeats``:
+are measured in one run on the same model and genomes, best of ``repeats``:
 
 1. ``engine``: :func:`evaluate` on a population (batched, threaded, vectorised);
-2. ``bare loop``: a Python loop calling ``mujoco.mj_step`` per robot, no controller;
+2. ``bare loop``: a Python loop calling ``mujoco.mj_step`` per robot with no
+   controller. So that it simulates the same motion as the engine (a walking robot
+   costs the solver more than a standing one), it replays the motor commands the
+   controllers gave, recorded beforehand; writing them is its only work besides
+   ``mj_step``. ``bare_idle_loop_steps_per_s`` is the same loop with the motors
+   left at 0 (robots standing still), for reference;
 3. ``naive loop``: a Python loop per robot with the same sensors and controller.
 """
 
@@ -22,31 +27,41 @@ from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_mo
 from prefevo.task import paper_task
 
 
-def _bare_loop(model: mujoco.MjModel, robots: int, steps: int, substeps: int) -> None:
-    for _ in range(robots):
+def _bare_loop(model: mujoco.MjModel, controls: np.ndarray, substeps: int) -> None:
+    """``controls``: ``(robots, steps, 4)`` motor targets to replay."""
+    for robot_controls in controls:
         data = mujoco.MjData(model)
-        for _ in range(steps * substeps):
-            mujoco.mj_step(model, data)
+        for ctrl in robot_controls:
+            data.ctrl[:] = ctrl
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
 
 
 def _naive_loop(
-    model: mujoco.MjModel, genomes: np.ndarray, steps: int, substeps: int, task_target: tuple
+    model: mujoco.MjModel,
+    genomes: np.ndarray,
+    steps: int,
+    substeps: int,
+    task_target: tuple,
+    record: np.ndarray | None = None,
 ) -> None:
     task = paper_task()
     photo_ids = [model.body(name).id for name in PHOTO_BODIES]
     torso = model.body("torso").id
     touch_adr = [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
     motor_range = np.radians(DEFAULT_ROBOT.motor_range_deg)
-    for genome in genomes:
+    for robot, genome in enumerate(genomes):
         weights = genome.reshape(N_MOTORS, sensors.N_INPUTS)
         data = mujoco.MjData(model)
         mujoco.mj_forward(model, data)
-        for _ in range(steps):
+        for step in range(steps):
             touch = sensors.touch(data.sensordata[touch_adr])
             photo = sensors.photo(data.xpos[None, photo_ids, :2], task_target, task.light_falloff)
             heading = sensors.compass(data.xmat[torso, [1, 4]][None, :])
             inputs = np.concatenate([touch, photo[0], heading])
             data.ctrl[:] = np.tanh(weights @ inputs) * motor_range
+            if record is not None:
+                record[robot, step] = data.ctrl
             for _ in range(substeps):
                 mujoco.mj_step(model, data)
 
@@ -67,8 +82,11 @@ def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 3) -> 
     genomes = random_genomes(np.random.default_rng(0), population)
     substeps = DEFAULT_ROBOT.substeps
     robot_steps = population * steps
+    controls = np.zeros((population, steps, N_MOTORS))
+    _naive_loop(model, genomes, steps, substeps, task.target, record=controls)
     engine = _best_time(lambda: evaluate(genomes, task), repeats)
-    bare = _best_time(lambda: _bare_loop(model, population, steps, substeps), repeats)
+    bare = _best_time(lambda: _bare_loop(model, controls, substeps), repeats)
+    idle = _best_time(lambda: _bare_loop(model, np.zeros_like(controls), substeps), repeats)
     naive = _best_time(lambda: _naive_loop(model, genomes, steps, substeps, task.target), repeats)
     return {
         "population": population,
@@ -77,6 +95,7 @@ def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 3) -> 
         "threads": default_threads(),
         "engine_steps_per_s": robot_steps / engine,
         "bare_loop_steps_per_s": robot_steps / bare,
+        "bare_idle_loop_steps_per_s": robot_steps / idle,
         "naive_loop_steps_per_s": robot_steps / naive,
         "ratio_vs_bare": bare / engine,
         "ratio_vs_naive": naive / engine,

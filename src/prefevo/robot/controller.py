@@ -49,11 +49,17 @@ def random_genomes(rng: np.random.Generator, n: int) -> np.ndarray:
 def motor_outputs(weights: np.ndarray, inputs: np.ndarray) -> np.ndarray:
     """Network outputs in (-1, 1): ``tanh(W x)``; ``(n, 4, 10), (n, 10) -> (n, 4)``.
 
-    The weighted sum is accumulated input by input in a fixed order, with
-    elementwise operations only, so each robot's result is bit-identical whatever
-    the batch it is computed in (a BLAS matrix product may change its summation
-    order with the batch size).
+    The weighted sum is accumulated input by input, in a fixed order (a cumulative
+    sum is strictly sequential), so each robot's result is bit-identical whatever
+    the batch it is computed in; a BLAS matrix product or numpy's pairwise ``sum``
+    may change the order of the additions with the array's size.
     """
+    products = weights * inputs[:, None, :]
+    return np.tanh(np.cumsum(products, axis=2)[:, :, -1])
+
+
+def motor_outputs_reference(weights: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+    """:func:`motor_outputs` written as the explicit loop it must equal bit for bit."""
     total = weights[:, :, 0] * inputs[:, 0, None]
     for j in range(1, inputs.shape[1]):
         total = total + weights[:, :, j] * inputs[:, j, None]

@@ -10,6 +10,7 @@ result does not depend on the batch size, its other members or the thread count.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -169,6 +170,12 @@ def evaluate(
     targets ``tanh(W x) * 45 deg`` and advances the physics by ``robot.substeps``
     steps. Readings after step t are s^(t) of eq. 1; they are MuJoCo's derived
     quantities of the last physics substep.
+
+    With several threads the robots are split into one group per thread, each
+    simulated in its own :class:`mujoco.batch.Batch` by its own Python thread.
+    MuJoCo releases the GIL while it steps, so one group's physics runs while
+    another group's sensors and controller are computed: a single batch on a
+    thread pool would leave its threads idle during that Python work every step.
     """
     weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
     if threads is None:
@@ -177,9 +184,39 @@ def evaluate(
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     if pose_every is not None and (not isinstance(pose_every, int) or pose_every < 1):
         raise ValueError(f"pose_every must be a positive integer or None, got {pose_every!r}")
+    groups = [g for g in np.array_split(weights, min(threads, weights.shape[0])) if len(g)]
+    if len(groups) == 1:
+        return _simulate(groups[0], task, robot, pose_every)
+    with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+        parts = list(pool.map(lambda group: _simulate(group, task, robot, pose_every), groups))
+    return _concatenate(parts)
+
+
+def _concatenate(parts: list[Behaviors]) -> Behaviors:
+    def join(name: str) -> np.ndarray:
+        return np.concatenate([getattr(part, name) for part in parts])
+
+    return Behaviors(
+        fitness=join("fitness"),
+        position_half=join("position_half"),
+        position_end=join("position_end"),
+        d_edge=join("d_edge"),
+        d_end=join("d_end"),
+        max_y=join("max_y"),
+        sensors_half=join("sensors_half"),
+        sensors_end=join("sensors_end"),
+        poses=None if parts[0].poses is None else join("poses"),
+        pose_every=parts[0].pose_every,
+    )
+
+
+def _simulate(
+    weights: np.ndarray, task: Task, robot: RobotParameters, pose_every: int | None
+) -> Behaviors:
+    """One batch of robots, ``weights`` ``(n, 4, 10)``, on one thread."""
     n = weights.shape[0]
     model = build_model(task, robot)
-    batch = mujoco.batch.Batch(model, nsim=n, nthread=min(threads, n))
+    batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
     readout = _Readout(model, batch, task)  # bind before any call: outputs fill on calls
     ctrl = batch.bind("ctrl")
     batch.reset()
