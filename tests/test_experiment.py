@@ -213,9 +213,15 @@ def test_sigkill_and_resume_gives_identical_results(tmp_path):
                 break
         time.sleep(0.02)
     assert driver.poll() is None, "the driver finished before it could be killed"
+    workers = _children(driver.pid)
+    assert workers, "the driver runs its trials in worker processes"
     os.kill(driver.pid, signal.SIGKILL)
     driver.wait(timeout=30)
     assert driver.returncode == -signal.SIGKILL
+    deadline = time.time() + 15
+    while time.time() < deadline and any(_alive(pid) for pid in workers):
+        time.sleep(0.1)
+    assert not any(_alive(pid) for pid in workers), "workers outlived their killed driver"
     partial = snapshot(killed)
     assert len(partial["generations"]) < 3 * 40  # it really was cut short
 
@@ -225,6 +231,29 @@ def test_sigkill_and_resume_gives_identical_results(tmp_path):
     expected = snapshot(reference)
     assert resumed == expected
     assert len(resumed["generations"]) == 3 * 40  # no generation stored twice or lost
+
+
+def _children(pid):
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited; only its parent's bookkeeping is left
 
 
 def test_dask_local_cluster_gives_the_same_results(tmp_path):

@@ -16,6 +16,7 @@ is deterministic, ends with exactly the results of an uninterrupted run.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import time
 import tomllib
 import traceback
 from collections.abc import Callable, Iterator
@@ -204,6 +205,36 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
     }
 
 
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: end this worker when the driver ends, even by SIGKILL.
+
+    Otherwise a killed driver leaves its workers finishing their chunks for nobody,
+    holding the cores the resumed run needs.
+    """
+    import os
+    import signal
+    import threading
+
+    try:  # Linux: the kernel signals us when the parent dies
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:  # elsewhere: poll for the parent
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
+
+
 @contextmanager
 def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iterator[cf.Executor]:
     if scheduler is None:
@@ -217,7 +248,12 @@ def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Ite
 
         # spawn: workers start clean, without the driver's threads or open database
         context = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        with cf.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=context,
+            initializer=_die_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             yield pool
         return
     try:
