@@ -108,12 +108,16 @@ class _Readout:
         self.xmat = batch.bind("xmat")
         self.xquat = batch.bind("xquat")
         self.sensordata = batch.bind("sensordata")
-        self.photo_ids = np.array([model.body(name).id for name in PHOTO_BODIES])
+        self.photo_ids = _as_slice([model.body(name).id for name in PHOTO_BODIES])
         self.torso_id = model.body("torso").id
-        self.touch_adr = np.array([model.sensor(f"{n}_touch").adr[0] for n in LEG_NAMES])
+        self.touch_adr = _as_slice([model.sensor(f"{n}_touch").adr[0] for n in LEG_NAMES])
 
     def torso_xy(self) -> np.ndarray:
         return self.xpos[:, self.torso_id, :2].copy()
+
+    def torso_y(self) -> np.ndarray:
+        """A live view: valid until the next step."""
+        return self.xpos[:, self.torso_id, 1]
 
     def photo(self) -> np.ndarray:
         return sensors.photo(
@@ -121,8 +125,9 @@ class _Readout:
         )
 
     def compass(self) -> np.ndarray:
-        # xmat is row-major: column 1 is the torso's local +y (forward) in the world.
-        forward = self.xmat[:, self.torso_id, [1, 4]]
+        # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
+        # in world x and y; the 1:5:3 slice is a view of both, no copy per step.
+        forward = self.xmat[:, self.torso_id, 1:5:3]
         return sensors.compass(forward)
 
     def touch(self) -> np.ndarray:
@@ -132,6 +137,13 @@ class _Readout:
         return np.concatenate(
             [self.xpos[:, self.photo_ids, :], self.xquat[:, self.photo_ids, :]], axis=2
         )
+
+
+def _as_slice(ids: list[int]) -> slice | np.ndarray:
+    """Consecutive ids as a slice (a view, no copy when indexing), else an index array."""
+    if ids == list(range(ids[0], ids[0] + len(ids))):
+        return slice(ids[0], ids[0] + len(ids))
+    return np.array(ids)
 
 
 def end_state_photo(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> np.ndarray:
@@ -225,7 +237,7 @@ def _simulate(
 
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
-    max_y = readout.torso_xy()[:, 1]
+    max_y = readout.torso_y().copy()
     poses = []
     touch = readout.touch()
     photo = readout.photo()
@@ -243,16 +255,15 @@ def _simulate(
         touch = readout.touch()
         photo = readout.photo()
         heading = readout.compass()
-        xy = readout.torso_xy()
         photo_error += np.abs(photo - target_photo).sum(axis=1)  # eq. 1, inner sums
-        max_y = np.maximum(max_y, xy[:, 1])
+        np.maximum(max_y, readout.torso_y(), out=max_y)
         if step == half:
-            position_half = xy
+            position_half = readout.torso_xy()
             sensors_half = np.column_stack([photo, heading])
         if pose_every is not None and step % pose_every == 0:
             poses.append(readout.pose())
     assert position_half is not None and sensors_half is not None  # steps >= 2
-    position_end = xy
+    position_end = readout.torso_xy()
     fitness = fitness_from_photo_error(photo_error, steps)
     return Behaviors(
         fitness=fitness,
