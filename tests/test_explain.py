@@ -22,8 +22,9 @@ from prefevo.analysis.explain import (
 )
 from prefevo.cli import main
 from prefevo.config import trial_config
-from prefevo.experiment import register_single_trial, run_chunk
+from prefevo.experiment import register_single_trial
 from prefevo.store import Store, StoreError
+from stored_trials import make_stored_trial
 
 pytest.importorskip("pyoperon")
 
@@ -222,32 +223,8 @@ def test_pareto_front_property(points):
 # --- a stored trial ------------------------------------------------------------------------
 
 
-def _make_trial(store, variant, generations=6, chunk=2, seed=3):
-    config = trial_config(
-        dict(
-            variant=variant,
-            seed=seed,
-            generations=generations,
-            population=8,
-            latency=10,
-            train_after_round=10,
-            query_interval=2,
-            checkpoint_every=chunk,
-            task={"steps": 100},
-        )
-    )
-    trial_id = register_single_trial(store, config)
-    store.mark_running(trial_id)
-    blob = None
-    while True:  # what run_experiment's driver does, without a process pool
-        out = run_chunk(config.model_dump_json(), blob, chunk)
-        store.save_chunk(
-            trial_id, out["records"], out["preferences"], out["checkpoint"], out["snapshots"]
-        )
-        blob = out["checkpoint"][1]
-        if out["result"] is not None:
-            store.finish(trial_id, out["result"])
-            return trial_id
+def _make_trial(store, variant):
+    return make_stored_trial(store, variant, generations=6, population=8, steps=100)
 
 
 @pytest.fixture(scope="module")

@@ -10,41 +10,18 @@ from prefevo.analysis import show
 from prefevo.cli import main
 from prefevo.config import trial_config
 from prefevo.errors import UsageError
-from prefevo.experiment import register_single_trial, run_chunk
+from prefevo.experiment import register_single_trial
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.model import LEG_CORNERS, PHOTO_BODIES, build_model, leg_axis
 from prefevo.store import Store, StoreError
+from stored_trials import make_stored_trial
 
 Image = pytest.importorskip("PIL.Image")
 pytest.importorskip("matplotlib")
 
 
-def _make_trial(store, variant, generations=4, chunk=2, seed=3):
-    config = trial_config(
-        dict(
-            variant=variant,
-            seed=seed,
-            generations=generations,
-            population=6,
-            latency=10,
-            train_after_round=10,
-            query_interval=2,
-            checkpoint_every=chunk,
-            task={"steps": 60},
-        )
-    )
-    trial_id = register_single_trial(store, config)
-    store.mark_running(trial_id)
-    blob = None
-    while True:  # what run_experiment's driver does, without a process pool
-        out = run_chunk(config.model_dump_json(), blob, chunk)
-        store.save_chunk(
-            trial_id, out["records"], out["preferences"], out["checkpoint"], out["snapshots"]
-        )
-        blob = out["checkpoint"][1]
-        if out["result"] is not None:
-            store.finish(trial_id, out["result"])
-            return trial_id
+def _make_trial(store, variant):
+    return make_stored_trial(store, variant, generations=4, population=6, steps=60)
 
 
 @pytest.fixture(scope="module")

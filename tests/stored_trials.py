@@ -1,0 +1,33 @@
+"""Stored trials for the analysis tests: what the experiment driver does, inline."""
+
+from prefevo.config import trial_config
+from prefevo.experiment import register_single_trial, run_chunk
+
+
+def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8, steps=100):
+    """Run a small trial chunk by chunk into ``store`` and return its id."""
+    config = trial_config(
+        dict(
+            variant=variant,
+            seed=seed,
+            generations=generations,
+            population=population,
+            latency=10,
+            train_after_round=10,
+            query_interval=2,
+            checkpoint_every=chunk,
+            task={"steps": steps},
+        )
+    )
+    trial_id = register_single_trial(store, config)
+    store.mark_running(trial_id)
+    blob = None
+    while True:  # what run_experiment's driver does, without a process pool
+        out = run_chunk(config.model_dump_json(), blob, chunk)
+        store.save_chunk(
+            trial_id, out["records"], out["preferences"], out["checkpoint"], out["snapshots"]
+        )
+        blob = out["checkpoint"][1]
+        if out["result"] is not None:
+            store.finish(trial_id, out["result"])
+            return trial_id
