@@ -124,14 +124,30 @@ class _Readout:
             self.xpos[:, self.photo_ids, :2], self.task.target, self.task.light_falloff
         )
 
-    def compass(self) -> np.ndarray:
+    def forward(self) -> np.ndarray:
         # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
         # in world x and y; the 1:5:3 slice is a view of both, no copy per step.
-        forward = self.xmat[:, self.torso_id, 1:5:3]
-        return sensors.compass(forward)
+        return self.xmat[:, self.torso_id, 1:5:3]
+
+    def compass(self) -> np.ndarray:
+        return sensors.compass(self.forward())
 
     def touch(self) -> np.ndarray:
         return sensors.touch(self.sensordata[:, self.touch_adr])
+
+    def read_into(
+        self, touch: np.ndarray, photo: np.ndarray, heading: np.ndarray, scratch: np.ndarray
+    ) -> None:
+        """Write every sensor into the given arrays (the same values as the methods)."""
+        sensors.touch(self.sensordata[:, self.touch_adr], out=touch)
+        sensors.photo(
+            self.xpos[:, self.photo_ids, :2],
+            self.task.target,
+            self.task.light_falloff,
+            out=photo,
+            scratch=scratch,
+        )
+        sensors.compass(self.forward(), out=heading)
 
     def pose(self) -> np.ndarray:
         return np.concatenate(
@@ -239,23 +255,23 @@ def _simulate(
     photo_error = np.zeros(n)
     max_y = readout.torso_y().copy()
     poses = []
-    touch = readout.touch()
-    photo = readout.photo()
-    heading = readout.compass()
     position_half = sensors_half = None
     if pose_every is not None:
         poses.append(readout.pose())
+    # The sensors write straight into the controller's input rows (touch x4, photo
+    # x5, compass), through views, so that a step allocates almost nothing.
     inputs = np.empty((n, sensors.N_INPUTS))
+    touch = inputs[:, : sensors.N_TOUCH]
+    photo = inputs[:, sensors.N_TOUCH : sensors.N_TOUCH + sensors.N_PHOTO]
+    heading = inputs[:, -1]
+    scratch = np.empty((n, sensors.N_PHOTO))
+    readout.read_into(touch, photo, heading, scratch)
     for step in range(1, steps + 1):
-        inputs[:, : sensors.N_TOUCH] = touch
-        inputs[:, sensors.N_TOUCH : sensors.N_TOUCH + sensors.N_PHOTO] = photo
-        inputs[:, -1] = heading
         ctrl[:] = motor_outputs(weights, inputs) * motor_range
         batch.step(nstep=robot.substeps)
-        touch = readout.touch()
-        photo = readout.photo()
-        heading = readout.compass()
-        photo_error += np.abs(photo - target_photo).sum(axis=1)  # eq. 1, inner sums
+        readout.read_into(touch, photo, heading, scratch)
+        np.subtract(photo, target_photo, out=scratch)
+        photo_error += np.abs(scratch, out=scratch).sum(axis=1)  # eq. 1, inner sums
         np.maximum(max_y, readout.torso_y(), out=max_y)
         if step == half:
             position_half = readout.torso_xy()

@@ -17,12 +17,27 @@ TOUCH_THRESHOLD = 1e-6
 """Normal force (N) above which a foot's binary tactile sensor reads 1."""
 
 
-def touch(contact_force: np.ndarray) -> np.ndarray:
+# Each sensor can write into arrays given with ``out`` (and ``scratch``): the
+# simulation loop reads every sensor at every step, and allocating fresh arrays
+# there costs more than the arithmetic. Given or not, the operations and their
+# order are the same, so the values are the same bit for bit.
+
+
+def touch(contact_force: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Binary tactile sensor per foot: 1.0 in contact, else 0.0. ``(n, 4) -> (n, 4)``."""
-    return (contact_force > TOUCH_THRESHOLD).astype(np.float64)
+    if out is None:
+        return (contact_force > TOUCH_THRESHOLD).astype(np.float64)
+    np.greater(contact_force, TOUCH_THRESHOLD, out=out, casting="unsafe")
+    return out
 
 
-def photo(body_xy: np.ndarray, light_xy: tuple[float, float], falloff: float) -> np.ndarray:
+def photo(
+    body_xy: np.ndarray,
+    light_xy: tuple[float, float],
+    falloff: float,
+    out: np.ndarray | None = None,
+    scratch: np.ndarray | None = None,
+) -> np.ndarray:
     """Photosensor per body: ``1 / (1 + (d / falloff)^2)``, ``(n, 5, 2) -> (n, 5)``.
 
     ``d`` is the horizontal distance from the body's centre to the light. The value
@@ -31,21 +46,33 @@ def photo(body_xy: np.ndarray, light_xy: tuple[float, float], falloff: float) ->
     across the whole arena (the five sensors differ by a few hundredths at 6 m),
     which lets a reactive controller steer by comparing them.
     """
-    dx = body_xy[..., 0] - light_xy[0]
-    dy = body_xy[..., 1] - light_xy[1]
-    ratio_sq = (dx * dx + dy * dy) / (falloff * falloff)
-    return 1.0 / (1.0 + ratio_sq)
+    shape = body_xy.shape[:-1]
+    value = np.empty(shape) if out is None else out  # dx, then the ratio, then the value
+    dy = np.empty(shape) if scratch is None else scratch
+    np.subtract(body_xy[..., 0], light_xy[0], out=value)
+    np.subtract(body_xy[..., 1], light_xy[1], out=dy)
+    np.multiply(value, value, out=value)
+    np.multiply(dy, dy, out=dy)
+    np.add(value, dy, out=value)
+    np.divide(value, falloff * falloff, out=value)  # (d / falloff)^2
+    np.add(1.0, value, out=value)
+    np.divide(1.0, value, out=value)
+    return value
 
 
-def compass(forward_xy: np.ndarray) -> np.ndarray:
+def compass(forward_xy: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Compass in [0, 1): 0 facing +y, 0.25 left (-x), 0.5 backward, 0.75 right (+x).
 
     ``forward_xy`` is the torso's forward axis (its local +y) in the world, ``(n, 2)``;
     the heading is measured counter-clockwise from +y, as the paper's compass
     (0 forward, 0.5 backward, 0.75 facing right). Returns ``(n,)``.
     """
-    angle = np.arctan2(-forward_xy[:, 0], forward_xy[:, 1])  # counter-clockwise from +y
-    value = angle / (2.0 * np.pi)
-    value = np.where(value < 0.0, value + 1.0, value)
-    # -0.0 + 1.0 and rounding can give exactly 1.0; the range is half-open.
-    return np.where(value >= 1.0, 0.0, value) + 0.0  # + 0.0 turns -0.0 into 0.0
+    value = np.empty(forward_xy.shape[0]) if out is None else out
+    np.negative(forward_xy[:, 0], out=value)
+    np.arctan2(value, forward_xy[:, 1], out=value)  # counter-clockwise from +y
+    np.divide(value, 2.0 * np.pi, out=value)
+    np.add(value, 1.0, out=value, where=value < 0.0)
+    # -tiny + 1.0 can round to exactly 1.0; the range is half-open.
+    np.copyto(value, 0.0, where=value >= 1.0)
+    np.add(value, 0.0, out=value)  # turns -0.0 into 0.0
+    return value
