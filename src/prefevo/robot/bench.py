@@ -16,6 +16,7 @@ are measured in one run on the same model and genomes, best of ``repeats``:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -66,12 +67,15 @@ def _naive_loop(
                 mujoco.mj_step(model, data)
 
 
-def _best_time(run, repeats: int) -> float:
-    best = np.inf
+def _best_times(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """Best wall time of each run. Rounds interleave the runs (each once per round),
+    so that a slow spell of a shared machine hits all of them alike."""
+    best = dict.fromkeys(runs, np.inf)
     for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        best = min(best, time.perf_counter() - start)
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - start)
     return best
 
 
@@ -84,10 +88,17 @@ def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 3) -> 
     robot_steps = population * steps
     controls = np.zeros((population, steps, N_MOTORS))
     _naive_loop(model, genomes, steps, substeps, task.target, record=controls)
-    engine = _best_time(lambda: evaluate(genomes, task), repeats)
-    bare = _best_time(lambda: _bare_loop(model, controls, substeps), repeats)
-    idle = _best_time(lambda: _bare_loop(model, np.zeros_like(controls), substeps), repeats)
-    naive = _best_time(lambda: _naive_loop(model, genomes, steps, substeps, task.target), repeats)
+    idle_controls = np.zeros_like(controls)
+    times = _best_times(
+        {
+            "engine": lambda: evaluate(genomes, task),
+            "bare": lambda: _bare_loop(model, controls, substeps),
+            "idle": lambda: _bare_loop(model, idle_controls, substeps),
+            "naive": lambda: _naive_loop(model, genomes, steps, substeps, task.target),
+        },
+        repeats,
+    )
+    engine, bare, idle, naive = (times[k] for k in ("engine", "bare", "idle", "naive"))
     return {
         "population": population,
         "steps": steps,
