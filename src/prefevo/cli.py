@@ -283,7 +283,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="prefevo", description=__doc__.splitlines()[0])
+    parser = _Parser(
+        prog="prefevo",
+        description="Evolutionary robotics steered by a fitness function and a user's "
+        "preferences (Bongard and Hornby). Start with `prefevo simulate --reference`.",
+    )
     parser.add_argument("--version", action="version", version=_version())
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
