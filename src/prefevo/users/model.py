@@ -121,6 +121,10 @@ class UserModel:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             self._net.fit(x, y)
+        # scikit-learn appends every epoch's loss to loss_curve_ and, training in
+        # bursts, the list would grow without end (megabytes in every checkpoint);
+        # only its last value is used by later fits.
+        self._net.loss_curve_ = self._net.loss_curve_[-1:]
         self.iterations += iterations
         self.trained = True
 
