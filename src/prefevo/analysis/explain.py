@@ -28,7 +28,7 @@ import csv
 import math
 import pickle
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -784,38 +784,33 @@ def describe(explanation: Explanation) -> str:
     return "\n".join(lines)
 
 
-def save_front_csv(front: Sequence[FrontModel], path: Path) -> Path:
+def _write_csv(path: Path, header: Sequence[str], rows: Iterable[Sequence[object]]) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["size", "r2", "expression", "exact"])
-        for m in front:
-            writer.writerow([m.size, repr(m.r2), m.expression, m.exact])
+        writer.writerow(header)
+        writer.writerows(rows)
     return path
+
+
+def save_front_csv(front: Sequence[FrontModel], path: Path) -> Path:
+    rows = ([m.size, repr(m.r2), m.expression, m.exact] for m in front)
+    return _write_csv(path, ["size", "r2", "expression", "exact"], rows)
 
 
 def save_data_csv(explanation: Explanation, path: Path) -> Path:
     """The regression's data: one row per policy, the inputs s1.. and the output o."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow([*explanation.names, "o"])
-        for row, o in zip(explanation.inputs, explanation.outputs, strict=True):
-            writer.writerow([*(repr(float(v)) for v in row), repr(float(o))])
-    return path
+    rows = (
+        [*(repr(float(v)) for v in row), repr(float(o))]
+        for row, o in zip(explanation.inputs, explanation.outputs, strict=True)
+    )
+    return _write_csv(path, [*explanation.names, "o"], rows)
 
 
 def save_progress_csv(progress: Sequence[ProgressPoint], path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["generation", "seconds", "best_r2", "front_size"])
-        for p in progress:
-            writer.writerow([p.generation, f"{p.seconds:.3f}", repr(p.best_r2), p.front_size])
-    return path
+    rows = ([p.generation, f"{p.seconds:.3f}", repr(p.best_r2), p.front_size] for p in progress)
+    return _write_csv(path, ["generation", "seconds", "best_r2", "front_size"], rows)
 
 
 FIGURE_INCHES = (7.0, 5.0)

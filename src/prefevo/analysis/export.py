@@ -56,7 +56,8 @@ TRIAL_COLUMNS: tuple[tuple[str, str], ...] = (
 )
 #: Integer fields of a generation record; the others (distances, scores) are floats.
 _INTEGER_FIELDS = {"generation", "preferences", "user_active", "evaluations"}
-GENERATION_COLUMNS: tuple[tuple[str, str], ...] = (
+#: The trial's identity, leading every generation and preference row.
+_TRIAL_KEY_COLUMNS: tuple[tuple[str, str], ...] = (
     ("trial_id", "int64"),
     ("experiment", "string"),
     ("variant", "string"),
@@ -64,18 +65,13 @@ GENERATION_COLUMNS: tuple[tuple[str, str], ...] = (
     ("replicate", "int64"),
     ("seed", "int64"),
     ("status", "string"),
-) + tuple(  # every field the store records, so the export follows the schema
+)
+# every field the store records, so the export follows the schema
+GENERATION_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + tuple(
     (name, "int64" if name in _INTEGER_FIELDS or name.endswith("_id") else "float64")
     for name in GENERATION_FIELDS
 )
-PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = (
-    ("trial_id", "int64"),
-    ("experiment", "string"),
-    ("variant", "string"),
-    ("user_model", "string"),
-    ("replicate", "int64"),
-    ("seed", "int64"),
-    ("status", "string"),
+PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
     ("seq", "int64"),
     ("first", "int64"),
     ("second", "int64"),
