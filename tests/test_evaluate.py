@@ -1,13 +1,21 @@
+import mujoco
 import numpy as np
 import pytest
 
-from prefevo.robot.controller import motor_outputs, random_genomes, validate_genomes
+from prefevo.robot import sensors
+from prefevo.robot.controller import (
+    motor_outputs,
+    motor_outputs_reference,
+    random_genomes,
+    validate_genomes,
+)
 from prefevo.robot.evaluate import (
     distance,
     end_state_photo,
     evaluate,
     fitness_from_photo_error,
 )
+from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_model
 from prefevo.robot.reference import reference_genome
 from prefevo.robot.sensors import photo
 
@@ -134,3 +142,50 @@ def test_controller_sum_is_the_sequential_loop_bit_for_bit():
         assert motor_outputs(weights, inputs).tobytes() == (
             motor_outputs_reference(weights, inputs).tobytes()
         )
+
+
+def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str, np.ndarray]:
+    """One robot on its own MjData, every formula written out and recomputed each step:
+    what the engine's buffers, views and windowed sums must reproduce bit for bit."""
+    model = build_model(task, robot)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    bodies = [model.body(name).id for name in PHOTO_BODIES]
+    torso = model.body("torso").id
+    touch_adr = [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
+    weights = genome.reshape(1, 4, 10)
+    target_photo = end_state_photo(task, robot)
+
+    def read() -> np.ndarray:
+        touch = (data.sensordata[touch_adr] > 1e-6).astype(float)
+        light = sensors.photo(data.xpos[None, bodies, :2].copy(), task.target, task.light_falloff)
+        heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
+        return np.concatenate([touch, light[0], heading])
+
+    inputs, error, max_y, half = read(), np.zeros(1), data.xpos[torso, 1], {}
+    for step in range(1, task.steps + 1):
+        data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * np.radians(robot.motor_range_deg)
+        mujoco.mj_step(model, data)
+        inputs = read()
+        error = error + np.abs(inputs[4:9] - target_photo).sum()
+        max_y = max(max_y, data.xpos[torso, 1])
+        if step == task.half_step:
+            half = {"position_half": data.xpos[torso, :2].copy(), "sensors_half": inputs[4:]}
+    return {
+        **half,
+        "position_end": data.xpos[torso, :2].copy(),
+        "sensors_end": inputs[4:],
+        "max_y": np.array(max_y),
+        "fitness": fitness_from_photo_error(error, task.steps)[0],
+    }
+
+
+def test_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task):
+    # T = 250 spans several of the engine's summing windows and ends inside one.
+    task = short_task.model_copy(update={"steps": 250})
+    genomes = np.vstack([random_genomes(np.random.default_rng(11), 3) * 2, reference_genome()])
+    behaviors = evaluate(genomes, task, threads=2)
+    for i, genome in enumerate(genomes):
+        expected = _evaluate_plainly(genome, task)
+        for field, value in expected.items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)

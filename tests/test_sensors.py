@@ -53,3 +53,40 @@ def test_end_state_robot_is_brightest(task):
     s_r = end_state_photo(task)
     assert s_r[0] == pytest.approx(1.0)
     assert (s_r[1:] > 0.9).all() and (s_r <= 1.0).all()
+
+
+def _plain_compass(forward: np.ndarray) -> np.ndarray:
+    """The compass as first written: wrap with masks, then turn -0.0 into 0.0."""
+    value = np.arctan2(-forward[:, 0], forward[:, 1]) / (2.0 * np.pi)
+    value = np.where(value < 0.0, value + 1.0, value)
+    return np.where(value >= 1.0, 0.0, value) + 0.0
+
+
+def _plain_photo(xy: np.ndarray, light: tuple[float, float], falloff: float) -> np.ndarray:
+    dx = xy[..., 0] - light[0]
+    dy = xy[..., 1] - light[1]
+    return 1.0 / (1.0 + (dx * dx + dy * dy) / (falloff * falloff))
+
+
+def test_sensors_with_buffers_are_the_plain_formulas_bit_for_bit():
+    # The simulation loop calls the sensors with out= and scratch= buffers and
+    # fewer numpy calls; stored results stay reproducible only if the values are
+    # exactly those of the plain formulas, edge cases of the compass included.
+    rng = np.random.default_rng(5)
+    angles = np.concatenate(
+        [rng.uniform(-np.pi, np.pi, 5000), [0.0, np.pi, -np.pi, 1e-17, -1e-17, -5e-324]]
+    )
+    forward = np.column_stack([-np.sin(angles), np.cos(angles)])
+    forward = np.vstack([forward, [[1e-18, 1.0], [-0.0, 1.0], [0.0, -1.0], [-0.0, -1.0]]])
+    expected = _plain_compass(forward)
+    out, scratch = np.empty(len(forward)), np.empty(len(forward))
+    for value in (sensors.compass(forward), sensors.compass(forward, out=out, scratch=scratch)):
+        assert value.tobytes() == expected.tobytes()
+        assert ((value >= 0.0) & (value < 1.0)).all() and not np.signbit(value).any()
+
+    xy = rng.uniform(-8.0, 8.0, size=(64, 5, 2))
+    expected = _plain_photo(xy, (0.0, 6.0), 2.0)
+    out, scratch = np.empty((64, 5)), np.empty((64, 5, 2))
+    plain_call = sensors.photo(xy, (0.0, 6.0), 2.0)
+    buffered = sensors.photo(xy, np.array([0.0, 6.0]), 2.0, out=out, scratch=scratch)
+    assert plain_call.tobytes() == expected.tobytes() == buffered.tobytes()

@@ -46,16 +46,24 @@ def random_genomes(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.uniform(-WEIGHT_SCALE, WEIGHT_SCALE, size=(n, N_WEIGHTS))
 
 
-def motor_outputs(weights: np.ndarray, inputs: np.ndarray) -> np.ndarray:
+def motor_outputs(
+    weights: np.ndarray,
+    inputs: np.ndarray,
+    out: np.ndarray | None = None,
+    scratch: np.ndarray | None = None,
+) -> np.ndarray:
     """Network outputs in (-1, 1): ``tanh(W x)``; ``(n, 4, 10), (n, 10) -> (n, 4)``.
 
     The weighted sum is accumulated input by input, in a fixed order (a cumulative
     sum is strictly sequential), so each robot's result is bit-identical whatever
     the batch it is computed in; a BLAS matrix product or numpy's pairwise ``sum``
-    may change the order of the additions with the array's size.
+    may change the order of the additions with the array's size. ``out`` and
+    ``scratch`` (``(n, 4)`` and ``(n, 4, 10)``) spare the simulation loop its
+    allocations; the values are the same with or without them.
     """
-    products = weights * inputs[:, None, :]
-    return np.tanh(np.cumsum(products, axis=2)[:, :, -1])
+    products = np.multiply(weights, inputs[:, None, :], out=scratch)
+    np.add.accumulate(products, axis=2, out=products)  # a cumulative sum, in place
+    return np.tanh(products[:, :, -1], out=out)
 
 
 def motor_outputs_reference(weights: np.ndarray, inputs: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import mujoco
 import mujoco.batch
@@ -100,66 +101,97 @@ def fitness_from_photo_error(photo_error: np.ndarray, steps: int) -> np.ndarray:
 
 
 class _Readout:
-    """Reads the named sensors of every simulation of a batch."""
+    """The sensors of every simulation of a batch, read from its bound outputs.
+
+    The views into MuJoCo's arrays are made once: the batch refreshes the bound
+    arrays in place after every call, and slicing them anew at each step would
+    only cost time in the simulation loop.
+    """
 
     def __init__(self, model: mujoco.MjModel, batch: mujoco.batch.Batch, task: Task) -> None:
-        self.task = task
-        self.xpos = batch.bind("xpos")
-        self.xmat = batch.bind("xmat")
+        self.light_falloff = task.light_falloff
+        self.light = np.asarray(task.target, dtype=np.float64)
+        xpos, xmat = batch.bind("xpos"), batch.bind("xmat")
         self.xquat = batch.bind("xquat")
-        self.sensordata = batch.bind("sensordata")
-        self.photo_ids = _as_slice([model.body(name).id for name in PHOTO_BODIES])
-        self.torso_id = model.body("torso").id
-        self.touch_adr = _as_slice([model.sensor(f"{n}_touch").adr[0] for n in LEG_NAMES])
-
-    def torso_xy(self) -> np.ndarray:
-        return self.xpos[:, self.torso_id, :2].copy()
-
-    def torso_y(self) -> np.ndarray:
-        """A live view: valid until the next step."""
-        return self.xpos[:, self.torso_id, 1]
+        self.xpos = xpos
+        self.photo_bodies = _consecutive([model.body(name).id for name in PHOTO_BODIES])
+        torso = model.body("torso").id
+        touch = _consecutive([model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES])
+        self.photo_xy = xpos[:, self.photo_bodies, :2]
+        self.torso_xy = xpos[:, torso, :2]
+        self.torso_y = xpos[:, torso, 1]
+        # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
+        # in world x and y.
+        self.forward = xmat[:, torso, 1:5:3]
+        self.contact_force = batch.bind("sensordata")[:, touch]
+        self._photo_scratch = np.empty(self.photo_xy.shape)
+        self._compass_scratch = np.empty(batch.nsim)
 
     def photo(self) -> np.ndarray:
-        return sensors.photo(
-            self.xpos[:, self.photo_ids, :2], self.task.target, self.task.light_falloff
-        )
-
-    def forward(self) -> np.ndarray:
-        # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
-        # in world x and y; the 1:5:3 slice is a view of both, no copy per step.
-        return self.xmat[:, self.torso_id, 1:5:3]
+        return sensors.photo(self.photo_xy, self.light, self.light_falloff)
 
     def compass(self) -> np.ndarray:
-        return sensors.compass(self.forward())
+        return sensors.compass(self.forward)
 
     def touch(self) -> np.ndarray:
-        return sensors.touch(self.sensordata[:, self.touch_adr])
+        return sensors.touch(self.contact_force)
 
-    def read_into(
-        self, touch: np.ndarray, photo: np.ndarray, heading: np.ndarray, scratch: np.ndarray
-    ) -> None:
-        """Write every sensor into the given arrays (the same values as the methods)."""
-        sensors.touch(self.sensordata[:, self.touch_adr], out=touch)
+    def read_into(self, row: _InputRow) -> None:
+        """Write every sensor into a controller-input row (the methods' values)."""
+        sensors.touch(self.contact_force, out=row.touch)
         sensors.photo(
-            self.xpos[:, self.photo_ids, :2],
-            self.task.target,
-            self.task.light_falloff,
-            out=photo,
-            scratch=scratch,
+            self.photo_xy,
+            self.light,
+            self.light_falloff,
+            out=row.photo,
+            scratch=self._photo_scratch,
         )
-        sensors.compass(self.forward(), out=heading)
+        sensors.compass(self.forward, out=row.compass, scratch=self._compass_scratch)
 
     def pose(self) -> np.ndarray:
         return np.concatenate(
-            [self.xpos[:, self.photo_ids, :], self.xquat[:, self.photo_ids, :]], axis=2
+            [self.xpos[:, self.photo_bodies, :], self.xquat[:, self.photo_bodies, :]], axis=2
         )
 
 
-def _as_slice(ids: list[int]) -> slice | np.ndarray:
-    """Consecutive ids as a slice (a view, no copy when indexing), else an index array."""
-    if ids == list(range(ids[0], ids[0] + len(ids))):
-        return slice(ids[0], ids[0] + len(ids))
-    return np.array(ids)
+def _consecutive(ids: list[int]) -> slice:
+    """Consecutive ids as a slice, so that indexing with it gives a view, not a copy."""
+    if ids != list(range(ids[0], ids[0] + len(ids))):
+        raise AssertionError(f"the robot model's ids {ids} must be consecutive")
+    return slice(ids[0], ids[0] + len(ids))
+
+
+class _InputRow(NamedTuple):
+    """One step's controller inputs ``(n, 10)`` and views of their sensor columns."""
+
+    inputs: np.ndarray
+    touch: np.ndarray
+    photo: np.ndarray
+    compass: np.ndarray
+
+    @classmethod
+    def of(cls, inputs: np.ndarray) -> _InputRow:
+        return cls(
+            inputs, inputs[:, : _PHOTO_COLUMNS.start], inputs[:, _PHOTO_COLUMNS], inputs[:, -1]
+        )
+
+
+_PHOTO_COLUMNS = slice(sensors.N_TOUCH, sensors.N_TOUCH + sensors.N_PHOTO)
+"""The photosensors' columns among the controller's inputs (touch x4, photo x5, compass)."""
+
+_WINDOW = 100
+"""Steps of readings kept for eq. 1's sum, which is folded in once per window."""
+
+
+def _add_photo_error(total: np.ndarray, photo: np.ndarray, target_photo: np.ndarray) -> np.ndarray:
+    """Eq. 1's double sum: ``total`` plus ``sum_t sum_i |s_i^(t) - s_i^(r)|`` over a
+    window of steps, ``photo`` ``(steps, n, 5)``. Both sums run strictly in order
+    (sensor 1 to 5, then step by step), so the total does not depend on the window
+    or the batch: it is what adding one step at a time would give."""
+    deviation = np.abs(photo - target_photo)
+    per_step = np.cumsum(deviation, axis=2)[:, :, -1]
+    running = np.cumsum(np.concatenate([total[None, :], per_step]), axis=0)
+    return running[-1]
 
 
 def end_state_photo(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> np.ndarray:
@@ -251,35 +283,38 @@ def _simulate(
     target_photo = end_state_photo(task, robot)
     motor_range = np.radians(robot.motor_range_deg)
 
+    # The sensors write straight into rows of controller inputs, one row per step
+    # for the last _WINDOW steps, and every buffer exists before the loop: a step
+    # then allocates nothing, and eq. 1's sum is folded in once per window.
+    history = np.empty((_WINDOW, n, sensors.N_INPUTS))
+    rows = [_InputRow.of(history[k]) for k in range(_WINDOW)]
+    action = np.empty((n, N_MOTORS))
+    products = np.empty((n, N_MOTORS, sensors.N_INPUTS))
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
-    max_y = readout.torso_y().copy()
-    poses = []
+    unsummed = 1  # first row not yet in photo_error; row 0 holds t = 0, not in eq. 1
+    readout.read_into(rows[0])
+    max_y = readout.torso_y.copy()
+    poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
-    if pose_every is not None:
-        poses.append(readout.pose())
-    # The sensors write straight into the controller's input rows (touch x4, photo
-    # x5, compass), through views, so that a step allocates almost nothing.
-    inputs = np.empty((n, sensors.N_INPUTS))
-    touch = inputs[:, : sensors.N_TOUCH]
-    photo = inputs[:, sensors.N_TOUCH : sensors.N_TOUCH + sensors.N_PHOTO]
-    heading = inputs[:, -1]
-    scratch = np.empty((n, sensors.N_PHOTO))
-    readout.read_into(touch, photo, heading, scratch)
     for step in range(1, steps + 1):
-        ctrl[:] = motor_outputs(weights, inputs) * motor_range
+        motor_outputs(weights, rows[(step - 1) % _WINDOW].inputs, out=action, scratch=products)
+        np.multiply(action, motor_range, out=ctrl)
         batch.step(nstep=robot.substeps)
-        readout.read_into(touch, photo, heading, scratch)
-        np.subtract(photo, target_photo, out=scratch)
-        photo_error += np.abs(scratch, out=scratch).sum(axis=1)  # eq. 1, inner sums
-        np.maximum(max_y, readout.torso_y(), out=max_y)
+        row = rows[step % _WINDOW]
+        readout.read_into(row)
+        np.maximum(max_y, readout.torso_y, out=max_y)
+        if step % _WINDOW == _WINDOW - 1 or step == steps:
+            window = history[unsummed : step % _WINDOW + 1, :, _PHOTO_COLUMNS]
+            photo_error = _add_photo_error(photo_error, window, target_photo)
+            unsummed = 0
         if step == half:
-            position_half = readout.torso_xy()
-            sensors_half = np.column_stack([photo, heading])
+            position_half = readout.torso_xy.copy()
+            sensors_half = np.column_stack([row.photo, row.compass])
         if pose_every is not None and step % pose_every == 0:
             poses.append(readout.pose())
     assert position_half is not None and sensors_half is not None  # steps >= 2
-    position_end = readout.torso_xy()
+    position_end = readout.torso_xy.copy()
     fitness = fitness_from_photo_error(photo_error, steps)
     return Behaviors(
         fitness=fitness,
@@ -289,7 +324,7 @@ def _simulate(
         d_end=distance(position_end, task.target),  # eq. 7
         max_y=max_y,
         sensors_half=sensors_half,
-        sensors_end=np.column_stack([photo, heading]),
+        sensors_end=np.column_stack([row.photo, row.compass]),
         poses=None if pose_every is None else np.stack(poses, axis=1),
         pose_every=pose_every,
     )

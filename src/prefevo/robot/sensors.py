@@ -19,8 +19,9 @@ TOUCH_THRESHOLD = 1e-6
 
 # Each sensor can write into arrays given with ``out`` (and ``scratch``): the
 # simulation loop reads every sensor at every step, and allocating fresh arrays
-# there costs more than the arithmetic. Given or not, the operations and their
-# order are the same, so the values are the same bit for bit.
+# there costs more than the arithmetic, as does each extra numpy call. Given or
+# not, the operations and their order are the same, so the values are the same
+# bit for bit (tests compare them with the plain formulas).
 
 
 def touch(contact_force: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -33,7 +34,7 @@ def touch(contact_force: np.ndarray, out: np.ndarray | None = None) -> np.ndarra
 
 def photo(
     body_xy: np.ndarray,
-    light_xy: tuple[float, float],
+    light_xy: tuple[float, float] | np.ndarray,
     falloff: float,
     out: np.ndarray | None = None,
     scratch: np.ndarray | None = None,
@@ -44,35 +45,36 @@ def photo(
     is 1 on the light, 0.5 at ``falloff`` and tends to 0 (darkness) far away, as the
     paper's [0, 1] photosensors. An inverse-square law keeps a usable gradient
     across the whole arena (the five sensors differ by a few hundredths at 6 m),
-    which lets a reactive controller steer by comparing them.
+    which lets a reactive controller steer by comparing them. ``scratch``, if given,
+    has ``body_xy``'s shape.
     """
-    shape = body_xy.shape[:-1]
-    value = np.empty(shape) if out is None else out  # dx, then the ratio, then the value
-    dy = np.empty(shape) if scratch is None else scratch
-    np.subtract(body_xy[..., 0], light_xy[0], out=value)
-    np.subtract(body_xy[..., 1], light_xy[1], out=dy)
-    np.multiply(value, value, out=value)
-    np.multiply(dy, dy, out=dy)
-    np.add(value, dy, out=value)
+    offset = np.subtract(body_xy, light_xy, out=scratch)  # (dx, dy) per body
+    np.multiply(offset, offset, out=offset)
+    value = np.add(offset[..., 0], offset[..., 1], out=out)  # dx^2 + dy^2
     np.divide(value, falloff * falloff, out=value)  # (d / falloff)^2
     np.add(1.0, value, out=value)
     np.divide(1.0, value, out=value)
     return value
 
 
-def compass(forward_xy: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+def compass(
+    forward_xy: np.ndarray, out: np.ndarray | None = None, scratch: np.ndarray | None = None
+) -> np.ndarray:
     """Compass in [0, 1): 0 facing +y, 0.25 left (-x), 0.5 backward, 0.75 right (+x).
 
     ``forward_xy`` is the torso's forward axis (its local +y) in the world, ``(n, 2)``;
     the heading is measured counter-clockwise from +y, as the paper's compass
-    (0 forward, 0.5 backward, 0.75 facing right). Returns ``(n,)``.
+    (0 forward, 0.5 backward, 0.75 facing right). Returns ``(n,)``; ``scratch``, if
+    given, has that shape too.
     """
-    value = np.empty(forward_xy.shape[0]) if out is None else out
-    np.negative(forward_xy[:, 0], out=value)
+    value = np.negative(forward_xy[:, 0], out=out)
     np.arctan2(value, forward_xy[:, 1], out=value)  # counter-clockwise from +y
-    np.divide(value, 2.0 * np.pi, out=value)
-    np.add(value, 1.0, out=value, where=value < 0.0)
-    # -tiny + 1.0 can round to exactly 1.0; the range is half-open.
-    np.copyto(value, 0.0, where=value >= 1.0)
-    np.add(value, 0.0, out=value)  # turns -0.0 into 0.0
+    np.divide(value, 2.0 * np.pi, out=value)  # in [-0.5, 0.5]
+    # Wrap to [0, 1): the remainder adds 1 to negative values (bit for bit v + 1)
+    # and turns -0.0 into 0.0; -tiny + 1 can round to exactly 1, which the multiply
+    # by (value < 1) sends to 0, the range being half-open.
+    np.remainder(value, 1.0, out=value)
+    below_one = np.empty(value.shape) if scratch is None else scratch
+    np.less(value, 1.0, out=below_one, casting="unsafe")
+    np.multiply(value, below_one, out=value)
     return value
