@@ -1,10 +1,11 @@
 """Evaluate many controllers at once on MuJoCo's batched simulator.
 
-:func:`evaluate` runs every genome of an ``(n, 40)`` array for T control steps in
-one :class:`mujoco.batch.Batch`: MuJoCo steps the simulations on a thread pool
-(releasing the GIL) while the controller and the sensors are numpy expressions
-vectorised over robots, so Python stays out of the inner loop. A simulation's
-result does not depend on the batch size, its other members or the thread count.
+:func:`evaluate` runs every genome of an ``(n, 40)`` array for T control steps,
+one :class:`mujoco.batch.Batch` per thread: MuJoCo steps the simulations without
+the GIL while the controller and the sensors are numpy expressions vectorised over
+robots, so Python stays out of the inner loop. A simulation's result does not
+depend on the batch size, its other members or the thread count, and equals that
+of a plain loop over one ``MjData`` per robot bit for bit.
 """
 
 from __future__ import annotations
