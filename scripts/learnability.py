@@ -8,20 +8,59 @@ correlation on the other third. High held-out correlation with many examples mea
 the sensors do encode the robot's place at T/2 and a failing trial lacked
 preferences; low means the inputs themselves alias the places.
 
+With ``--photosensors directional`` the same robots, in the same poses at T/2, are
+read by hypothetical directional photosensors instead of the task's isotropic ones
+(a what-if computed from the recorded poses; the robots' motion is unchanged):
+each sensor faces outward (the torso's forward, each leg from the torso's centre
+through its hip) and reads the isotropic value times ``(1 + cos a) / 2``, ``a`` the
+angle between its facing and the light. Such sensors report the light's bearing
+relative to the body strongly, so that with the compass a model could tell the
+robot's place.
+
     python scripts/learnability.py results/paper.db --experiment paper-g150
+    python scripts/learnability.py results/paper.db --experiment paper-g150 \
+        --photosensors directional
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 from scipy.stats import spearmanr
 
 from prefevo.config import TrialConfig
-from prefevo.robot.evaluate import evaluate
+from prefevo.robot import sensors
+from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store
+from prefevo.task import Task
 from prefevo.users.model import UserModel, UserModelConfig, features
+
+
+def directional_photo(poses: np.ndarray, task: Task) -> np.ndarray:
+    """Directional photosensor values of robots in ``poses`` ``(n, 5, 7)`` (torso then
+    legs: position, quaternion w x y z), ``(n, 5)``."""
+    xy = poses[:, :, :2]
+    isotropic = sensors.photo(xy, task.target, task.light_falloff)
+    w, qx, qy, qz = (poses[:, 0, k] for k in range(3, 7))
+    # the torso's local +y axis in the world (second column of its rotation matrix)
+    forward = np.column_stack([2 * (qx * qy - w * qz), 1 - 2 * (qx * qx + qz * qz)])
+    facing = np.concatenate([forward[:, None, :], xy[:, 1:] - xy[:, :1]], axis=1)
+    to_light = np.asarray(task.target) - xy
+    cos = (facing * to_light).sum(axis=2) / (
+        np.linalg.norm(facing, axis=2) * np.linalg.norm(to_light, axis=2) + 1e-12
+    )
+    return isotropic * (1.0 + cos) / 2.0
+
+
+def reread(behaviors: Behaviors, task: Task) -> Behaviors:
+    """``behaviors`` with the photosensors at T/2 read as directional ones."""
+    assert behaviors.poses is not None and behaviors.pose_every == task.half_step
+    photo = directional_photo(behaviors.poses[:, 1], task)
+    return dataclasses.replace(
+        behaviors, sensors_half=np.column_stack([photo, behaviors.sensors_half[:, -1]])
+    )
 
 
 def main() -> None:
@@ -31,6 +70,7 @@ def main() -> None:
     parser.add_argument("--policies", type=int, default=900)
     parser.add_argument("--iterations", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--photosensors", choices=("isotropic", "directional"), default="isotropic")
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     genomes, task = [], None
@@ -45,13 +85,16 @@ def main() -> None:
         raise SystemExit("no finished trials")
     pool = np.unique(np.vstack(genomes), axis=0)
     chosen = pool[rng.choice(len(pool), size=min(args.policies, len(pool)), replace=False)]
-    behaviors = evaluate(chosen, task)
+    behaviors = evaluate(chosen, task, pose_every=task.half_step)
+    if args.photosensors == "directional":
+        behaviors = reread(behaviors, task)
     order = rng.permutation(len(chosen))
     train, test = order[: 2 * len(order) // 3], order[2 * len(order) // 3 :]
     target = -behaviors.d_edge  # higher is better, like a score
     print(
         f"{len(chosen)} distinct policies from {args.experiment}; train {len(train)}, "
-        f"test {len(test)}; dEdge range {behaviors.d_edge.min():.2f}..{behaviors.d_edge.max():.2f}"
+        f"test {len(test)}; {args.photosensors} photosensors; "
+        f"dEdge range {behaviors.d_edge.min():.2f}..{behaviors.d_edge.max():.2f}"
     )
     print("condition   held-out spearman(prediction, -dEdge)")
     for condition in ("mlp", "linear", "no-compass"):

@@ -162,9 +162,10 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
         return np.concatenate([touch, light[0], heading])
 
+    motor_range = np.radians(robot.motor_range_deg)
     inputs, error, max_y, half = read(), np.zeros(1), data.xpos[torso, 1], {}
     for step in range(1, task.steps + 1):
-        data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * np.radians(robot.motor_range_deg)
+        data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * motor_range
         mujoco.mj_step(model, data)
         inputs = read()
         error = error + np.abs(inputs[4:9] - target_photo).sum()
