@@ -13,6 +13,7 @@ every policy shown so far, in bursts of epochs while the user considers a pair.
 
 from __future__ import annotations
 
+import threading
 import warnings
 from dataclasses import dataclass
 from typing import Literal
@@ -22,6 +23,9 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
+
+_QUIET_FIT = threading.Lock()
+"""Held while a model trains with its ConvergenceWarning silenced (see train)."""
 
 Condition = Literal["mlp", "linear", "no-compass"]
 Inputs = Literal["half", "half_and_end"]
@@ -118,7 +122,12 @@ class UserModel:
                 f"train() needs (n, d) inputs and (n,) scores, got {x.shape}, {y.shape}"
             )
         self._net.set_params(max_iter=iterations, batch_size=x.shape[0])
-        with warnings.catch_warnings():
+        # Training in bursts always ends at max_iter, which scikit-learn reports as a
+        # ConvergenceWarning. warnings.catch_warnings swaps a process-wide filter
+        # list, so two threads training at once (the web session's look-ahead runs)
+        # could restore each other's filters and let the warning out: the lock keeps
+        # one swap at a time.
+        with _QUIET_FIT, warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             self._net.fit(x, y)
         # scikit-learn appends every epoch's loss to loss_curve_ and, training in
