@@ -19,7 +19,7 @@ robot's place.
 
     python scripts/learnability.py results/paper.db --experiment paper-g150
     python scripts/learnability.py results/paper.db --experiment paper-g150 \
-        --photosensors directional
+        --photosensors directional --hidden 3 16
 """
 
 from __future__ import annotations
@@ -71,6 +71,9 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=3000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--photosensors", choices=("isotropic", "directional"), default="isotropic")
+    parser.add_argument(
+        "--hidden", type=int, nargs="+", default=[3], help="hidden units to try (paper: 3)"
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     genomes, task = [], None
@@ -96,15 +99,17 @@ def main() -> None:
         f"test {len(test)}; {args.photosensors} photosensors; "
         f"dEdge range {behaviors.d_edge.min():.2f}..{behaviors.d_edge.max():.2f}"
     )
-    print("condition   held-out spearman(prediction, -dEdge)")
+    print("condition   hidden  held-out spearman(prediction, -dEdge)")
+    scaled = (target - target.min()) / (target.max() - target.min())
     for condition in ("mlp", "linear", "no-compass"):
         x = features(behaviors, "half", condition)
-        model = UserModel(UserModelConfig(condition=condition), seed=args.seed)
-        model.fit_scaling(x)
-        scaled = (target - target.min()) / (target.max() - target.min())
-        model.train(x[train], scaled[train], args.iterations)
-        rho = spearmanr(model.predict(x[test]), target[test]).statistic
-        print(f"{condition:11s} {rho:.2f}")
+        for hidden in [1] if condition == "linear" else args.hidden:
+            config = UserModelConfig(condition=condition, hidden=hidden)
+            model = UserModel(config, seed=args.seed)
+            model.fit_scaling(x)
+            model.train(x[train], scaled[train], args.iterations)
+            rho = spearmanr(model.predict(x[test]), target[test]).statistic
+            print(f"{condition:11s} {'-' if condition == 'linear' else hidden:>6}  {rho:.2f}")
 
 
 if __name__ == "__main__":
