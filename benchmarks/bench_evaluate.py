@@ -1,6 +1,6 @@
 """Throughput and memory of batched evaluation, measured side by side in one run.
 
-    python benchmarks/bench_evaluate.py [--population 30] [--repeats 3]
+    python benchmarks/bench_evaluate.py [--population 30] [--repeats 5]
 
 Prints robot-steps per second of `evaluate` (batched), of a bare `mj_step` loop and
 of a naive per-robot Python loop with the same controller, their ratios, and the
@@ -46,7 +46,7 @@ def extra_memory_mb(population: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--population", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
     result = run_benchmark(population=args.population, repeats=args.repeats)

@@ -305,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench = commands.add_parser("bench", help="measure simulation throughput")
     bench.add_argument("--population", type=positive_int, default=30)
     bench.add_argument("--steps", type=positive_int, default=1000)
-    bench.add_argument("--repeats", type=positive_int, default=3)
+    bench.add_argument("--repeats", type=positive_int, default=5)
     bench.add_argument("--json", action="store_true", help="print one JSON object")
     bench.set_defaults(handler=cmd_bench)
 

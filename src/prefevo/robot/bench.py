@@ -79,7 +79,7 @@ def _best_times(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str
     return best
 
 
-def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 3) -> dict:
+def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 5) -> dict:
     """Robot-steps per second of the engine, the bare loop and the naive loop."""
     task = paper_task().model_copy(update={"steps": steps})
     model = build_model(task)
