@@ -157,7 +157,7 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
     target_photo = end_state_photo(task, robot)
 
     def read() -> np.ndarray:
-        touch = (data.sensordata[touch_adr] > 1e-6).astype(float)
+        touch = sensors.touch(data.sensordata[touch_adr])
         light = sensors.photo(data.xpos[None, bodies, :2].copy(), task.target, task.light_falloff)
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
         return np.concatenate([touch, light[0], heading])

@@ -294,19 +294,21 @@ def _simulate(
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
     unsummed = 1  # first row not yet in photo_error; row 0 holds t = 0, not in eq. 1
-    readout.read_into(rows[0])
+    row = rows[0]
+    readout.read_into(row)
     max_y = readout.torso_y.copy()
     poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
     for step in range(1, steps + 1):
-        motor_outputs(weights, rows[(step - 1) % _WINDOW].inputs, out=action, scratch=products)
+        motor_outputs(weights, row.inputs, out=action, scratch=products)  # last step's readings
         np.multiply(action, motor_range, out=ctrl)
         batch.step(nstep=robot.substeps)
-        row = rows[step % _WINDOW]
+        slot = step % _WINDOW
+        row = rows[slot]
         readout.read_into(row)
         np.maximum(max_y, readout.torso_y, out=max_y)
-        if step % _WINDOW == _WINDOW - 1 or step == steps:
-            window = history[unsummed : step % _WINDOW + 1, :, _PHOTO_COLUMNS]
+        if slot == _WINDOW - 1 or step == steps:
+            window = history[unsummed : slot + 1, :, _PHOTO_COLUMNS]
             photo_error = _add_photo_error(photo_error, window, target_photo)
             unsummed = 0
         if step == half:
