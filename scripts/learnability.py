@@ -30,7 +30,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.config import TrialConfig
+from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store
@@ -81,7 +81,7 @@ def main() -> None:
         for row in store.trials(args.experiment):
             if row.status != "done":
                 continue
-            task = TrialConfig.model_validate_json(row.config_json).task
+            task = stored_trial_config(row.config_json).task
             for snapshot in store.snapshots(row.id):
                 genomes.append(snapshot["genomes"])
     if task is None:

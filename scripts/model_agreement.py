@@ -18,7 +18,7 @@ from collections import defaultdict
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.config import TrialConfig
+from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.robot.evaluate import evaluate
 from prefevo.store import Store
 from prefevo.users.model import features
@@ -35,7 +35,7 @@ def main() -> None:
         for row in store.trials(args.experiment):
             if row.status != "done" or row.variant == "fs":
                 continue
-            config = TrialConfig.model_validate_json(row.config_json)
+            config = stored_trial_config(row.config_json)
             result = store.result(row.id)
             model = pickle.loads(result["user_model"])
             b = evaluate(result["final_genomes"], config.task)

@@ -128,8 +128,8 @@ def test_surrogate_stops_when_a_robot_gets_past(monkeypatch):
 
     real = trial_module.evaluate
 
-    def past_the_barrier_from_gen_4(genomes, task, threads=1):
-        b = real(genomes, task, threads=threads)
+    def past_the_barrier_from_gen_4(genomes, task, robot, threads=1):
+        b = real(genomes, task, robot, threads=threads)
         if trial.generation >= 4:
             b.max_y[:] = 3.5
         return b

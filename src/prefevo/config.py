@@ -6,15 +6,18 @@ Built once at the edge (CLI flags, TOML files, HTTP bodies) with
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+import json
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from prefevo.errors import ConfigError, format_validation_error
+from prefevo.robot.model import RobotParameters
 from prefevo.task import Task
 from prefevo.users.model import Condition
 from prefevo.users.query import Strategy
 from prefevo.variants import VariantName
+from prefevo.world import DEFAULT_WORLD, LEGACY_WORLD, WORLDS, world_named
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
@@ -70,7 +73,30 @@ class TrialConfig(BaseModel):
     """Z-score the user model's inputs against the first generation (see UserModelConfig)."""
     checkpoint_every: Annotated[int, Field(ge=1)] = 10
     """Generations between two checkpoints."""
-    task: Task = Task()
+    world: str = DEFAULT_WORLD
+    """The named world (prefevo.world) that robot and task come from when not given."""
+    robot: RobotParameters = WORLDS[DEFAULT_WORLD].robot
+    """The robot's physical parameters (the world's unless given)."""
+    task: Task = WORLDS[DEFAULT_WORLD].task
+    """Geometry and scoring (the world's unless given)."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _world_defaults(cls, raw: Any) -> Any:
+        # robot and task default to the named world's, not to one fixed world
+        if not isinstance(raw, dict) or raw.get("world", DEFAULT_WORLD) not in WORLDS:
+            return raw
+        named = WORLDS[raw.get("world", DEFAULT_WORLD)]
+        raw = dict(raw)
+        raw.setdefault("robot", named.robot)
+        raw.setdefault("task", named.task)
+        return raw
+
+    @field_validator("world")
+    @classmethod
+    def _known_world(cls, name: str) -> str:
+        world_named(name)
+        return name
 
     @model_validator(mode="after")
     def _population_fits_queries(self) -> TrialConfig:
@@ -79,9 +105,20 @@ class TrialConfig(BaseModel):
         return self
 
 
-def trial_config(raw: dict, source: str = "trial") -> TrialConfig:
-    """Validate a mapping into a TrialConfig, raising ConfigError listing every problem."""
+def trial_config(raw: dict, source: str = "trial", *, stored: bool = False) -> TrialConfig:
+    """Validate a mapping into a TrialConfig, raising ConfigError listing every problem.
+
+    ``stored``: the mapping was read from a results store or a session file, where
+    a configuration without a world was written before worlds had names: it is v1's.
+    """
+    if stored and isinstance(raw, dict) and "world" not in raw:
+        raw = {**raw, "world": LEGACY_WORLD}
     try:
         return TrialConfig.model_validate(raw)
     except ValidationError as error:
         raise ConfigError(format_validation_error(error, prefix=source)) from None
+
+
+def stored_trial_config(config_json: str) -> TrialConfig:
+    """The TrialConfig of a stored trial's JSON (see ``trial_config(stored=True)``)."""
+    return trial_config(json.loads(config_json), source="stored trial", stored=True)

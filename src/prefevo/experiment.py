@@ -29,7 +29,7 @@ from typing import Annotated, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from prefevo.config import TrialConfig, trial_config
+from prefevo.config import TrialConfig, stored_trial_config, trial_config
 from prefevo.errors import ConfigError, format_validation_error
 from prefevo.store import Store, StoreError
 from prefevo.task import Task, load_task
@@ -183,7 +183,7 @@ def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> d
     """
     from prefevo.trial import Trial
 
-    config = TrialConfig.model_validate_json(config_json)
+    config = stored_trial_config(config_json)
     trial = Trial(config) if checkpoint is None else Trial.restore(checkpoint, config)
     start = trial.generation
     snapshots = []

@@ -227,7 +227,7 @@ class Trial:
         genomes = self.search.ask()
         slots = self.search.pending
         assert slots is not None
-        behaviors = evaluate(genomes, self.config.task, threads=self.threads)
+        behaviors = evaluate(genomes, self.config.task, self.config.robot, threads=self.threads)
         self.evaluations += len(genomes)
         self.population.update(slots, behaviors)
         retrained = False

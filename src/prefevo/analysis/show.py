@@ -32,7 +32,7 @@ import numpy as np
 from prefevo.errors import UsageError
 
 if TYPE_CHECKING:  # imported where used: the render process (python -m) starts light
-    from prefevo.config import TrialConfig
+    from prefevo.config import TrialConfig, stored_trial_config
     from prefevo.robot.evaluate import Behaviors
     from prefevo.store import Store
 
@@ -82,10 +82,10 @@ class Population:
 
 def trial_config(store: Store, trial_id: int) -> TrialConfig:
     """The stored trial's config (its task, T, variant); StoreError for unknown ids."""
-    from prefevo.config import TrialConfig
+    from prefevo.config import TrialConfig, stored_trial_config
 
     row = store.trial(trial_id)
-    return TrialConfig.model_validate_json(row.config_json)
+    return stored_trial_config(row.config_json)
 
 
 def population_at(store: Store, trial_id: int, generation: int | None = None) -> Population:
@@ -94,11 +94,11 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
     The final population needs a finished trial; a snapshot can come from a trial
     still running. Raises StoreError naming the generations that are stored.
     """
-    from prefevo.config import TrialConfig
+    from prefevo.config import TrialConfig, stored_trial_config
     from prefevo.store import StoreError
 
     row = store.trial(trial_id)
-    config = TrialConfig.model_validate_json(row.config_json)
+    config = stored_trial_config(row.config_json)
     if generation is None:
         if row.status != "done":
             raise StoreError(

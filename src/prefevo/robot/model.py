@@ -10,10 +10,11 @@ docs/calibration.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from functools import lru_cache
+from typing import Annotated
 
 import mujoco
+from pydantic import BaseModel, ConfigDict, Field
 
 from prefevo.task import Task
 
@@ -25,31 +26,47 @@ LEG_CORNERS = ((-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 PHOTO_BODIES = ("torso", *LEG_NAMES)
 
 
-@dataclass(frozen=True)
-class RobotParameters:
-    """Physical parameters of the quadruped; the defaults are the calibrated ones."""
+_Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+_NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 
-    torso_half: tuple[float, float, float] = (0.35, 0.35, 0.08)
+
+class RobotParameters(BaseModel):
+    """Physical parameters of the quadruped; the defaults are world v1's calibration.
+
+    Part of every trial's configuration (through its world, see :mod:`prefevo.world`),
+    so that a stored result keeps reproducing after a later world changes them.
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    torso_half: tuple[_Positive, _Positive, _Positive] = (0.35, 0.35, 0.08)
     """Torso half extents (x, y, z): a 0.7 x 0.7 body."""
-    torso_mass: float = 2.0
-    leg_length: float = 0.5
+    torso_mass: _Positive = 2.0
+    leg_length: _Positive = 0.5
     """Hip to foot centre."""
-    leg_radius: float = 0.05
-    foot_radius: float = 0.07
-    leg_mass: float = 0.3
-    motor_range_deg: float = 45.0
+    leg_radius: _Positive = 0.05
+    foot_radius: _Positive = 0.07
+    leg_mass: _Positive = 0.3
+    motor_range_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = 45.0
     """Joint and target range, +/- (paper: 45 deg)."""
-    motor_kp: float = 40.0
+    motor_kp: _Positive = 40.0
     """Position servo gain, N m / rad."""
-    motor_force: float = 12.0
+    motor_force: _Positive = 12.0
     """Servo torque limit, N m."""
-    joint_damping: float = 0.5
-    friction: float = 1.0
+    joint_damping: _NonNegative = 0.5
+    friction: _Positive = 1.0
     """Sliding friction of feet and floor."""
-    timestep: float = 0.02
+    timestep: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.02
     """Physics step, seconds."""
-    substeps: int = 1
+    substeps: Annotated[int, Field(ge=1, le=100)] = 1
     """Physics steps per control step; T = 1000 control steps is 20 s of simulated time."""
+    photo_directional: bool = False
+    """Photosensors as the paper's text leaves them (False: each reads the light's
+    distance alone) or directional (True): each faces outward, the torso's along its
+    forward axis and each leg's along the torso's diagonal through its hip, and reads
+    the isotropic value times ``(1 + cos a) / 2``, ``a`` the angle between its facing
+    and the direction to the light. Directional sensors tell the light's bearing
+    relative to the body, which a reactive controller can steer by."""
 
 
 DEFAULT_ROBOT = RobotParameters()

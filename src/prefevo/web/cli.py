@@ -89,7 +89,7 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
             stored = json.loads(meta["config_json"])
     if stored is None:
         return trial_config({"variant": "fs-ppl", **requested}, source="serve options")
-    config = trial_config(stored, source=str(db))
+    config = trial_config(stored, source=str(db), stored=True)
     dumped = config.model_dump(mode="json")
     for key, value in requested.items():
         if dumped.get(key) != value:
