@@ -30,7 +30,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.config import TrialConfig, stored_trial_config
+from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store

@@ -18,7 +18,7 @@ from collections import defaultdict
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.config import TrialConfig, stored_trial_config
+from prefevo.config import stored_trial_config
 from prefevo.robot.evaluate import evaluate
 from prefevo.store import Store
 from prefevo.users.model import features

@@ -32,7 +32,7 @@ import numpy as np
 from prefevo.errors import UsageError
 
 if TYPE_CHECKING:  # imported where used: the render process (python -m) starts light
-    from prefevo.config import TrialConfig, stored_trial_config
+    from prefevo.config import TrialConfig
     from prefevo.robot.evaluate import Behaviors
     from prefevo.store import Store
 
@@ -82,7 +82,7 @@ class Population:
 
 def trial_config(store: Store, trial_id: int) -> TrialConfig:
     """The stored trial's config (its task, T, variant); StoreError for unknown ids."""
-    from prefevo.config import TrialConfig, stored_trial_config
+    from prefevo.config import stored_trial_config
 
     row = store.trial(trial_id)
     return stored_trial_config(row.config_json)
@@ -94,7 +94,7 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
     The final population needs a finished trial; a snapshot can come from a trial
     still running. Raises StoreError naming the generations that are stored.
     """
-    from prefevo.config import TrialConfig, stored_trial_config
+    from prefevo.config import stored_trial_config
     from prefevo.store import StoreError
 
     row = store.trial(trial_id)
