@@ -138,21 +138,27 @@ def test_experiment_runs_and_refuses_another_config(tmp_path):
 
 def test_a_failing_trial_is_recorded_and_others_finish(tmp_path, monkeypatch):
     import prefevo.experiment as experiment
+    from prefevo.trial import Trial
 
-    real = experiment.run_chunk
-
-    def flaky(config_json, checkpoint, generations):
-        if '"variant":"ppl"' in config_json:
-            raise RuntimeError("simulated crash in a worker")
-        return real(config_json, checkpoint, generations)
-
-    monkeypatch.setattr(experiment, "run_chunk", flaky)
     monkeypatch.setattr(experiment, "_executor", _inline_executor)
+    with Store(tmp_path / "clean.db") as store:
+        run_experiment(experiment_from_dict(SMALL), store, workers=1)
+    real_tell = Trial.tell
+
+    def flaky(self, behaviors, simulation_seconds=(0.0, 0.0)):
+        if self.config.variant == "ppl" and self.generation == 3:
+            raise RuntimeError("simulated crash in a trial")
+        return real_tell(self, behaviors, simulation_seconds)
+
+    monkeypatch.setattr(Trial, "tell", flaky)
     with Store(tmp_path / "r.db") as store:
-        progress = run_experiment(experiment_from_dict(SMALL), store, workers=2)
+        # one worker: the failing trial shares its lockstep group with the other two
+        progress = run_experiment(experiment_from_dict(SMALL), store, workers=1)
         assert progress.failed == 1 and progress.done == 2
         failed = [r for r in store.trials("small") if r.status == "failed"]
         assert len(failed) == 1 and "simulated crash" in failed[0].error
+    clean, crashed = snapshot(tmp_path / "clean.db"), snapshot(tmp_path / "r.db")
+    assert crashed["results"] == clean["results"][:1] + clean["results"][2:]
 
 
 def _inline_executor(workers, scheduler, timeout=30.0):

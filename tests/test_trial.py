@@ -128,16 +128,12 @@ def test_surrogate_stops_when_a_robot_gets_past(monkeypatch):
 
     real = trial_module.evaluate
 
-    def past_the_barrier_from_gen_4(genomes, task, robot, threads=1):
-        b = real(genomes, task, robot, threads=threads)
-        if trial.generation >= 4:
-            b.max_y[:] = 3.5
-        return b
-
-    monkeypatch.setattr(trial_module, "evaluate", past_the_barrier_from_gen_4)
     trial = Trial(small("fs-ppl", generations=12, stop_rule="any", query_interval=2))
     while not trial.done:
-        trial.step()
+        behaviors = real(trial.ask(), trial.config.task, trial.config.robot)
+        if trial.generation >= 4:
+            behaviors.max_y[:] = 3.5  # every robot gets past the barrier from generation 4
+        trial.tell(behaviors)
     result = trial.result()
     assert result.user_stopped_at == 4
     assert max(p["generation"] for p in result.preferences) < 4

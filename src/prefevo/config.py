@@ -31,7 +31,9 @@ class TrialConfig(BaseModel):
     variant: VariantName = "fs-ppl"
     """fs (fitness only), ppl (user model only) or fs-ppl (both)."""
     user_model: Condition = "mlp"
-    """Fig. 3 condition: mlp (a), linear (b) or no-compass (c). Ignored by fs."""
+    """Fig. 3 condition: mlp (a), linear (b) or no-compass (c); or oracle, the
+    surrogate's own rule on eq. 4's scale (prefevo.users.oracle), the upper bound of
+    what learning can give. Ignored by fs."""
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     generations: Annotated[int, Field(ge=1, le=1_000_000)] = 300
     """Budget in generations (the default lets FS-PPL get around the barrier)."""
@@ -102,6 +104,8 @@ class TrialConfig(BaseModel):
     def _population_fits_queries(self) -> TrialConfig:
         if self.variant != "fs" and self.population < 2:
             raise ValueError("preference variants need a population of at least 2")
+        if self.user_model == "oracle" and self.query_strategy == "committee":
+            raise ValueError("the oracle user model has no committee to query by")
         return self
 
 

@@ -6,11 +6,14 @@ preset (``paper``, ``demo``). FS does not use a user model, so it runs once per
 replicate and its curves serve every condition's figure, as in the paper's Fig. 3.
 
 The driver (:func:`run_experiment`) is the store's only writer. Trials run in
-chunks of ``chunk`` generations: a worker continues a trial from its checkpoint
-and returns the new records and checkpoint, which the driver writes in one
-transaction. Killing the driver loses at most the chunks in flight; running the
-same command again resumes every trial from its last checkpoint and, since a trial
-is deterministic, ends with exactly the results of an uninterrupted run.
+lockstep groups, in chunks of ``chunk`` generations: a worker continues a group of
+trials from their checkpoints, stepping them together so that one simulation call
+takes every trial's new robots (:func:`prefevo.trial.run_in_lockstep`), and returns
+each trial's new records and checkpoint, which the driver writes in one transaction
+per trial. A trial's results do not depend on the group it ran in, so killing the
+driver loses at most the chunks in flight, and running the same command again
+resumes every trial from its last checkpoint and ends with exactly the results of
+an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -31,13 +34,28 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from prefevo.config import TrialConfig, stored_trial_config, trial_config
 from prefevo.errors import ConfigError, format_validation_error
+from prefevo.robot.model import RobotParameters
 from prefevo.store import Store, StoreError
 from prefevo.task import Task, load_task
-from prefevo.users.model import CONDITIONS, Condition
+from prefevo.users.model import CONDITIONS, PAPER_CONDITIONS, Condition
 from prefevo.variants import VARIANTS, VariantName
+from prefevo.world import DEFAULT_WORLD, LEGACY_WORLD, world_named
 
 PRESETS = ("paper", "demo")
-_PER_TRIAL_FORBIDDEN = {"variant", "user_model", "seed", "generations", "cpu_seconds", "task"}
+_PER_TRIAL_FORBIDDEN = {
+    "variant",
+    "user_model",
+    "seed",
+    "generations",
+    "cpu_seconds",
+    "world",
+    "robot",
+    "task",
+}
+MAX_LOCKSTEP = 16
+"""Most trials a worker steps together by default: enough robots per simulation call
+(16 trials x ~16 new robots) to run near MuJoCo's own speed, few enough that a
+chunk of a group stays short."""
 
 
 class ExperimentConfig(BaseModel):
@@ -50,7 +68,8 @@ class ExperimentConfig(BaseModel):
     seed: Annotated[int, Field(ge=0, lt=2**63)] = 0
     """Every trial's seed derives from this and the trial's place in the grid."""
     variants: tuple[VariantName, ...] = VARIANTS
-    user_models: tuple[Condition, ...] = CONDITIONS
+    user_models: tuple[Condition, ...] = PAPER_CONDITIONS
+    """User-model conditions of ppl and fs-ppl; add "oracle" for the upper bound."""
     trials: Annotated[int, Field(ge=1, le=100_000)] = 20
     """Replicates per variant and condition (paper: 100)."""
     generations: Annotated[int, Field(ge=1, le=1_000_000)] = 300
@@ -58,7 +77,12 @@ class ExperimentConfig(BaseModel):
     """Optional per-trial CPU budget (the paper's: 9 hours)."""
     chunk: Annotated[int, Field(ge=1, le=100_000)] = 25
     """Generations a worker runs before the driver checkpoints the trial."""
-    task: Task = Task()
+    world: str = DEFAULT_WORLD
+    """The named world (prefevo.world) of every trial."""
+    robot: RobotParameters | None = None
+    """The robot's parameters, if not the world's."""
+    task: Task | None = None
+    """The task, if not the world's."""
     trial: dict[str, Any] = Field(default_factory=dict)
     """Further TrialConfig options for every trial (population, latency, combine, ...)."""
 
@@ -75,7 +99,35 @@ class ExperimentConfig(BaseModel):
         clash = _PER_TRIAL_FORBIDDEN & set(self.trial)
         if clash:
             raise ValueError(f"trial options {sorted(clash)} are set by the grid, not [trial]")
+        world_named(self.world)
         return self
+
+    @property
+    def world_robot(self) -> RobotParameters:
+        """The robot every trial simulates."""
+        return self.robot or world_named(self.world).robot
+
+    @property
+    def world_task(self) -> Task:
+        """The task every trial is scored on."""
+        return self.task or world_named(self.world).task
+
+    def identity(self) -> dict[str, Any]:
+        """What makes the experiment's results: every field but the replicate count (a
+        trial's seed depends only on its place, so a later run may add replicates)."""
+        raw = self.model_dump(mode="json", exclude={"trials"})
+        raw["robot"] = self.world_robot.model_dump(mode="json")
+        raw["task"] = self.world_task.model_dump(mode="json")
+        return raw
+
+    def legacy_identity(self) -> dict[str, Any] | None:
+        """The identity an experiment stored before worlds existed would have, if this
+        is one (world v1, its robot): then its task was the only world it named."""
+        if self.world != LEGACY_WORLD or self.world_robot != world_named(LEGACY_WORLD).robot:
+            return None
+        raw = self.identity()
+        del raw["world"], raw["robot"]
+        return raw
 
 
 @dataclass(frozen=True)
@@ -118,7 +170,9 @@ def grid(config: ExperimentConfig) -> list[GridTrial]:
                 generations=config.generations,
                 cpu_seconds=config.cpu_seconds,
                 checkpoint_every=config.chunk,
-                task=config.task.model_dump(),
+                world=config.world,
+                robot=config.world_robot.model_dump(),
+                task=config.world_task.model_dump(),
             )
             out.append(
                 GridTrial(len(out), name, condition, replicate, trial_config(raw, f"{name} trial"))
@@ -174,35 +228,87 @@ SNAPSHOT_EVERY = 5
 """Generations between two stored population snapshots (what ``prefevo explain`` samples)."""
 
 
-def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> dict[str, Any]:
-    """Continue one trial for up to ``generations`` generations (runs on a worker).
+def run_group(
+    items: list[tuple[str, bytes | None]],
+    generations: int,
+    threads: int = 1,
+    on_generation: Callable[[int, Any], None] | None = None,
+) -> list[dict[str, Any]]:
+    """Continue a group of trials in lockstep for up to ``generations`` generations
+    (runs on a worker). ``items``: each trial's config JSON and checkpoint (None: new).
 
-    Returns the new generation records, all preferences so far, the new checkpoint,
-    population snapshots every :data:`SNAPSHOT_EVERY` generations and at the chunk's
-    end, and the final result once the trial is done.
+    Returns, per trial, its new generation records, all its preferences so far, its
+    new checkpoint, population snapshots every :data:`SNAPSHOT_EVERY` generations and
+    at the chunk's end, and its final result once it is done; or, for a trial that
+    raised, ``{"error": message}`` (the others go on). ``on_generation`` (in-process
+    only): called with the trial's index in ``items`` and each new record.
     """
-    from prefevo.trial import Trial
+    from prefevo.trial import Trial, run_in_lockstep
 
-    config = stored_trial_config(config_json)
-    trial = Trial(config) if checkpoint is None else Trial.restore(checkpoint, config)
-    start = trial.generation
-    snapshots = []
-    while not trial.done and trial.generation < start + generations:
-        trial.step()
-        chunk_ends = trial.done or trial.generation == start + generations
+    trials = []
+    for config_json, checkpoint in items:
+        config = stored_trial_config(config_json)
+        trials.append(Trial(config) if checkpoint is None else Trial.restore(checkpoint, config))
+    starts = [t.generation for t in trials]
+    snapshots: dict[int, list] = {id(t): [] for t in trials}
+    errors: dict[int, str] = {}
+    index = {id(t): i for i, t in enumerate(trials)}
+
+    def after(trial: Trial, record: Any) -> None:
+        chunk_ends = trial.done or trial.generation == starts[index[id(trial)]] + generations
         if trial.generation % SNAPSHOT_EVERY == 0 or chunk_ends:
             search = trial.search
-            snapshots.append(
+            snapshots[id(trial)].append(
                 (trial.generation, search.genomes.copy(), search.ids.copy(), search.ages.copy())
             )
-    result = trial.result()
-    return {
-        "records": [r.as_dict() for r in result.records[start:]],
-        "preferences": result.preferences,
-        "checkpoint": (trial.generation, trial.checkpoint()),
-        "snapshots": snapshots,
-        "result": result if trial.done else None,
-    }
+        if on_generation is not None:
+            on_generation(index[id(trial)], record)
+
+    def failed(trial: Trial, error: Exception) -> None:
+        errors[id(trial)] = "".join(traceback.format_exception_only(type(error), error)).strip()
+
+    run_in_lockstep(
+        trials, threads=threads, generations=generations, on_generation=after, on_error=failed
+    )
+    out: list[dict[str, Any]] = []
+    for trial, start in zip(trials, starts, strict=True):
+        if id(trial) in errors:
+            out.append({"error": errors[id(trial)]})
+            continue
+        result = trial.result()
+        out.append(
+            {
+                "records": [r.as_dict() for r in result.records[start:]],
+                "preferences": result.preferences,
+                "checkpoint": (trial.generation, trial.checkpoint()),
+                "snapshots": snapshots[id(trial)],
+                "result": result if trial.done else None,
+            }
+        )
+    return out
+
+
+def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> dict[str, Any]:
+    """One trial's chunk (:func:`run_group` of one); raises what the trial raised."""
+    (chunk,) = run_group([(config_json, checkpoint)], generations)
+    if "error" in chunk:
+        raise RuntimeError(chunk["error"])
+    return chunk
+
+
+def lockstep_groups(rows: list[Any], workers: int, lockstep: int | None) -> list[list[Any]]:
+    """The trials split into groups a worker steps together.
+
+    ``lockstep`` trials per group, or by default as many as keep every worker busy
+    (a multiple of ``workers`` groups) with at most :data:`MAX_LOCKSTEP` each.
+    """
+    if not rows:
+        return []
+    if lockstep is None:
+        count = -(-len(rows) // MAX_LOCKSTEP)
+        count = -(-count // workers) * workers
+        lockstep = -(-len(rows) // min(count, len(rows)))
+    return [rows[i : i + lockstep] for i in range(0, len(rows), lockstep)]
 
 
 def _die_with_parent(parent: int) -> None:
@@ -315,11 +421,19 @@ def run_experiment(
     on_progress: Callable[[Progress], None] | None = None,
     retry_failed: bool = True,
     scheduler_timeout: float = 30.0,
+    lockstep: int | None = None,
 ) -> Progress:
-    """Run (or resume) every unfinished trial of the experiment; see the module docstring."""
-    # The number of replicates is not part of the experiment's identity: a trial's
-    # seed depends only on its place, so a later run may add replicates (--trials).
-    identity = config.model_dump(mode="json", exclude={"trials"})
+    """Run (or resume) every unfinished trial of the experiment; see the module docstring.
+
+    ``lockstep``: trials per worker group (default: see :func:`lockstep_groups`); the
+    results do not depend on it.
+    """
+    identity = config.identity()
+    legacy = config.legacy_identity()
+    if legacy is not None and config.name in store.experiments():
+        stored = store.experiment_config(config.name)
+        if "world" not in stored:
+            identity = legacy  # stored before worlds had names: it is v1's
     store.ensure_experiment(config.name, identity)
     plan = grid(config)
     store.add_trials(
@@ -350,74 +464,96 @@ def run_experiment(
         else:
             todo.append(row)
             progress.generations_done += row.generations_done
-
-    def report() -> None:
-        if on_progress is not None:
-            on_progress(progress)
-
-    report()
+    if on_progress is not None:
+        on_progress(progress)
     if not todo:
         return progress
     with _executor(workers, scheduler, scheduler_timeout) as pool:
-        futures: dict[cf.Future, Any] = {}
+        drive(store, todo, pool, workers, config.chunk, progress, on_progress, lockstep)
+    return progress
 
-        def submit(row: Any) -> None:
+
+def drive(
+    store: Store,
+    rows: list[Any],
+    pool: cf.Executor,
+    workers: int,
+    chunk: int,
+    progress: Progress,
+    on_progress: Callable[[Progress], None] | None = None,
+    lockstep: int | None = None,
+) -> None:
+    """Run stored trials to their end on ``pool``, in lockstep groups, chunk by chunk,
+    writing each chunk to the store as it comes back (the store's only writer)."""
+    futures: dict[cf.Future, list[Any]] = {}
+
+    def report() -> None:
+        progress.running = sum(len(group) for group in futures.values())
+        if on_progress is not None:
+            on_progress(progress)
+
+    def submit(group: list[Any]) -> None:
+        items = []
+        for row in group:
             saved = store.checkpoint(row.id)
-            blob = None if saved is None else saved[1]
+            items.append((row.config_json, None if saved is None else saved[1]))
+        try:
+            future = pool.submit(run_group, items, chunk)
+        except cf.BrokenExecutor:
+            raise ExperimentInterrupted(
+                "the worker pool broke (a worker was killed, or ran out of memory); "
+                "run the same command again to resume from the last checkpoints"
+            ) from None
+        futures[future] = group
+
+    queue = lockstep_groups(rows, workers, lockstep)
+    while queue and len(futures) < max(1, workers):
+        group = queue.pop(0)
+        for row in group:
+            store.mark_running(row.id)
+        submit(group)
+    report()
+    while futures:
+        finished, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+        for future in finished:
+            group = futures.pop(future)
             try:
-                future = pool.submit(run_chunk, row.config_json, blob, config.chunk)
+                chunks = future.result()
             except cf.BrokenExecutor:
                 raise ExperimentInterrupted(
                     "the worker pool broke (a worker was killed, or ran out of memory); "
                     "run the same command again to resume from the last checkpoints"
                 ) from None
-            futures[future] = row
-
-        queue = list(todo)
-        while queue and len(futures) < max(1, workers):
-            row = queue.pop(0)
-            store.mark_running(row.id)
-            submit(row)
-        progress.running = len(futures)
-        report()
-        while futures:
-            finished, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
-            for future in finished:
-                row = futures.pop(future)
-                try:
-                    chunk = future.result()
-                except cf.BrokenExecutor:
-                    raise ExperimentInterrupted(
-                        "the worker pool broke (a worker was killed, or ran out of memory); "
-                        "run the same command again to resume from the last checkpoints"
-                    ) from None
-                except Exception as error:  # a trial that raises does not stop the others
-                    message = "".join(traceback.format_exception_only(type(error), error))
-                    store.fail(row.id, message.strip())
+            except Exception as error:  # the whole group failed (not one trial of it)
+                message = "".join(traceback.format_exception_only(type(error), error)).strip()
+                chunks = [{"error": message}] * len(group)
+            going_on = []
+            for row, part in zip(group, chunks, strict=True):
+                if "error" in part:
+                    store.fail(row.id, part["error"])
                     progress.failed += 1
-                    chunk = None
-                if chunk is not None:
-                    store.save_chunk(
-                        row.id,
-                        chunk["records"],
-                        chunk["preferences"],
-                        chunk["checkpoint"],
-                        chunk["snapshots"],
-                    )
-                    progress.generations_done += len(chunk["records"])
-                    if chunk["result"] is not None:
-                        store.finish(row.id, chunk["result"])
-                        progress.done += 1
-                    else:
-                        submit(row)  # the trial goes on from its new checkpoint
-                        continue
-                if queue:
-                    nxt = queue.pop(0)
-                    store.mark_running(nxt.id)
-                    submit(nxt)
-            progress.running = len(futures)
-            report()
-    return progress
+                    continue
+                store.save_chunk(
+                    row.id,
+                    part["records"],
+                    part["preferences"],
+                    part["checkpoint"],
+                    part["snapshots"],
+                )
+                progress.generations_done += len(part["records"])
+                if part["result"] is not None:
+                    store.finish(row.id, part["result"])
+                    progress.done += 1
+                else:
+                    going_on.append(row)  # goes on from its new checkpoint
+            if going_on:
+                submit(going_on)
+            elif queue:
+                nxt = queue.pop(0)
+                for row in nxt:
+                    store.mark_running(row.id)
+                submit(nxt)
+        report()
 
 
 def experiment_summary(store: Store, name: str) -> dict[str, Any]:

@@ -1,9 +1,14 @@
 """One trial of a search variant: AFPO with fitness, a user model, or both (section 2).
 
-:class:`Trial` runs generation by generation (:meth:`Trial.step`) and can be saved
-and restored at any generation boundary (:meth:`Trial.checkpoint`,
-:meth:`Trial.restore`); :func:`run_trial` runs one to the end. The same config and
-seed give the same result bit for bit, resumed or not.
+:class:`Trial` is ask/tell at the generation level: :meth:`Trial.ask` gives the
+genomes to simulate, :meth:`Trial.tell` takes their behaviours and finishes the
+generation (:meth:`Trial.step` does both). So one driver can step many trials in
+lockstep and simulate all their robots in one batch (:func:`step_in_lockstep`,
+:func:`run_in_lockstep`): a robot's behaviour does not depend on the batch it is
+simulated in, so a trial's result is bit-identical alone or beside any others. A
+trial can be saved and restored at any generation boundary
+(:meth:`Trial.checkpoint`, :meth:`Trial.restore`); :func:`run_trial` runs one to
+the end. The same config and seed give the same result bit for bit, resumed or not.
 
 Each generation: AFPO asks for genomes (the whole population at first, then the
 offspring and the newcomer); they are simulated; the user sees how high they got
@@ -15,7 +20,7 @@ from __future__ import annotations
 
 import pickle
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,9 +29,12 @@ import numpy as np
 from prefevo.config import TrialConfig
 from prefevo.robot.controller import N_WEIGHTS, random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.robot.model import RobotParameters
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.task import Task
 from prefevo.users.base import ShownPolicy, User
-from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
+from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
 from prefevo.users.query import HighestPredictedScore, QueryByCommittee
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
@@ -176,10 +184,19 @@ class Trial:
         self.evaluations = 0
         self.cpu_seconds = 0.0
         self.wall_seconds = 0.0
-        self.model: UserModel | None = None
+        self.model: UserModel | OracleModel | None = None
         self.committee: QueryByCommittee | None = None
         self.user: User | None = None
-        if self.variant.uses_user:
+        self._asked: int | None = None
+        """Genomes handed out by ask() and not yet told (None between generations)."""
+        if not self.variant.uses_user:
+            if user is not None:
+                raise ValueError("the fs variant takes no user")
+            return
+        if config.user_model == ORACLE:
+            assert self.variant.surrogate_rule is not None
+            self.model = OracleModel(self.variant.surrogate_rule)
+        else:
             model_config = UserModelConfig(
                 condition=config.user_model,
                 hidden=config.hidden,
@@ -190,19 +207,17 @@ class Trial:
             if config.query_strategy == "committee":
                 members = [UserModel(model_config, int(s)) for s in committee_seeds[1:]]
                 self.committee = QueryByCommittee(self.model, members)
-            if user is None:
-                assert self.variant.surrogate_rule is not None
-                user = SurrogateUser(
-                    self.variant.surrogate_rule,
-                    SurrogateConfig(config.noise, config.latency, config.fatigue),
-                    user_rng,
-                    stop_above_y=config.task.cleared_y
-                    if self.variant.user_stops_past_barrier
-                    else None,
-                )
-            self.user = user
-        elif user is not None:
-            raise ValueError("the fs variant takes no user")
+        if user is None:
+            assert self.variant.surrogate_rule is not None
+            user = SurrogateUser(
+                self.variant.surrogate_rule,
+                SurrogateConfig(config.noise, config.latency, config.fatigue),
+                user_rng,
+                stop_above_y=config.task.cleared_y
+                if self.variant.user_stops_past_barrier
+                else None,
+            )
+        self.user = user
 
     # --- the loop ---------------------------------------------------------------------
 
@@ -218,17 +233,42 @@ class Trial:
         budget = self.config.cpu_seconds
         return budget is not None and self.cpu_seconds >= budget
 
-    def step(self) -> GenerationRecord:
-        """Run one generation and return its record."""
+    def ask(self) -> np.ndarray:
+        """The genomes to simulate this generation, ``(n, 40)``: the whole population at
+        first, then the offspring and the newcomer. Hand their behaviours to :meth:`tell`."""
         if self.done:
             raise RuntimeError("the trial's budget is spent")
+        if self._asked is not None:
+            raise RuntimeError("ask() was called twice without tell()")
         cpu, wall = time.process_time(), time.perf_counter()
-        generation = self.generation
         genomes = self.search.ask()
+        self._asked = genomes.shape[0]
+        self.cpu_seconds += time.process_time() - cpu
+        self.wall_seconds += time.perf_counter() - wall
+        return genomes
+
+    def tell(
+        self, behaviors: Behaviors, simulation_seconds: tuple[float, float] = (0.0, 0.0)
+    ) -> GenerationRecord:
+        """Finish the generation with the behaviours of the genomes :meth:`ask` gave, in
+        their order: the user, the user model, the qualities, AFPO. Returns its record.
+
+        ``simulation_seconds``: the (CPU, wall) time their simulation took, counted into
+        the trial's budget (a lockstep driver gives each trial its share).
+        """
+        if self._asked is None:
+            raise RuntimeError("tell() was called without calling ask()")
+        if len(behaviors) != self._asked:
+            raise ValueError(
+                f"tell() needs the behaviours of the {self._asked} genomes ask() gave, "
+                f"got {len(behaviors)}"
+            )
+        cpu, wall = time.process_time(), time.perf_counter()
+        self._asked = None
+        generation = self.generation
         slots = self.search.pending
         assert slots is not None
-        behaviors = evaluate(genomes, self.config.task, self.config.robot, threads=self.threads)
-        self.evaluations += len(genomes)
+        self.evaluations += len(behaviors)
         self.population.update(slots, behaviors)
         retrained = False
         if self.user is not None:
@@ -256,9 +296,17 @@ class Trial:
             best_d_end_genome_id=int(self.search.ids[best]),
         )
         self.records.append(record)
-        self.cpu_seconds += time.process_time() - cpu
-        self.wall_seconds += time.perf_counter() - wall
+        self.cpu_seconds += time.process_time() - cpu + simulation_seconds[0]
+        self.wall_seconds += time.perf_counter() - wall + simulation_seconds[1]
         return record
+
+    def step(self) -> GenerationRecord:
+        """Run one generation alone (:meth:`ask`, simulate, :meth:`tell`)."""
+        genomes = self.ask()
+        cpu, wall = time.process_time(), time.perf_counter()
+        behaviors = evaluate(genomes, self.config.task, self.config.robot, threads=self.threads)
+        spent = (time.process_time() - cpu, time.perf_counter() - wall)
+        return self.tell(behaviors, spent)
 
     def _observe(self, max_y: np.ndarray, generation: int) -> None:
         assert self.user is not None
@@ -275,10 +323,16 @@ class Trial:
         fitness = self.population.fitness
         if self.model is None:
             return fitness.copy(), None
-        scores = self.model.predict(self._features(self.population.as_behaviors()))
+        scores = self._predict(self.population.as_behaviors())
         if self.variant.uses_fitness:
             return _quality_fs_ppl(fitness, scores, self.config.combine), scores
         return scores, scores
+
+    def _predict(self, behaviors: Behaviors) -> np.ndarray:
+        """The user model's score of each policy (the oracle reads what the robots did)."""
+        if isinstance(self.model, OracleModel):
+            return self.model.predict(behaviors.d_edge, behaviors.d_end)
+        return self._model().predict(self._features(behaviors))
 
     # --- queries (section 2.2) --------------------------------------------------------
 
@@ -313,6 +367,12 @@ class Trial:
         c = self.preferences.scores()[:rows] if rows == len(self.preferences) else None
         if c is None:
             c = _scores_of_first(self.preferences.matrix, rows)
+        if isinstance(self.model, OracleModel):  # a perfect fit at once, however long
+            shown = self.shown.policies[:rows]
+            self.model.fit(
+                np.array([p.d_edge for p in shown]), np.array([p.d_end for p in shown]), c
+            )
+            return
         x = np.array(self.shown.inputs[:rows])
         self.model.train(x, c, iterations)
         if self.committee is not None:
@@ -343,21 +403,26 @@ class Trial:
             unseen = np.array([int(i) not in shown for i in self.search.ids])
             if not unseen.any():
                 return  # every member was shown already: nothing new to ask
-            inputs = self._features(self.population.as_behaviors())
-            strategy = self.committee or HighestPredictedScore(self._model())
-            new_row = self._show(strategy.choose(inputs, unseen))
+            if self.committee is not None:
+                inputs = self._features(self.population.as_behaviors())
+                new_row = self._show(self.committee.choose(inputs, unseen))
+            else:
+                predicted = self._predict(self.population.as_behaviors())
+                new_row = self._show(HighestPredictedScore.pick(predicted, unseen))
             for earlier, new in pairs_for_new_policy(new_row):
                 self._ask(earlier, new, generation, trained_rows=new_row)
         # c is recomputed now that P is complete; train on it before evolving on.
         self._train(self.config.train_after_round, len(self.preferences))
 
     def _fit_scaling(self) -> None:
+        if isinstance(self.model, OracleModel):
+            return  # reads dEdge and dEnd, not the sensors
         inputs = self._features(self.population.as_behaviors())
         for model in [self._model(), *(self.committee.members if self.committee else [])]:
             model.fit_scaling(inputs)
 
     def _model(self) -> UserModel:
-        assert self.model is not None
+        assert isinstance(self.model, UserModel)
         return self.model
 
     # --- results and checkpoints ------------------------------------------------------
@@ -389,6 +454,8 @@ class Trial:
 
     def checkpoint(self) -> bytes:
         """Everything needed to continue this trial exactly, as bytes."""
+        if self._asked is not None:
+            raise RuntimeError("a trial is checkpointed between generations, not after ask()")
         state = {
             "format": CHECKPOINT_FORMAT,
             "config": self.config.model_dump(mode="json"),
@@ -407,6 +474,7 @@ class Trial:
         trial = cls.__new__(cls)
         trial.config = config
         trial.variant = variant(config.variant)
+        trial._asked = None  # checkpoints of earlier versions lack it
         trial.__dict__.update(state["trial"])
         return trial
 
@@ -415,6 +483,90 @@ def _scores_of_first(matrix: np.ndarray, rows: int) -> np.ndarray:
     from prefevo.users.preferences import scores
 
     return scores(matrix[:rows, :rows])
+
+
+def step_in_lockstep(
+    trials: Sequence[Trial],
+    threads: int = 1,
+    on_error: Callable[[Trial, Exception], None] | None = None,
+) -> list[GenerationRecord | None]:
+    """One generation of every trial, their robots simulated together.
+
+    Trials of the same world (robot and task) share one :func:`evaluate` call, so
+    the engine steps many robots per call, near MuJoCo's own speed; each trial's
+    share of the simulation time is counted into its budget. ``on_error``: called
+    with a trial whose own ask or tell raised (its record is then None) instead of
+    raising, so that one failing trial does not stop the others.
+    """
+    records: dict[int, GenerationRecord] = {}
+
+    def failed(trial: Trial, error: Exception) -> None:
+        if on_error is None:
+            raise error
+        trial._asked = None
+        on_error(trial, error)
+
+    worlds: dict[tuple[Task, RobotParameters], list[Trial]] = {}
+    for trial in trials:
+        worlds.setdefault((trial.config.task, trial.config.robot), []).append(trial)
+    for (task, robot), group in worlds.items():
+        asked: list[tuple[Trial, np.ndarray]] = []
+        for trial in group:
+            try:
+                asked.append((trial, trial.ask()))
+            except Exception as error:
+                failed(trial, error)
+        if not asked:
+            continue
+        genomes = np.concatenate([g for _, g in asked])
+        cpu, wall = time.process_time(), time.perf_counter()
+        behaviors = evaluate(genomes, task, robot, threads=threads)
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        start = 0
+        for trial, part in asked:
+            stop = start + len(part)
+            share = len(part) / len(genomes)
+            try:
+                records[id(trial)] = trial.tell(
+                    behaviors.take(slice(start, stop)), (cpu * share, wall * share)
+                )
+            except Exception as error:
+                failed(trial, error)
+            start = stop
+    return [records.get(id(t)) for t in trials]
+
+
+def run_in_lockstep(
+    trials: Sequence[Trial],
+    *,
+    threads: int = 1,
+    generations: int | None = None,
+    on_generation: Callable[[Trial, GenerationRecord], None] | None = None,
+    on_error: Callable[[Trial, Exception], None] | None = None,
+) -> None:
+    """Step the trials together until each is done or has run ``generations`` more.
+
+    ``on_error``: as :func:`step_in_lockstep`'s; a trial that failed is not stepped again.
+    """
+    limit = {id(t): np.inf if generations is None else t.generation + generations for t in trials}
+    failed: set[int] = set()
+
+    def record_failure(trial: Trial, error: Exception) -> None:
+        failed.add(id(trial))
+        if on_error is not None:
+            on_error(trial, error)
+
+    while True:
+        running = [
+            t for t in trials if not t.done and id(t) not in failed and t.generation < limit[id(t)]
+        ]
+        if not running:
+            return
+        records = step_in_lockstep(running, threads, None if on_error is None else record_failure)
+        if on_generation is not None:
+            for trial, record in zip(running, records, strict=True):
+                if record is not None:
+                    on_generation(trial, record)
 
 
 def run_trial(
@@ -439,13 +591,23 @@ def run_trial(
         else Trial.restore(resume_from, config)
     )
     trial.threads = threads
-    while not trial.done:
-        record = trial.step()
+
+    def after(trial: Trial, record: GenerationRecord) -> None:
         if on_generation is not None:
             on_generation(record)
         if on_checkpoint is not None and trial.generation % config.checkpoint_every == 0:
             on_checkpoint(trial.generation, trial.checkpoint())
+
+    run_in_lockstep([trial], threads=threads, on_generation=after)
     return trial.result()
 
 
-__all__ = ["N_WEIGHTS", "GenerationRecord", "Trial", "TrialResult", "run_trial"]
+__all__ = [
+    "N_WEIGHTS",
+    "GenerationRecord",
+    "Trial",
+    "TrialResult",
+    "run_in_lockstep",
+    "run_trial",
+    "step_in_lockstep",
+]

@@ -679,6 +679,11 @@ def load_user_model(store: Store, trial_id: int) -> Any:
             f"trial {trial_id} is an fs trial: it has no user model to explain "
             "(choose a ppl or fs-ppl trial)"
         )
+    if row.user_model == "oracle":
+        raise StoreError(
+            f"trial {trial_id} uses the oracle user model: it learned nothing to explain "
+            "(choose a trial of a learned user model)"
+        )
     if row.status != "done":
         raise StoreError(f"trial {trial_id} is {row.status}, not finished")
     blob = store.result(trial_id)["user_model"]

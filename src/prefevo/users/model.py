@@ -27,9 +27,14 @@ from prefevo.robot.evaluate import N_FEATURES, Behaviors
 _QUIET_FIT = threading.Lock()
 """Held while a model trains with its ConvergenceWarning silenced (see train)."""
 
-Condition = Literal["mlp", "linear", "no-compass"]
+Condition = Literal["mlp", "linear", "no-compass", "oracle"]
 Inputs = Literal["half", "half_and_end"]
-CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
+PAPER_CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
+"""The learned user models of Fig. 3 (a), (b) and (c)."""
+ORACLE: Condition = "oracle"
+"""A user model that knows the surrogate's rule exactly (prefevo.users.oracle): the
+upper bound of what learning can give, shown beside the learned models."""
+CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE)
 COMPASS_COLUMN = N_FEATURES - 1
 
 
@@ -51,8 +56,8 @@ class UserModelConfig:
     order one. False feeds the raw values, as the paper's text does."""
 
     def __post_init__(self) -> None:
-        if self.condition not in CONDITIONS:
-            raise ValueError(f"condition must be one of {CONDITIONS}, got {self.condition!r}")
+        if self.condition not in PAPER_CONDITIONS:
+            raise ValueError(f"condition must be one of {PAPER_CONDITIONS}, got {self.condition!r}")
         if not isinstance(self.hidden, int) or self.hidden < 1:
             raise ValueError(f"hidden must be a positive integer, got {self.hidden!r}")
         if not (self.learning_rate > 0 and np.isfinite(self.learning_rate)):

@@ -32,10 +32,14 @@ class HighestPredictedScore:
         self.model = model
 
     def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
+        return self.pick(self.model.predict(features), unseen)
+
+    @staticmethod
+    def pick(predicted: np.ndarray, unseen: np.ndarray) -> int:
+        """Index of the highest of ``predicted`` scores among the ``unseen`` policies."""
         if not unseen.any():
             raise ValueError("every policy of the population has been shown already")
-        predicted = np.where(unseen, self.model.predict(features), -np.inf)
-        return int(np.argmax(predicted))
+        return int(np.argmax(np.where(unseen, predicted, -np.inf)))
 
 
 class QueryByCommittee:

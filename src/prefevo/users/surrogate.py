@@ -43,6 +43,15 @@ class SurrogateConfig:
             raise ValueError(f"fatigue must be >= 0, got {self.fatigue!r}")
 
 
+def criterion(rule: Rule, d_edge: np.ndarray, d_end: np.ndarray) -> np.ndarray:
+    """What the surrogate minimises: eq. 5's ``(dEdge + dEnd) / 2`` or eq. 8's dEdge."""
+    if rule == "edge_and_end":
+        return (np.asarray(d_edge) + np.asarray(d_end)) / 2.0  # eq. 5
+    if rule == "edge":
+        return np.asarray(d_edge, dtype=np.float64)  # eq. 8
+    raise ValueError(f"unknown surrogate rule {rule!r}")
+
+
 def ppl_preference(first: ShownPolicy, second: ShownPolicy) -> int:
     """Eq. 5: prefer the lower mean of dEdge (eq. 6) and dEnd (eq. 7)."""
     a = (first.d_edge + first.d_end) / 2.0

@@ -1,0 +1,72 @@
+"""The oracle user model: the surrogate's criterion on eq. 4's scale."""
+
+import numpy as np
+import pytest
+
+from prefevo.config import trial_config
+from prefevo.errors import ConfigError
+from prefevo.trial import Trial
+from prefevo.users.oracle import OracleModel
+
+
+def test_untrained_oracle_has_no_opinion():
+    assert OracleModel("edge").predict(np.array([1.0, 2.0]), np.zeros(2)).tolist() == [0.5, 0.5]
+
+
+def test_oracle_interpolates_the_shown_scores_in_the_criterion():
+    oracle = OracleModel("edge")  # eq. 8: dEdge alone
+    oracle.fit(np.array([3.0, 1.0, 2.0]), np.zeros(3), np.array([0.0, 1.0, 0.5]))
+    d_edge = np.array([1.0, 1.5, 2.0, 2.75, 0.2, 9.0])
+    assert oracle.predict(d_edge, np.full(6, 99.0)).tolist() == [1.0, 0.75, 0.5, 0.125, 1.0, 0.0]
+
+
+def test_ppl_oracle_reads_eq_5_and_equal_criteria_share_their_mean_score():
+    oracle = OracleModel("edge_and_end")
+    # criteria (dEdge + dEnd) / 2: 1, 1, 3
+    oracle.fit(np.array([1.0, 0.0, 2.0]), np.array([1.0, 2.0, 4.0]), np.array([1.0, 0.5, 0.0]))
+    assert oracle.predict(np.array([1.0, 2.0]), np.array([1.0, 2.0])).tolist() == [0.75, 0.375]
+
+
+def small(variant, **overrides):
+    raw = dict(
+        variant=variant,
+        user_model="oracle",
+        seed=3,
+        generations=10,
+        population=8,
+        latency=5,
+        train_after_round=5,
+        query_interval=2,
+        task={"steps": 100},
+    )
+    raw.update(overrides)
+    return trial_config(raw)
+
+
+@pytest.mark.parametrize("variant", ["ppl", "fs-ppl"])
+def test_oracle_trial_gives_each_shown_policy_its_eq_4_score(variant):
+    trial = Trial(small(variant))
+    while not trial.done:
+        trial.step()
+    shown = trial.shown.policies
+    assert len(shown) >= 3
+    c = trial.preferences.scores()
+    predicted = trial.model.predict(
+        np.array([p.d_edge for p in shown]), np.array([p.d_end for p in shown])
+    )
+    np.testing.assert_allclose(predicted, c, rtol=0, atol=1e-12)
+    # the stored trial carries the oracle's qualities: fs-ppl multiplies them with eq. 1
+    assert trial.result().records[-1].best_model_score <= 1.0
+
+
+def test_oracle_trial_is_reproducible():
+    a, b = Trial(small("fs-ppl")), Trial(small("fs-ppl"))
+    for trial in (a, b):
+        while not trial.done:
+            trial.step()
+    assert a.result().final_genomes.tobytes() == b.result().final_genomes.tobytes()
+
+
+def test_oracle_has_no_committee():
+    with pytest.raises(ConfigError, match="no committee"):
+        small("fs-ppl", query_strategy="committee")
