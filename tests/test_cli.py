@@ -146,3 +146,37 @@ def test_demo_runs_an_experiment_and_writes_its_report(tmp_path, monkeypatch, ca
     assert (tmp_path / "demo" / "demo.db").exists()
     assert (tmp_path / "demo" / "report" / "report.html").stat().st_size > 0
     assert "demo: database" in capsys.readouterr().out
+
+
+def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):
+    from prefevo.config import trial_config
+    from prefevo.experiment import SNAPSHOT_EVERY, register_single_trial, run_group
+    from prefevo.store import Store
+    from prefevo.trial import run_trial
+
+    argv = ["trial", "--variant", "ppl", "--seed", "9", "--generations", "12"]
+    argv += ["--population", "6", "--latency", "5", "--query-interval", "3", "--json"]
+    raw = dict(variant="ppl", seed=9, generations=12, population=6, latency=5, query_interval=3)
+    config = trial_config(raw)
+    alone = run_trial(config)
+    # an interrupted `trial --out`: its first chunk (checkpoint_every = 10) is stored
+    db = tmp_path / "r.db"
+    with Store(db) as store:
+        trial_id = register_single_trial(store, config)
+        store.mark_running(trial_id)
+        (part,) = run_group([(config.model_dump_json(), None)], 10)
+        store.save_chunk(
+            trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
+        )
+    code, out, _ = run(capsys, *argv, "--out", str(db))
+    assert code == 0 and json.loads(out)["trial_id"] == trial_id  # resumed, not begun anew
+    with Store(db) as store:
+        (row,) = store.trials("single")
+        assert row.status == "done"
+        assert [g["best_d_end"] for g in store.generations(trial_id)] == [
+            r.best_d_end for r in alone.records
+        ]
+        stored = store.result(trial_id)
+        assert bytes(stored["final_genomes"]) == alone.final_genomes.tobytes()
+        generations = [s["generation"] for s in store.snapshots(trial_id)]
+        assert generations == [*range(SNAPSHOT_EVERY, 12, SNAPSHOT_EVERY), 12]

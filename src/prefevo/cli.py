@@ -18,6 +18,7 @@ import numpy as np
 
 from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.errors import ConfigError, UsageError
+from prefevo.vocabulary import CONDITIONS, DEFAULT_WORLD, VARIANTS, WORLD_NAMES
 
 EXIT_USAGE = 2
 
@@ -123,6 +124,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "user_model": args.user_model,
         "seed": args.seed,
         "generations": args.generations,
+        "world": args.world,
     }
     for option in ("population", "noise", "latency", "fatigue", "query_interval", "cpu_seconds"):
         value = getattr(args, option)
@@ -140,20 +142,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
 
 
 def cmd_trial(args: argparse.Namespace) -> int:
-    from prefevo.trial import run_trial
-
     config = _trial_config_from_args(args)
-    store = None
-    trial_id = None
-    if args.out:
-        from prefevo.experiment import register_single_trial
-        from prefevo.store import Store, StoreError
-
-        try:
-            store = Store(args.out)
-            trial_id = register_single_trial(store, config)
-        except StoreError as error:
-            raise UsageError(str(error)) from None
     progress = None
     if not args.json:
         from tqdm import tqdm
@@ -172,17 +161,15 @@ def cmd_trial(args: argparse.Namespace) -> int:
             )
 
     try:
-        result = run_trial(config, threads=args.threads, on_generation=on_generation)
+        if args.out:
+            summary = _stored_trial(args, config, on_generation, progress)
+        else:
+            from prefevo.trial import run_trial
+
+            summary = run_trial(config, threads=args.threads, on_generation=on_generation).summary()
     finally:
         if progress is not None:
             progress.close()
-    if store is not None and trial_id is not None:
-        store.mark_running(trial_id)
-        store.finish(trial_id, result)
-        store.close()
-    summary = result.summary()
-    if trial_id is not None:
-        summary["trial_id"] = trial_id
     if args.json:
         _print_json(summary)
     else:
@@ -192,9 +179,31 @@ def cmd_trial(args: argparse.Namespace) -> int:
         print(f"preferences given                  {summary['preferences']}")
         print(f"user stopped at generation         {'never' if stopped is None else stopped}")
         print(f"cpu seconds                        {summary['cpu_seconds']:.1f}")
-        if trial_id is not None:
-            print(f"stored as trial {trial_id} in {args.out}")
+        if "trial_id" in summary:
+            print(f"stored as trial {summary['trial_id']} in {args.out}")
     return 0
+
+
+def _stored_trial(args: argparse.Namespace, config: Any, on_generation: Any, bar: Any) -> Any:
+    """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
+    snapshots; the same command resumes an interrupted one from its checkpoint."""
+    from prefevo.experiment import register_single_trial, run_stored_trial
+    from prefevo.store import Store, StoreError
+
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    with store:
+        trial_id = register_single_trial(store, config, resume=True)
+        saved = store.checkpoint(trial_id)
+        if bar is not None and saved is not None:
+            bar.update(saved[0])  # resumed: these generations are stored already
+        summary = run_stored_trial(
+            store, trial_id, threads=args.threads, on_generation=on_generation
+        )
+    summary["trial_id"] = trial_id
+    return summary
 
 
 # --- experiment and demo -------------------------------------------------------------
@@ -242,7 +251,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
         try:
             progress = run_experiment(
-                config, store, workers=workers, scheduler=args.scheduler, on_progress=on_progress
+                config,
+                store,
+                workers=workers,
+                scheduler=args.scheduler,
+                on_progress=on_progress,
+                lockstep=args.lockstep,
             )
         except StoreError as error:
             raise UsageError(str(error)) from None
@@ -310,8 +324,19 @@ def build_parser() -> argparse.ArgumentParser:
     bench.set_defaults(handler=cmd_bench)
 
     trial = commands.add_parser("trial", help="run one trial of a search variant")
-    trial.add_argument("--variant", choices=["fs", "ppl", "fs-ppl"], required=True)
-    trial.add_argument("--user-model", choices=["mlp", "linear", "no-compass"], default="mlp")
+    trial.add_argument("--variant", choices=VARIANTS, required=True)
+    trial.add_argument(
+        "--user-model",
+        choices=CONDITIONS,
+        default="mlp",
+        help="Fig. 3's mlp, linear or no-compass; oracle: the surrogate's own rule (a bound)",
+    )
+    trial.add_argument(
+        "--world",
+        choices=WORLD_NAMES,
+        default=DEFAULT_WORLD,
+        help="robot and task (default: %(default)s)",
+    )
     trial.add_argument("--seed", type=int, required=True)
     # Numbers are checked by TrialConfig, which lists every problem together.
     trial.add_argument("--generations", type=int, default=300)
@@ -341,6 +366,12 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--workers", type=int, help="local worker processes (default: cores)")
     experiment.add_argument(
         "--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:8786"
+    )
+    experiment.add_argument(
+        "--lockstep",
+        type=positive_int,
+        help="trials a worker steps together, their robots simulated in one batch "
+        "(default: enough to keep every worker busy, at most 16); results do not depend on it",
     )
     experiment.add_argument("--out", default="results.db", help="results database")
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")

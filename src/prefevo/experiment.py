@@ -248,7 +248,9 @@ def run_group(
     trials = []
     for config_json, checkpoint in items:
         config = stored_trial_config(config_json)
-        trials.append(Trial(config) if checkpoint is None else Trial.restore(checkpoint, config))
+        trial = Trial(config) if checkpoint is None else Trial.restore(checkpoint, config)
+        trial.threads = threads
+        trials.append(trial)
     starts = [t.generation for t in trials]
     snapshots: dict[int, list] = {id(t): [] for t in trials}
     errors: dict[int, str] = {}
@@ -392,24 +394,63 @@ class Progress:
     generations_total: int = 0
 
 
-def register_single_trial(store: Store, config: TrialConfig) -> int:
-    """Add one stand-alone trial (``prefevo trial --out``) to the store; returns its id."""
+def register_single_trial(store: Store, config: TrialConfig, *, resume: bool = False) -> int:
+    """Add one stand-alone trial (``prefevo trial --out``) to the store; returns its id.
+
+    ``resume``: an unfinished stand-alone trial of the same config is returned
+    instead, to be continued from its last checkpoint.
+    """
     store.ensure_experiment("single", {"kind": "single trials, one row each"})
-    index = len(store.trials("single"))
+    config_json = config.model_dump_json()
+    rows = store.trials("single")
+    for row in rows if resume else []:
+        if row.config_json == config_json and row.status != "done":
+            return row.id
     store.add_trials(
         "single",
         [
             {
-                "grid_index": index,
+                "grid_index": len(rows),
                 "variant": config.variant,
                 "user_model": None if config.variant == "fs" else config.user_model,
                 "replicate": 0,
                 "seed": config.seed,
-                "config_json": config.model_dump_json(),
+                "config_json": config_json,
             }
         ],
     )
-    return store.trials("single")[index].id
+    return store.trials("single")[len(rows)].id
+
+
+def run_stored_trial(
+    store: Store,
+    trial_id: int,
+    *,
+    threads: int = 1,
+    on_generation: Callable[[Any], None] | None = None,
+) -> dict[str, Any]:
+    """Run a stored trial to its end in this process, with the experiments' chunks,
+    checkpoints and snapshots (so that an interrupted run resumes); returns its summary."""
+    row = store.trial(trial_id)
+    config = stored_trial_config(row.config_json)
+    store.mark_running(trial_id)
+    while True:
+        saved = store.checkpoint(trial_id)
+        (part,) = run_group(
+            [(row.config_json, None if saved is None else saved[1])],
+            config.checkpoint_every,
+            threads=threads,
+            on_generation=None if on_generation is None else lambda _, r: on_generation(r),
+        )
+        if "error" in part:
+            store.fail(trial_id, part["error"])
+            raise RuntimeError(part["error"])
+        store.save_chunk(
+            trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
+        )
+        if part["result"] is not None:
+            store.finish(trial_id, part["result"])
+            return dict(part["result"].summary())
 
 
 def run_experiment(

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 from prefevo.users.model import Inputs
 from prefevo.users.surrogate import Rule
+from prefevo.vocabulary import VARIANTS, VariantName
 
-VariantName = Literal["fs", "ppl", "fs-ppl"]
-VARIANTS: tuple[VariantName, ...] = ("fs", "ppl", "fs-ppl")
+__all__ = ["FS", "FS_PPL", "PPL", "VARIANTS", "Variant", "VariantName", "variant"]
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,9 @@ from pydantic import BaseModel, ConfigDict
 
 from prefevo.robot.model import RobotParameters
 from prefevo.task import Task
+from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
+
+__all__ = ["DEFAULT_WORLD", "LEGACY_WORLD", "WORLDS", "WORLD_NAMES", "World", "world_named"]
 
 
 class World(BaseModel):
@@ -37,11 +40,6 @@ WORLDS: dict[str, World] = {
     )
 }
 """Every world, by name. A world, once results are stored on it, never changes."""
-
-WORLD_NAMES: tuple[str, ...] = tuple(WORLDS)
-
-DEFAULT_WORLD = "v1"
-"""The world new trials and experiments use unless they name one."""
 
 LEGACY_WORLD = "v1"
 """The world of every configuration stored before worlds had names."""

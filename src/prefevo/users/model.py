@@ -23,18 +23,14 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
+from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, Condition
+
+__all__ = ["CONDITIONS", "ORACLE", "PAPER_CONDITIONS", "Condition", "UserModel", "features"]
 
 _QUIET_FIT = threading.Lock()
 """Held while a model trains with its ConvergenceWarning silenced (see train)."""
 
-Condition = Literal["mlp", "linear", "no-compass", "oracle"]
 Inputs = Literal["half", "half_and_end"]
-PAPER_CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
-"""The learned user models of Fig. 3 (a), (b) and (c)."""
-ORACLE: Condition = "oracle"
-"""A user model that knows the surrogate's rule exactly (prefevo.users.oracle): the
-upper bound of what learning can give, shown beside the learned models."""
-CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE)
 COMPASS_COLUMN = N_FEATURES - 1
 
 

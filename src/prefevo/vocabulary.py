@@ -1,0 +1,28 @@
+"""The names every part of prefevo needs, in a module that imports nothing heavy.
+
+Variants, user-model conditions and worlds' names: the CLI's choices, the
+analysis's orders and the configs' types all derive from these, so that reading a
+results database or building the command line loads neither MuJoCo nor scikit-learn.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+VariantName = Literal["fs", "ppl", "fs-ppl"]
+VARIANTS: tuple[VariantName, ...] = ("fs", "ppl", "fs-ppl")
+"""The paper's three search variants (section 2), in its order."""
+
+Condition = Literal["mlp", "linear", "no-compass", "oracle"]
+PAPER_CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
+"""The learned user models of Fig. 3 (a), (b) and (c)."""
+ORACLE: Condition = "oracle"
+"""A user model that knows the surrogate's rule exactly (prefevo.users.oracle): the
+upper bound of what learning can give, shown beside the learned models."""
+CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE)
+"""Every user-model condition; a grid trial's seed depends on its index here."""
+
+WORLD_NAMES: tuple[str, ...] = ("v1",)
+"""The named worlds of prefevo.world (a test checks that the two agree)."""
+DEFAULT_WORLD = "v1"
+"""The world new trials and experiments use unless they name one."""
