@@ -36,7 +36,7 @@ def test_a_trial_stored_before_worlds_reruns_bit_for_bit(stored):
 
 
 def test_the_light_vocabulary_names_every_world():
-    assert vocabulary.WORLD_NAMES == tuple(WORLDS)
+    assert tuple(WORLDS) == vocabulary.WORLD_NAMES
     assert vocabulary.DEFAULT_WORLD in WORLDS
 
 
