@@ -273,6 +273,75 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     return 1 if progress.failed else 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from prefevo.calibrate import CalibrationPlan, format_table, run_calibration
+    from prefevo.store import Store, StoreError
+    from prefevo.world import load_world, world_named
+
+    world = load_world(args.world_file) if args.world_file else world_named(args.world)
+    plan = CalibrationPlan(
+        world=world,
+        seeds=args.seeds,
+        budgets=tuple(sorted(set(args.budgets))),
+        seed=args.seed,
+        learned=args.learned,
+    )
+    plan.experiment()  # validates the grid before anything is written
+    if args.json_out:
+        _check_writable(args.json_out)
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    with store:
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(unit="gen", desc=plan.name, smoothing=0.05)
+
+        def on_progress(progress: Any) -> None:
+            if bar is not None:
+                bar.total = progress.generations_total
+                bar.n = progress.generations_done
+                bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
+                bar.refresh()
+
+        try:
+            table = run_calibration(
+                plan, store, workers=args.workers or _default_workers(), on_progress=on_progress
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+    print(format_table(table))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {args.json_out}")
+    return 0
+
+
+def _check_writable(path: str) -> None:
+    """An output file's folder must exist and the path must not be a folder."""
+    target = Path(path)
+    if target.is_dir():
+        raise UsageError(f"{path!r} is a folder, not a file to write")
+    if not target.parent.is_dir():
+        raise UsageError(f"the folder of {path!r} does not exist")
+
+
+def _budgets(text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"budgets must be generations, e.g. 150,300: {text!r}"
+        ) from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"budgets must be positive generations: {text!r}")
+    return values
+
+
 def _default_workers() -> int:
     from prefevo.robot.evaluate import default_threads
 
@@ -377,6 +446,28 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")
     experiment.set_defaults(handler=cmd_experiment)
 
+    calibrate = commands.add_parser(
+        "calibrate",
+        help="does a world hold the paper's premise? FS and oracle FS-PPL over seeds",
+        description=_CALIBRATE_HELP,
+    )
+    where = calibrate.add_mutually_exclusive_group()
+    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
+    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
+    calibrate.add_argument("--seeds", type=positive_int, default=10, help="trials per arm")
+    calibrate.add_argument(
+        "--budgets", type=_budgets, default=[150, 300], help="generations, e.g. 150,300,1000"
+    )
+    calibrate.add_argument("--seed", type=non_negative_int, default=2026, help="experiment seed")
+    calibrate.add_argument(
+        "--learned", action="store_true", help="also FS-PPL with the paper's learned model"
+    )
+    calibrate.add_argument("--workers", type=positive_int, help="local worker processes")
+    calibrate.add_argument("--out", default="calibration.db", help="results database")
+    calibrate.add_argument("--json", dest="json_out", metavar="FILE", help="write the table")
+    calibrate.add_argument("--quiet", action="store_true", help="no progress bar")
+    calibrate.set_defaults(handler=cmd_calibrate)
+
     demo = commands.add_parser("demo", help="a ten-minute experiment, its figures and report")
     demo.add_argument("--out", default="demo", help="folder for the database and figures")
     demo.set_defaults(handler=cmd_demo)
@@ -410,6 +501,12 @@ def _version() -> str:
 
 _EXPERIMENT_HELP = """Run every trial of an experiment grid, in parallel, into a SQLite database.
 Interrupted runs resume where they stopped when the same command is given again."""
+
+
+_CALIBRATE_HELP = """Measure whether a world holds the paper's premise: over seeds, the share of
+FS and of oracle FS-PPL trials that reach the light at each budget, how well the user
+models learn dEdge from the T/2 sensors, and the shipped controllers' fitness.
+Resumable: the same command continues an interrupted calibration."""
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -8,13 +8,27 @@ the defaults. ``v1`` is the first calibration (docs/calibration.md).
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any
 
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from prefevo.errors import ConfigError, format_validation_error
 from prefevo.robot.model import RobotParameters
 from prefevo.task import Task
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
-__all__ = ["DEFAULT_WORLD", "LEGACY_WORLD", "WORLDS", "WORLD_NAMES", "World", "world_named"]
+__all__ = [
+    "DEFAULT_WORLD",
+    "LEGACY_WORLD",
+    "WORLDS",
+    "WORLD_NAMES",
+    "World",
+    "load_world",
+    "world_from_dict",
+    "world_named",
+]
 
 
 class World(BaseModel):
@@ -26,6 +40,8 @@ class World(BaseModel):
     description: str
     robot: RobotParameters
     task: Task
+    base: str | None = None
+    """For a candidate world (not registered): the named world it changes."""
 
 
 WORLDS: dict[str, World] = {
@@ -53,3 +69,52 @@ def world_named(name: str) -> World:
         raise ValueError(
             f"unknown world {name!r}; choose one of {', '.join(WORLD_NAMES)}"
         ) from None
+
+
+class WorldFile(BaseModel):
+    """A candidate world in TOML: a named base world and the parameters it changes."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[\w.-]+$")]
+    """The candidate's label (in experiment names and tables)."""
+    description: str = ""
+    base: str = DEFAULT_WORLD
+    robot: dict[str, Any] = Field(default_factory=dict)
+    """RobotParameters fields that differ from the base's."""
+    task: dict[str, Any] = Field(default_factory=dict)
+    """Task fields that differ from the base's."""
+
+
+def world_from_dict(raw: object, source: str = "world") -> World:
+    """A World from a WorldFile mapping; ConfigError listing every problem."""
+    try:
+        spec = WorldFile.model_validate(raw)
+        base = world_named(spec.base)
+        robot = RobotParameters.model_validate({**base.robot.model_dump(), **spec.robot})
+        task = Task.model_validate({**base.task.model_dump(), **spec.task})
+    except ValidationError as error:
+        raise ConfigError(format_validation_error(error, prefix=source)) from None
+    except ValueError as error:
+        raise ConfigError([f"{source}: {error}"]) from None
+    return World(
+        name=spec.name,
+        description=spec.description or f"{spec.base} changed",
+        robot=robot,
+        task=task,
+        base=spec.base,
+    )
+
+
+def load_world(path: str | Path) -> World:
+    """A candidate world from a TOML file (see :class:`WorldFile`)."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([f"world file {str(path)!r} does not exist"]) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError([f"world file {str(path)!r} cannot be read: {error}"]) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError([f"world file {str(path)!r} is not valid TOML: {error}"]) from None
+    return world_from_dict(raw, source=str(path))

@@ -1,0 +1,239 @@
+"""``prefevo calibrate``: does a world hold the paper's premise, and at what budget?
+
+The paper's account (section 3) rests on a premise about the world: fitness alone
+(FS) is deceived by the barrier, while a user who rewards reaching the barrier's
+edge at T/2 steers FS-PPL round it to the light. Whether a world holds it, and at
+what budget, is measured here with the instrument that bounds learning, the oracle
+user model (prefevo.users.oracle), over many seeds, on the experiment machinery
+(parallel, resumable, stored):
+
+* FS and oracle FS-PPL (and, with ``learned``, FS-PPL with the paper's 6-3-1
+  model): the share of trials whose best dEnd is within ``reached_below`` of the
+  light, and the median best dEnd, at each budget. One experiment runs to the
+  largest budget; a trial's generation ``b`` is what a budget of ``b`` gives
+  (a trial's course does not depend on its budget).
+* learnability: can the user model's T/2 sensors tell dEdge? Policies of the kind
+  the loop shows (the oracle FS-PPL trials' populations, up to the smallest budget)
+  are simulated once; the paper's 6-3-1 model, the linear one and the one without
+  compass are trained on ``m`` of them (m = 16, 32, 64) with eq. 4's scores of a
+  full tournament under eq. 8, and scored by the Spearman rank correlation of
+  their predictions with -dEdge on the others (premise of Fig. 3b and 3c: the
+  6-3-1 model with the compass learns markedly better).
+* the shipped reference (round the barrier) and barrier (fitness-only) controllers'
+  fitness in this world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.stats import spearmanr
+
+from prefevo.experiment import ExperimentConfig, Progress, experiment_from_dict, run_experiment
+from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.store import Store, StoreError
+from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.preferences import scores
+from prefevo.world import World
+
+LEARNABILITY_SHOWN = (16, 32, 64)
+"""Shown policies the learnability check trains on (a trial shows one per round)."""
+LEARNABILITY_CONDITIONS = ("mlp", "linear", "no-compass")
+
+
+@dataclass(frozen=True)
+class CalibrationPlan:
+    """What a calibration runs."""
+
+    world: World
+    seeds: int = 10
+    budgets: tuple[int, ...] = (150, 300)
+    seed: int = 2026
+    """The experiment seed (a calibration's trials are not the replication's)."""
+    learned: bool = False
+    """Also run FS-PPL with the paper's learned 6-3-1 model."""
+    reached_below: float = 1.0
+    trial: dict[str, Any] = field(default_factory=dict)
+    """Further TrialConfig options for every trial."""
+    learnability_policies: int = 400
+    learnability_repeats: int = 5
+    learnability_iterations: int = 2000
+
+    @property
+    def name(self) -> str:
+        kind = "-learned" if self.learned else ""
+        return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{kind}"
+
+    def experiment(self) -> ExperimentConfig:
+        return experiment_from_dict(
+            {
+                "name": self.name,
+                "seed": self.seed,
+                "variants": ["fs", "fs-ppl"],
+                "user_models": ["oracle", "mlp"] if self.learned else ["oracle"],
+                "trials": self.seeds,
+                "generations": max(self.budgets),
+                "chunk": 25,
+                "world": self.world.base or self.world.name,
+                "robot": self.world.robot.model_dump(),
+                "task": self.world.task.model_dump(),
+                "trial": dict(self.trial),
+            },
+            source=f"calibration of {self.world.name}",
+        )
+
+
+def run_calibration(
+    plan: CalibrationPlan,
+    store: Store,
+    *,
+    workers: int = 2,
+    scheduler: str | None = None,
+    on_progress: Any = None,
+) -> dict[str, Any]:
+    """Run (or resume) the calibration's trials, then measure; returns the table's data."""
+    progress: Progress = run_experiment(
+        plan.experiment(), store, workers=workers, scheduler=scheduler, on_progress=on_progress
+    )
+    if progress.failed:
+        raise StoreError(f"{progress.failed} calibration trials failed; see `prefevo report`")
+    return measure(plan, store)
+
+
+def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
+    """The calibration's table from its stored trials."""
+    curves = store.curves(plan.name)
+    rows = [r for r in store.trials(plan.name) if r.status == "done"]
+    arms: dict[str, list[np.ndarray]] = {}
+    for row in rows:
+        arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"
+        arms.setdefault(arm, []).append(curves[row.id])
+    search = {}
+    for arm, arm_curves in sorted(arms.items()):
+        per_budget = {}
+        for budget in plan.budgets:
+            final = np.array([curve[budget - 1] for curve in arm_curves])
+            per_budget[str(budget)] = {
+                "n": int(final.size),
+                "reached": float(np.mean(final < plan.reached_below)),
+                "median_d_end": float(np.median(final)),
+            }
+        search[arm] = per_budget
+    oracle_rows = [r for r in rows if r.variant == "fs-ppl" and r.user_model == "oracle"]
+    return {
+        "world": plan.world.model_dump(mode="json"),
+        "experiment": plan.name,
+        "seeds": plan.seeds,
+        "reached_below": plan.reached_below,
+        "search": search,
+        "learnability": learnability(plan, store, oracle_rows),
+        "controllers": controller_fitness(plan.world),
+    }
+
+
+def _loop_policies(plan: CalibrationPlan, store: Store, rows: list[Any]) -> np.ndarray:
+    """Distinct genomes of the trials' populations up to the smallest budget."""
+    seen: dict[bytes, np.ndarray] = {}
+    for row in rows:
+        snapshots = store.snapshots(row.id)
+        until = max(min(plan.budgets), min(s["generation"] for s in snapshots))
+        for snapshot in snapshots:
+            if snapshot["generation"] <= until:
+                for genome in snapshot["genomes"]:
+                    seen.setdefault(genome.tobytes(), genome)
+    genomes = np.array(list(seen.values()))
+    rng = np.random.default_rng(plan.seed)
+    count = min(plan.learnability_policies, len(genomes))
+    return genomes[np.sort(rng.choice(len(genomes), count, replace=False))]
+
+
+def learnability(plan: CalibrationPlan, store: Store, rows: list[Any]) -> dict[str, Any]:
+    """Held-out Spearman of each model's predictions with -dEdge (module docstring)."""
+    if not rows:
+        return {}
+    genomes = _loop_policies(plan, store, rows)
+    behaviors = evaluate(genomes, plan.world.task, plan.world.robot)
+    out: dict[str, Any] = {"policies": len(genomes)}
+    for condition in LEARNABILITY_CONDITIONS:
+        out[condition] = {
+            str(m): _held_out_spearman(plan, behaviors, condition, m)
+            for m in LEARNABILITY_SHOWN
+            if m < len(genomes) - 10
+        }
+    return out
+
+
+def _held_out_spearman(
+    plan: CalibrationPlan, behaviors: Behaviors, condition: str, shown: int
+) -> float:
+    x = features(behaviors, "half", condition)  # type: ignore[arg-type]
+    d_edge = behaviors.d_edge
+    rng = np.random.default_rng([plan.seed, shown, LEARNABILITY_CONDITIONS.index(condition)])
+    values = []
+    for repeat in range(plan.learnability_repeats):
+        order = rng.permutation(len(d_edge))
+        train, test = order[:shown], order[shown:]
+        # eq. 4 on a full tournament under eq. 8: P[i, j] = +1 if i is nearer the edge
+        tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
+        model = UserModel(UserModelConfig(condition=condition), seed=repeat)  # type: ignore[arg-type]
+        model.fit_scaling(x)
+        model.train(x[train], scores(tournament), plan.learnability_iterations)
+        rho = spearmanr(model.predict(x[test]), -d_edge[test]).statistic
+        values.append(0.0 if not np.isfinite(rho) else float(rho))
+    return float(np.mean(values))
+
+
+def controller_fitness(world: World) -> dict[str, dict[str, float]]:
+    """Eq. 1, dEnd and the highest y of the shipped reference and barrier controllers."""
+    from importlib import resources
+
+    genomes = []
+    for name in ("reference_controller.npy", "barrier_controller.npy"):
+        with resources.files("prefevo.data").joinpath(name).open("rb") as f:
+            genomes.append(np.load(f, allow_pickle=False).reshape(-1))
+    b = evaluate(np.stack(genomes), world.task, world.robot)
+    return {
+        label: {
+            "fitness": float(b.fitness[i]),
+            "d_end": float(b.d_end[i]),
+            "max_y": float(b.max_y[i]),
+        }
+        for i, label in enumerate(("reference", "barrier"))
+    }
+
+
+def format_table(table: dict[str, Any]) -> str:
+    """The calibration as text: one block per measure."""
+    budgets = list(next(iter(table["search"].values())).keys()) if table["search"] else []
+    lines = [
+        f"world {table['world']['name']}: {table['world']['description']}",
+        f"{table['seeds']} seeds; reached = best dEnd < {table['reached_below']} m",
+        "",
+        f"{'search':24s}" + "".join(f"  {'g' + b:>6s} reached  median" for b in budgets),
+    ]
+    for arm, per_budget in table["search"].items():
+        cells = "".join(
+            f"  {'':6s} {v['reached']:7.0%}  {v['median_d_end']:6.2f}" for v in per_budget.values()
+        )
+        lines.append(f"{arm:24s}{cells}")
+    learn = table["learnability"]
+    if learn:
+        shown = [k for k in learn["mlp"]]
+        lines += [
+            "",
+            f"learnability: held-out Spearman with -dEdge, {learn['policies']} loop policies",
+            f"{'model':24s}" + "".join(f"  m={m:>4s}" for m in shown),
+        ]
+        for condition in LEARNABILITY_CONDITIONS:
+            lines.append(
+                f"{condition:24s}" + "".join(f"  {learn[condition][m]:6.3f}" for m in shown)
+            )
+    lines += ["", "controllers in this world:"]
+    for label, c in table["controllers"].items():
+        lines.append(
+            f"  {label:10s} fitness {c['fitness']:.4f}  dEnd {c['d_end']:.2f}  "
+            f"max y {c['max_y']:.2f}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,63 @@
+"""prefevo calibrate: the premise measured on the experiment machinery."""
+
+import json
+
+import pytest
+
+from prefevo.calibrate import CalibrationPlan, measure, run_calibration
+from prefevo.cli import main
+from prefevo.errors import ConfigError
+from prefevo.store import Store
+from prefevo.world import load_world, world_from_dict, world_named
+
+SHORT = {"name": "short", "base": "v1", "task": {"steps": 60}}
+
+
+def test_calibration_table_matches_its_trials(tmp_path):
+    plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5))
+    with Store(tmp_path / "c.db") as store:
+        table = run_calibration(plan, store, workers=1)
+        rows = store.trials(plan.name)
+        assert sorted((r.variant, r.user_model) for r in rows) == [
+            ("fs", None),
+            ("fs", None),
+            ("fs-ppl", "oracle"),
+            ("fs-ppl", "oracle"),
+        ]
+        for row in rows:
+            config = json.loads(row.config_json)
+            assert config["world"] == "v1" and config["task"]["steps"] == 60
+        fs = [r for r in rows if r.variant == "fs"]
+        finals = sorted(store.generations(r.id)[2]["best_d_end"] for r in fs)
+        assert table["search"]["fs"]["3"]["median_d_end"] == pytest.approx(sum(finals) / 2)
+        assert table["search"]["fs"]["5"]["n"] == 2
+        assert set(table["learnability"]) == {"policies", "mlp", "linear", "no-compass"}
+        for value in table["learnability"]["mlp"].values():
+            assert -1.0 <= value <= 1.0
+        assert table["controllers"]["reference"]["fitness"] > 0
+        assert measure(plan, store) == table  # measuring again reads the same trials
+
+
+def test_world_files_list_every_problem(tmp_path):
+    path = tmp_path / "w.toml"
+    path.write_text('name = "bad world"\nbase = "v7"\n[robot]\nlegs = 5\n')
+    with pytest.raises(ConfigError) as error:
+        load_world(path)
+    assert any("name" in p for p in error.value.problems)
+    path.write_text('name = "w"\n[robot]\nfriction = -1\ntorso_mass = 3\n')
+    with pytest.raises(ConfigError, match="friction"):
+        load_world(path)
+    path.write_text('name = "w"\n[robot]\nphoto_directional = true\n')
+    world = load_world(path)
+    assert world.robot.photo_directional and world.base == "v1"
+    assert world.task == world_named("v1").task
+
+
+def test_calibrate_cli_bad_input_is_one_line(tmp_path, capsys):
+    code = main(["calibrate", "--world-file", str(tmp_path / "missing.toml")])
+    err = capsys.readouterr().err
+    assert code == 2 and "does not exist" in err and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exit_:
+        main(["calibrate", "--budgets", "150,x"])
+    assert exit_.value.code == 2
+    assert not (tmp_path / "calibration.db").exists()
