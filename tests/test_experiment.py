@@ -70,7 +70,8 @@ def snapshot(path):
         "JOIN trials t ON t.id = r.trial_id ORDER BY 1"
     ):
         summary = json.loads(summary)
-        summary.pop("cpu_seconds"), summary.pop("wall_seconds")
+        for timing in ("cpu_seconds", "wall_seconds", "simulation_seconds"):
+            summary.pop(timing, None)
         out["results"].append((grid_index, summary, bytes(genomes)))
     db.close()
     # generation rows minus trial ids (ids may differ between databases)

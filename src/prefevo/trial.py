@@ -86,6 +86,8 @@ class TrialResult:
     """The pickled UserModel (None for FS)."""
     cpu_seconds: float
     wall_seconds: float
+    simulation_seconds: float = 0.0
+    """Of wall_seconds, the share spent simulating this trial's robots."""
 
     @property
     def generations(self) -> int:
@@ -113,6 +115,7 @@ class TrialResult:
             "final_best_genome": [float(w) for w in self.final_best_genome],
             "cpu_seconds": self.cpu_seconds,
             "wall_seconds": self.wall_seconds,
+            "simulation_seconds": self.simulation_seconds,
         }
 
 
@@ -183,6 +186,8 @@ class Trial:
         self.user_stopped_at: int | None = None
         self.evaluations = 0
         self.cpu_seconds = 0.0
+        self.simulation_seconds = 0.0
+        """Wall time of this trial's share of the simulations."""
         self.wall_seconds = 0.0
         self.model: UserModel | OracleModel | None = None
         self.committee: QueryByCommittee | None = None
@@ -298,6 +303,7 @@ class Trial:
         self.records.append(record)
         self.cpu_seconds += time.process_time() - cpu + simulation_seconds[0]
         self.wall_seconds += time.perf_counter() - wall + simulation_seconds[1]
+        self.simulation_seconds += simulation_seconds[1]
         return record
 
     def step(self) -> GenerationRecord:
@@ -450,6 +456,7 @@ class Trial:
             user_model=None if self.model is None else pickle.dumps(self.model),
             cpu_seconds=self.cpu_seconds,
             wall_seconds=self.wall_seconds,
+            simulation_seconds=self.simulation_seconds,
         )
 
     def checkpoint(self) -> bytes:
@@ -474,7 +481,8 @@ class Trial:
         trial = cls.__new__(cls)
         trial.config = config
         trial.variant = variant(config.variant)
-        trial._asked = None  # checkpoints of earlier versions lack it
+        trial._asked = None  # checkpoints of earlier versions lack these two
+        trial.simulation_seconds = 0.0
         trial.__dict__.update(state["trial"])
         return trial
 
