@@ -10,7 +10,11 @@ import pytest
 from prefevo.analysis import plots, stats
 from prefevo.cli import main
 from prefevo.store import Store
-from test_stats import fake_result, fill_store  # the hand-made store shared by the analysis tests
+from test_stats import (  # the hand-made stores shared by the analysis tests
+    HAND_ORACLE,
+    fake_result,
+    fill_store,
+)
 
 
 def png_size(path):
@@ -68,8 +72,58 @@ def test_lines_are_the_mean_and_sem_with_the_captions_styles(hand_db):
     assert "dEnd" in axes.get_ylabel()
     legend = [t.get_text() for t in axes.get_legend().get_texts()]
     assert "thin lines: mean \u00b1 1 s.e.m." in legend
+    assert not any("oracle" in text for text in legend)  # a store without oracle trials
     notes = [t.get_text() for t in figure.texts]
     assert any("3 pending, running or failed not shown" in t for t in notes)
+
+
+@pytest.fixture(scope="module")
+def oracle_db(tmp_path_factory):
+    path = tmp_path_factory.mktemp("plots-oracle") / "oracle.db"
+    fill_store(path, "orc", HAND_ORACLE).close()
+    return path
+
+
+def test_oracle_curves_in_every_conditions_figure(oracle_db, tmp_path):
+    with Store(oracle_db, readonly=True) as store:
+        data = stats.load(store)
+        written = plots.save_figures(store, tmp_path / "figs", formats=("png",))
+    assert [f.condition for f in written] == ["mlp", "linear"]  # no figure of its own
+    assert written[0].counts == {
+        "FS": 2,
+        "PPL": 2,
+        "PPL (oracle)": 2,
+        "FS-PPL": 2,
+        "FS-PPL (oracle)": 3,
+    }
+    assert written[0].unfinished == 4  # HAND's three and a pending FS-PPL (oracle)
+    assert written[1].counts == {"FS": 2, "PPL": 1, "PPL (oracle)": 2, "FS-PPL (oracle)": 3}
+    assert written[1].unfinished == 2
+    for condition in ("mlp", "linear"):
+        figure, _ = plots.condition_figure(data, condition)
+        by_label = {line.get_label(): line for line in figure.axes[0].get_lines()}
+        ppl = by_label["PPL (oracle), dash-dot (n = 2)"]
+        np.testing.assert_allclose(ppl.get_ydata(), [2.5, 1.0])  # (3, 1.5) and (2, 0.5)
+        fs_ppl = by_label["FS-PPL (oracle), dash-dot (n = 3)"]
+        np.testing.assert_allclose(fs_ppl.get_ydata(), [1.2, 0.2])  # (2, 1, 0.6), (.2, .1, .3)
+        for line, variant in ((ppl, "ppl"), (fs_ppl, "fs-ppl")):
+            assert line.get_linestyle() == "-."  # none of the caption's three styles
+            assert line.get_color() == plots.STYLES[variant]["color"]
+        thin = [
+            ln
+            for ln in figure.axes[0].get_lines()
+            if ln.get_linewidth() < 1 and ln.get_linestyle() == "-."
+        ]
+        assert len(thin) == 4  # +/- one s.e.m. of each oracle curve
+        # FS-PPL (oracle)'s last generation: 0.2 +/- 0.1 / sqrt(3)
+        assert any(np.isclose(ln.get_ydata()[-1], 0.2 + 0.1 / np.sqrt(3)) for ln in thin)
+
+
+def test_plot_command_counts_the_oracle(oracle_db, tmp_path, capsys):
+    assert main(["plot", str(oracle_db), "--out", str(tmp_path / "f")]) == 0
+    out = capsys.readouterr().out
+    assert "FS n=2, PPL n=2, PPL (oracle) n=2, FS-PPL n=2, FS-PPL (oracle) n=3" in out
+    assert "fig3-orc-oracle" not in out
 
 
 def test_same_data_same_files(hand_db, tmp_path):

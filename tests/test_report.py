@@ -1,5 +1,7 @@
 """The Markdown and HTML report: figures, per-condition tables, tests, trial counts."""
 
+import json
+import math
 import re
 import sys
 import types
@@ -7,13 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.stats
 
-from prefevo.analysis import report
+from prefevo.analysis import report, report_cli, stats
 from prefevo.analysis.stats import Cell
 from prefevo.cli import main
 from prefevo.experiment import experiment_from_dict, run_experiment
 from prefevo.store import Store, TrialRow
-from test_stats import fill_store  # the hand-made store shared by the analysis tests
+from test_stats import HAND_ORACLE, fill_store  # the hand-made stores of the analysis tests
 
 SMALL = {
     "name": "t",
@@ -39,6 +42,13 @@ def real_db(tmp_path_factory):
 def hand_db(tmp_path_factory):
     path = tmp_path_factory.mktemp("report-hand") / "hand.db"
     fill_store(path).close()
+    return path
+
+
+@pytest.fixture(scope="module")
+def oracle_db(tmp_path_factory):
+    path = tmp_path_factory.mktemp("report-oracle") / "oracle.db"
+    fill_store(path, "orc", HAND_ORACLE).close()
     return path
 
 
@@ -107,6 +117,209 @@ def test_numbers_in_the_table_by_hand(hand_db, tmp_path, fake_show):
     assert "| FS-PPL | mlp | 0 | 0 | 2 | 1 | 3 |" in md
     assert "Failed trials (1)" in md and "RuntimeError: simulated | failure" in md
     assert "second line" in files.html.read_text()
+    assert "oracle" not in md  # no oracle trials, no oracle rows, tests or words
+
+
+def test_oracle_rows_and_tests_by_hand(oracle_db, tmp_path, fake_show):
+    with Store(oracle_db, readonly=True) as store:
+        files = report.write_report(store, tmp_path / "rep")
+    md = files.markdown.read_text()
+    mlp, linear = md.split("### mlp: ")[1].split("### linear: ")
+    linear = linear.split("## Robot paths")[0]
+    # each oracle row under its variant's, in both conditions: PPL (oracle) finals
+    # (1.5, 0.5), FS-PPL (oracle) (0.2, 0.1, 0.3) and one pending; reached: below 1
+    ppl_oracle = "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0 |"
+    fs_ppl_oracle = "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 1 |"
+    rows = [line for line in mlp.splitlines() if line.startswith("| FS") or "| PPL" in line]
+    assert [r.split(" | ")[0] for r in rows[:5]] == [
+        "| FS",
+        "| PPL",
+        "| PPL (oracle)",
+        "| FS-PPL",
+        "| FS-PPL (oracle)",
+    ]
+    assert rows[2] == ppl_oracle and rows[4] == fs_ppl_oracle
+    assert ppl_oracle in linear and fs_ppl_oracle in linear
+    # the learning gap and the premise; the exact p of 3 vs 2 separated values is 2/10
+    gap = scipy.stats.mannwhitneyu([0.5, 0.25], [0.2, 0.1, 0.3], alternative="two-sided")
+    assert f"| FS-PPL vs FS-PPL (oracle) | 2 vs 3 | 5 | {gap.pvalue:.3g} | +0.67 (large) |" in mlp
+    assert "| FS-PPL (oracle) vs FS | 3 vs 2 | 0 | 0.2 | -1.00 (large) |" in mlp
+    assert "| FS-PPL (oracle) vs FS | 3 vs 2 | 0 | 0.2 | -1.00 (large) |" in linear
+    assert "FS-PPL vs FS-PPL (oracle)" not in linear  # linear ran no FS-PPL
+    assert "PPL (oracle) n = 2" in mlp and "FS-PPL (oracle) n = 3" in mlp  # the caption
+    assert "the upper bound of what learning can give" in md
+    assert "| PPL (oracle) | oracle | 0 | 0 | 2 | 0 | 2 |" in md  # trial counts
+    assert "| FS-PPL (oracle) | oracle | 1 | 0 | 3 | 0 | 4 |" in md
+    assert "### oracle" not in md  # no section of its own
+    assert len(fake_show) == 6  # a picture per cell, the two oracle cells included
+    assert "PPL (oracle): trial" in md and "PPL (oracle) (" not in md
+
+
+def _json_report(db, capsys, *args):
+    assert main(["report", str(db), "--json", *args]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""
+    return json.loads(captured.out)
+
+
+def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    numbers = _json_report(oracle_db, capsys)
+    assert list(tmp_path.iterdir()) == []  # --json writes no files
+    assert numbers["experiment"] == "orc"
+    assert numbers["reached_below"] == stats.DEFAULT_REACHED_BELOW
+    assert [c["condition"] for c in numbers["conditions"]] == ["mlp", "linear"]
+    mlp, linear = numbers["conditions"]
+    assert list(mlp["variants"]) == ["fs", "ppl", "ppl-oracle", "fs-ppl", "fs-ppl-oracle"]
+    assert list(linear["variants"]) == ["fs", "ppl", "ppl-oracle", "fs-ppl-oracle"]
+    by_hand = {  # finals: FS (3, 1), PPL (2, 6), FS-PPL (0.5, 0.25), and the oracle's
+        "fs": (2, 2.0, 1.0, 0.0),
+        "ppl": (2, 4.0, 2.0, 0.0),
+        "ppl-oracle": (2, 1.0, 0.5, 0.5),
+        "fs-ppl": (2, 0.375, 0.125, 1.0),
+        "fs-ppl-oracle": (3, 0.2, math.sqrt(0.01 / 3), 1.0),
+    }
+    for key, (n, mean, sem, reached) in by_hand.items():
+        got = mlp["variants"][key]
+        assert set(got) == {"n", "mean", "sem", "reached"}
+        assert got["n"] == n
+        assert got["mean"] == pytest.approx(mean)
+        assert got["sem"] == pytest.approx(sem)
+        assert got["reached"] == pytest.approx(reached)
+    # one finished trial: its s.e.m. does not exist
+    assert linear["variants"]["ppl"] == {"n": 1, "mean": 5.0, "sem": None, "reached": 0.0}
+    tests = {(t["a"], t["b"]): t for t in mlp["tests"]}
+    assert list(tests) == [
+        ("fs", "ppl"),
+        ("fs", "fs-ppl"),
+        ("ppl", "fs-ppl"),
+        ("fs-ppl", "fs-ppl-oracle"),
+        ("fs-ppl-oracle", "fs"),
+    ]
+    gap = tests[("fs-ppl", "fs-ppl-oracle")]
+    reference = scipy.stats.mannwhitneyu([0.5, 0.25], [0.2, 0.1, 0.3], alternative="two-sided")
+    assert gap["p"] == pytest.approx(reference.pvalue)
+    assert gap["delta"] == pytest.approx(0.375 - 0.2)
+    assert gap["cliffs_delta"] == pytest.approx(4 / 6)
+    premise = tests[("fs-ppl-oracle", "fs")]
+    assert premise["p"] == pytest.approx(0.2) and premise["delta"] == pytest.approx(0.2 - 2.0)
+    assert tests[("fs", "ppl")]["p"] == pytest.approx(2 / 3)
+    assert tests[("fs", "ppl")]["delta"] == pytest.approx(-2.0)
+    assert [(t["a"], t["b"]) for t in linear["tests"]] == [("fs", "ppl"), ("fs-ppl-oracle", "fs")]
+    # the threshold moves "reached"
+    looser = _json_report(oracle_db, capsys, "--reached-below", "2.5")
+    assert looser["reached_below"] == 2.5
+    assert looser["conditions"][0]["variants"]["fs"]["reached"] == pytest.approx(0.5)
+    assert looser["conditions"][0]["variants"]["ppl-oracle"]["reached"] == 1.0
+
+
+def test_report_json_without_the_oracle_has_no_oracle_keys(hand_db, capsys):
+    numbers = _json_report(hand_db, capsys, "--experiment", "hand")
+    assert "oracle" not in json.dumps(numbers)
+    mlp, linear = numbers["conditions"]
+    assert list(mlp["variants"]) == ["fs", "ppl", "fs-ppl"]
+    assert list(linear["variants"]) == ["fs", "ppl"]
+    assert [(t["a"], t["b"]) for t in mlp["tests"]] == [
+        ("fs", "ppl"),
+        ("fs", "fs-ppl"),
+        ("ppl", "fs-ppl"),
+    ]
+    assert mlp["variants"]["fs-ppl"]["mean"] == pytest.approx(0.375)
+
+
+def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
+    fill_store(tmp_path / "r.db", "solo", [("fs", None, [3.0, 0.5])]).close()
+    numbers = _json_report(tmp_path / "r.db", capsys)
+    assert numbers["conditions"] == [
+        {
+            "condition": None,
+            "variants": {"fs": {"n": 1, "mean": 0.5, "sem": None, "reached": 1.0}},
+            "tests": [],
+        }
+    ]
+
+
+def test_report_json_numbers_equal_the_tables(oracle_db):
+    with Store(oracle_db, readonly=True) as store:
+        data = stats.load(store)
+    numbers = report.report_numbers(data, 2.5)
+    for condition, entry in zip(data.conditions, numbers["conditions"], strict=True):
+        table = stats.condition_table(data, condition, 2.5)
+        assert [r.key for r in table.rows] == list(entry["variants"])
+        assert [c.p for c in table.comparisons] == [t["p"] for t in entry["tests"]]
+
+
+def test_report_cli_default_threshold_is_the_reports():
+    assert report_cli.DEFAULT_REACHED_BELOW == stats.DEFAULT_REACHED_BELOW
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--out", "x"], "--json writes no files: --out cannot be used with it"),
+        (["--paths-trial", "best"], "--paths-trial cannot be used with it"),
+        (["--reached-below", "0"], "--reached-below must be a positive number"),
+        (["--experiment", "zz"], "no experiment 'zz'"),
+        ([], "holds several experiments (hand, two); choose one with --experiment"),
+    ],
+)
+def test_report_json_bad_inputs(tmp_path, capsys, args, message):
+    path = tmp_path / "r.db"
+    fill_store(path).close()
+    fill_store(path, "two", [("fs", None, [1.0])]).close()
+    assert main(["report", str(path), "--json", *args]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == ""
+    err = captured.err
+    assert err.count("\n") == 1 and err.startswith("prefevo report: error: ") and message in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_report_json_help_documents_the_shape(capsys):
+    with pytest.raises(SystemExit):
+        main(["report", "--help"])
+    out = capsys.readouterr().out
+    assert '"fs-ppl-oracle"' in out and "delta = mean(a) - mean(b)" in out
+
+
+ORACLE_SMALL = {
+    **SMALL,
+    "name": "o",
+    "trials": 1,
+    "generations": 3,
+    "user_models": ["mlp", "oracle"],
+}
+
+
+def test_report_of_a_real_experiment_with_the_oracle(tmp_path, capsys, fake_show):
+    path = tmp_path / "o.db"
+    with Store(path) as store:
+        progress = run_experiment(experiment_from_dict(ORACLE_SMALL), store, workers=1)
+    assert progress.done == 5  # FS, and PPL and FS-PPL with mlp and the oracle
+    with Store(path, readonly=True) as store:
+        files = report.write_report(store, tmp_path / "rep")
+    md = files.markdown.read_text()
+    assert "### mlp: " in md and "### oracle" not in md
+    assert "| PPL (oracle) | 1 |" in md and "| FS-PPL (oracle) | 1 |" in md
+    assert "| FS-PPL vs FS-PPL (oracle) | 1 vs 1 |" in md
+    assert "| FS-PPL (oracle) vs FS | 1 vs 1 |" in md
+    assert [f.condition for f in files.figures] == ["mlp"]
+    assert files.figures[0].counts == {
+        "FS": 1,
+        "PPL": 1,
+        "PPL (oracle)": 1,
+        "FS-PPL": 1,
+        "FS-PPL (oracle)": 1,
+    }
+    numbers = _json_report(path, capsys)
+    (mlp,) = numbers["conditions"]
+    assert list(mlp["variants"]) == ["fs", "ppl", "ppl-oracle", "fs-ppl", "fs-ppl-oracle"]
+    with Store(path, readonly=True) as store:
+        finals = {(r.variant, r.user_model): r.best_d_end for r in store.trials("o")}
+    assert mlp["variants"]["fs-ppl-oracle"]["mean"] == pytest.approx(finals[("fs-ppl", "oracle")])
+    premise = mlp["tests"][-1]
+    assert (premise["a"], premise["b"]) == ("fs-ppl-oracle", "fs")
+    assert premise["delta"] == pytest.approx(finals[("fs-ppl", "oracle")] - finals[("fs", None)])
 
 
 def test_pictures_of_the_median_or_best_trial(hand_db, tmp_path, fake_show):

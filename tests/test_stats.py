@@ -1,11 +1,14 @@
 """Statistics behind Fig. 3 and the report, against hand-computed values.
 
 ``fill_store`` and ``HAND`` build a small results store with chosen curves and
-statuses; test_plots.py and test_report.py import them from here.
+statuses; ``HAND_ORACLE`` adds trials of the oracle user model. test_plots.py and
+test_report.py import them from here.
 """
 
 import dataclasses
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -29,6 +32,16 @@ HAND = [
     ("fs-ppl", "mlp", "failed"),
     ("ppl", "linear", [5.0, 5.0, 5.0]),
 ]
+# HAND and oracle trials: PPL (oracle) finals (1.5, 0.5), FS-PPL (oracle) (0.2, 0.1, 0.3)
+ORACLE_TRIALS = [
+    ("ppl", "oracle", [3.0, 1.5]),
+    ("ppl", "oracle", [2.0, 0.5]),
+    ("fs-ppl", "oracle", [2.0, 0.2]),
+    ("fs-ppl", "oracle", [1.0, 0.1]),
+    ("fs-ppl", "oracle", [0.6, 0.3]),
+    ("fs-ppl", "oracle", "pending"),
+]
+HAND_ORACLE = HAND + ORACLE_TRIALS
 
 
 def _records(variant, curve):
@@ -113,12 +126,37 @@ def hand(tmp_path_factory):
     store.close()
 
 
+@pytest.fixture(scope="module")
+def hand_oracle(tmp_path_factory):
+    path = tmp_path_factory.mktemp("stats-oracle") / "oracle.db"
+    fill_store(path, "orc", HAND_ORACLE).close()
+    store = Store(path, readonly=True)
+    yield store
+    store.close()
+
+
 def test_orders_mirror_the_package():
-    from prefevo.users.model import CONDITIONS
+    from prefevo.users.model import CONDITIONS, ORACLE, PAPER_CONDITIONS
     from prefevo.variants import VARIANTS
 
     assert stats.VARIANT_ORDER == VARIANTS
     assert stats.CONDITION_ORDER == CONDITIONS
+    assert stats.PAPER_CONDITION_ORDER == PAPER_CONDITIONS
+    assert stats.ORACLE == ORACLE == stats.CONDITION_ORDER[-1]
+    assert set(stats.CONDITION_TITLES) == {*CONDITIONS, None}
+
+
+def test_reading_a_database_imports_neither_scikit_learn_nor_mujoco(hand):
+    code = (
+        "import sys\n"
+        "from prefevo.store import Store\n"
+        "from prefevo.analysis import stats\n"
+        f"with Store({str(hand.path)!r}, readonly=True) as store:\n"
+        "    stats.condition_table(stats.load(store), 'mlp')\n"
+        "print(sorted(m for m in ('sklearn', 'mujoco') if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 def test_summarize_by_hand():
@@ -243,3 +281,93 @@ def test_fs_only_experiment_has_one_condition(tmp_path):
     assert data.conditions == [None]
     table = stats.condition_table(data, None)
     assert [r.label for r in table.rows] == ["FS"] and table.comparisons == []
+
+
+def test_oracle_cells_follow_their_variant_in_every_condition(hand_oracle):
+    data = stats.load(hand_oracle)
+    assert data.conditions == ["mlp", "linear"]  # the oracle is no figure of its own
+    assert data.user_models == ["mlp", "linear", "oracle"] and data.has_oracle
+    assert [c.label for c in data.cells_of("mlp")] == [
+        "FS",
+        "PPL",
+        "PPL (oracle)",
+        "FS-PPL",
+        "FS-PPL (oracle)",
+    ]
+    assert [c.key for c in data.cells_of("linear")] == ["fs", "ppl", "ppl-oracle", "fs-ppl-oracle"]
+    # the same oracle trials in every condition, as FS
+    assert data.cells_of("mlp")[2] is data.cells_of("linear")[2]
+    assert [(c.variant, c.condition) for c in data.all_cells()] == [
+        ("fs", None),
+        ("ppl", "mlp"),
+        ("ppl", "linear"),
+        ("ppl", "oracle"),
+        ("fs-ppl", "mlp"),
+        ("fs-ppl", "oracle"),
+    ]
+    np.testing.assert_allclose(sorted(data.cell("fs-ppl", "oracle").finals), [0.1, 0.2, 0.3])
+
+
+def test_condition_table_with_the_oracle_by_hand(hand_oracle):
+    data = stats.load(hand_oracle)
+    table = stats.condition_table(data, "mlp")
+    rows = {r.key: r for r in table.rows}
+    assert [r.label for r in table.rows][2] == "PPL (oracle)"
+    assert rows["ppl-oracle"].final.mean == pytest.approx(1.0)  # (1.5 + 0.5) / 2
+    assert rows["ppl-oracle"].final.sem == pytest.approx(0.5)
+    assert rows["fs-ppl-oracle"].final.mean == pytest.approx(0.2)  # (0.2 + 0.1 + 0.3) / 3
+    assert rows["fs-ppl-oracle"].final.sem == pytest.approx(0.1 / math.sqrt(3))
+    assert [rows[k].reached for k in ("ppl-oracle", "fs-ppl-oracle")] == [1, 3]
+    assert [rows[k].unfinished for k in ("ppl-oracle", "fs-ppl-oracle")] == [0, 1]
+    # the paper's three pairs, then the learning gap and the premise
+    pairs = [(c.first_key, c.second_key) for c in table.comparisons]
+    assert pairs == [
+        ("fs", "ppl"),
+        ("fs", "fs-ppl"),
+        ("ppl", "fs-ppl"),
+        ("fs-ppl", "fs-ppl-oracle"),
+        ("fs-ppl-oracle", "fs"),
+    ]
+    gap, premise = table.comparisons[3:]
+    assert (gap.first, gap.second) == ("FS-PPL", "FS-PPL (oracle)")
+    # (0.5, 0.25) vs (0.2, 0.1, 0.3): 0.5 above all three, 0.25 above two, below one
+    assert gap.delta == pytest.approx(4 / 6)
+    assert gap.mean_difference == pytest.approx(0.375 - 0.2)
+    reference = scipy.stats.mannwhitneyu([0.5, 0.25], [0.2, 0.1, 0.3], alternative="two-sided")
+    assert gap.p == pytest.approx(reference.pvalue)
+    assert premise.delta == -1.0 and premise.p == pytest.approx(2 / math.comb(5, 2))
+    assert premise.mean_difference == pytest.approx(0.2 - 2.0)
+    # linear has no FS-PPL of its own: no learning gap, but the premise
+    linear = stats.condition_table(data, "linear")
+    assert [(c.first, c.second) for c in linear.comparisons] == [
+        ("FS", "PPL"),
+        ("FS-PPL (oracle)", "FS"),
+    ]
+
+
+def test_a_store_without_the_oracle_has_no_oracle_cells(hand):
+    data = stats.load(hand)
+    assert not data.has_oracle and "oracle" not in data.user_models
+    for condition in data.conditions:
+        table = stats.condition_table(data, condition)
+        assert not any("oracle" in r.key or "oracle" in r.label for r in table.rows)
+        assert not any("oracle" in c.first_key + c.second_key for c in table.comparisons)
+
+
+def test_an_oracle_only_experiment_is_its_own_condition(tmp_path):
+    spec = [
+        ("fs", None, [2.0, 1.0]),
+        ("ppl", "oracle", [2.0, 0.5]),
+        ("fs-ppl", "oracle", [1.0, 0.25]),
+    ]
+    store = fill_store(tmp_path / "r.db", "bound", spec)
+    data = stats.load(store)
+    assert data.conditions == ["oracle"]
+    table = stats.condition_table(data, "oracle")
+    assert [r.label for r in table.rows] == ["FS", "PPL (oracle)", "FS-PPL (oracle)"]
+    assert [(c.first_key, c.second_key) for c in table.comparisons] == [
+        ("fs", "ppl-oracle"),
+        ("fs", "fs-ppl-oracle"),
+        ("ppl-oracle", "fs-ppl-oracle"),
+    ]
+    store.close()

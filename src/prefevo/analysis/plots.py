@@ -8,6 +8,11 @@ dashed, PPL solid, FS-PPL dotted (the paper's text says otherwise for FS and PPL
 the legend says which is which). FS uses no user model, so the same FS trials
 appear in every condition's figure.
 
+Where the experiment ran the oracle user model (the surrogate's own rule, the
+upper bound of what learning can give), every condition's figure also shows PPL
+(oracle) and FS-PPL (oracle), dash-dotted in their variant's colour: the same
+oracle trials in each figure, as for FS.
+
 matplotlib (extra ``plot``) is imported when a figure is drawn, on the Agg
 backend, through :class:`matplotlib.figure.Figure` rather than pyplot, so drawing
 keeps no global state.
@@ -36,6 +41,17 @@ STYLES: dict[str, dict[str, str]] = {
     "ppl": {"linestyle": "-", "color": "#d62728", "style": "solid"},
     "fs-ppl": {"linestyle": ":", "color": "#2ca02c", "style": "dotted"},
 }
+#: The oracle's curves: dash-dotted (none of the caption's three), in the variant's colour.
+ORACLE_STYLE = {"linestyle": "-.", "style": "dash-dot"}
+_OTHER_STYLE = {"linestyle": "-.", "color": "black", "style": "dash-dot"}
+
+
+def line_style(variant: str, oracle: bool = False) -> dict[str, str]:
+    """Line style, colour and the style's name in the legend, of a variant's curve."""
+    style = STYLES.get(variant, _OTHER_STYLE)
+    return {**style, **ORACLE_STYLE} if oracle else dict(style)
+
+
 FIGSIZE = (6.4, 4.0)
 """Inches; at DPI the PNG is 960 x 600 pixels, the PDF page 460.8 x 288 points."""
 DPI = 150
@@ -76,7 +92,7 @@ def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, 
         counts[cell.label] = band.n
         if band.n == 0:
             continue
-        style = STYLES.get(cell.variant, {"linestyle": "-.", "color": "black", "style": "dash-dot"})
+        style = line_style(cell.variant, cell.oracle)
         common = {"linestyle": style["linestyle"], "color": style["color"]}
         held = f", {band.held} ended early" if band.held else ""
         label = f"{cell.label}, {style['style']} (n = {band.n}{held})"

@@ -9,6 +9,12 @@ versions and machines that ran its trials, trial counts by status, failed trials
 errors and, where :mod:`prefevo.analysis.show` is installed, a top-down picture of
 the robot paths of one finished trial per variant and condition (issue 6).
 
+Where the experiment ran the oracle user model, each condition's figure and table
+also show PPL (oracle) and FS-PPL (oracle), each under its variant, and the tests
+add FS-PPL vs FS-PPL (oracle), the learning gap, and FS-PPL (oracle) vs FS,
+whether the world holds the paper's premise. :func:`report_numbers` gives the
+tables' numbers as a JSON-ready dict (``prefevo report --json``).
+
 Only finished trials count; the store is opened read-only, so a report may be
 written while the experiment still runs. Both files are written by the small
 :class:`Document` below rather than a Markdown library: the HTML needs no extra
@@ -230,6 +236,55 @@ def comparison_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+# --- the numbers as JSON -----------------------------------------------------------------
+
+
+def _finite(value: float) -> float | None:
+    """A number for JSON: NaN (no value, e.g. the s.e.m. of one trial) becomes null."""
+    return float(value) if math.isfinite(value) else None
+
+
+def report_numbers(
+    data: ExperimentData, reached_below: float = DEFAULT_REACHED_BELOW
+) -> dict[str, Any]:
+    """The numbers of the report's tables, ready for json.dumps (``prefevo report --json``).
+
+    ``{"experiment", "reached_below", "conditions": [{"condition", "variants", "tests"}]}``:
+    per condition of the report (null for an FS-only experiment), ``variants`` maps
+    each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
+    "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached"}``: finished trials, mean
+    and standard error of their final best dEnd, and the share of them whose final
+    best dEnd is below ``reached_below``. ``tests`` are the table's two-sided
+    Mann-Whitney tests ``{"a", "b", "p", "delta", "cliffs_delta"}``: cell keys,
+    the p-value, mean(a) - mean(b) and Cliff's delta of a against b. A value that
+    does not exist (the s.e.m. of one trial, anything of none) is null.
+    """
+    conditions = []
+    for condition in data.conditions:
+        table = condition_table(data, condition, reached_below)
+        variants = {
+            row.key: {
+                "n": row.final.n,
+                "mean": _finite(row.final.mean),
+                "sem": _finite(row.final.sem),
+                "reached": _finite(row.reached_share),
+            }
+            for row in table.rows
+        }
+        tests = [
+            {
+                "a": c.first_key,
+                "b": c.second_key,
+                "p": _finite(c.p),
+                "delta": _finite(c.mean_difference),
+                "cliffs_delta": _finite(c.delta),
+            }
+            for c in table.comparisons
+        ]
+        conditions.append({"condition": condition, "variants": variants, "tests": tests})
+    return {"experiment": data.name, "reached_below": reached_below, "conditions": conditions}
+
+
 # --- pictures of robot paths (issue 6) -------------------------------------------------
 
 
@@ -265,20 +320,18 @@ def path_pictures(
     except ImportError as error:
         return [], f"prefevo.analysis.show cannot be imported ({error})"
     pictures = []
-    for variant in data.variants:
-        for condition in [None] if variant == "fs" else data.conditions:
-            cell = data.cells.get((variant, condition))
-            chosen = None if cell is None else pick_trial(cell, pick)
-            if cell is None or chosen is None:
-                continue
-            row, final = chosen
-            target = out_dir / f"paths-{variant}-{condition or 'all'}-trial{row.id}.png"
-            try:
-                path: Path | None = Path(save_paths_figure(store, row.id, target))
-                problem = None
-            except Exception as error:  # another module's failure must not lose the report
-                path, problem = None, f"{type(error).__name__}: {error}"
-            pictures.append(Picture(cell, row, final, path, problem))
+    for cell in data.all_cells():
+        chosen = pick_trial(cell, pick)
+        if chosen is None:
+            continue
+        row, final = chosen
+        target = out_dir / f"paths-{cell.variant}-{cell.condition or 'all'}-trial{row.id}.png"
+        try:
+            path: Path | None = Path(save_paths_figure(store, row.id, target))
+            problem = None
+        except Exception as error:  # another module's failure must not lose the report
+            path, problem = None, f"{type(error).__name__}: {error}"
+        pictures.append(Picture(cell, row, final, path, problem))
     return pictures, None
 
 
@@ -367,6 +420,16 @@ def build_document(
         "(2006). p-values are two-sided Mann-Whitney U (scipy.stats.mannwhitneyu), "
         "not corrected for multiple comparisons."
     )
+    if data.has_oracle:
+        doc.paragraph(
+            "PPL (oracle) and FS-PPL (oracle) replace the learned user model by the "
+            "oracle, the surrogate user's own rule: the upper bound of what learning "
+            "can give. They learn nothing, so, like FS, the same oracle trials appear in "
+            "every condition, each under its variant. Besides the tests of the "
+            "condition's own variants, FS-PPL vs FS-PPL (oracle) measures the learning "
+            "gap and FS-PPL (oracle) vs FS whether the world holds the paper's premise "
+            "(that preferences, given perfectly, help fitness-based search)."
+        )
     by_condition = {f.condition: f for f in figures}
     for condition in data.conditions:
         doc.heading(2, f"{_condition_name(condition)}: {CONDITION_TITLES.get(condition, '')}")
@@ -400,8 +463,9 @@ def build_document(
         )
         for pic in pictures:
             where = "all conditions" if pic.cell.condition is None else pic.cell.condition
+            name = pic.cell.label if pic.cell.oracle else f"{pic.cell.label} ({where})"
             caption = (
-                f"{pic.cell.label} ({where}): trial {pic.trial.id}, replicate "
+                f"{name}: trial {pic.trial.id}, replicate "
                 f"{pic.trial.replicate}, final dEnd {pic.final:.3f} ({which} of "
                 f"{len(pic.cell.done)})"
             )
@@ -412,17 +476,13 @@ def build_document(
 
     doc.heading(1, "Trials")
     status_rows = []
-    for variant in data.variants:
-        for condition in [None] if variant == "fs" else data.conditions:
-            cell = data.cells.get((variant, condition))
-            if cell is None:
-                continue
-            c = cell.counts()
-            status_rows.append(
-                [cell.label, condition or "-"]
-                + [str(c[s]) for s in STATUSES]
-                + [str(len(cell.rows))]
-            )
+    for cell in data.all_cells():
+        c = cell.counts()
+        status_rows.append(
+            [cell.label, cell.condition or "-"]
+            + [str(c[s]) for s in STATUSES]
+            + [str(len(cell.rows))]
+        )
     status_rows.append(["all", ""] + [str(counts[s]) for s in STATUSES] + [str(len(data.rows))])
     doc.table(["variant", "user model", *STATUSES, "total"], status_rows)
     failed = [row for row in data.rows if row.status == "failed"]

@@ -3,12 +3,14 @@
 Each opens the results database read-only, so it may run while ``prefevo
 experiment`` writes to it. A missing or foreign database, an unknown experiment,
 an experiment with no finished trials or a missing optional dependency is one
-line on stderr and exit code 2.
+line on stderr and exit code 2. ``report --json`` prints the report's numbers as
+JSON instead of writing files (the shape: JSON_SHAPE, docs/analysis.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sqlite3
 from collections.abc import Iterator
@@ -17,6 +19,22 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.errors import UsageError
+
+DEFAULT_REACHED_BELOW = 1.0
+"""prefevo.analysis.stats.DEFAULT_REACHED_BELOW, repeated so that building the command
+line imports none of the analysis modules (test_report checks that the two agree)."""
+
+JSON_SHAPE = """\
+--json prints (null where a value does not exist, e.g. the s.e.m. of one trial):
+  {"experiment": NAME, "reached_below": 1.0,
+   "conditions": [{"condition": "mlp",
+     "variants": {"fs": {"n": .., "mean": .., "sem": .., "reached": ..},
+                  "ppl": {..}, "fs-ppl": {..}, "ppl-oracle": {..}, "fs-ppl-oracle": {..}},
+     "tests": [{"a": "fs", "b": "ppl", "p": .., "delta": .., "cliffs_delta": ..}, ..]},
+    ..]}
+n: finished trials; mean, sem: their final best dEnd; reached: the share of them
+below --reached-below. tests: two-sided Mann-Whitney U of a against b, with
+delta = mean(a) - mean(b). The oracle's keys appear only where it ran."""
 
 
 @contextmanager
@@ -57,21 +75,43 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from prefevo.analysis.report import write_report
-
     if not math.isfinite(args.reached_below) or args.reached_below <= 0:
         raise UsageError(f"--reached-below must be a positive number, got {args.reached_below}")
+    if args.json:
+        given = [
+            option
+            for option, value in (("--out", args.out), ("--paths-trial", args.paths_trial))
+            if value is not None
+        ]
+        if given:
+            raise UsageError(
+                f"--json writes no files: {' and '.join(given)} cannot be used with it"
+            )
+        return _report_json(args)
+    from prefevo.analysis.report import write_report
+
     with _open_store(args.database) as store:
         files = write_report(
             store,
-            args.out,
+            args.out or "report",
             args.experiment,
             reached_below=args.reached_below,
-            pick=args.paths_trial,
+            pick=args.paths_trial or "median",
         )
     print(f"wrote {files.markdown} and {files.html}")
     if files.pictures_unavailable:
         print(f"robot path pictures unavailable: {files.pictures_unavailable}")
+    return 0
+
+
+def _report_json(args: argparse.Namespace) -> int:
+    """``prefevo report --json``: the report's numbers on stdout, no files."""
+    from prefevo.analysis.report import report_numbers
+    from prefevo.analysis.stats import load
+
+    with _open_store(args.database) as store:
+        numbers = report_numbers(load(store, args.experiment), args.reached_below)
+    print(json.dumps(numbers, indent=2, allow_nan=False))
     return 0
 
 
@@ -96,23 +136,35 @@ def register(commands: Any) -> None:
     plot.set_defaults(handler=cmd_plot)
 
     report = commands.add_parser(
-        "report", help="Markdown and HTML report: figures, tables, tests, failed trials"
+        "report",
+        help="Markdown and HTML report: figures, tables, tests, failed trials",
+        description=(
+            "Write report.md, report.html, figures/ and paths/ under --out; or, with "
+            "--json, print the tables' numbers as one JSON object and write nothing."
+        ),
+        epilog=JSON_SHAPE,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     report.add_argument("database", metavar="RESULTS.db", help="results database")
     report.add_argument("--experiment", metavar="NAME", help="default: the database's only one")
-    report.add_argument("--out", metavar="DIR", default="report", help="default: ./report")
+    report.add_argument("--out", metavar="DIR", help="default: ./report")
     report.add_argument(
         "--reached-below",
         type=float,
-        default=1.0,
+        default=DEFAULT_REACHED_BELOW,
         metavar="DISTANCE",
-        help="a trial reached the target if its final best dEnd is below this (default 1.0)",
+        help="a trial reached the target if its final best dEnd is below this "
+        f"(default {DEFAULT_REACHED_BELOW})",
     )
     report.add_argument(
         "--paths-trial",
         choices=["median", "best"],
-        default="median",
         help="which finished trial per variant to picture (default: median final dEnd)",
+    )
+    report.add_argument(
+        "--json",
+        action="store_true",
+        help="print the numbers of the report's tables as JSON on stdout (shape below)",
     )
     report.set_defaults(handler=cmd_report)
 

@@ -9,6 +9,12 @@ trial's curve is not yet comparable with the others.
 FS uses no user model, so it runs once per replicate and its trials belong to
 every user-model condition, as in Fig. 3 (a: mlp, b: linear, c: no-compass).
 
+The ``oracle`` user model (the surrogate's own rule instead of a learned model) is
+not one of Fig. 3's conditions but the upper bound of all three: its PPL and
+FS-PPL trials, labelled "PPL (oracle)" and "FS-PPL (oracle)", are shown beside the
+learned ones in every condition, like FS. Only an experiment with no learned
+condition at all has an ``oracle`` condition of its own.
+
 Everything here is numpy; :func:`compare` imports scipy (extra ``plot``) when called.
 """
 
@@ -24,20 +30,27 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from prefevo.store import StoreError, TrialRow
+from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, VARIANTS
 
 if TYPE_CHECKING:
     from prefevo.store import Store
 
-#: The variants in the order of the paper (section 2); mirrors prefevo.variants.VARIANTS,
-#: repeated here so that reading a database does not import scikit-learn.
-VARIANT_ORDER: tuple[str, ...] = ("fs", "ppl", "fs-ppl")
+# The orders come from prefevo.vocabulary, the light module behind prefevo.variants
+# and prefevo.users.model (importing those two loads scikit-learn and MuJoCo, which
+# reading a database does not need; test_stats checks both).
+
+#: The variants in the order of the paper (section 2).
+VARIANT_ORDER: tuple[str, ...] = VARIANTS
 VARIANT_LABELS = {"fs": "FS", "ppl": "PPL", "fs-ppl": "FS-PPL"}
-#: The user-model conditions of Fig. 3a, 3b and 3c; mirrors prefevo.users.model.CONDITIONS.
-CONDITION_ORDER: tuple[str, ...] = ("mlp", "linear", "no-compass")
-CONDITION_TITLES = {
+#: The learned user models of Fig. 3a, 3b and 3c.
+PAPER_CONDITION_ORDER: tuple[str, ...] = PAPER_CONDITIONS
+#: Every user-model condition, the oracle last, in this order in figures, tables and JSON.
+CONDITION_ORDER: tuple[str, ...] = CONDITIONS
+CONDITION_TITLES: dict[str | None, str] = {
     "mlp": "user model with one hidden layer of three neurons (Fig. 3a)",
     "linear": "user model with no hidden layer (Fig. 3b)",
     "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
+    ORACLE: "oracle user model, the surrogate's own rule (the upper bound of learning)",
     None: "fitness-based search only",
 }
 #: "Reached the target": final best dEnd below this, about one body length.
@@ -170,6 +183,11 @@ class Comparison:
     p: float
     delta: float
     """Cliff's delta, first against second (negative: the first gets closer)."""
+    mean_difference: float = math.nan
+    """Mean of the first group's values minus the second's."""
+    first_key: str = ""
+    second_key: str = ""
+    """The groups' cell keys (Cell.key: "fs-ppl", "fs-ppl-oracle", ...), where known."""
 
     @property
     def small(self) -> bool:
@@ -186,7 +204,13 @@ class Comparison:
 
 
 def compare(
-    first: str, a: Sequence[float] | np.ndarray, second: str, b: Sequence[float] | np.ndarray
+    first: str,
+    a: Sequence[float] | np.ndarray,
+    second: str,
+    b: Sequence[float] | np.ndarray,
+    *,
+    first_key: str = "",
+    second_key: str = "",
 ) -> Comparison:
     """Mann-Whitney U (scipy.stats.mannwhitneyu, two-sided) with Cliff's delta."""
     scipy_stats = optional_import("scipy.stats", "plot", "the Mann-Whitney U test")
@@ -203,6 +227,9 @@ def compare(
         float(result.statistic),
         float(result.pvalue),
         cliffs_delta(x, y),
+        float(x.mean() - y.mean()),
+        first_key,
+        second_key,
     )
 
 
@@ -251,8 +278,20 @@ class Cell:
     """(len(done),) final best dEnd of each done trial."""
 
     @property
+    def oracle(self) -> bool:
+        """Whether the cell's trials use the oracle user model."""
+        return self.condition == ORACLE
+
+    @property
     def label(self) -> str:
-        return VARIANT_LABELS.get(self.variant, self.variant)
+        """ "FS", "PPL", "FS-PPL", or "PPL (oracle)", "FS-PPL (oracle)"."""
+        label = VARIANT_LABELS.get(self.variant, self.variant)
+        return f"{label} ({ORACLE})" if self.oracle else label
+
+    @property
+    def key(self) -> str:
+        """The cell's name in JSON: the variant, or "ppl-oracle", "fs-ppl-oracle"."""
+        return f"{self.variant}-{ORACLE}" if self.oracle else self.variant
 
     def counts(self) -> dict[str, int]:
         out = dict.fromkeys(STATUSES, 0)
@@ -269,7 +308,9 @@ class ExperimentData:
     rows: list[TrialRow]
     curves: dict[int, np.ndarray]
     conditions: list[str | None]
-    """User-model conditions present, in Fig. 3's order; [None] for an FS-only run."""
+    """User-model conditions with a figure and a table of their own, in Fig. 3's
+    order: the learned ones present (the oracle's trials are shown in each of
+    them), else ["oracle"] if only the oracle ran, else [None] for an FS-only run."""
     variants: list[str]
     cells: dict[tuple[str, str | None], Cell] = field(default_factory=dict)
 
@@ -277,15 +318,44 @@ class ExperimentData:
         """The variant's trials in a condition (FS ignores the condition)."""
         return self.cells[(variant, None if variant == "fs" else condition)]
 
+    @property
+    def user_models(self) -> list[str]:
+        """Every user model of a PPL or FS-PPL trial, the oracle included, in order."""
+        return _order({m for _, m in self.cells if m is not None}, CONDITION_ORDER)
+
+    @property
+    def has_oracle(self) -> bool:
+        """Whether any trial uses the oracle user model."""
+        return any(cell.oracle for cell in self.cells.values())
+
     def cells_of(self, condition: str | None) -> list[Cell]:
-        """The cells shown in one condition's figure and table, in the paper's order."""
+        """The cells shown in one condition's figure and table, in the paper's order.
+
+        In a learned condition each preference variant is followed by its oracle
+        cell, where there is one: FS, PPL, PPL (oracle), FS-PPL, FS-PPL (oracle).
+        """
         out = []
         for variant in self.variants:
-            if variant != "fs" and condition is None:
+            if variant == "fs":
+                keys: list[tuple[str, str | None]] = [(variant, None)]
+            elif condition is None:
                 continue
-            key = (variant, None if variant == "fs" else condition)
-            if key in self.cells:
-                out.append(self.cells[key])
+            elif condition == ORACLE:
+                keys = [(variant, ORACLE)]
+            else:
+                keys = [(variant, condition), (variant, ORACLE)]
+            out += [self.cells[key] for key in keys if key in self.cells]
+        return out
+
+    def all_cells(self) -> list[Cell]:
+        """Every cell once, by variant and then user model (FS first, the oracle last)."""
+        out = []
+        models = self.user_models
+        for variant in self.variants:
+            for model in [None] if variant == "fs" else models:
+                cell = self.cells.get((variant, model))
+                if cell is not None:
+                    out.append(cell)
         return out
 
     def counts(self) -> dict[str, int]:
@@ -318,7 +388,9 @@ def load(
     variants = _order({row.variant for row in rows}, VARIANT_ORDER)
     present = {row.user_model for row in rows if row.variant != "fs"}
     present.discard(None)
-    conditions: list[str | None] = list(_order(present, CONDITION_ORDER)) or [None]
+    user_models = _order(present, CONDITION_ORDER)
+    learned = [m for m in user_models if m != ORACLE]
+    conditions: list[str | None] = list(learned or user_models) or [None]
     data = ExperimentData(name, rows, curves, conditions, variants)
     for row in rows:
         key = (row.variant, None if row.variant == "fs" else row.user_model)
@@ -357,6 +429,8 @@ class VariantRow:
     """Done trials whose final best dEnd is below the threshold."""
     unfinished: int
     """Trials of the cell not (yet) done: pending, running or failed."""
+    key: str = ""
+    """The cell's key (Cell.key): "fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle"."""
 
     @property
     def reached_share(self) -> float:
@@ -371,13 +445,31 @@ class ConditionTable:
     reached_below: float
 
 
+def comparison_pairs(data: ExperimentData, condition: str | None) -> list[tuple[Cell, Cell]]:
+    """The pairs of cells a condition's table tests, first against second.
+
+    Every pair of the condition's own cells (FS, PPL, FS-PPL: for an oracle-only
+    experiment, its oracle cells); then, where the oracle ran beside a learned
+    condition, FS-PPL vs FS-PPL (oracle), the learning gap, and FS-PPL (oracle) vs
+    FS, whether the world holds the paper's premise that preferences help FS.
+    """
+    cells = data.cells_of(condition)
+    own = [c for c in cells if not c.oracle or condition == ORACLE]
+    pairs = [(first, second) for i, first in enumerate(own) for second in own[i + 1 :]]
+    if condition not in (None, ORACLE):
+        by_key = {c.key: c for c in cells}
+        for first, second in (("fs-ppl", "fs-ppl-oracle"), ("fs-ppl-oracle", "fs")):
+            if first in by_key and second in by_key:
+                pairs.append((by_key[first], by_key[second]))
+    return pairs
+
+
 def condition_table(
     data: ExperimentData, condition: str | None, reached_below: float = DEFAULT_REACHED_BELOW
 ) -> ConditionTable:
-    """Final distances per variant and pairwise Mann-Whitney tests, for one condition."""
-    cells = data.cells_of(condition)
+    """Final distances per variant and Mann-Whitney tests (comparison_pairs), for one condition."""
     rows = []
-    for cell in cells:
+    for cell in data.cells_of(condition):
         rows.append(
             VariantRow(
                 cell.variant,
@@ -385,11 +477,20 @@ def condition_table(
                 summarize(cell.finals),
                 int(np.sum(cell.finals < reached_below)),
                 len(cell.rows) - len(cell.done),
+                cell.key,
             )
         )
     comparisons = []
-    for i, first in enumerate(cells):
-        for second in cells[i + 1 :]:
-            if first.finals.size and second.finals.size:
-                comparisons.append(compare(first.label, first.finals, second.label, second.finals))
+    for first, second in comparison_pairs(data, condition):
+        if first.finals.size and second.finals.size:
+            comparisons.append(
+                compare(
+                    first.label,
+                    first.finals,
+                    second.label,
+                    second.finals,
+                    first_key=first.key,
+                    second_key=second.key,
+                )
+            )
     return ConditionTable(condition, rows, comparisons, reached_below)
