@@ -3,9 +3,11 @@
     python benchmarks/bench_evaluate.py [--population 30] [--repeats 5]
 
 Prints robot-steps per second of `evaluate` (batched), of a bare `mj_step` loop and
-of a naive per-robot Python loop with the same controller, their ratios, and the
-extra resident memory of evaluating the population (without poses), measured in a
-fresh subprocess.
+of a naive per-robot Python loop with the same controller, their ratios, the ceiling
+(`mujoco.rollout` replaying the engine's motor commands in C on the same threads) and
+the engine's share of it at 16 robots, at a lockstep batch of 256 and at 128 robots on
+one thread, and the extra resident memory of evaluating the population (without
+poses), measured in a fresh subprocess.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ def main() -> None:
         print(json.dumps(result))
         return
     for key, value in result.items():
-        print(f"{key:26s} {value:,.2f}" if isinstance(value, float) else f"{key:26s} {value}")
+        print(f"{key:32s} {value:,.2f}" if isinstance(value, float) else f"{key:32s} {value}")
 
 
 if __name__ == "__main__":

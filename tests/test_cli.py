@@ -124,6 +124,15 @@ def test_bench_json_keys(capsys):
         "naive_loop_steps_per_s",
         "ratio_vs_bare",
         "ratio_vs_naive",
+        "ceiling_steps_per_s",
+        "ratio_vs_ceiling",
+        "engine_steps_per_s_16",
+        "ceiling_steps_per_s_16",
+        "ratio_vs_ceiling_16",
+        "engine_steps_per_s_256",
+        "ceiling_steps_per_s_256",
+        "ratio_vs_ceiling_256",
+        "ratio_vs_ceiling_128_1thread",
     ):
         assert result[key] > 0
 

@@ -1,7 +1,10 @@
+import math
+
 import mujoco
 import numpy as np
 import pytest
 
+from prefevo.robot import evaluate as evaluate_module
 from prefevo.robot import sensors
 from prefevo.robot.controller import (
     motor_outputs,
@@ -15,7 +18,14 @@ from prefevo.robot.evaluate import (
     evaluate,
     fitness_from_photo_error,
 )
-from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_model
+from prefevo.robot.model import (
+    DEFAULT_ROBOT,
+    LEG_NAMES,
+    PHOTO_BODIES,
+    PHOTO_LEG_FACINGS,
+    RobotParameters,
+    build_model,
+)
 from prefevo.robot.reference import reference_genome
 from prefevo.robot.sensors import photo
 
@@ -144,6 +154,17 @@ def test_controller_sum_is_the_sequential_loop_bit_for_bit():
         )
 
 
+def _plain_direction_gain(body, facing, light) -> float:
+    """The directional photosensor's (1 + cos a) / 2 in plain Python floats."""
+    to_x, to_y = light[0] - body[0], light[1] - body[1]
+    distance = math.sqrt(to_x * to_x + to_y * to_y)
+    if distance == 0.0:
+        return 1.0
+    length = math.sqrt(facing[0] * facing[0] + facing[1] * facing[1]) * distance
+    cos = (facing[0] * to_x + facing[1] * to_y) / length if length > 0.0 else 0.0
+    return (1.0 + min(max(cos, -1.0), 1.0)) * 0.5
+
+
 def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str, np.ndarray]:
     """One robot on its own MjData, every formula written out and recomputed each step:
     what the engine's buffers, views and windowed sums must reproduce bit for bit."""
@@ -159,6 +180,16 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
     def read() -> np.ndarray:
         touch = sensors.touch(data.sensordata[touch_adr])
         light = sensors.photo(data.xpos[None, bodies, :2].copy(), task.target, task.light_falloff)
+        if robot.photo_directional:
+            r = data.xmat[torso]  # row-major: r[3 * row + column]
+            facings = [(r[1], r[4])] + [
+                (r[0] * cx + r[1] * cy, r[3] * cx + r[4] * cy) for cx, cy in PHOTO_LEG_FACINGS
+            ]
+            gains = [
+                _plain_direction_gain(data.xpos[body, :2], facing, task.target)
+                for body, facing in zip(bodies, facings, strict=True)
+            ]
+            light = light * np.array(gains)
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
         return np.concatenate([touch, light[0], heading])
 
@@ -190,3 +221,72 @@ def test_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task):
         expected = _evaluate_plainly(genome, task)
         for field, value in expected.items():
             assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def engine_path(request, monkeypatch):
+    """Run a test on the compiled control step and on the numpy formulas."""
+    if request.param == "numpy":
+        monkeypatch.setattr(evaluate_module, "_kernel", lambda: None)
+    elif evaluate_module._kernel() is None:
+        pytest.skip("the compiled step is not available here")
+    return request.param
+
+
+DIRECTIONAL = RobotParameters(photo_directional=True)
+
+
+def test_directional_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task, engine_path):
+    task = short_task.model_copy(update={"steps": 250})
+    genomes = np.vstack([random_genomes(np.random.default_rng(12), 3) * 2, reference_genome()])
+    behaviors = evaluate(genomes, task, DIRECTIONAL, threads=2)
+    for i, genome in enumerate(genomes):
+        expected = _evaluate_plainly(genome, task, DIRECTIONAL)
+        for field, value in expected.items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+
+
+def test_isotropic_plain_loop_on_both_engine_paths(short_task, engine_path):
+    task = short_task.model_copy(update={"steps": 100})
+    genomes = random_genomes(np.random.default_rng(13), 3) * 2
+    behaviors = evaluate(genomes, task, threads=2)
+    for i, genome in enumerate(genomes):
+        for field, value in _evaluate_plainly(genome, task).items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+
+
+@pytest.mark.parametrize("robot", [DEFAULT_ROBOT, DIRECTIONAL], ids=["isotropic", "directional"])
+def test_compiled_and_numpy_paths_give_the_same_bits(short_task, robot, monkeypatch):
+    if evaluate_module._kernel() is None:
+        pytest.skip("the compiled step is not available here")
+    genomes = np.vstack([random_genomes(np.random.default_rng(14), 7) * 3, reference_genome()])
+    compiled = evaluate(genomes, short_task, robot, threads=2, pose_every=40)
+    monkeypatch.setattr(evaluate_module, "_kernel", lambda: None)
+    plain = evaluate(genomes, short_task, robot, threads=2, pose_every=40)
+    for field in ("fitness", "position_half", "position_end", "d_edge", "d_end", "max_y",
+                  "sensors_half", "sensors_end", "poses"):  # fmt: skip
+        assert getattr(compiled, field).tobytes() == getattr(plain, field).tobytes(), field
+
+
+def test_directional_sensors_change_only_the_directional_robot(short_task):
+    genomes = random_genomes(np.random.default_rng(15), 2)
+    isotropic = evaluate(genomes, short_task)
+    directional = evaluate(genomes, short_task, DIRECTIONAL)
+    assert not np.array_equal(isotropic.sensors_half[:, :5], directional.sensors_half[:, :5])
+    assert ((directional.sensors_half[:, :5] >= 0) & (directional.sensors_half[:, :5] <= 1)).all()
+
+
+def test_recorded_controls_replay_the_engine(short_task):
+    genomes = random_genomes(np.random.default_rng(16), 3)
+    behaviors, controls = evaluate_module._recorded_controls(genomes, short_task)
+    assert controls.shape == (3, short_task.steps, 4)
+    assert (np.abs(controls) <= np.radians(45.0)).all()
+    assert behaviors.fitness.tobytes() == evaluate(genomes, short_task).fitness.tobytes()
+    model = build_model(short_task)
+    torso = model.body("torso").id
+    for i in range(3):  # a plain MjData given the recorded commands moves the same
+        data = mujoco.MjData(model)
+        for ctrl in controls[i]:
+            data.ctrl[:] = ctrl
+            mujoco.mj_step(model, data)
+        assert data.xpos[torso, :2].tobytes() == behaviors.position_end[i].tobytes()

@@ -109,7 +109,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
         _print_json(result)
     else:
         for key, value in result.items():
-            print(f"{key:28s} {value:,.1f}" if isinstance(value, float) else f"{key:28s} {value}")
+            print(f"{key:32s} {value:,.2f}" if isinstance(value, float) else f"{key:32s} {value}")
     return 0
 
 

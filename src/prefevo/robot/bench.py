@@ -10,7 +10,16 @@ are measured in one run on the same model and genomes, best of ``repeats``:
    controllers gave, recorded beforehand; writing them is its only work besides
    ``mj_step``. ``bare_idle_loop_steps_per_s`` is the same loop with the motors
    left at 0 (robots standing still), for reference;
-3. ``naive loop``: a Python loop per robot with the same sensors and controller.
+3. ``naive loop``: a Python loop per robot with the same sensors and controller;
+4. ``ceiling``: ``mujoco.rollout`` replaying open-loop, in C on the engine's number
+   of threads, the motor commands the engine gave the same genomes (recorded from
+   the engine itself, so that it reproduces exactly the engine's motion: checked).
+   It is what stepping the physics alone costs, and ``ratio_vs_ceiling`` (engine /
+   ceiling throughput) is the share the engine keeps of it with sensors, controller
+   and Python in the loop. Measured at ``small`` robots (one trial's generation), at
+   a lockstep batch of ``lockstep`` robots (16 trials' generations in one call; the
+   plain ``ceiling_steps_per_s`` and ``ratio_vs_ceiling``), both on every thread,
+   and at ``single`` robots on one thread (one lockstep group per worker process).
 """
 
 from __future__ import annotations
@@ -19,13 +28,14 @@ import time
 from collections.abc import Callable
 
 import mujoco
+import mujoco.rollout
 import numpy as np
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS, random_genomes
-from prefevo.robot.evaluate import default_threads, evaluate
+from prefevo.robot.evaluate import _recorded_controls, default_threads, evaluate
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_model
-from prefevo.task import paper_task
+from prefevo.task import Task, paper_task
 
 
 def _bare_loop(model: mujoco.MjModel, controls: np.ndarray, substeps: int) -> None:
@@ -67,6 +77,59 @@ def _naive_loop(
                 mujoco.mj_step(model, data)
 
 
+class _Ceiling:
+    """``mujoco.rollout`` replaying the engine's motor commands for ``genomes``.
+
+    The thread pool, the per-thread ``MjData`` and the output arrays are made once,
+    outside the timed calls, which then are the C library stepping the physics.
+    """
+
+    def __init__(self, task: Task, genomes: np.ndarray, threads: int) -> None:
+        self.model = model = build_model(task)
+        behaviors, controls = _recorded_controls(genomes, task)
+        substeps = DEFAULT_ROBOT.substeps
+        # a control step holds its command for `substeps` physics steps
+        self.controls = np.ascontiguousarray(np.repeat(controls, substeps, axis=1))
+        n, self.nstep = len(genomes), self.controls.shape[1]
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        start = mujoco.MjData(model)
+        self.initial_state = np.empty((n, mujoco.mj_stateSize(model, spec)))
+        for row in self.initial_state:
+            mujoco.mj_getState(model, start, row, spec)
+        self.warmstart = np.zeros((n, model.nv))  # as after a reset, for every robot
+        self.state = np.zeros((n, self.nstep, self.initial_state.shape[1]))
+        self.sensordata = np.zeros((n, self.nstep, model.nsensordata))
+        self.pool = mujoco.rollout.Rollout(nthread=threads if threads > 1 else 0)
+        self.data = [mujoco.MjData(model) for _ in range(threads)]
+        self.models = [model] * n
+        self()
+        # The engine's torso position at T is the derived xpos of its last physics
+        # substep, i.e. qpos after nstep - 1 steps (state: time, qpos, qvel).
+        replayed = self.state[:, self.nstep - 2, 1:3] if self.nstep > 1 else None
+        if replayed is not None and replayed.tobytes() != behaviors.position_end.tobytes():
+            raise AssertionError("the ceiling's rollout does not reproduce the engine's motion")
+
+    def __call__(self) -> None:
+        self.pool.rollout(
+            self.models,
+            self.data,
+            self.initial_state,
+            self.controls,
+            skip_checks=True,
+            nstep=self.nstep,
+            initial_warmstart=self.warmstart,
+            state=self.state,
+            sensordata=self.sensordata,
+        )
+
+    def close(self) -> None:
+        self.pool.close()
+
+
+def _engine(genomes: np.ndarray, task: Task, threads: int) -> Callable[[], object]:
+    return lambda: evaluate(genomes, task, threads=threads)
+
+
 def _best_times(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
     """Best wall time of each run. Rounds interleave the runs (each once per round),
     so that a slow spell of a shared machine hits all of them alike."""
@@ -79,8 +142,19 @@ def _best_times(runs: dict[str, Callable[[], object]], repeats: int) -> dict[str
     return best
 
 
-def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 5) -> dict:
-    """Robot-steps per second of the engine, the bare loop and the naive loop."""
+def run_benchmark(
+    population: int = 30,
+    steps: int = 1000,
+    repeats: int = 5,
+    small: int = 16,
+    lockstep: int = 256,
+    single: int = 128,
+) -> dict:
+    """Robot-steps per second of the engine, the bare and naive loops and the ceiling.
+
+    The loops run on ``population`` robots; engine and ceiling also on ``small`` and
+    ``lockstep`` robots on every thread and on ``single`` robots on one thread.
+    """
     task = paper_task().model_copy(update={"steps": steps})
     model = build_model(task)
     genomes = random_genomes(np.random.default_rng(0), population)
@@ -89,21 +163,33 @@ def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 5) -> 
     controls = np.zeros((population, steps, N_MOTORS))
     _naive_loop(model, genomes, steps, substeps, task.target, record=controls)
     idle_controls = np.zeros_like(controls)
-    times = _best_times(
-        {
-            "engine": lambda: evaluate(genomes, task),
-            "bare": lambda: _bare_loop(model, controls, substeps),
-            "idle": lambda: _bare_loop(model, idle_controls, substeps),
-            "naive": lambda: _naive_loop(model, genomes, steps, substeps, task.target),
-        },
-        repeats,
-    )
+    threads = default_threads()
+    sizes = {f"_{small}": (small, threads), f"_{lockstep}": (lockstep, threads)}
+    sizes[f"_{single}_1thread"] = (single, 1)
+    runs: dict[str, Callable[[], object]] = {
+        "engine": lambda: evaluate(genomes, task),
+        "bare": lambda: _bare_loop(model, controls, substeps),
+        "idle": lambda: _bare_loop(model, idle_controls, substeps),
+        "naive": lambda: _naive_loop(model, genomes, steps, substeps, task.target),
+    }
+    ceilings = []
+    for suffix, (n, nthread) in sizes.items():
+        these = random_genomes(np.random.default_rng(1), n)
+        ceiling = _Ceiling(task, these, nthread)
+        ceilings.append(ceiling)
+        runs["engine" + suffix] = _engine(these, task, nthread)
+        runs["ceiling" + suffix] = ceiling
+    try:
+        times = _best_times(runs, repeats)
+    finally:
+        for ceiling in ceilings:
+            ceiling.close()
     engine, bare, idle, naive = (times[k] for k in ("engine", "bare", "idle", "naive"))
-    return {
+    result = {
         "population": population,
         "steps": steps,
         "substeps": substeps,
-        "threads": default_threads(),
+        "threads": threads,
         "engine_steps_per_s": robot_steps / engine,
         "bare_loop_steps_per_s": robot_steps / bare,
         "bare_idle_loop_steps_per_s": robot_steps / idle,
@@ -111,3 +197,10 @@ def run_benchmark(population: int = 30, steps: int = 1000, repeats: int = 5) -> 
         "ratio_vs_bare": bare / engine,
         "ratio_vs_naive": naive / engine,
     }
+    for suffix, (n, _) in sizes.items():
+        result["engine_steps_per_s" + suffix] = n * steps / times["engine" + suffix]
+        result["ceiling_steps_per_s" + suffix] = n * steps / times["ceiling" + suffix]
+        result["ratio_vs_ceiling" + suffix] = times["ceiling" + suffix] / times["engine" + suffix]
+    result["ceiling_steps_per_s"] = result[f"ceiling_steps_per_s_{lockstep}"]
+    result["ratio_vs_ceiling"] = result[f"ratio_vs_ceiling_{lockstep}"]
+    return result

@@ -2,10 +2,14 @@
 
 :func:`evaluate` runs every genome of an ``(n, 40)`` array for T control steps,
 one :class:`mujoco.batch.Batch` per thread: MuJoCo steps the simulations without
-the GIL while the controller and the sensors are numpy expressions vectorised over
-robots, so Python stays out of the inner loop. A simulation's result does not
-depend on the batch size, its other members or the thread count, and equals that
-of a plain loop over one ``MjData`` per robot bit for bit.
+the GIL, and between two of its calls one compiled call
+(:mod:`prefevo.robot.kernel`, also without the GIL) reads the sensors, adds the
+step to eq. 1's sum and sets the motor targets, so that Python stays out of the
+inner loop. Where that kernel is not available the same formulas run as numpy
+expressions vectorised over robots, with the same results bit for bit. A
+simulation's result does not depend on the batch size, its other members or the
+thread count, and equals that of a plain loop over one ``MjData`` per robot bit
+for bit.
 """
 
 from __future__ import annotations
@@ -13,7 +17,8 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import NamedTuple
+from functools import lru_cache
+from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
 import mujoco.batch
@@ -25,10 +30,14 @@ from prefevo.robot.model import (
     DEFAULT_ROBOT,
     LEG_NAMES,
     PHOTO_BODIES,
+    PHOTO_LEG_FACINGS,
     RobotParameters,
     build_model,
 )
 from prefevo.task import Task
+
+if TYPE_CHECKING:
+    from prefevo.robot.kernel import FusedKernel
 
 #: Number of user-model features per read-out: five photosensors and the compass.
 N_FEATURES = sensors.N_PHOTO + 1
@@ -109,27 +118,50 @@ class _Readout:
     only cost time in the simulation loop.
     """
 
-    def __init__(self, model: mujoco.MjModel, batch: mujoco.batch.Batch, task: Task) -> None:
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        batch: mujoco.batch.Batch,
+        task: Task,
+        robot: RobotParameters = DEFAULT_ROBOT,
+        poses: bool = False,
+    ) -> None:
         self.light_falloff = task.light_falloff
         self.light = np.asarray(task.target, dtype=np.float64)
+        self.directional = robot.photo_directional
         xpos, xmat = batch.bind("xpos"), batch.bind("xmat")
-        self.xquat = batch.bind("xquat")
-        self.xpos = xpos
+        # the batch copies every bound output after each call: orientations only
+        # for replays
+        self.xquat = batch.bind("xquat") if poses else None
+        self.xpos, self.xmat = xpos, xmat
+        self.sensordata = batch.bind("sensordata")
         self.photo_bodies = _consecutive([model.body(name).id for name in PHOTO_BODIES])
-        torso = model.body("torso").id
-        touch = _consecutive([model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES])
+        self.torso = torso = model.body("torso").id
+        self.touch_sensors = touch = _consecutive(
+            [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
+        )
         self.photo_xy = xpos[:, self.photo_bodies, :2]
         self.torso_xy = xpos[:, torso, :2]
         self.torso_y = xpos[:, torso, 1]
         # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
-        # in world x and y.
+        # in world x and y, and elements 0, 1, 3, 4 the horizontal block that turns
+        # the legs' corners into the world.
         self.forward = xmat[:, torso, 1:5:3]
-        self.contact_force = batch.bind("sensordata")[:, touch]
+        self.rotation = _rotation_xy(xmat[:, torso, :])
+        self.contact_force = self.sensordata[:, touch]
+        n = batch.nsim
         self._photo_scratch = np.empty(self.photo_xy.shape)
-        self._compass_scratch = np.empty(batch.nsim)
+        self._compass_scratch = np.empty(n)
+        if self.directional:
+            self._facing = np.empty((n, sensors.N_PHOTO, 2))
+            self._facing_scratch = np.empty((n, sensors.N_TOUCH, 2))
+            self._gain = np.empty((n, sensors.N_PHOTO))
+            self._gain_scratch = np.empty((n, sensors.N_PHOTO, 7))
 
     def photo(self) -> np.ndarray:
-        return sensors.photo(self.photo_xy, self.light, self.light_falloff)
+        return _photo(
+            self.photo_xy, self.rotation, self.light, self.light_falloff, self.directional
+        )
 
     def compass(self) -> np.ndarray:
         return sensors.compass(self.forward)
@@ -147,12 +179,50 @@ class _Readout:
             out=row.photo,
             scratch=self._photo_scratch,
         )
+        if self.directional:
+            facing = sensors.photo_facings(
+                self.rotation, _CORNERS, out=self._facing, scratch=self._facing_scratch
+            )
+            gain = sensors.photo_direction(
+                self.photo_xy, facing, self.light, out=self._gain, scratch=self._gain_scratch
+            )
+            np.multiply(row.photo, gain, out=row.photo)
         sensors.compass(self.forward, out=row.compass, scratch=self._compass_scratch)
 
     def pose(self) -> np.ndarray:
+        assert self.xquat is not None, "made with poses=True"
         return np.concatenate(
             [self.xpos[:, self.photo_bodies, :], self.xquat[:, self.photo_bodies, :]], axis=2
         )
+
+
+_CORNERS = np.array(PHOTO_LEG_FACINGS, dtype=np.float64)
+"""Where the legs' photosensors face in the torso frame, ``(4, 2)`` (inward along the
+diagonals: RobotParameters.photo_directional; sensors.photo_facings)."""
+
+
+def _rotation_xy(xmat: np.ndarray) -> np.ndarray:
+    """The upper-left 2 x 2 blocks of row-major rotation matrices ``(n, 9)``, as a view
+    ``(n, 2, 2)`` (``[:, r, c]``: world axis r of body axis c)."""
+    block = xmat[:, :6].reshape(xmat.shape[0], 2, 3)[:, :, :2]
+    assert np.shares_memory(block, xmat), "a view, refreshed with the batch's outputs"
+    return block
+
+
+def _photo(
+    body_xy: np.ndarray,
+    rotation: np.ndarray,
+    light: tuple[float, float] | np.ndarray,
+    falloff: float,
+    directional: bool,
+) -> np.ndarray:
+    """The photosensors ``(n, 5)`` of bodies ``(n, 5, 2)`` on a torso turned by
+    ``rotation`` ``(n, 2, 2)``: isotropic, or directional (RobotParameters)."""
+    value = sensors.photo(body_xy, light, falloff)
+    if directional:
+        facing = sensors.photo_facings(rotation, _CORNERS)
+        value = value * sensors.photo_direction(body_xy, facing, light)
+    return value
 
 
 def _consecutive(ids: list[int]) -> slice:
@@ -201,13 +271,25 @@ def end_state_photo(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> np.nd
     The robot is placed in its rest pose with its torso on the target, facing the
     start heading (the light green robot of the paper's Fig. 1).
     """
+    return _end_state_photo(task, robot).copy()
+
+
+@lru_cache(maxsize=16)
+def _end_state_photo(task: Task, robot: RobotParameters) -> np.ndarray:
+    # cached: every evaluate call needs it, and an MjData costs a millisecond
     model = build_model(task, robot)
     data = mujoco.MjData(model)
     data.qpos[0] = task.target[0]
     data.qpos[1] = task.target[1]
     mujoco.mj_forward(model, data)
     ids = [model.body(name).id for name in PHOTO_BODIES]
-    return sensors.photo(data.xpos[None, ids, :2], task.target, task.light_falloff)[0]
+    rotation = _rotation_xy(data.xmat[None, model.body("torso").id])
+    value = _photo(
+        data.xpos[None, ids, :2], rotation, task.target, task.light_falloff,
+        robot.photo_directional,
+    )[0]  # fmt: skip
+    value.flags.writeable = False
+    return value
 
 
 def evaluate(
@@ -234,9 +316,8 @@ def evaluate(
 
     With several threads the robots are split into one group per thread, each
     simulated in its own :class:`mujoco.batch.Batch` by its own Python thread.
-    MuJoCo releases the GIL while it steps, so one group's physics runs while
-    another group's sensors and controller are computed: a single batch on a
-    thread pool would leave its threads idle during that Python work every step.
+    MuJoCo releases the GIL while it steps, and so does the compiled step between
+    its calls, so the groups' threads run side by side.
     """
     weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
     if threads is None:
@@ -245,12 +326,38 @@ def evaluate(
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     if pose_every is not None and (not isinstance(pose_every, int) or pose_every < 1):
         raise ValueError(f"pose_every must be a positive integer or None, got {pose_every!r}")
+    kernel = _kernel()  # loaded (or compiled) once, before the threads start
+    target_photo = end_state_photo(task, robot)
+
+    def simulate(group: np.ndarray) -> Behaviors:
+        return _simulate(group, task, robot, pose_every, kernel, target_photo)
+
     groups = [g for g in np.array_split(weights, min(threads, weights.shape[0])) if len(g)]
     if len(groups) == 1:
-        return _simulate(groups[0], task, robot, pose_every)
+        return simulate(groups[0])
     with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-        parts = list(pool.map(lambda group: _simulate(group, task, robot, pose_every), groups))
+        parts = list(pool.map(simulate, groups))
     return _concatenate(parts)
+
+
+def _recorded_controls(
+    genomes: object, task: Task, robot: RobotParameters = DEFAULT_ROBOT
+) -> tuple[Behaviors, np.ndarray]:
+    """The robots' behaviours and the motor targets they were given at each control
+    step, ``(n, T, nu)``, for replaying their motion open-loop (the benchmark's
+    ceiling). One group on this thread: the motion does not depend on grouping."""
+    weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
+    controls = np.empty((weights.shape[0], task.steps, build_model(task, robot).nu))
+    target_photo = end_state_photo(task, robot)
+    behaviors = _simulate(weights, task, robot, None, _kernel(), target_photo, controls)
+    return behaviors, controls
+
+
+def _kernel() -> FusedKernel | None:
+    """The compiled control step, or None for the numpy formulas (same results)."""
+    from prefevo.robot.kernel import fused_kernel  # imports numba: only when simulating
+
+    return fused_kernel()
 
 
 def _concatenate(parts: list[Behaviors]) -> Behaviors:
@@ -271,19 +378,134 @@ def _concatenate(parts: list[Behaviors]) -> Behaviors:
     )
 
 
+class _Run(NamedTuple):
+    """What a simulation loop hands back to :func:`_simulate`."""
+
+    photo_error: np.ndarray
+    max_y: np.ndarray
+    position_half: np.ndarray
+    sensors_half: np.ndarray
+    sensors_end: np.ndarray
+    poses: list[np.ndarray]
+
+
 def _simulate(
-    weights: np.ndarray, task: Task, robot: RobotParameters, pose_every: int | None
+    weights: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    pose_every: int | None,
+    kernel: FusedKernel | None,
+    target_photo: np.ndarray,
+    record_ctrl: np.ndarray | None = None,
 ) -> Behaviors:
-    """One batch of robots, ``weights`` ``(n, 4, 10)``, on one thread."""
+    """One batch of robots, ``weights`` ``(n, 4, 10)``, on one thread.
+
+    ``target_photo`` is s^(r) of eq. 1 (:func:`end_state_photo`). ``record_ctrl``
+    ``(n, T, nu)``, if given, receives the motor targets of every step (the
+    benchmark replays them open-loop).
+    """
     n = weights.shape[0]
     model = build_model(task, robot)
     batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
-    readout = _Readout(model, batch, task)  # bind before any call: outputs fill on calls
+    # bind before any call: outputs fill on calls
+    readout = _Readout(model, batch, task, robot, poses=pose_every is not None)
     ctrl = batch.bind("ctrl")
     batch.reset()
-    target_photo = end_state_photo(task, robot)
-    motor_range = np.radians(robot.motor_range_deg)
+    loop = _kernel_loop if kernel is not None else _numpy_loop
+    run = loop(
+        weights, task, robot, pose_every, kernel, batch, readout, ctrl, target_photo, record_ctrl
+    )
+    position_end = readout.torso_xy.copy()
+    fitness = fitness_from_photo_error(run.photo_error, task.steps)
+    return Behaviors(
+        fitness=fitness,
+        position_half=run.position_half,
+        position_end=position_end,
+        d_edge=distance(run.position_half, task.edge_point),  # eq. 6
+        d_end=distance(position_end, task.target),  # eq. 7
+        max_y=run.max_y,
+        sensors_half=run.sensors_half,
+        sensors_end=run.sensors_end,
+        poses=None if pose_every is None else np.stack(run.poses, axis=1),
+        pose_every=pose_every,
+    )
 
+
+def _kernel_loop(
+    weights: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    pose_every: int | None,
+    kernel: FusedKernel | None,
+    batch: mujoco.batch.Batch,
+    readout: _Readout,
+    ctrl: np.ndarray,
+    target_photo: np.ndarray,
+    record_ctrl: np.ndarray | None,
+) -> _Run:
+    """The step loop with one compiled call between two physics calls."""
+    from prefevo.robot import kernel as k
+
+    assert kernel is not None
+    n = weights.shape[0]
+    params = np.zeros(k.N_PARAMS)
+    params[k.P_LIGHT_X], params[k.P_LIGHT_Y] = readout.light
+    params[k.P_FALLOFF_SQ] = readout.light_falloff * readout.light_falloff
+    params[k.P_TURN] = 2.0 * np.pi
+    params[k.P_MOTOR_RANGE] = np.radians(robot.motor_range_deg)
+    params[k.P_TOUCH_THRESHOLD] = sensors.TOUCH_THRESHOLD
+    params[k.P_TARGET_PHOTO : k.P_TARGET_PHOTO + sensors.N_PHOTO] = target_photo
+    params[k.P_CORNERS : k.P_CORNERS + 8] = _CORNERS.ravel()
+    ids = np.zeros(k.N_IDS, dtype=np.int64)
+    ids[k.I_PHOTO_BODY] = readout.photo_bodies.start
+    ids[k.I_TORSO] = readout.torso
+    ids[k.I_TOUCH] = readout.touch_sensors.start
+    ids[k.I_DIRECTIONAL] = robot.photo_directional
+    loops = kernel.new_loops()
+    weights = np.ascontiguousarray(weights)
+    inputs = np.empty((n, sensors.N_INPUTS))
+    work = np.empty(k.work_size(n))
+    photo_error = np.zeros(n)
+    max_y = readout.torso_y.copy()
+    xpos, xmat, sensordata = readout.xpos, readout.xmat, readout.sensordata
+    step_fn = kernel.step
+    # t = 0: the reset state's readings (not in eq. 1) and the first motor targets
+    step_fn(xpos, xmat, sensordata, weights, params, ids, loops, inputs, work, photo_error,
+            max_y, ctrl, False)  # fmt: skip
+    poses = [] if pose_every is None else [readout.pose()]
+    position_half = sensors_half = None
+    steps, half, substeps = task.steps, task.half_step, robot.substeps
+    for step in range(1, steps + 1):
+        if record_ctrl is not None:
+            record_ctrl[:, step - 1] = ctrl
+        batch.step(nstep=substeps)
+        step_fn(xpos, xmat, sensordata, weights, params, ids, loops, inputs, work, photo_error,
+                max_y, ctrl, True)  # fmt: skip
+        if step == half:
+            position_half = readout.torso_xy.copy()
+            sensors_half = inputs[:, _PHOTO_COLUMNS.start :].copy()
+        if pose_every is not None and step % pose_every == 0:
+            poses.append(readout.pose())
+    assert position_half is not None and sensors_half is not None  # steps >= 2
+    return _Run(photo_error, max_y, position_half, sensors_half,
+                inputs[:, _PHOTO_COLUMNS.start :].copy(), poses)  # fmt: skip
+
+
+def _numpy_loop(
+    weights: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    pose_every: int | None,
+    kernel: FusedKernel | None,
+    batch: mujoco.batch.Batch,
+    readout: _Readout,
+    ctrl: np.ndarray,
+    target_photo: np.ndarray,
+    record_ctrl: np.ndarray | None,
+) -> _Run:
+    """The step loop in numpy: the formulas the kernel reproduces bit for bit."""
+    n = weights.shape[0]
+    motor_range = np.radians(robot.motor_range_deg)
     # The sensors write straight into rows of controller inputs, one row per step
     # for the last _WINDOW steps, and every buffer exists before the loop: a step
     # then allocates nothing, and eq. 1's sum is folded in once per window.
@@ -302,6 +524,8 @@ def _simulate(
     for step in range(1, steps + 1):
         motor_outputs(weights, row.inputs, out=action, scratch=products)  # last step's readings
         np.multiply(action, motor_range, out=ctrl)
+        if record_ctrl is not None:
+            record_ctrl[:, step - 1] = ctrl
         batch.step(nstep=robot.substeps)
         slot = step % _WINDOW
         row = rows[slot]
@@ -317,20 +541,8 @@ def _simulate(
         if pose_every is not None and step % pose_every == 0:
             poses.append(readout.pose())
     assert position_half is not None and sensors_half is not None  # steps >= 2
-    position_end = readout.torso_xy.copy()
-    fitness = fitness_from_photo_error(photo_error, steps)
-    return Behaviors(
-        fitness=fitness,
-        position_half=position_half,
-        position_end=position_end,
-        d_edge=distance(position_half, task.edge_point),  # eq. 6
-        d_end=distance(position_end, task.target),  # eq. 7
-        max_y=max_y,
-        sensors_half=sensors_half,
-        sensors_end=np.column_stack([row.photo, row.compass]),
-        poses=None if pose_every is None else np.stack(poses, axis=1),
-        pose_every=pose_every,
-    )
+    return _Run(photo_error, max_y, position_half, sensors_half,
+                np.column_stack([row.photo, row.compass]), poses)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -362,7 +574,7 @@ def sense_at(
     model = build_model(task, robot)
     n = placements.shape[0]
     batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
-    readout = _Readout(model, batch, task)  # bind before any call: outputs fill on calls
+    readout = _Readout(model, batch, task, robot)  # bind before any call: outputs fill on calls
     batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
     qpos = batch.bind("qpos")
     base_z = model.body("torso").pos[2]

@@ -22,6 +22,9 @@ from prefevo.task import Task
 LEG_NAMES = ("front_left", "front_right", "back_right", "back_left")
 #: Corner of the torso each leg hangs from, in the torso frame (x right, y forward).
 LEG_CORNERS = ((-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
+#: Where each leg's directional photosensor looks, in the torso frame: inward along the
+#: torso's diagonal, across the body (see RobotParameters.photo_directional).
+PHOTO_LEG_FACINGS = tuple((-cx, -cy) for cx, cy in LEG_CORNERS)
 #: Bodies carrying a photosensor, in sensor order s1..s5 (paper: one in each body).
 PHOTO_BODIES = ("torso", *LEG_NAMES)
 
@@ -62,11 +65,18 @@ class RobotParameters(BaseModel):
     """Physics steps per control step; T = 1000 control steps is 20 s of simulated time."""
     photo_directional: bool = False
     """Photosensors as the paper's text leaves them (False: each reads the light's
-    distance alone) or directional (True): each faces outward, the torso's along its
-    forward axis and each leg's along the torso's diagonal through its hip, and reads
-    the isotropic value times ``(1 + cos a) / 2``, ``a`` the angle between its facing
-    and the direction to the light. Directional sensors tell the light's bearing
-    relative to the body, which a reactive controller can steer by."""
+    distance alone) or directional (True): each reads the isotropic value times
+    ``(1 + cos a) / 2``, ``a`` the angle between its facing and the direction to the
+    light. The torso's faces its forward axis; each leg's, at its hip, looks inward
+    along the torso's diagonal, across the body (PHOTO_LEG_FACINGS). Directional
+    sensors tell the light's bearing relative to the body, which a reactive
+    controller can steer by and a user model can place the robot by (with the
+    compass). The legs look inward, not outward, because eq. 1 compares every
+    reading with the robot's over the light (s^(r)): there a leg looking outward
+    faces away from the light and reads 0, so that, with outward legs, a robot far
+    from the light would match s^(r) better than one at the barrier (eq. 1 would
+    reward fleeing the light); looking inward, every sensor over the light sees it,
+    and eq. 1 keeps rewarding nearness (docs/calibration.md)."""
 
 
 DEFAULT_ROBOT = RobotParameters()

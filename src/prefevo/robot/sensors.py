@@ -57,6 +57,71 @@ def photo(
     return value
 
 
+def photo_facings(
+    rotation: np.ndarray,
+    corners: np.ndarray,
+    out: np.ndarray | None = None,
+    scratch: np.ndarray | None = None,
+) -> np.ndarray:
+    """Where each photosensor faces in the horizontal plane, ``(n, 2, 2) -> (n, 5, 2)``.
+
+    ``rotation`` is the upper-left 2 x 2 block of the torso's rotation matrix
+    (``rotation[:, r, c]``: world axis ``r`` of torso axis ``c``; MuJoCo's row-major
+    ``xmat`` elements 0, 1, 3, 4). The torso's sensor faces its forward axis (local
+    +y, column 1: what the compass reads); leg ``k``'s faces outward along the torso's
+    diagonal through its hip, ``corners[k]`` ``(4, 2)`` (torso x right, y forward, as
+    :data:`prefevo.robot.model.LEG_CORNERS`) rotated into the world. The vectors are
+    the horizontal parts, not normalised (:func:`photo_direction` divides by their
+    length). ``scratch``, if given, is ``(n, 4, 2)``.
+    """
+    n = rotation.shape[0]
+    facing = np.empty((n, N_PHOTO, 2)) if out is None else out
+    np.copyto(facing[:, 0, :], rotation[:, :, 1])
+    legs = facing[:, 1:, :]  # [i, k, r] = R[r, 0] * cx_k + R[r, 1] * cy_k
+    np.multiply(rotation[:, None, :, 0], corners[None, :, 0, None], out=legs)
+    across = np.multiply(rotation[:, None, :, 1], corners[None, :, 1, None], out=scratch)
+    np.add(legs, across, out=legs)
+    return facing
+
+
+def photo_direction(
+    body_xy: np.ndarray,
+    facing_xy: np.ndarray,
+    light_xy: tuple[float, float] | np.ndarray,
+    out: np.ndarray | None = None,
+    scratch: np.ndarray | None = None,
+) -> np.ndarray:
+    """A directional photosensor's gain ``(1 + cos a) / 2``, ``(n, 5, 2) x 2 -> (n, 5)``.
+
+    ``a`` is the angle in the horizontal plane between a sensor's facing
+    (:func:`photo_facings`) and the direction from its body to the light: the gain is
+    1 facing the light, 1/2 side on and 0 facing away, and a directional sensor reads
+    :func:`photo` times it. On the light itself (distance 0) the gain is 1; a facing
+    with no horizontal part (the torso on its end) counts as side on (cos a = 0).
+    ``cos a`` is the dot product over the product of the lengths, clipped to [-1, 1]
+    against rounding. ``scratch``, if given, is ``(n, 5, 7)``.
+    """
+    work = np.empty((*body_xy.shape[:-1], 7)) if scratch is None else scratch
+    to_light = np.subtract(light_xy, body_xy, out=work[..., 0:2])
+    product = np.multiply(facing_xy, to_light, out=work[..., 2:4])
+    dot = np.add(product[..., 0], product[..., 1], out=work[..., 4])
+    np.multiply(to_light, to_light, out=to_light)
+    distance = np.add(to_light[..., 0], to_light[..., 1], out=work[..., 5])
+    np.sqrt(distance, out=distance)
+    np.multiply(facing_xy, facing_xy, out=product)
+    length = np.add(product[..., 0], product[..., 1], out=work[..., 6])
+    np.sqrt(length, out=length)
+    np.multiply(length, distance, out=length)  # |facing| |to light|
+    cos = np.empty(dot.shape) if out is None else out
+    cos.fill(0.0)  # where there is no length to divide by
+    np.divide(dot, length, out=cos, where=length > 0.0)
+    np.clip(cos, -1.0, 1.0, out=cos)
+    gain = np.add(1.0, cos, out=cos)
+    np.multiply(gain, 0.5, out=gain)
+    np.copyto(gain, 1.0, where=distance == 0.0)
+    return gain
+
+
 def compass(
     forward_xy: np.ndarray, out: np.ndarray | None = None, scratch: np.ndarray | None = None
 ) -> np.ndarray:
