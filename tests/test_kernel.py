@@ -7,7 +7,7 @@ import pytest
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import motor_outputs
-from prefevo.robot.model import LEG_CORNERS
+from prefevo.robot.model import PHOTO_LEG_FACINGS
 
 pytest.importorskip("numba")
 kernel = pytest.importorskip("prefevo.robot.kernel")
@@ -50,7 +50,7 @@ def _numpy_step(xpos, xmat, sensordata, weights, target, directional):
     photo = sensors.photo(body_xy, (0.0, 6.0), 2.0)
     if directional:
         rotation = xmat[:, 1, :6].reshape(-1, 2, 3)[:, :, :2]
-        facing = sensors.photo_facings(rotation, np.array(LEG_CORNERS))
+        facing = sensors.photo_facings(rotation, np.array(PHOTO_LEG_FACINGS))
         photo = photo * sensors.photo_direction(body_xy, facing, (0.0, 6.0))
     compass = sensors.compass(xmat[:, 1, 1:5:3])
     inputs = np.column_stack([sensors.touch(sensordata[:, 2:6]), photo, compass])
@@ -69,7 +69,7 @@ def test_one_step_equals_the_numpy_formulas_bit_for_bit(directional):
     params = np.zeros(kernel.N_PARAMS)
     params[: kernel.P_TARGET_PHOTO] = [0.0, 6.0, 4.0, 2.0 * np.pi, np.radians(45.0), 1e-6]
     params[kernel.P_TARGET_PHOTO : kernel.P_CORNERS] = target
-    params[kernel.P_CORNERS :] = np.ravel(LEG_CORNERS)
+    params[kernel.P_CORNERS :] = np.ravel(PHOTO_LEG_FACINGS)
     ids = np.array([1, 1, 2, int(directional)], dtype=np.int64)
     fused = kernel.fused_kernel()
     inputs, work = np.empty((n, 10)), np.empty(kernel.work_size(n))

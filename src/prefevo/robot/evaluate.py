@@ -145,7 +145,7 @@ class _Readout:
         self.torso_y = xpos[:, torso, 1]
         # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
         # in world x and y, and elements 0, 1, 3, 4 the horizontal block that turns
-        # the legs' corners into the world.
+        # the legs' photosensor facings into the world.
         self.forward = xmat[:, torso, 1:5:3]
         self.rotation = _rotation_xy(xmat[:, torso, :])
         self.contact_force = self.sensordata[:, touch]

@@ -48,7 +48,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; the numpy path 
 # module that defines it changed.
 P_LIGHT_X, P_LIGHT_Y, P_FALLOFF_SQ, P_TURN, P_MOTOR_RANGE, P_TOUCH_THRESHOLD = range(6)
 P_TARGET_PHOTO = 6  # s^(r) of eq. 1, five values
-P_CORNERS = 11  # LEG_CORNERS, four (x, y) pairs
+P_CORNERS = 11  # the legs' photosensor facings (PHOTO_LEG_FACINGS), four (x, y) pairs
 N_PARAMS = P_CORNERS + 8
 I_PHOTO_BODY, I_TORSO, I_TOUCH, I_DIRECTIONAL = range(4)
 N_IDS = 4

@@ -68,11 +68,12 @@ def photo_facings(
     ``rotation`` is the upper-left 2 x 2 block of the torso's rotation matrix
     (``rotation[:, r, c]``: world axis ``r`` of torso axis ``c``; MuJoCo's row-major
     ``xmat`` elements 0, 1, 3, 4). The torso's sensor faces its forward axis (local
-    +y, column 1: what the compass reads); leg ``k``'s faces outward along the torso's
-    diagonal through its hip, ``corners[k]`` ``(4, 2)`` (torso x right, y forward, as
-    :data:`prefevo.robot.model.LEG_CORNERS`) rotated into the world. The vectors are
-    the horizontal parts, not normalised (:func:`photo_direction` divides by their
-    length). ``scratch``, if given, is ``(n, 4, 2)``.
+    +y, column 1: what the compass reads); leg ``k``'s faces ``corners[k]`` ``(4, 2)``
+    (torso x right, y forward; evaluate gives
+    :data:`prefevo.robot.model.PHOTO_LEG_FACINGS`, inward along the torso's diagonals)
+    rotated into the world. The vectors are the horizontal parts, not normalised
+    (:func:`photo_direction` divides by their length). ``scratch``, if given, is
+    ``(n, 4, 2)``.
     """
     n = rotation.shape[0]
     facing = np.empty((n, N_PHOTO, 2)) if out is None else out
