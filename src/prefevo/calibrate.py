@@ -104,21 +104,25 @@ def run_calibration(
 
 def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
     """The calibration's table from its stored trials."""
-    curves = store.curves(plan.name)
     rows = [r for r in store.trials(plan.name) if r.status == "done"]
-    arms: dict[str, list[np.ndarray]] = {}
+    arms: dict[str, list[list[dict[str, Any]]]] = {}
     for row in rows:
         arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"
-        arms.setdefault(arm, []).append(curves[row.id])
+        arms.setdefault(arm, []).append(store.generations(row.id))
     search = {}
-    for arm, arm_curves in sorted(arms.items()):
+    for arm, records in sorted(arms.items()):
         per_budget = {}
         for budget in plan.budgets:
-            final = np.array([curve[budget - 1] for curve in arm_curves])
+            final = np.array([trial[budget - 1]["best_d_end"] for trial in records])
+            edge = np.array([trial[budget - 1]["best_d_edge"] for trial in records])
             per_budget[str(budget)] = {
                 "n": int(final.size),
                 "reached": float(np.mean(final < plan.reached_below)),
                 "median_d_end": float(np.median(final)),
+                "min_d_end": float(final.min()),
+                # where the search got at T/2: near the edge means the user's teaching
+                # worked and the second half is what fails
+                "median_d_edge": float(np.median(edge)),
             }
         search[arm] = per_budget
     oracle_rows = [r for r in rows if r.variant == "fs-ppl" and r.user_model == "oracle"]
