@@ -70,3 +70,16 @@ def test_oracle_trial_is_reproducible():
 def test_oracle_has_no_committee():
     with pytest.raises(ConfigError, match="no committee"):
         small("fs-ppl", query_strategy="committee")
+
+
+def test_explain_refuses_an_oracle_trial(tmp_path):
+    from prefevo.analysis.explain import load_user_model
+    from prefevo.experiment import register_single_trial, run_stored_trial
+    from prefevo.store import Store, StoreError
+
+    config = small("fs-ppl", generations=3, task={"steps": 60})
+    with Store(tmp_path / "r.db") as store:
+        trial_id = register_single_trial(store, config)
+        run_stored_trial(store, trial_id)
+        with pytest.raises(StoreError, match="oracle user model: it learned nothing"):
+            load_user_model(store, trial_id)
