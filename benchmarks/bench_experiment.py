@@ -6,13 +6,14 @@ Runs the same small grid (FS and FS-PPL with the paper's model, ``--trials``
 replicates each, the paper's population and T) twice in one run, each into a fresh
 database with the experiment driver on every core:
 
-* ``old``: one trial per worker process at a time (``--lockstep 1``), as experiments
-  ran before trials were stepped in lockstep;
-* ``lockstep``: each worker steps a group of trials together, simulating all their
-  new robots in one call (the default grouping).
+* ``old``: one trial per worker process at a time (``--lockstep 1``) on the numpy
+  step loop (``PREFEVO_NUMBA=0``), as experiments ran before this change;
+* ``kernel``: one trial per worker, on the compiled step (what the kernel alone buys);
+* ``lockstep``: each worker steps a group of trials together on the compiled step,
+  simulating all their new robots in one call (the default grouping).
 
-The two must store identical results (checked). Prints trials per hour of each,
-their ratio, and the share of each trial's wall time spent outside simulation
+All must store identical results (checked). Prints trials per hour of each, the
+ratios, and the share of each trial's wall time spent outside simulation
 (user-model training, AFPO, storing), read from the trials' own accounts.
 """
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -41,8 +43,11 @@ def grid(trials: int, generations: int) -> dict:
     }
 
 
-def run(config: dict, folder: Path, label: str, workers: int, lockstep: int | None) -> dict:
+def run(
+    config: dict, folder: Path, label: str, workers: int, lockstep: int | None, numba: bool
+) -> dict:
     path = folder / f"{label}.db"
+    os.environ["PREFEVO_NUMBA"] = "1" if numba else "0"  # the spawned workers read it
     start = time.perf_counter()
     with Store(path) as store:
         run_experiment(experiment_from_dict(config), store, workers=workers, lockstep=lockstep)
@@ -70,19 +75,23 @@ def main() -> None:
     args = parser.parse_args()
     config = grid(args.trials, args.generations)
     with tempfile.TemporaryDirectory() as folder:
-        old = run(config, Path(folder), "old", args.workers, lockstep=1)
-        new = run(config, Path(folder), "lockstep", args.workers, lockstep=None)
-    if old.pop("results") != new.pop("results"):
-        raise SystemExit("the two runs stored different results: lockstep is not exact")
+        old = run(config, Path(folder), "old", args.workers, lockstep=1, numba=False)
+        kernel = run(config, Path(folder), "kernel", args.workers, lockstep=1, numba=True)
+        new = run(config, Path(folder), "lockstep", args.workers, lockstep=None, numba=True)
+    if not old.pop("results") == kernel.pop("results") == new.pop("results"):
+        raise SystemExit("the runs stored different results: the engine or lockstep is not exact")
     out = {
         "trials": old["trials"],
         "generations": args.generations,
         "workers": args.workers,
         "wall_s_old": old["wall_s"],
+        "wall_s_kernel": kernel["wall_s"],
         "wall_s_lockstep": new["wall_s"],
         "trials_per_hour_old": old["trials_per_hour"],
+        "trials_per_hour_kernel": kernel["trials_per_hour"],
         "trials_per_hour_lockstep": new["trials_per_hour"],
         "ratio": new["trials_per_hour"] / old["trials_per_hour"],
+        "ratio_lockstep_vs_kernel": new["trials_per_hour"] / kernel["trials_per_hour"],
         "outside_simulation_share_old": old["outside_simulation_share"],
         "outside_simulation_share_lockstep": new["outside_simulation_share"],
         "identical_results": True,
