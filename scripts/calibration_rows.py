@@ -1,6 +1,6 @@
 """The rows of docs/calibration.md's premise table, from `prefevo calibrate --json` files.
 
-    python scripts/calibration_rows.py docs/calibration/*.json
+Usage: ``python scripts/calibration_rows.py docs/calibration/*.json``
 """
 
 from __future__ import annotations
