@@ -1,6 +1,5 @@
 """Named worlds: stored configs keep their world, and v1 results reproduce bit for bit."""
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -11,19 +10,11 @@ from prefevo.config import stored_trial_config, trial_config
 from prefevo.errors import ConfigError
 from prefevo.trial import run_trial
 from prefevo.world import LEGACY_WORLD, WORLDS, world_named
+from test_trial import digest  # the same digest as the golden trials
 
 LEGACY = json.loads((Path(__file__).parent / "data" / "legacy_v1_trials.json").read_text())
 """Two trials stored by prefevo before worlds had names (config JSON without a world or
 a robot), with the digest of their results as that version computed them."""
-
-
-def digest(result):
-    h = hashlib.sha256()
-    for r in result.records:
-        h.update(repr(r.as_dict()).encode())
-    h.update(result.final_genomes.tobytes())
-    h.update(repr(result.preferences).encode())
-    return h.hexdigest()
 
 
 @pytest.mark.parametrize("stored", LEGACY, ids=lambda s: json.loads(s["config_json"])["variant"])

@@ -33,6 +33,7 @@ from scipy.stats import spearmanr
 
 from prefevo.experiment import ExperimentConfig, Progress, experiment_from_dict, run_experiment
 from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.robot.reference import barrier_genome, reference_genome
 from prefevo.store import Store, StoreError
 from prefevo.users.model import UserModel, UserModelConfig, features
 from prefevo.users.preferences import scores
@@ -191,12 +192,7 @@ def _held_out_spearman(
 
 def controller_fitness(world: World) -> dict[str, dict[str, float]]:
     """Eq. 1, dEnd and the highest y of the shipped reference and barrier controllers."""
-    from importlib import resources
-
-    genomes = []
-    for name in ("reference_controller.npy", "barrier_controller.npy"):
-        with resources.files("prefevo.data").joinpath(name).open("rb") as f:
-            genomes.append(np.load(f, allow_pickle=False).reshape(-1))
+    genomes = [reference_genome(), barrier_genome()]
     b = evaluate(np.stack(genomes), world.task, world.robot)
     return {
         label: {

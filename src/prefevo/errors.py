@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import tomllib
 from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -32,3 +35,17 @@ def format_validation_error(error: ValidationError, prefix: str = "") -> list[st
         head = f"{prefix}: " if prefix else ""
         lines.append(f"{head}{where}: {message}{shown}")
     return lines
+
+
+def read_toml(path: str | Path, kind: str) -> dict[str, Any]:
+    """The mapping in a TOML file; a missing, unreadable or invalid ``kind`` file
+    ("task", "experiment", "world") is a ConfigError of one line."""
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ConfigError([f"{kind} file {str(path)!r} does not exist"]) from None
+    except (OSError, UnicodeDecodeError) as error:
+        raise ConfigError([f"{kind} file {str(path)!r} cannot be read: {error}"]) from None
+    except tomllib.TOMLDecodeError as error:
+        raise ConfigError([f"{kind} file {str(path)!r} is not valid TOML: {error}"]) from None

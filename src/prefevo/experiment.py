@@ -33,7 +33,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from prefevo.config import TrialConfig, stored_trial_config, trial_config
-from prefevo.errors import ConfigError, format_validation_error
+from prefevo.errors import ConfigError, format_validation_error, read_toml
 from prefevo.robot.model import RobotParameters
 from prefevo.store import Store, StoreError
 from prefevo.task import Task, load_task
@@ -194,14 +194,7 @@ def experiment_from_dict(raw: Any, source: str = "experiment") -> ExperimentConf
 
 def load_experiment(path: str | Path) -> ExperimentConfig:
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([f"experiment file {str(path)!r} does not exist"]) from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError([f"experiment file {str(path)!r} cannot be read: {error}"]) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError([f"experiment file {str(path)!r} is not valid TOML: {error}"]) from None
+    raw = read_toml(path, "experiment")
     if isinstance(raw.get("task"), str):  # task = "stairs.toml", relative to the file
         raw["task"] = load_task(path.parent / raw["task"]).model_dump()
     return experiment_from_dict(raw, source=str(path))

@@ -8,13 +8,12 @@ loaded with :func:`load_task`, so a new environment needs no code.
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from prefevo.errors import ConfigError, format_validation_error
+from prefevo.errors import ConfigError, format_validation_error, read_toml
 
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -87,14 +86,7 @@ def paper_task() -> Task:
 def load_task(path: str | Path) -> Task:
     """Read a Task from a TOML file; every problem is listed in one ConfigError."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([f"task file {str(path)!r} does not exist"]) from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError([f"task file {str(path)!r} cannot be read: {error}"]) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError([f"task file {str(path)!r} is not valid TOML: {error}"]) from None
+    raw = read_toml(path, "task")
     return task_from_dict(raw, source=str(path))
 
 

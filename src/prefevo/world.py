@@ -8,13 +8,12 @@ the defaults. ``v1`` is the first calibration (docs/calibration.md).
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from prefevo.errors import ConfigError, format_validation_error
+from prefevo.errors import ConfigError, format_validation_error, read_toml
 from prefevo.robot.model import RobotParameters
 from prefevo.task import Task
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
@@ -109,12 +108,5 @@ def world_from_dict(raw: object, source: str = "world") -> World:
 def load_world(path: str | Path) -> World:
     """A candidate world from a TOML file (see :class:`WorldFile`)."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError([f"world file {str(path)!r} does not exist"]) from None
-    except (OSError, UnicodeDecodeError) as error:
-        raise ConfigError([f"world file {str(path)!r} cannot be read: {error}"]) from None
-    except tomllib.TOMLDecodeError as error:
-        raise ConfigError([f"world file {str(path)!r} is not valid TOML: {error}"]) from None
+    raw = read_toml(path, "world")
     return world_from_dict(raw, source=str(path))

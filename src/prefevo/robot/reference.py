@@ -15,5 +15,15 @@ from prefevo.robot.controller import validate_genomes
 
 def reference_genome() -> np.ndarray:
     """The reference controller's 40 weights, ``(40,)``."""
-    with resources.files("prefevo.data").joinpath("reference_controller.npy").open("rb") as f:
-        return validate_genomes(np.load(f))[0]
+    return _shipped("reference_controller.npy")
+
+
+def barrier_genome() -> np.ndarray:
+    """The barrier controller's 40 weights, ``(40,)``: the best fitness-only CMA-ES
+    found, which walks into the barrier (eq. 1's local optimum)."""
+    return _shipped("barrier_controller.npy")
+
+
+def _shipped(name: str) -> np.ndarray:
+    with resources.files("prefevo.data").joinpath(name).open("rb") as f:
+        return validate_genomes(np.load(f, allow_pickle=False))[0]
