@@ -144,4 +144,8 @@ def test_export_to_a_file_path_is_one_line(db, tmp_path, capsys):
     blocker.write_text("x")
     assert main(["export", str(db), "--out", str(blocker)]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and err.startswith("prefevo export: error: cannot write")
+    assert (
+        err.count("\n") == 1
+        and err.startswith("prefevo export: error:")
+        and "is a file, not a folder" in err
+    )

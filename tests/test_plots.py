@@ -161,8 +161,8 @@ def test_plot_command(hand_db, tmp_path, capsys):
     "make, args, message",
     [
         (None, [], "does not exist"),
-        (b"not a database at all", [], "is not a prefevo results database"),
-        (b"", [], "is not a prefevo results database"),
+        (b"not a database at all", [], "not a prefevo results store"),
+        (b"", [], "not a prefevo results store"),
         ("hand", ["--experiment", "nope"], "no experiment 'nope'"),
         ("waiting", [], "no finished trials yet (1 running, 1 pending, 0 failed)"),
     ],

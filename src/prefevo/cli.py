@@ -18,6 +18,7 @@ import numpy as np
 
 from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.errors import ConfigError, UsageError
+from prefevo.files import database_problem, require_output_file, require_output_folder
 from prefevo.vocabulary import CONDITIONS, DEFAULT_WORLD, VARIANTS, WORLD_NAMES
 
 EXIT_USAGE = 2
@@ -43,20 +44,47 @@ def _print_json(payload: dict[str, Any]) -> None:
 
 
 def _load_weights(path: str) -> np.ndarray:
-    from prefevo.robot.controller import validate_genomes
+    """One genome from a ``.npy`` array (never unpickled) or a text/CSV file of numbers."""
+    from prefevo.robot.controller import N_WEIGHTS, validate_genomes
 
+    source = Path(path)
+    if source.is_dir():
+        raise UsageError(f"weights file {path!r} is a folder")
     try:
-        weights = np.load(path, allow_pickle=False)
+        with source.open("rb") as handle:
+            is_npy = handle.read(6) == b"\x93NUMPY"
     except FileNotFoundError:
         raise UsageError(f"weights file {path!r} does not exist") from None
-    except (OSError, ValueError) as error:
-        raise UsageError(f"weights file {path!r} is not a .npy array: {error}") from None
+    except OSError as error:
+        raise UsageError(f"weights file {path!r} cannot be read: {error.strerror}") from None
+    expected = f"expected {N_WEIGHTS} numbers (a .npy array, or text with commas or spaces)"
     try:
-        genomes = validate_genomes(weights)
+        if is_npy:
+            try:
+                weights = np.load(source, allow_pickle=False)
+            except ValueError:  # an object array: loading it would run a pickle
+                raise UsageError(
+                    f"weights file {path!r} is a .npy array of Python objects, which "
+                    f"prefevo never unpickles; {expected}"
+                ) from None
+        else:
+            text = source.read_text()
+            weights = np.array([float(v) for v in text.replace(",", " ").split()])
+    except UnicodeDecodeError:
+        raise UsageError(
+            f"weights file {path!r} is neither a .npy array nor text; {expected}"
+        ) from None
+    except ValueError as error:
+        raise UsageError(f"weights file {path!r}: {error}; {expected}") from None
+    if weights.dtype.kind not in "fiu" or weights.size != N_WEIGHTS:
+        raise UsageError(
+            f"weights file {path!r} holds an array of shape {weights.shape} and type "
+            f"{weights.dtype}; {expected}"
+        )
+    try:
+        genomes = validate_genomes(weights.astype(np.float64).reshape(1, N_WEIGHTS))
     except ValueError as error:
         raise UsageError(f"weights file {path!r}: {error}") from None
-    if genomes.shape[0] != 1:
-        raise UsageError(f"weights file {path!r} holds {genomes.shape[0]} genomes, expected 1")
     return genomes[0]
 
 
@@ -143,6 +171,10 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
 
 def cmd_trial(args: argparse.Namespace) -> int:
     config = _trial_config_from_args(args)
+    if args.out:  # refused before the bar starts, not after the trial ran
+        problem = database_problem(args.out, "results", write=True)
+        if problem is not None:
+            raise UsageError(problem)
     progress = None
     if not args.json:
         from tqdm import tqdm
@@ -288,7 +320,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     )
     plan.experiment()  # validates the grid before anything is written
     if args.json_out:
-        _check_writable(args.json_out)
+        require_output_file(args.json_out)
     try:
         store = Store(args.out)
     except StoreError as error:
@@ -321,15 +353,6 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _check_writable(path: str) -> None:
-    """An output file's folder must exist and the path must not be a folder."""
-    target = Path(path)
-    if target.is_dir():
-        raise UsageError(f"{path!r} is a folder, not a file to write")
-    if not target.parent.is_dir():
-        raise UsageError(f"the folder of {path!r} does not exist")
-
-
 def _budgets(text: str) -> list[int]:
     try:
         values = [int(part) for part in text.split(",")]
@@ -351,6 +374,7 @@ def _default_workers() -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     """The demo preset end to end: run it (resumable), then its report with the figures."""
     out = Path(args.out)
+    require_output_folder(out)
     db = out / "demo.db"
     code = main(["experiment", "--preset", "demo", "--out", str(db)])
     if code not in (0, 1):  # 1: some trial failed; the report shows which
@@ -490,6 +514,7 @@ COMMAND_MODULES = (
     "prefevo.analysis.report_cli",  # plot, report, export
     "prefevo.analysis.explain_cli",  # explain, show
     "prefevo.web.cli",  # serve
+    "prefevo.robot.model_cli",  # model
 )
 
 

@@ -23,7 +23,9 @@ from typing import Any
 
 import numpy as np
 
-SCHEMA_VERSION = 1
+from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
+
+SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -178,25 +180,22 @@ class Store:
 
     def __init__(self, path: str | Path, readonly: bool = False) -> None:
         self.path = Path(path)
-        if readonly:
-            if not self.path.exists():
-                raise StoreError(f"results database {str(self.path)!r} does not exist")
-            uri = f"file:{self.path.resolve()}?mode=ro"
-            try:
-                self._db = sqlite3.connect(uri, uri=True, timeout=30.0)
-            except sqlite3.Error as error:
-                raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
-        else:
-            if self.path.is_dir():
-                raise StoreError(f"{str(self.path)!r} is a folder, not a results database")
-            try:
+        # what the file is, found out before anything is created, migrated or
+        # switched to WAL: a refused file stays byte for byte as it was
+        problem = database_problem(self.path, "results", write=not readonly)
+        if problem is not None:
+            raise StoreError(problem)
+        try:
+            if readonly:
+                self._db = connect_readonly(self.path)
+            else:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._db = sqlite3.connect(self.path, timeout=30.0)
-            except (OSError, sqlite3.Error) as error:
-                raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
+        except (OSError, sqlite3.Error) as error:
+            raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
         self._db.row_factory = sqlite3.Row
-        try:
-            if not readonly:
+        if not readonly:
+            try:
                 self._db.execute("PRAGMA journal_mode=WAL")
                 self._db.execute("PRAGMA synchronous=NORMAL")
                 self._db.executescript(_SCHEMA)
@@ -205,12 +204,9 @@ class Store:
                     (str(SCHEMA_VERSION),),
                 )
                 self._db.commit()
-            row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
-        except sqlite3.DatabaseError as error:
-            message = f"{str(self.path)!r} is not a prefevo results database: {error}"
-            raise StoreError(message) from None
-        if row is None or int(row[0]) != SCHEMA_VERSION:
-            raise StoreError(f"{str(self.path)!r} has an unknown schema version")
+            except sqlite3.DatabaseError as error:
+                self._db.close()
+                raise StoreError(f"cannot write {str(self.path)!r}: {error}") from None
 
     def close(self) -> None:
         self._db.close()

@@ -14,6 +14,7 @@ from typing import Any
 
 from prefevo.argtypes import non_negative_int, positive_float, positive_int
 from prefevo.errors import UsageError
+from prefevo.files import require_output_file, require_output_folder
 
 
 def _open(path: str) -> Any:
@@ -40,6 +41,8 @@ def cmd_explain(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise UsageError(str(error)) from None
     explain.require_pyoperon()
+    out = Path(args.out) if args.out else Path(f"explain-trial-{args.trial}")
+    require_output_folder(out)  # before the regression, not after it
     store = _open(args.results)
     try:
         explain.load_user_model(store, args.trial)  # fail before the bar starts
@@ -67,8 +70,10 @@ def cmd_explain(args: argparse.Namespace) -> int:
         if progress is not None:
             progress.close()
         store.close()
-    out = Path(args.out) if args.out else Path(f"explain-trial-{args.trial}")
-    files = explain.save_explanation(result, out)
+    try:
+        files = explain.save_explanation(result, out)
+    except OSError as error:
+        raise UsageError(f"cannot write the explanation to {str(out)!r}: {error}") from None
     if args.json:
         payload = {
             "trial": result.trial_id,
@@ -102,6 +107,9 @@ def cmd_show(args: argparse.Namespace) -> int:
     from prefevo.store import StoreError
 
     out = Path(args.out) if args.out else Path(".")
+    require_output_folder(out)
+    if args.video:
+        require_output_file(args.video)
     suffix = "" if args.generation is None else f"-gen{args.generation}"
     store = _open(args.results)
     try:

@@ -15,10 +15,10 @@ import math
 import sqlite3
 from collections.abc import Iterator
 from contextlib import contextmanager
-from pathlib import Path
 from typing import Any
 
 from prefevo.errors import UsageError
+from prefevo.files import require_output_folder
 
 DEFAULT_REACHED_BELOW = 1.0
 """prefevo.analysis.stats.DEFAULT_REACHED_BELOW, repeated so that building the command
@@ -38,13 +38,14 @@ delta = mean(a) - mean(b). The oracle's keys appear only where it ran."""
 
 
 @contextmanager
-def _open_store(path: str) -> Iterator[Any]:
-    """The store at ``path``, read-only; every problem with it becomes a UsageError."""
+def _open_store(path: str, out: str | None = None) -> Iterator[Any]:
+    """The store at ``path``, read-only, once the output folder ``out`` (if any) is
+    known to be usable; every problem with either becomes a UsageError."""
+    if out is not None:
+        require_output_folder(out)
     from prefevo.analysis.stats import MissingExtraError
     from prefevo.store import Store, StoreError
 
-    if Path(path).is_dir():
-        raise UsageError(f"{path!r} is a folder, not a results database")
     try:
         store = Store(path, readonly=True)
     except (StoreError, sqlite3.Error) as error:
@@ -64,7 +65,7 @@ def _open_store(path: str) -> Iterator[Any]:
 def cmd_plot(args: argparse.Namespace) -> int:
     from prefevo.analysis.plots import save_figures
 
-    with _open_store(args.database) as store:
+    with _open_store(args.database, args.out) as store:
         written = save_figures(store, args.out, args.experiment)
     for files in written:
         counts = ", ".join(f"{k} n={v}" for k, v in files.counts.items())
@@ -90,7 +91,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         return _report_json(args)
     from prefevo.analysis.report import write_report
 
-    with _open_store(args.database) as store:
+    with _open_store(args.database, args.out or "report") as store:
         files = write_report(
             store,
             args.out or "report",
@@ -118,7 +119,7 @@ def _report_json(args: argparse.Namespace) -> int:
 def cmd_export(args: argparse.Namespace) -> int:
     from prefevo.analysis.export import export_tables
 
-    with _open_store(args.database) as store:
+    with _open_store(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)
     for path, count in written.values():
         print(f"wrote {path} ({count} rows)")

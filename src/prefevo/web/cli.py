@@ -71,18 +71,15 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
     """The TrialConfig to serve: the stored session's (options given must agree with
     it), or a new one from the options, variant fs-ppl by default."""
     from prefevo.config import trial_config
-    from prefevo.web.db import SessionDB, SessionDBError
+    from prefevo.files import database_problem
+    from prefevo.web.db import read_meta
 
+    problem = database_problem(db, "session", write=True)
+    if problem is not None:
+        raise UsageError(problem)
     stored: dict[str, Any] | None = None
     if db.exists():
-        try:
-            sdb = SessionDB(db)
-            try:
-                meta = sdb.meta()
-            finally:
-                sdb.close()
-        except SessionDBError as error:
-            raise UsageError(str(error)) from None
+        meta = read_meta(db)
         if meta:
             if "config_json" not in meta:
                 raise UsageError(f"{str(db)!r} is not a prefevo web session")

@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from prefevo.files import connect_readonly, database_problem
+
 SCHEMA_VERSION = 1
 
 _SCHEMA = """
@@ -102,19 +104,36 @@ class Checkpoint:
     blob: bytes
 
 
+def read_meta(path: str | Path) -> dict[str, str]:
+    """A session file's ``meta``, read without writing (empty for a blank file)."""
+    db = connect_readonly(path)
+    try:
+        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        if "meta" not in tables:
+            return {}
+        return {str(k): str(v) for k, v in db.execute("SELECT key, value FROM meta")}
+    finally:
+        db.close()
+
+
 class SessionDB:
     """The session file; see the module docstring."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        # refuse a results store, a foreign or damaged file before writing anything
+        problem = database_problem(self.path, "session", write=True)
+        if problem is not None:
+            raise SessionDBError(problem)
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._conn = sqlite3.connect(
                 self.path, check_same_thread=False, isolation_level=None, timeout=30.0
             )
             self._conn.execute("PRAGMA journal_mode=WAL")
             self._conn.execute("PRAGMA synchronous=FULL")  # an acknowledged answer survives
             self._conn.executescript(_SCHEMA)
-        except sqlite3.DatabaseError as error:
+        except (OSError, sqlite3.DatabaseError) as error:
             raise SessionDBError(
                 f"{str(self.path)!r} is not a usable SQLite file: {error}"
             ) from None

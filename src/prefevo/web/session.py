@@ -46,6 +46,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from prefevo import files
 from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import default_threads
 from prefevo.trial import GenerationRecord, Trial
@@ -64,7 +65,7 @@ from prefevo.web.replay import ReplayCache, scene
 log = logging.getLogger(__name__)
 
 Choice = Literal["left", "right", "cant_tell"]
-SESSION_FORMAT = "1"
+SESSION_FORMAT = files.SESSION_FORMAT
 #: Look-aheads, one per possible answer (the order they are started in).
 ANSWER_VALUES = (1, -1, 0)
 
