@@ -117,6 +117,36 @@ def _cases() -> list[tuple[str, list[str]]]:
         "explain a trial with no model": ["explain", "t.db", "--trial", "1"],
         "report a missing experiment": ["report", "t.db", "--experiment", "nope"],
         "bench --population 0": ["bench", "--population", "0"],
+        "model --xml a folder": ["model", "--xml", "folder"],
+        "model --xml under a file": ["model", "--xml", "afile/world.xml"],
+        "model --task text": ["model", "--task", "afile", "--xml", "world.xml"],
+        "model --results a session": [
+            "model",
+            "--results",
+            "web.db",
+            "--trial",
+            "1",
+            "--xml",
+            "w.xml",
+        ],
+        "model --results damaged": [
+            "model",
+            "--results",
+            "damaged.db",
+            "--trial",
+            "1",
+            "--xml",
+            "w.xml",
+        ],
+        "model --results a missing trial": [
+            "model",
+            "--results",
+            "t.db",
+            "--trial",
+            "9",
+            "--xml",
+            "w.xml",
+        ],
     }
     cases += list(inputs.items())
     return cases

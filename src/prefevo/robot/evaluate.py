@@ -254,13 +254,19 @@ _WINDOW = 100
 """Steps of readings kept for eq. 1's sum, which is folded in once per window."""
 
 
+def photo_deviation(photo: np.ndarray, target_photo: np.ndarray) -> np.ndarray:
+    """Eq. 1's inner sum ``sum_i |s_i^(t) - s_i^(r)|``, ``(..., 5) -> (...)``: one step's
+    term of the double sum. It runs strictly from sensor 1 to 5 (a cumulative sum),
+    so its value does not depend on the array's shape."""
+    return np.cumsum(np.abs(photo - target_photo), axis=-1)[..., -1]
+
+
 def _add_photo_error(total: np.ndarray, photo: np.ndarray, target_photo: np.ndarray) -> np.ndarray:
     """Eq. 1's double sum: ``total`` plus ``sum_t sum_i |s_i^(t) - s_i^(r)|`` over a
     window of steps, ``photo`` ``(steps, n, 5)``. Both sums run strictly in order
     (sensor 1 to 5, then step by step), so the total does not depend on the window
     or the batch: it is what adding one step at a time would give."""
-    deviation = np.abs(photo - target_photo)
-    per_step = np.cumsum(deviation, axis=2)[:, :, -1]
+    per_step = photo_deviation(photo, target_photo)
     running = np.cumsum(np.concatenate([total[None, :], per_step]), axis=0)
     return running[-1]
 
