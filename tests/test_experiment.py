@@ -1,3 +1,4 @@
+import io
 import json
 import os
 import signal
@@ -10,6 +11,7 @@ import pytest
 
 from prefevo.errors import ConfigError
 from prefevo.experiment import (
+    Progress,
     experiment_from_dict,
     grid,
     load_experiment,
@@ -166,12 +168,45 @@ def _inline_executor(workers, scheduler, timeout=30.0):
     import concurrent.futures as cf
     from contextlib import contextmanager
 
+    from prefevo.experiment import _Pool
+
     @contextmanager
     def pool():
         with cf.ThreadPoolExecutor(max_workers=workers) as executor:
-            yield executor
+            yield _Pool(executor)
 
     return pool()
+
+
+def test_progress_moves_between_chunks_and_a_resumed_run_counts_only_its_work(tmp_path):
+    """One chunk of several seconds: the workers' live reports move the progress
+    before it is stored; a resumed run's head start is not counted as its speed."""
+    from tqdm import tqdm
+
+    from prefevo.cli import show_progress
+
+    slow = {**SMALL, "variants": ["fs"], "generations": 8, "chunk": 8, "task": {"steps": 400}}
+    seen = []
+    with Store(tmp_path / "r.db") as store:
+        run_experiment(
+            experiment_from_dict(slow),
+            store,
+            workers=1,
+            on_progress=lambda p: seen.append((p.generations_done, p.generations_live)),
+        )
+    assert seen[-1] == (8, 0)
+    before_stored = [live for done, live in seen if done == 0]
+    assert max(before_stored) > 0, seen  # it moved while the only chunk ran
+    assert all(done + live <= 8 for done, live in seen)
+
+    resumed = Progress(total_trials=1, generations_done=90, generations_at_start=90)
+    bar = tqdm(total=100, file=io.StringIO())
+    show_progress(bar, resumed)
+    assert bar.initial == 90 and bar.n == 90
+    resumed.generations_live = 5
+    show_progress(bar, resumed)
+    assert bar.n == 95 and bar.initial == 90  # the rate is (n - initial) / elapsed
+    bar.close()
 
 
 def test_chunks_continue_a_trial_exactly():

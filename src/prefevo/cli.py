@@ -268,14 +268,12 @@ def cmd_experiment(args: argparse.Namespace) -> int:
         if not args.quiet:
             from tqdm import tqdm
 
-            bar = tqdm(
-                total=total * config.generations, unit="gen", desc=config.name, smoothing=0.05
-            )
+            bar = tqdm(total=total * config.generations, unit="gen", desc=config.name)
 
         def on_progress(progress: Any) -> None:
             if bar is None:
                 return
-            bar.n = progress.generations_done
+            show_progress(bar, progress)
             bar.set_postfix(
                 done=f"{progress.done}/{total}", running=progress.running, failed=progress.failed
             )
@@ -330,12 +328,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         if not args.quiet:
             from tqdm import tqdm
 
-            bar = tqdm(unit="gen", desc=plan.name, smoothing=0.05)
+            bar = tqdm(unit="gen", desc=plan.name)
 
         def on_progress(progress: Any) -> None:
             if bar is not None:
                 bar.total = progress.generations_total
-                bar.n = progress.generations_done
+                show_progress(bar, progress)
                 bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
                 bar.refresh()
 
@@ -351,6 +349,16 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         Path(args.json_out).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
         print(f"wrote {args.json_out}")
     return 0
+
+
+def show_progress(bar: Any, progress: Any) -> None:
+    """An experiment's progress on a tqdm bar: generations stored plus those the
+    workers have computed since (so it moves between chunks). The rate and the
+    estimate count only this run's work: what a resumed run found stored is the
+    bar's ``initial``, which tqdm leaves out of its rate."""
+    if bar.initial == 0 and progress.generations_at_start:
+        bar.initial = bar.last_print_n = progress.generations_at_start
+    bar.n = progress.generations_done + progress.generations_live
 
 
 def _budgets(text: str) -> list[int]:

@@ -19,6 +19,8 @@ an uninterrupted run.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import itertools
+import queue as queue_module
 import time
 import tomllib
 import traceback
@@ -226,6 +228,7 @@ def run_group(
     generations: int,
     threads: int = 1,
     on_generation: Callable[[int, Any], None] | None = None,
+    ticket: int | None = None,
 ) -> list[dict[str, Any]]:
     """Continue a group of trials in lockstep for up to ``generations`` generations
     (runs on a worker). ``items``: each trial's config JSON and checkpoint (None: new).
@@ -234,7 +237,9 @@ def run_group(
     new checkpoint, population snapshots every :data:`SNAPSHOT_EVERY` generations and
     at the chunk's end, and its final result once it is done; or, for a trial that
     raised, ``{"error": message}`` (the others go on). ``on_generation`` (in-process
-    only): called with the trial's index in ``items`` and each new record.
+    only): called with the trial's index in ``items`` and each new record. ``ticket``:
+    in a local worker, the generations computed are sent to the driver under this
+    number every :data:`LIVE_EVERY` seconds (they are stored only with the chunk).
     """
     from prefevo.trial import Trial, run_in_lockstep
 
@@ -249,7 +254,10 @@ def run_group(
     errors: dict[int, str] = {}
     index = {id(t): i for i, t in enumerate(trials)}
 
+    live = _LiveReport(ticket)
+
     def after(trial: Trial, record: Any) -> None:
+        live.add(1)
         chunk_ends = trial.done or trial.generation == starts[index[id(trial)]] + generations
         if trial.generation % SNAPSHOT_EVERY == 0 or chunk_ends:
             search = trial.search
@@ -265,6 +273,7 @@ def run_group(
     run_in_lockstep(
         trials, threads=threads, generations=generations, on_generation=after, on_error=failed
     )
+    live.flush()
     out: list[dict[str, Any]] = []
     for trial, start in zip(trials, starts, strict=True):
         if id(trial) in errors:
@@ -281,6 +290,27 @@ def run_group(
             }
         )
     return out
+
+
+class _LiveReport:
+    """A worker's count of computed generations, sent to the driver now and then."""
+
+    def __init__(self, ticket: int | None) -> None:
+        self.ticket = ticket
+        self.pending = 0
+        self.sent_at = time.monotonic()
+
+    def add(self, generations: int) -> None:
+        self.pending += generations
+        if time.monotonic() - self.sent_at >= LIVE_EVERY:
+            self.flush()
+
+    def flush(self) -> None:
+        if _LIVE is None or self.ticket is None or not self.pending:
+            return
+        _LIVE.put((self.ticket, self.pending))
+        self.pending = 0
+        self.sent_at = time.monotonic()
 
 
 def run_chunk(config_json: str, checkpoint: bytes | None, generations: int) -> dict[str, Any]:
@@ -304,6 +334,21 @@ def lockstep_groups(rows: list[Any], workers: int, lockstep: int | None) -> list
         count = -(-count // workers) * workers
         lockstep = -(-len(rows) // min(count, len(rows)))
     return [rows[i : i + lockstep] for i in range(0, len(rows), lockstep)]
+
+
+#: In a local worker process: where :func:`run_group` reports the generations it has
+#: computed, so the driver's bar moves between chunks (None elsewhere, e.g. on Dask).
+_LIVE: Any = None
+
+#: Seconds between a worker's reports of live progress.
+LIVE_EVERY = 0.5
+
+
+def _init_local_worker(parent: int, live: Any) -> None:
+    """Worker initializer of the local pool: die with the driver, report progress."""
+    global _LIVE
+    _LIVE = live
+    _die_with_parent(parent)
 
 
 def _die_with_parent(parent: int) -> None:
@@ -336,8 +381,15 @@ def _die_with_parent(parent: int) -> None:
     threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
 
 
+@dataclass
+class _Pool:
+    executor: cf.Executor
+    live: Any = None
+    """The queue local workers report live progress on (None on Dask)."""
+
+
 @contextmanager
-def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iterator[cf.Executor]:
+def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iterator[_Pool]:
     if scheduler is None:
         import multiprocessing
         import os
@@ -349,13 +401,15 @@ def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Ite
 
         # spawn: workers start clean, without the driver's threads or open database
         context = multiprocessing.get_context("spawn")
+        live = context.Queue()
         with cf.ProcessPoolExecutor(
             max_workers=workers,
             mp_context=context,
-            initializer=_die_with_parent,
-            initargs=(os.getpid(),),
+            initializer=_init_local_worker,
+            initargs=(os.getpid(), live),
         ) as pool:
-            yield pool
+            yield _Pool(pool, live)
+        live.close()
         return
     try:
         from distributed import Client
@@ -368,7 +422,7 @@ def _executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Ite
     except (OSError, TimeoutError) as error:
         raise ConfigError([f"cannot reach the Dask scheduler at {scheduler!r}: {error}"]) from None
     try:
-        yield client.get_executor(pure=False)
+        yield _Pool(client.get_executor(pure=False))
     finally:
         client.close()
 
@@ -384,7 +438,12 @@ class Progress:
     running: int = 0
     failed: int = 0
     generations_done: int = 0
+    """Generations stored (of finished trials and in checkpoints)."""
     generations_total: int = 0
+    generations_live: int = 0
+    """Generations computed by the workers since their chunk began, not yet stored."""
+    generations_at_start: int = 0
+    """Generations already stored when this run began (a resumed run's head start)."""
 
 
 def register_single_trial(store: Store, config: TrialConfig, *, resume: bool = False) -> int:
@@ -498,12 +557,23 @@ def run_experiment(
         else:
             todo.append(row)
             progress.generations_done += row.generations_done
+    progress.generations_at_start = progress.generations_done
     if on_progress is not None:
         on_progress(progress)
     if not todo:
         return progress
     with _executor(workers, scheduler, scheduler_timeout) as pool:
-        drive(store, todo, pool, workers, config.chunk, progress, on_progress, lockstep)
+        drive(
+            store,
+            todo,
+            pool.executor,
+            workers,
+            config.chunk,
+            progress,
+            on_progress,
+            lockstep,
+            live=pool.live,
+        )
     return progress
 
 
@@ -516,41 +586,70 @@ def drive(
     progress: Progress,
     on_progress: Callable[[Progress], None] | None = None,
     lockstep: int | None = None,
+    live: Any = None,
 ) -> None:
     """Run stored trials to their end on ``pool``, in lockstep groups, chunk by chunk,
-    writing each chunk to the store as it comes back (the store's only writer)."""
+    writing each chunk to the store as it comes back (the store's only writer).
+
+    ``live``: the queue on which local workers report the generations they have
+    computed (see :func:`run_group`), so that progress moves between chunks.
+    """
     futures: dict[cf.Future, list[Any]] = {}
+    tickets: dict[cf.Future, int] = {}
+    computed: dict[int, int] = {}  # live generations per running chunk, by ticket
+    numbers = itertools.count()
 
     def report() -> None:
         progress.running = sum(len(group) for group in futures.values())
+        progress.generations_live = sum(computed.values())
         if on_progress is not None:
             on_progress(progress)
+
+    def take_live() -> bool:
+        """Add what the workers reported; True if anything came."""
+        came = False
+        while live is not None:
+            try:
+                ticket, generations = live.get_nowait()
+            except queue_module.Empty:
+                break
+            if ticket in computed:  # not a late report of a chunk already stored
+                computed[ticket] += generations
+                came = True
+        return came
 
     def submit(group: list[Any]) -> None:
         items = []
         for row in group:
             saved = store.checkpoint(row.id)
             items.append((row.config_json, None if saved is None else saved[1]))
+        ticket = next(numbers)
         try:
-            future = pool.submit(run_group, items, chunk)
+            future = pool.submit(run_group, items, chunk, ticket=ticket)
         except cf.BrokenExecutor:
             raise ExperimentInterrupted(
                 "the worker pool broke (a worker was killed, or ran out of memory); "
                 "run the same command again to resume from the last checkpoints"
             ) from None
         futures[future] = group
+        tickets[future] = ticket
+        computed[ticket] = 0
 
-    queue = lockstep_groups(rows, workers, lockstep)
-    while queue and len(futures) < max(1, workers):
-        group = queue.pop(0)
+    waiting = lockstep_groups(rows, workers, lockstep)
+    while waiting and len(futures) < max(1, workers):
+        group = waiting.pop(0)
         for row in group:
             store.mark_running(row.id)
         submit(group)
     report()
     while futures:
-        finished, _ = cf.wait(list(futures), return_when=cf.FIRST_COMPLETED)
+        wait = None if live is None else LIVE_EVERY
+        finished, _ = cf.wait(list(futures), timeout=wait, return_when=cf.FIRST_COMPLETED)
+        if take_live() and not finished:
+            report()
         for future in finished:
             group = futures.pop(future)
+            computed.pop(tickets.pop(future))
             try:
                 chunks = future.result()
             except cf.BrokenExecutor:
@@ -582,8 +681,8 @@ def drive(
                     going_on.append(row)  # goes on from its new checkpoint
             if going_on:
                 submit(going_on)
-            elif queue:
-                nxt = queue.pop(0)
+            elif waiting:
+                nxt = waiting.pop(0)
                 for row in nxt:
                     store.mark_running(row.id)
                 submit(nxt)

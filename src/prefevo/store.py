@@ -147,10 +147,10 @@ def environment() -> dict[str, str]:
     """Versions and machine recorded with each trial."""
     import mujoco
 
-    from prefevo import __version__
+    from prefevo import code_version
 
     return {
-        "prefevo_version": __version__,
+        "prefevo_version": code_version(),
         "numpy_version": np.__version__,
         "mujoco_version": mujoco.__version__,
         "machine": f"{platform.node()} {platform.machine()} {platform.system()} "
