@@ -78,6 +78,11 @@ def main() -> None:
     rng = np.random.default_rng(args.seed)
     genomes, task = [], None
     with Store(args.database, readonly=True) as store:
+        if store.compact_of is not None:
+            raise SystemExit(
+                f"{args.database} is a compact store without the population snapshots this needs; "
+                "regenerate the full store (docs/replication.md)"
+            )
         for row in store.trials(args.experiment):
             if row.status != "done":
                 continue

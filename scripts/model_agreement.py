@@ -32,6 +32,11 @@ def main() -> None:
     args = parser.parse_args()
     rows_by_cell: dict[tuple[str, str], list[tuple[float, float, float]]] = defaultdict(list)
     with Store(args.database, readonly=True) as store:
+        if store.compact_of is not None:
+            raise SystemExit(
+                f"{args.database} is a compact store without the pickled user models this needs; "
+                "regenerate the full store (docs/replication.md)"
+            )
         for row in store.trials(args.experiment):
             if row.status != "done" or row.variant == "fs":
                 continue

@@ -149,3 +149,41 @@ def test_export_to_a_file_path_is_one_line(db, tmp_path, capsys):
         and err.startswith("prefevo export: error:")
         and "is a file, not a folder" in err
     )
+
+
+def test_a_compact_store_reports_the_same_numbers_and_extends(db, tmp_path, capsys):
+    """What the project commits: no checkpoints, snapshots or pickles; every number
+    of the report unchanged; explain says why it cannot run; the experiment goes on."""
+    import shutil
+
+    source = tmp_path / "r.db"
+    shutil.copy(db, source)
+    before = source.read_bytes()
+    assert main(["export", str(source), "--format", "store", "--out", str(tmp_path / "c")]) == 0
+    compact = tmp_path / "c" / "r.db"
+    assert source.read_bytes() == before
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["r.db"]  # no -wal beside it
+    capsys.readouterr()
+    reports = []
+    for path in (source, compact):
+        assert main(["report", str(path), "--experiment", "t", "--json"]) == 0
+        reports.append(capsys.readouterr().out)
+    assert reports[0] == reports[1] and '"conditions"' in reports[0]
+    with Store(compact, readonly=True) as store:
+        assert store.compact_of == "r.db"
+        counts = {
+            table: store._db.execute(f"SELECT count(*) FROM {table}").fetchone()[0]
+            for table in ("checkpoints", "snapshots", "trials", "generations", "preferences")
+        }
+        pickles = store._db.execute("SELECT count(user_model) FROM results").fetchone()[0]
+        learned = next(r.id for r in store.trials("t") if r.variant == "ppl")
+    assert counts["checkpoints"] == counts["snapshots"] == pickles == 0
+    assert counts["trials"] > 0 and counts["generations"] > 0 and counts["preferences"] > 0
+    assert main(["explain", str(compact), "--trial", str(learned)]) == 2
+    assert "compact store" in capsys.readouterr().err
+    # the export never overwrites, not even its own source's name
+    assert main(["export", str(compact), "--format", "store", "--out", str(tmp_path / "c")]) == 2
+    # more replicates extend the committed store: finished trials need no checkpoint
+    with Store(compact) as store:
+        progress = run_experiment(experiment_from_dict({**SMALL, "trials": 2}), store, workers=1)
+        assert progress.done == 14 and progress.failed == 0

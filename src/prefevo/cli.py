@@ -527,9 +527,9 @@ COMMAND_MODULES = (
 
 
 def _version() -> str:
-    from prefevo import __version__
+    from prefevo import code_version
 
-    return f"prefevo {__version__}"
+    return f"prefevo {code_version()}"
 
 
 _EXPERIMENT_HELP = """Run every trial of an experiment grid, in parallel, into a SQLite database.

@@ -73,15 +73,19 @@ def connect_readonly(path: str | Path) -> sqlite3.Connection:
     """A read-only connection that leaves no ``-wal``/``-shm`` files behind.
 
     SQLite's ``mode=ro`` on a database in WAL mode creates both files and, being
-    read-only, cannot remove them when it closes. Where no ``-wal`` file exists, no
-    writer holds the database and every committed page is in the main file, so the
-    connection opens it as immutable: no locks, no side files. Where one exists, a
-    writer may be running (``prefevo report`` during an experiment) and the files are
-    its: then ``mode=ro`` reads the writer's latest commits.
+    read-only, cannot remove them when it closes. Where no ``-wal`` file exists (or
+    an empty one), every committed page is in the main file, so the connection opens
+    it as immutable: no locks, no side files. Where a ``-wal`` holds commits, a writer
+    is running (``prefevo report`` during an experiment) and the files are its: then
+    ``mode=ro`` reads the writer's latest commits. (An immutable reader that a writer
+    checkpoints under may see a torn page and stop with an error; it never writes.)
     """
     path = Path(path)
     wal = path.with_name(path.name + "-wal")
-    return sqlite3.connect(_uri(path, immutable=not wal.exists()), uri=True, timeout=30.0)
+    # an empty -wal holds no commits: what a reader killed before it could clean up
+    # leaves behind, or a writer that has not written yet
+    quiet = not wal.exists() or wal.stat().st_size == 0
+    return sqlite3.connect(_uri(path, immutable=quiet), uri=True, timeout=30.0)
 
 
 def identify(path: str | Path, check_integrity: bool = True) -> Identity:

@@ -439,6 +439,43 @@ class Store:
         out["user_model"] = row["user_model"]
         return out
 
+    @property
+    def compact_of(self) -> str | None:
+        """For a compact store (``prefevo export --format store``): the file it was
+        made from; None for a full store."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'compact_of'").fetchone()
+        return None if row is None else str(row[0])
+
+    def copy_from(
+        self, source: Store, experiments: list[str], trial_ids: list[int], compact_of: str
+    ) -> None:
+        """Copy ``source``'s experiments and trials, without checkpoints, snapshots or
+        pickled user models, into this new store (:func:`export_compact_store`)."""
+        marks = ", ".join("?" * len(trial_ids)) or "NULL"
+        names = ", ".join("?" * len(experiments)) or "NULL"
+        with self._transaction() as db:
+            db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
+            for table, where, args in (
+                ("experiments", f"name IN ({names})", experiments),
+                ("trials", f"id IN ({marks})", trial_ids),
+                ("generations", f"trial_id IN ({marks})", trial_ids),
+                ("preferences", f"trial_id IN ({marks})", trial_ids),
+            ):
+                columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
+                select = f"SELECT {', '.join(columns)} FROM {table} WHERE {where}"
+                rows = source._db.execute(select, args).fetchall()
+                insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
+                db.executemany(insert, [tuple(r) for r in rows])
+            columns = [r[1] for r in db.execute("PRAGMA table_info(results)")]
+            kept = ["NULL" if c == "user_model" else c for c in columns]
+            rows = source._db.execute(
+                f"SELECT {', '.join(kept)} FROM results WHERE trial_id IN ({marks})", trial_ids
+            ).fetchall()
+            db.executemany(
+                f"INSERT INTO results VALUES ({', '.join('?' * len(columns))})",
+                [tuple(r) for r in rows],
+            )
+
     def environment_of(self, trial_id: int) -> dict[str, str | None]:
         row = self._db.execute(
             "SELECT prefevo_version, numpy_version, mujoco_version, machine FROM trials "

@@ -687,6 +687,12 @@ def load_user_model(store: Store, trial_id: int) -> Any:
     if row.status != "done":
         raise StoreError(f"trial {trial_id} is {row.status}, not finished")
     blob = store.result(trial_id)["user_model"]
+    if blob is None and store.compact_of is not None:
+        raise StoreError(
+            f"{str(store.path)!r} is a compact store (made from {store.compact_of}): it "
+            "keeps no user models; explain needs the full store (docs/replication.md "
+            "says how to regenerate it)"
+        )
     if blob is None:
         raise StoreError(f"trial {trial_id} has no stored user model")
     return pickle.loads(blob)

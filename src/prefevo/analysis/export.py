@@ -10,13 +10,23 @@ Three tables, one file each:
 * ``preferences``: every answer the user gave, with the same trial columns.
 
 Trials that are still running are exported too (filter on ``status == "done"``
-for comparable results). CSV uses the standard library (empty field for a missing
+for comparable results).
+
+``store`` format (:func:`export_compact_store`): a compact copy of the results store
+itself, what the project commits. Every table the analysis reads (experiments,
+trials, generations, preferences, final populations) is kept; checkpoints, population
+snapshots and the pickled user models are left out (they are large, and pickles load
+only in the scikit-learn version that wrote them and are unsafe from a stranger).
+Every reader works on it (``report``, ``plot``, ``export``, ``show`` of the final
+population), and ``prefevo experiment`` extends it with new trials; ``explain`` and
+``show --generation`` need the full store. CSV uses the standard library (empty field for a missing
 value); Parquet needs pyarrow (extra ``export``) and keeps the column types below.
 """
 
 from __future__ import annotations
 
 import csv
+import sqlite3
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,7 +37,7 @@ from prefevo.store import GENERATION_FIELDS
 if TYPE_CHECKING:
     from prefevo.store import Store, TrialRow
 
-FORMATS = ("csv", "parquet")
+FORMATS = ("csv", "parquet", "store")
 
 _TRIAL_KEYS = ("experiment", "variant", "user_model", "replicate", "seed", "status")
 
@@ -154,6 +164,9 @@ def export_tables(
     """
     if fmt not in FORMATS:
         raise ValueError(f"format must be one of {FORMATS}, got {fmt!r}")
+    if fmt == "store":
+        target = Path(out_dir) / f"{store.path.stem}.db"
+        return {"store": (target, export_compact_store(store, target, experiment))}
     if fmt == "parquet":  # fail before writing anything
         optional_import("pyarrow.parquet", "export", "--format parquet")
     rows = _trial_rows(store, experiment)
@@ -170,3 +183,34 @@ def export_tables(
         path = out / f"{name}.{fmt}"
         written[name] = (path, writer(path, TABLES[name], records))
     return written
+
+
+#: Tables copied whole into a compact store (``results`` is copied without its
+#: pickled user models; ``checkpoints`` and ``snapshots`` stay empty).
+_COMPACT_TABLES = ("experiments", "trials", "generations", "preferences")
+
+
+def export_compact_store(store: Store, target: str | Path, experiment: str | None = None) -> int:
+    """Write a compact results store at ``target`` (see the module docstring); returns
+    the number of trials copied. ``target`` must not exist: an export never
+    overwrites a database, least of all its own source."""
+    from prefevo.store import Store, StoreError
+
+    target = Path(target)
+    if target.exists():
+        raise StoreError(f"{str(target)!r} exists already; a compact store is written new")
+    rows = _trial_rows(store, experiment)
+    ids = [row.id for row in rows]
+    names = sorted({row.experiment for row in rows})
+    target.parent.mkdir(parents=True, exist_ok=True)
+    partial = target.with_name(target.name + ".partial")
+    partial.unlink(missing_ok=True)
+    with Store(partial) as compact:
+        compact.copy_from(store, names, ids, compact_of=str(store.path.name))
+    with sqlite3.connect(partial) as db:  # one file, no WAL beside it, nothing slack
+        db.execute("PRAGMA journal_mode=DELETE")
+    vacuum = sqlite3.connect(partial)
+    vacuum.execute("VACUUM")
+    vacuum.close()
+    partial.replace(target)  # a killed export leaves no half store under the name
+    return len(ids)

@@ -121,8 +121,9 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     with _open_store(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)
+    unit = "trials" if args.format == "store" else "rows"
     for path, count in written.values():
-        print(f"wrote {path} ({count} rows)")
+        print(f"wrote {path} ({count} {unit})")
     return 0
 
 
@@ -170,10 +171,17 @@ def register(commands: Any) -> None:
     report.set_defaults(handler=cmd_report)
 
     export = commands.add_parser(
-        "export", help="trials, generations and preferences as CSV or Parquet tables"
+        "export",
+        help="trials, generations and preferences as CSV or Parquet tables, or a compact store",
     )
     export.add_argument("database", metavar="RESULTS.db", help="results database")
-    export.add_argument("--format", choices=["csv", "parquet"], default="csv")
+    export.add_argument(
+        "--format",
+        choices=["csv", "parquet", "store"],
+        default="csv",
+        help="store: a compact copy of the results store (DIR/NAME.db), without "
+        "checkpoints, snapshots or pickled models",
+    )
     export.add_argument("--experiment", metavar="NAME", help="default: every experiment")
     export.add_argument("--out", metavar="DIR", default="export", help="default: ./export")
     export.set_defaults(handler=cmd_export)
