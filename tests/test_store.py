@@ -24,3 +24,27 @@ def test_a_stored_trial_names_the_commit_that_made_it(tmp_path):
     with Store(tmp_path / "r.db") as store:
         trial_id = make_stored_trial(store, "fs", generations=1, population=4, steps=20)
         assert store.environment_of(trial_id)["prefevo_version"] == version
+
+
+def test_the_generations_table_is_the_record_and_unchanged(tmp_path):
+    """The table is derived from GenerationRecord: same columns, in order, and the
+    same definition as the stores committed before it was derived."""
+    import sqlite3
+    from dataclasses import fields
+
+    from prefevo.records import GenerationRecord
+
+    def definition(path):
+        db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+        try:
+            sql = "SELECT sql FROM sqlite_master WHERE name = 'generations'"
+            return db.execute(sql).fetchone()[0]
+        finally:
+            db.close()
+
+    Store(tmp_path / "new.db").close()
+    assert definition(tmp_path / "new.db") == definition(ROOT / "results" / "paper.db")
+    db = sqlite3.connect(tmp_path / "new.db")
+    columns = [row[1] for row in db.execute("PRAGMA table_info(generations)")]
+    db.close()
+    assert columns == ["trial_id", *(f.name for f in fields(GenerationRecord))]

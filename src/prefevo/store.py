@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
+from prefevo.records import GENERATION_FIELDS, generation_columns_sql
 
 SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 
@@ -61,17 +62,7 @@ CREATE TABLE IF NOT EXISTS trials (
 );
 CREATE TABLE IF NOT EXISTS generations (
     trial_id INTEGER NOT NULL REFERENCES trials(id),
-    generation INTEGER NOT NULL,
-    best_d_end REAL NOT NULL,
-    best_d_edge REAL NOT NULL,
-    highest_y REAL NOT NULL,
-    best_fitness REAL NOT NULL,
-    best_model_score REAL,
-    best_quality REAL NOT NULL,
-    preferences INTEGER NOT NULL,
-    user_active INTEGER NOT NULL,
-    evaluations INTEGER NOT NULL,
-    best_d_end_genome_id INTEGER NOT NULL,
+    {generation_columns},
     PRIMARY KEY (trial_id, generation)
 );
 CREATE TABLE IF NOT EXISTS preferences (
@@ -106,22 +97,7 @@ CREATE TABLE IF NOT EXISTS results (
     final_d_end BLOB NOT NULL,
     user_model BLOB
 );
-"""
-
-GENERATION_FIELDS = (
-    "generation",
-    "best_d_end",
-    "best_d_edge",
-    "highest_y",
-    "best_fitness",
-    "best_model_score",
-    "best_quality",
-    "preferences",
-    "user_active",
-    "evaluations",
-    "best_d_end_genome_id",
-)
-
+""".replace("{generation_columns}", generation_columns_sql())
 
 _INSERT_GENERATION = (
     f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "

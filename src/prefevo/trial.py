@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.records import GenerationRecord
 from prefevo.robot.controller import N_WEIGHTS, random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.model import RobotParameters
@@ -41,32 +42,6 @@ from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant, variant
 
 CHECKPOINT_FORMAT = 1
-
-
-@dataclass
-class GenerationRecord:
-    """What a generation ended with (one row of the results store)."""
-
-    generation: int
-    best_d_end: float
-    """Smallest dEnd (eq. 7) in the population: the paper's Fig. 3 measure."""
-    best_d_edge: float
-    """Smallest dEdge (eq. 6) in the population: how near the barrier's edge at T/2."""
-    highest_y: float
-    """Highest y any member reached (above task.cleared_y: past the barrier)."""
-    best_fitness: float
-    best_model_score: float | None
-    """Highest predicted user-model score in the population (None for FS)."""
-    best_quality: float
-    preferences: int
-    """Preferences given so far."""
-    user_active: bool
-    evaluations: int
-    """Simulations run so far."""
-    best_d_end_genome_id: int
-
-    def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
 
 
 @dataclass
