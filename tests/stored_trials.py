@@ -1,4 +1,4 @@
-"""Stored trials for the analysis tests: what the experiment driver does, inline."""
+"""Small experiments and stored trials shared by the tests."""
 
 from prefevo.config import trial_config
 from prefevo.experiment import register_single_trial, run_chunk
@@ -31,3 +31,18 @@ def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8
         if out["result"] is not None:
             store.finish(trial_id, out["result"])
             return trial_id
+
+
+def small_experiment(name, trials=1, generations=4, chunk=2, steps=60, **more):
+    """An experiment file's mapping, small enough for a test: every variant and
+    condition unless ``variants``/``user_models`` say otherwise, short trials of a
+    small population, a surrogate user that answers fast."""
+    return {
+        "name": name,
+        "trials": trials,
+        "generations": generations,
+        "chunk": chunk,
+        "task": {"steps": steps},
+        "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
+        **more,
+    }

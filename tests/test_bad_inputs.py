@@ -25,8 +25,7 @@ from stored_trials import make_stored_trial
 
 # the bad databases, by the name of their file in the case folder
 MISSING = "nope.db"
-READER_BAD = {
-    "missing": MISSING,
+REFUSED_BY_ALL = {  # neither a reader nor a writer of a results store may use these
     "folder": "folder",
     "text file": "afile",
     "empty file": "empty.db",
@@ -35,20 +34,9 @@ READER_BAD = {
     "damaged store": "damaged.db",
     "truncated store": "truncated.db",
     "newer schema": "newer.db",
-    "in a missing folder": "missing/t.db",
 }
-WRITER_BAD = {
-    "folder": "folder",
-    "text file": "afile",
-    "empty file": "empty.db",
-    "foreign SQLite": "other.db",
-    "web session": "web.db",
-    "damaged store": "damaged.db",
-    "truncated store": "truncated.db",
-    "newer schema": "newer.db",
-    "read-only store": "readonly.db",
-    "under a file": "afile/t.db",
-}
+READER_BAD = {"missing": MISSING, **REFUSED_BY_ALL, "in a missing folder": "missing/t.db"}
+WRITER_BAD = {**REFUSED_BY_ALL, "read-only store": "readonly.db", "under a file": "afile/t.db"}
 SERVE_BAD = {k: v for k, v in WRITER_BAD.items() if k != "web session"} | {"results store": "t.db"}
 
 

@@ -13,22 +13,16 @@ import pytest
 
 from prefevo.experiment import experiment_from_dict, run_experiment
 from prefevo.store import Store
+from stored_trials import small_experiment
 from test_experiment import snapshot, toml_of
 
 pytest.importorskip("distributed")
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
-TINY = {  # 2 trials (FS and PPL), 2 generations, one chunk each way to the workers
-    "name": "tiny",
-    "seed": 5,
-    "variants": ["fs", "ppl"],
-    "user_models": ["mlp"],
-    "trials": 1,
-    "generations": 2,
-    "chunk": 1,
-    "task": {"steps": 40},
-    "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
-}
+# 2 trials (FS and PPL), 2 generations, one chunk each way to the workers
+TINY = small_experiment(
+    "tiny", seed=5, variants=["fs", "ppl"], user_models=["mlp"], generations=2, chunk=1, steps=40
+)
 
 
 @pytest.fixture(scope="module")

@@ -21,18 +21,11 @@ from prefevo.experiment import (
     trial_seed,
 )
 from prefevo.store import Store, StoreError
+from stored_trials import small_experiment
 
-SMALL = {
-    "name": "small",
-    "seed": 11,
-    "variants": ["fs", "ppl", "fs-ppl"],
-    "user_models": ["mlp"],
-    "trials": 1,
-    "generations": 6,
-    "chunk": 2,
-    "task": {"steps": 60},
-    "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
-}
+SMALL = small_experiment(
+    "small", seed=11, variants=["fs", "ppl", "fs-ppl"], user_models=["mlp"], generations=6
+)
 
 
 def toml_of(raw):
@@ -185,7 +178,9 @@ def test_progress_moves_between_chunks_and_a_resumed_run_counts_only_its_work(tm
 
     from prefevo.cli import show_progress
 
-    slow = {**SMALL, "variants": ["fs"], "generations": 8, "chunk": 8, "task": {"steps": 400}}
+    slow = small_experiment(
+        "slow", variants=["fs"], generations=8, chunk=8, steps=800, trial={"population": 24}
+    )
     seen = []
     with Store(tmp_path / "r.db") as store:
         run_experiment(

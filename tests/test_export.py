@@ -9,16 +9,10 @@ from prefevo.analysis import export
 from prefevo.cli import main
 from prefevo.experiment import experiment_from_dict, run_experiment
 from prefevo.store import GENERATION_FIELDS, Store
+from stored_trials import small_experiment
 from test_stats import fill_store  # the hand-made store shared by the analysis tests
 
-SMALL = {
-    "name": "t",
-    "trials": 1,
-    "generations": 3,
-    "chunk": 2,
-    "task": {"steps": 60},
-    "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
-}
+SMALL = small_experiment("t", generations=3)
 
 
 @pytest.fixture(scope="module")

@@ -16,16 +16,10 @@ from prefevo.analysis.stats import Cell
 from prefevo.cli import main
 from prefevo.experiment import experiment_from_dict, run_experiment
 from prefevo.store import Store, TrialRow
+from stored_trials import small_experiment
 from test_stats import HAND_ORACLE, fill_store  # the hand-made stores of the analysis tests
 
-SMALL = {
-    "name": "t",
-    "trials": 2,
-    "generations": 4,
-    "chunk": 2,
-    "task": {"steps": 60},
-    "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
-}
+SMALL = small_experiment("t", trials=2)
 
 
 @pytest.fixture(scope="module")

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import itertools
+import math
 import queue as queue_module
 import time
 import tomllib
@@ -298,7 +299,7 @@ class _LiveReport:
     def __init__(self, ticket: int | None) -> None:
         self.ticket = ticket
         self.pending = 0
-        self.sent_at = time.monotonic()
+        self.sent_at = -math.inf  # the first generation is reported at once
 
     def add(self, generations: int) -> None:
         self.pending += generations
@@ -605,9 +606,8 @@ def drive(
         if on_progress is not None:
             on_progress(progress)
 
-    def take_live() -> bool:
-        """Add what the workers reported; True if anything came."""
-        came = False
+    def take_live() -> None:
+        """Add what the workers have reported since the last round."""
         while live is not None:
             try:
                 ticket, generations = live.get_nowait()
@@ -615,8 +615,6 @@ def drive(
                 break
             if ticket in computed:  # not a late report of a chunk already stored
                 computed[ticket] += generations
-                came = True
-        return came
 
     def submit(group: list[Any]) -> None:
         items = []
@@ -645,8 +643,7 @@ def drive(
     while futures:
         wait = None if live is None else LIVE_EVERY
         finished, _ = cf.wait(list(futures), timeout=wait, return_when=cf.FIRST_COMPLETED)
-        if take_live() and not finished:
-            report()
+        take_live()  # reported with the rest at the end of this round
         for future in finished:
             group = futures.pop(future)
             computed.pop(tickets.pop(future))
