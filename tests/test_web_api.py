@@ -79,11 +79,9 @@ class Served:
             path, content=body, headers={"Content-Type": "application/json", **headers}
         )
 
-    def answer(self, question, choice, request_id=None):
-        return self.post(
-            "/api/answer",
-            {"question": question, "choice": choice, "request_id": request_id or rid()},
-        )
+    def answer(self, question, choice, request_id=None, viewed_ms=0):
+        body = {"question": question, "choice": choice, "request_id": request_id or rid()}
+        return self.post("/api/answer", {**body, "viewed_ms": viewed_ms})
 
 
 def make_app(session: Session):
@@ -175,7 +173,7 @@ def test_foreign_origin_is_refused(served):
     assert served.client.get("/api/state", headers=evil).status_code == 403
     refused = served.post(
         "/api/answer",
-        {"question": pair["question"], "choice": "left", "request_id": rid()},
+        {"question": pair["question"], "choice": "left", "request_id": rid(), "viewed_ms": 0},
         **evil,
     )
     assert refused.status_code == 403 and "evil.example" in refused.json()["error"]
@@ -187,7 +185,7 @@ def test_foreign_origin_is_refused(served):
 
 def test_state_changes_need_the_csrf_token(served):
     pair = wait_pending(served.session)
-    body = {"question": pair["question"], "choice": "left", "request_id": rid()}
+    body = {"question": pair["question"], "choice": "left", "request_id": rid(), "viewed_ms": 0}
     for headers in ({"X-CSRF-Token": ""}, {"X-CSRF-Token": "wrong"}):
         response = served.post("/api/answer", body, **headers)
         assert response.status_code == 403 and "CSRF" in response.json()["error"]
@@ -196,6 +194,70 @@ def test_state_changes_need_the_csrf_token(served):
     )
     assert stored_rows(served.db) == []
     assert served.session.pending is not None and served.session.pending.question == 0
+
+
+def test_the_token_and_csrf_token_survive_a_restart_of_the_same_session(tmp_path):
+    from prefevo.web.app import session_tokens
+
+    db = tmp_path / "s.db"
+    tokens = []
+    for run in range(2):
+        session = Session(small_config(), db)
+        session.start()
+        token, csrf = session_tokens(session)
+        tokens.append((token, csrf))
+        app = create_app(
+            session, token=token, csrf_token=csrf, hosts=allowed_hosts("127.0.0.1", PORT), port=PORT
+        )
+        try:
+            with TestClient(app, base_url=BASE) as client:
+                if run == 0:
+                    assert client.get(f"/?token={token}").status_code == 200
+                    cookies = dict(client.cookies)
+                    page = client.get("/").text
+                else:
+                    # the tab of the first run: its cookie, and the CSRF token in its page
+                    client.cookies.update(cookies)
+                    wait_pending(session, 0)
+                    (found,) = re.findall(r'name="csrf-token" content="([^"]+)"', page)
+                    body = {"question": 0, "choice": "left", "request_id": rid(), "viewed_ms": 0}
+                    response = client.post(
+                        "/api/answer", json=body, headers={"X-CSRF-Token": found}
+                    )
+                    assert response.status_code == 200, response.text
+        finally:
+            session.close()
+    assert tokens[0] == tokens[1]
+    token, csrf = tokens[0]
+    assert token != csrf and len(token) >= 43 and len(csrf) >= 43
+    # another session file: other tokens, made afresh
+    other = Session(small_config(), tmp_path / "other.db")
+    try:
+        assert set(session_tokens(other)).isdisjoint(tokens[0])
+    finally:
+        other.close()
+    if sys.platform != "win32":
+        # the file now holds what the token is made from: only its owner may read it
+        assert db.stat().st_mode & 0o077 == 0
+
+
+def test_a_session_file_from_before_gets_a_secret_that_lasts(tmp_path):
+    from prefevo.web.app import session_tokens
+
+    db = tmp_path / "s.db"
+    Session(small_config(), db).close()
+    conn = sqlite3.connect(db)
+    with conn:
+        conn.execute("DELETE FROM meta WHERE key = 'web_secret'")  # as files made earlier
+    conn.close()
+    first = Session(small_config(), db)
+    tokens = session_tokens(first)
+    first.close()
+    again = Session(small_config(), db)
+    try:
+        assert session_tokens(again) == tokens
+    finally:
+        again.close()
 
 
 def test_allowed_hosts_names_the_port():
@@ -280,19 +342,38 @@ def test_the_same_request_id_is_stored_once(served):
     assert len(stored_rows(served.db)) == 1
 
 
+#: A good answer to question 0; each bad body below spoils one thing of it.
+GOOD = {"question": 0, "choice": "left", "request_id": "abcdefgh12", "viewed_ms": 0}
+
+
+def spoiled(**changes):
+    """GOOD with fields changed; a field given as ... is left out."""
+    body = {**GOOD, **changes}
+    return {k: v for k, v in body.items() if v is not ...}
+
+
 BAD_BODIES = [
-    ({"question": 0, "choice": "up", "request_id": "abcdefgh12"}, 422, "choice"),
-    ({"question": 0, "choice": "left"}, 422, "request_id"),
-    ({"question": 0, "choice": "left", "request_id": "abcdefgh12", "extra": 1}, 422, "unknown"),
-    ({"question": "0", "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
-    ({"question": True, "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
-    ({"question": -1, "choice": "left", "request_id": "abcdefgh12"}, 422, "question"),
-    ({"question": 0, "choice": "left", "request_id": "short"}, 422, "request_id"),
-    ({"question": 0, "choice": "left", "request_id": "no spaces allowed"}, 422, "request_id"),
+    (spoiled(choice="up"), 422, "choice"),
+    (spoiled(request_id=...), 422, "request_id: field required"),
+    (spoiled(extra=1), 422, "extra: unknown field"),
+    (spoiled(question="0"), 422, "question"),
+    (spoiled(question=True), 422, "question"),
+    (spoiled(question=-1), 422, "question"),
+    (spoiled(request_id="short"), 422, "request_id"),
+    (spoiled(request_id="no spaces allowed"), 422, "request_id"),
+    (spoiled(viewed_ms=...), 422, "viewed_ms: field required"),
+    (spoiled(viewed_ms=-1), 422, "viewed_ms: input should be greater than or equal to 0"),
+    (spoiled(viewed_ms="100"), 422, "viewed_ms: input should be a valid number"),
+    (spoiled(viewed_ms=True), 422, "viewed_ms: input should be a valid number"),
+    (spoiled(viewed_ms=None), 422, "viewed_ms: input should be a valid number"),
+    (spoiled(viewed_ms=float("nan")), 422, "viewed_ms: input should be a finite number"),
+    (spoiled(viewed_ms=float("inf")), 422, "viewed_ms: input should be a finite number"),
+    # longer than the pair has been on offer (years: the server prepared it just now)
+    (spoiled(viewed_ms=1e12), 422, "viewed_ms: the page cannot have shown the pair for"),
     ([0, "left"], 422, "body"),
     ("{not json", 422, "JSON"),
     ("", 422, "body"),
-    (json.dumps({"question": 0, "choice": "left", "request_id": "a" * 5000}), 413, "bytes"),
+    (json.dumps(spoiled(request_id="a" * 5000)), 413, "bytes"),
 ]
 
 
@@ -303,9 +384,36 @@ def test_malformed_answers_get_4xx_and_change_nothing(served, body, status, says
     assert response.status_code == status
     error = response.json()["error"]
     assert says.lower() in error.lower()
-    assert "Traceback" not in response.text
+    assert "Traceback" not in response.text and "\n" not in error
     assert stored_rows(served.db) == []
     assert served.session.pending is not None and served.session.pending.question == 0
+
+
+def test_shown_at_is_when_the_page_showed_the_pair(served):
+    pair = wait_pending(served.session)
+    time.sleep(0.5)  # the page got the pair late: the person saw it for 200 ms only
+    assert served.answer(0, "left", viewed_ms=200).status_code == 200
+    (row,) = stored_rows(served.db)
+    assert row["answered_at"] - row["shown_at"] == pytest.approx(0.2, abs=1e-6)
+    assert row["shown_at"] >= pair["prepared_at"] + 0.3
+    retry = served.answer(0, "left", request_id=row["request_id"], viewed_ms=200)
+    assert retry.status_code == 200 and retry.json()["duplicate"]
+    assert stored_rows(served.db) == [row]  # the retry changed nothing
+
+
+def test_a_viewing_time_longer_than_the_pair_was_on_offer_is_refused(served):
+    wait_pending(served.session)
+    request_id = rid()
+    # e.g. a page that kept counting across a server restart, which offered the pair anew
+    refused = served.answer(0, "left", request_id, viewed_ms=60_000)
+    assert refused.status_code == 422
+    error = refused.json()["error"]
+    assert "60000 ms" in error and "offer" in error and "\n" not in error
+    assert stored_rows(served.db) == []
+    assert served.session.pending is not None and served.session.pending.question == 0
+    # nothing was kept of the refused request: its id can be used at once
+    assert served.answer(0, "left", request_id, viewed_ms=1).status_code == 200
+    assert len(stored_rows(served.db)) == 1
 
 
 def test_an_answer_to_a_pair_not_on_screen_is_refused(served):
@@ -394,7 +502,12 @@ def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
                     time.sleep(0.01)  # the search is still on its way to the next pair
                     continue
                 request_id = rid()
-                body = {"question": pair["question"], "choice": "left", "request_id": request_id}
+                body = {
+                    "question": pair["question"],
+                    "choice": "left",
+                    "request_id": request_id,
+                    "viewed_ms": 0,
+                }
                 response = client.post("/api/answer", json=body)
                 assert response.status_code in (200, 409), response.text
                 if response.status_code == 409:
@@ -415,7 +528,12 @@ def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
 
         def send(request_id: str) -> httpx.Response:
             with httpx.Client(base_url=base, headers=headers, timeout=30) as client:
-                body = {"question": pair["question"], "choice": "right", "request_id": request_id}
+                body = {
+                    "question": pair["question"],
+                    "choice": "right",
+                    "request_id": request_id,
+                    "viewed_ms": 0,
+                }
                 return client.post("/api/answer", json=body)
 
         with ThreadPoolExecutor(50) as pool:

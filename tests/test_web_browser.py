@@ -20,7 +20,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
-from urllib.parse import urljoin
+from urllib.parse import urljoin, urlparse
 
 import pytest
 
@@ -57,7 +57,9 @@ def browser_ready():
         pytest.skip(reason)
 
 
-def start_server(tmp_path: Path) -> tuple[subprocess.Popen, str, Path]:
+def start_server(tmp_path: Path, port: int = 0) -> tuple[subprocess.Popen, str, Path]:
+    """``prefevo serve`` on the session file in ``tmp_path`` (run again to resume it);
+    port 0 picks a free one."""
     task = tmp_path / "task.toml"
     task.write_text("steps = 200\n")
     db = tmp_path / "session.db"
@@ -73,7 +75,7 @@ def start_server(tmp_path: Path) -> tuple[subprocess.Popen, str, Path]:
         "--db",
         str(db),
         "--port",
-        "0",
+        str(port),
         "--population",
         "8",
         "--query-interval",
@@ -202,3 +204,77 @@ def test_a_person_answers_in_a_real_browser(browser_ready, tmp_path):
         conn.close()
     assert [(q, c) for q, c, _, _ in rows] == [(0, "left"), (1, "right"), (2, "cant_tell")]
     assert all(left != right for _, _, left, right in rows)
+
+
+#: True in the page when none of the three answer buttons can be pressed.
+ANSWERS_DISABLED = (
+    "() => ['answer-left', 'answer-cant', 'answer-right']"
+    ".every((id) => document.getElementById(id).disabled)"
+)
+
+
+def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    server, url, db = start_server(tmp_path)
+    port = urlparse(url).port
+    assert port is not None
+    errors: list[str] = []
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport={"width": 1400, "height": 860})
+            page.on("pageerror", lambda error: errors.append(str(error)))
+
+            def slow_pair(route) -> None:
+                # the person sees the first pair 2 s after the server offered it
+                time.sleep(2.0)
+                route.continue_()
+
+            page.route("**/api/pair", slow_pair)
+            page.goto(url)
+            wait_question(page, 0)
+            page.unroute("**/api/pair")
+            page.click("#play")  # pause: software WebGL at 30 frames a second slows the search
+            page.click("#answer-left")
+            wait_question(page, 1)
+
+            stop_server(server)
+            # the page notices by itself: no answer can be given, and it says why
+            page.wait_for_function(
+                f"() => window.prefevo.status === 'offline' && ({ANSWERS_DISABLED})()",
+                timeout=10_000,
+            )
+            status = page.text_content("#status").lower()
+            assert "cannot reach the server" in status and "kept" in status, status
+            page.keyboard.press("ArrowRight")  # ignored while the server is away
+            assert page.evaluate(ANSWERS_DISABLED)
+
+            server, again, _ = start_server(tmp_path, port)
+            assert again == url  # the same session file: the same link, the same cookie
+            # and the tab comes back without a reload, its CSRF token still good
+            page.wait_for_function(
+                f"() => window.prefevo.status === 'answer' && window.prefevo.question === 1 "
+                f"&& !({ANSWERS_DISABLED})()",
+                timeout=60_000,
+            )
+            page.click("#answer-right")
+            wait_question(page, 2)
+            page.reload()  # a reload works too
+            wait_question(page, 2)
+            browser.close()
+    finally:
+        code = stop_server(server)
+    assert errors == []
+    assert code == 0
+    conn = sqlite3.connect(db)
+    try:
+        rows = conn.execute(
+            "SELECT question, choice, shown_at, answered_at FROM answers ORDER BY id"
+        ).fetchall()
+    finally:
+        conn.close()
+    assert [(q, c) for q, c, _, _ in rows] == [(0, "left"), (1, "right")]
+    # shown_at is when the page showed the pair, not when the server offered it 2 s before
+    viewed = rows[0][3] - rows[0][2]
+    assert 0 <= viewed < 1.5, viewed

@@ -2,9 +2,13 @@
 
 Nobody but the person at this machine gets in:
 
-* every request needs the run's token: ``?token=`` on the first visit (answered with
-  a cookie and a redirect to a clean URL, as Jupyter does), then the cookie, or an
-  ``Authorization: token ...`` header for scripts;
+* every request needs the session's token: ``?token=`` on the first visit (answered
+  with an httponly, samesite=strict cookie and a redirect to a clean URL, as Jupyter
+  does), then the cookie, or an ``Authorization: token ...`` header for scripts;
+* the token and the CSRF token are derived (HMAC-SHA256) from a random 256-bit secret
+  kept in the session file (:func:`session_tokens`): a new session file gets new,
+  unguessable ones, and the same file served again keeps them, so that an open tab
+  survives a restart of the server;
 * a request whose ``Host`` is not this server's (DNS rebinding) or whose ``Origin``
   is another site's is refused;
 * requests that change state (POST) need the page's CSRF token in ``X-CSRF-Token``;
@@ -19,6 +23,9 @@ replays), ``GET /api/best`` (the best current robot's replay), ``GET /api/answer
 
 from __future__ import annotations
 
+import base64
+import hashlib
+import hmac
 import html
 import secrets
 from collections.abc import Awaitable, Callable, Iterable
@@ -32,7 +39,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from prefevo.web.session import Conflict, Session
+from prefevo.web.session import Conflict, InvalidAnswer, Session
 
 STATIC = Path(__file__).parent / "static"
 TOKEN_HEADER = "authorization"
@@ -61,6 +68,10 @@ class AnswerIn(BaseModel):
     """The pair's question number, from GET /api/pair."""
     choice: Literal["left", "right", "cant_tell"]
     request_id: RequestId
+    viewed_ms: Annotated[float, Field(ge=0, allow_inf_nan=False)]
+    """How long the page showed the pair before this answer (milliseconds, measured
+    by the browser): the stored ``shown_at`` is the time of the answer minus this. It
+    may not exceed the time since the server offered the pair."""
 
 
 class UndoIn(BaseModel):
@@ -69,6 +80,22 @@ class UndoIn(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
     request_id: RequestId
+
+
+def session_tokens(session: Session) -> tuple[str, str]:
+    """The (token, CSRF token) of a session, derived from the secret in its file.
+
+    Each is an HMAC of the secret with its own label, so that one does not give away
+    the other: the CSRF token is written into the page, the token only into the link
+    and an httponly cookie.
+    """
+    key = bytes.fromhex(session.web_secret)
+
+    def derive(label: bytes) -> str:
+        digest = hmac.new(key, b"prefevo serve " + label, hashlib.sha256).digest()
+        return base64.urlsafe_b64encode(digest).rstrip(b"=").decode()
+
+    return derive(b"token"), derive(b"csrf token")
 
 
 def cookie_name(port: int) -> str:
@@ -179,6 +206,10 @@ def create_app(
     async def conflict(request: Request, error: Conflict) -> JSONResponse:
         return _error(409, str(error))
 
+    @app.exception_handler(InvalidAnswer)
+    async def invalid_answer(request: Request, error: InvalidAnswer) -> JSONResponse:
+        return _error(422, f"invalid request: {error}")
+
     @app.exception_handler(Exception)
     async def crashed(request: Request, error: Exception) -> JSONResponse:
         return _error(500, "internal error (see the server's log)")
@@ -211,7 +242,9 @@ def create_app(
 
     @app.post("/api/answer")
     def post_answer(body: AnswerIn) -> dict[str, Any]:
-        stored, duplicate = session.answer(body.question, body.choice, body.request_id)
+        stored, duplicate = session.answer(
+            body.question, body.choice, body.request_id, viewed_seconds=body.viewed_ms / 1000
+        )
         return {"stored": True, "duplicate": duplicate, "answer": stored.as_dict()}
 
     @app.post("/api/undo")
@@ -223,4 +256,4 @@ def create_app(
     return app
 
 
-__all__ = ["AnswerIn", "UndoIn", "allowed_hosts", "cookie_name", "create_app"]
+__all__ = ["AnswerIn", "UndoIn", "allowed_hosts", "cookie_name", "create_app", "session_tokens"]

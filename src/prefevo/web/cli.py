@@ -1,8 +1,9 @@
 """``prefevo serve``: start the web page where a person gives the preferences.
 
-Prints a URL with a token made for this run, as Jupyter does. FastAPI and uvicorn
-are imported inside the handler only, so the rest of prefevo works without the
-``web`` extra.
+Prints a URL with the session's token, as Jupyter does: made afresh for a new session
+file, the same when the file is served again (so that an open tab survives a restart).
+FastAPI and uvicorn are imported inside the handler only, so the rest of prefevo works
+without the ``web`` extra.
 """
 
 from __future__ import annotations
@@ -11,7 +12,6 @@ import argparse
 import contextlib
 import ipaddress
 import json
-import secrets
 import socket
 import sys
 from pathlib import Path
@@ -149,7 +149,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from sklearn.exceptions import ConvergenceWarning
 
-    from prefevo.web.app import allowed_hosts, create_app
+    from prefevo.web.app import allowed_hosts, create_app, session_tokens
     from prefevo.web.db import SessionDBError
     from prefevo.web.session import Session
 
@@ -170,11 +170,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 session.start()
             except SessionDBError as error:
                 raise UsageError(str(error)) from None
-            token = secrets.token_urlsafe(32)
+            token, csrf_token = session_tokens(session)
             app = create_app(
                 session,
                 token=token,
-                csrf_token=secrets.token_urlsafe(32),
+                csrf_token=csrf_token,
                 hosts=allowed_hosts(args.host, port, args.allow_host),
                 port=port,
             )

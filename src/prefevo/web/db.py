@@ -1,11 +1,11 @@
 """The SQLite file of one ``prefevo serve`` session: nothing a person gives is lost.
 
-One database holds one session: its trial configuration, every answer (with the
-pair, the left/right order shown, when it was shown and answered, and whether it
-was undone), the search's checkpoints at generation boundaries and the generation
-records that feed the live panel. An answer is committed before the server
-acknowledges it; a restart with the same file resumes from the checkpoints and the
-stored answers (:mod:`prefevo.web.session`).
+One database holds one session: its trial configuration and secret, every answer
+(with the pair, the left/right order shown, when the page showed it and when it was
+answered, and whether it was undone), the search's checkpoints at generation
+boundaries and the generation records that feed the live panel. An answer is
+committed before the server acknowledges it; a restart with the same file resumes
+from the checkpoints and the stored answers (:mod:`prefevo.web.session`).
 
 It is separate from :mod:`prefevo.store` (the results store of experiments): a web
 session is an interactive run whose state changes answer by answer, undo included.
@@ -81,6 +81,8 @@ class StoredAnswer:
     choice: str
     answer: int
     shown_at: float
+    """When the page showed the pair to the person: ``answered_at`` minus the viewing
+    time the page measured (time.time() of the server's clock, as ``answered_at``)."""
     answered_at: float
     undone_at: float | None
     undo_request_id: str | None
@@ -155,6 +157,18 @@ class SessionDB:
             self._conn.executemany(
                 "INSERT INTO meta (key, value) VALUES (?, ?)", sorted(values.items())
             )
+
+    def meta_setdefault(self, key: str, value: str) -> str:
+        """The value stored under ``key``, storing ``value`` first if there is none."""
+        with self._lock, self._conn:
+            self._conn.execute("BEGIN IMMEDIATE")
+            self._conn.execute(
+                "INSERT OR IGNORE INTO meta (key, value) VALUES (?, ?)", (key, value)
+            )
+            (stored,) = self._conn.execute(
+                "SELECT value FROM meta WHERE key = ?", (key,)
+            ).fetchone()
+        return str(stored)
 
     # --- answers --------------------------------------------------------------------
 

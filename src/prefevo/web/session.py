@@ -25,6 +25,11 @@ generation boundary. A restart, or an undo, restores the latest checkpoint taken
 before the answers that stand and replays the stored answers of the round in
 progress: trials are deterministic given the seed, so the same pairs come out again.
 
+**The secret.** A new session file also gets a random ``web_secret`` in its meta: the
+server's token and CSRF token are derived from it (:func:`prefevo.web.app.session_tokens`),
+so a tab opened on the session keeps working when the same file is served again. The
+file is therefore made readable by its owner only.
+
 Threads: HTTP handlers and lines share one lock (with a condition variable). No
 method holds it while simulating or training.
 """
@@ -35,6 +40,8 @@ import copy
 import hashlib
 import json
 import logging
+import math
+import os
 import secrets
 import sqlite3
 import threading
@@ -66,12 +73,19 @@ log = logging.getLogger(__name__)
 
 Choice = Literal["left", "right", "cant_tell"]
 SESSION_FORMAT = files.SESSION_FORMAT
+#: The meta key of the secret the server's tokens are derived from.
+SECRET_KEY = "web_secret"
 #: Look-aheads, one per possible answer (the order they are started in).
 ANSWER_VALUES = (1, -1, 0)
 
 
 class Conflict(Exception):
     """The request cannot be applied to the session as it is now (HTTP 409)."""
+
+
+class InvalidAnswer(ValueError):
+    """An answer whose values cannot be true, e.g. a pair watched for longer than it
+    has been on offer (HTTP 422)."""
 
 
 @dataclass
@@ -95,7 +109,8 @@ class Pending:
     """How many answers stood when it was shown (0 for the first pair)."""
     asked: Asked
     line: Line
-    shown_at: float
+    prepared_at: float
+    """When the server put it on offer (time.time()); the person sees it later."""
     swapped: bool
     """True: the search's second policy is shown on the left."""
 
@@ -242,27 +257,32 @@ class Session:
         self._best: _Best | None = None
         self._closed = False
         self._line_count = 0
-        self.salt = self._open()
+        self.salt, self.web_secret = self._open()
 
     # --- setup ----------------------------------------------------------------------
 
-    def _open(self) -> str:
+    def _open(self) -> tuple[str, str]:
+        """Check or create the session's meta; returns (salt, web secret)."""
         meta = self.db.meta()
         config_json = json.dumps(self.config.model_dump(mode="json"), sort_keys=True)
         if not meta:
+            # before anything secret is written, so that no copy of it is ever readable
+            self._owner_only()
             salt = secrets.token_hex(16)
+            secret = secrets.token_hex(32)
             self.db.init_meta(
                 {
                     "format": SESSION_FORMAT,
                     "config_json": config_json,
                     "salt": salt,
+                    SECRET_KEY: secret,
                     "created": repr(time.time()),
                 }
             )
             trial = Trial(self.config, user=HumanUser(None))
             start = Checkpoint(0, 0, trial.checkpoint())
             self.db.put_progress([], [start], self.config.query_interval)
-            return salt
+            return salt, secret
         if meta.get("format") != SESSION_FORMAT or "config_json" not in meta:
             raise SessionDBError(f"{str(self.db.path)!r} is not a prefevo web session")
         if meta["config_json"] != config_json:
@@ -270,7 +290,24 @@ class Session:
                 f"{str(self.db.path)!r} holds a session with another configuration: "
                 f"{describe_config(json.loads(meta['config_json']))}"
             )
-        return meta["salt"]
+        if SECRET_KEY in meta:
+            return meta["salt"], meta[SECRET_KEY]
+        # a file made before sessions kept a secret: give it one now, kept from here on
+        self._owner_only()
+        return meta["salt"], self.db.meta_setdefault(SECRET_KEY, secrets.token_hex(32))
+
+    def _owner_only(self) -> None:
+        """Let only the file's owner read the session (its secret lets one in)."""
+        # SQLite's -wal and -shm files hold the same pages: they need it too
+        for path in (
+            self.db.path,
+            *(self.db.path.with_name(self.db.path.name + s) for s in ("-wal", "-shm")),
+        ):
+            try:
+                if path.exists():
+                    os.chmod(path, path.stat().st_mode & 0o700)
+            except OSError as error:
+                log.warning("could not make %s private to its owner: %s", path, error)
 
     def start(self) -> None:
         """Resume (or begin) the search from the stored state."""
@@ -381,7 +418,9 @@ class Session:
             f"{self.salt}:{question}:{asked.first.key}:{asked.second.key}".encode()
         ).digest()
         # left/right order: unbiased, and the same after a refresh or a restart
-        self.pending = Pending(question, asked, line, time.time(), swapped=bool(digest[0] & 1))
+        self.pending = Pending(
+            question, asked, line, prepared_at=time.time(), swapped=bool(digest[0] & 1)
+        )
         if asked.last_of_round and self.lookahead and not line.forks:
             self._look_ahead(line, asked)
 
@@ -404,13 +443,28 @@ class Session:
             line.forks[value] = fork
             fork.start()
 
-    def answer(self, question: int, choice: Choice, request_id: str) -> tuple[StoredAnswer, bool]:
+    def answer(
+        self,
+        question: int,
+        choice: Choice,
+        request_id: str,
+        viewed_seconds: float = 0.0,
+    ) -> tuple[StoredAnswer, bool]:
         """Store the answer to the pair on screen and give it to the search.
 
-        Returns the stored answer and whether this request id had been stored before
-        (then nothing changes). Raises Conflict if ``question`` is not the pair on
-        screen or the request id was used for another answer.
+        ``viewed_seconds``: how long the person saw the pair before answering, as the
+        page measured it; the answer's ``shown_at`` is ``answered_at`` minus it (the
+        server only knows when it offered the pair, which may be well before the page
+        showed it). Returns the stored answer and whether this request id had been
+        stored before (then nothing changes, whatever ``viewed_seconds`` is). Raises
+        Conflict if ``question`` is not the pair on screen or the request id was used
+        for another answer, InvalidAnswer if ``viewed_seconds`` is negative, not finite,
+        or longer than the pair has been on offer.
         """
+        if not (math.isfinite(viewed_seconds) and viewed_seconds >= 0):
+            raise InvalidAnswer(
+                f"viewed_ms: must be a finite number >= 0, got {viewed_seconds * 1000!r}"
+            )
         with self.cond:
             earlier = self.db.answer_by_request(request_id)
             if earlier is not None:
@@ -423,6 +477,15 @@ class Session:
                 raise Conflict(
                     f"question {question} is not the pair on screen ({on_screen} is); "
                     "reload the pair"
+                )
+            answered_at = time.time()
+            on_offer = answered_at - pending.prepared_at
+            if viewed_seconds > on_offer:
+                viewed_ms, on_offer_ms = viewed_seconds * 1000, on_offer * 1000
+                raise InvalidAnswer(
+                    f"viewed_ms: the page cannot have shown the pair for {viewed_ms:.0f} ms: "
+                    f"it has been on offer for {on_offer_ms:.0f} ms (after a restart of the "
+                    "server it is offered anew; reload the pair)"
                 )
             asked = pending.asked
             if choice == "cant_tell":
@@ -442,8 +505,8 @@ class Session:
                         "right_key": pending.right.key,
                         "choice": choice,
                         "answer": value,
-                        "shown_at": pending.shown_at,
-                        "answered_at": time.time(),
+                        "shown_at": answered_at - viewed_seconds,
+                        "answered_at": answered_at,
                     }
                 )
             except sqlite3.IntegrityError as error:
@@ -534,6 +597,9 @@ class Session:
             "status": status,
             "error": self.error,
             "question": None if pending is None else pending.question,
+            # with the question, tells the page when the pair was offered anew (a
+            # restart, an undo elsewhere): it then reloads it and restarts its clock
+            "prepared_at": None if pending is None else pending.prepared_at,
             "preferences": answers,
             "generation": len(records),
             "generations": self.config.generations,
@@ -553,7 +619,7 @@ class Session:
         return {
             "question": pending.question,
             "generation": pending.asked.generation,
-            "shown_at": pending.shown_at,
+            "prepared_at": pending.prepared_at,
             "left": {"key": left.key, "replay": replays[0]},
             "right": {"key": right.key, "replay": replays[1]},
         }
@@ -611,4 +677,13 @@ def describe_config(raw: dict[str, Any]) -> str:
     return ", ".join(f"{k}={raw.get(k)!r}" for k in keys)
 
 
-__all__ = ["ANSWER_VALUES", "Conflict", "Line", "Pending", "Session", "describe_config"]
+__all__ = [
+    "ANSWER_VALUES",
+    "SECRET_KEY",
+    "Conflict",
+    "InvalidAnswer",
+    "Line",
+    "Pending",
+    "Session",
+    "describe_config",
+]

@@ -1,15 +1,24 @@
 // The page of `prefevo serve`: two replays side by side, the answers, the live panel.
 // It never waits on the search: it polls /api/state and loads a pair once one is ready.
+// When the server cannot be reached it stops taking answers and keeps polling, so it
+// carries on by itself once the server is back (a restart keeps the session's tokens).
 import { RobotView } from "./viewer.js";
 import { drawChart, drawMap, mapBounds } from "./map.js";
 
 const $ = (id) => document.getElementById(id);
 const csrf = document.querySelector('meta[name="csrf-token"]').content;
 
+// A request with no reply by then counts as the server being unreachable.
+const REQUEST_TIMEOUT_MS = 8000;
+const ANSWER_BUTTONS = ["answer-left", "answer-cant", "answer-right"];
+
 const ui = {
   scene: null,
   status: "loading",
+  online: true, // false while the server cannot be reached
   question: null, // the question on screen, once its pair is loaded
+  preparedAt: null, // when the server offered that pair: a new value means it offered it anew
+  shownAt: 0, // performance.now() when that pair was put on screen
   loading: null, // a question whose pair is being fetched
   answering: false,
   playing: true,
@@ -19,6 +28,7 @@ const ui = {
   speed: 2,
   bounds: null,
   replays: { left: null, right: null },
+  keys: { left: null, right: null }, // the policies of the pair on screen
   best: null,
   bestOpen: false,
   lastState: null,
@@ -29,6 +39,12 @@ const STATUS_TEXT = {
   loading: "Loading…",
   answer: "Which robot do you like more? Answer with ← → ↓ or the buttons.",
   evolving: "Thanks — the search is evolving robots with what it has learned…",
+  offline:
+    "Cannot reach the server. Your answers so far are kept; this page reconnects by " +
+    "itself once the server is back (run the same prefevo serve command again).",
+  unknown:
+    "The server no longer knows this page (was it started on another session file?): " +
+    "open the link that prefevo serve printed.",
   "done-asking":
     "No more questions: a robot you saw got past the barrier, so from here the fitness " +
     "function guides the search (the paper's FS-PPL). Watch the best robot at any time.",
@@ -42,12 +58,24 @@ async function api(path, options = {}) {
     headers["Content-Type"] = "application/json";
     headers["X-CSRF-Token"] = csrf;
   }
-  const response = await fetch(path, { credentials: "same-origin", ...options, headers });
+  let response;
   let body = null;
   try {
+    response = await fetch(path, {
+      credentials: "same-origin",
+      ...options,
+      headers,
+      signal: AbortSignal.timeout(REQUEST_TIMEOUT_MS),
+    });
     body = await response.json();
   } catch (error) {
-    body = null;
+    // no reply (refused, cut off, timed out), or a reply cut short: the server is away
+    if (!response || response.ok) {
+      const failure = new Error("cannot reach the server");
+      failure.unreachable = true;
+      throw failure;
+    }
+    body = null; // an error reply without a JSON body
   }
   if (!response.ok) {
     const failure = new Error((body && body.error) || `HTTP ${response.status}`);
@@ -66,8 +94,33 @@ function setMessage(text) {
   $("message").textContent = text || "";
 }
 
-function setAnswerable(on) {
-  for (const id of ["answer-left", "answer-cant", "answer-right"]) $(id).disabled = !on;
+// One rule for the buttons and the keys: an answer is taken only for a pair on
+// screen, while the server can be reached and nothing else is being sent.
+function answerable() {
+  return (
+    ui.online &&
+    ui.status === "answer" &&
+    ui.question !== null &&
+    ui.loading === null &&
+    !ui.answering
+  );
+}
+
+function updateControls() {
+  const on = answerable();
+  for (const id of ANSWER_BUTTONS) $(id).disabled = !on;
+  const canUndo = ui.lastState !== null && ui.lastState.can_undo;
+  $("undo").disabled = !(ui.online && canUndo && !ui.answering);
+}
+
+// The server is away ("offline") or no longer takes this page ("unknown"): nothing
+// can be sent until a poll gets through again.
+function showUnreachable(status) {
+  ui.online = false;
+  ui.status = status;
+  document.body.dataset.status = status;
+  $("status").textContent = STATUS_TEXT[status];
+  updateControls();
 }
 
 // --- the state and the pair ------------------------------------------------------
@@ -77,11 +130,17 @@ async function refresh() {
   try {
     state = await api("/api/state");
   } catch (error) {
-    ui.status = "error";
-    $("status").textContent = `The server does not answer (${error.message}).`;
-    document.body.dataset.status = "error";
+    if (error.unreachable) showUnreachable("offline");
+    else if (error.status === 401) showUnreachable("unknown");
+    else {
+      ui.status = "error";
+      $("status").textContent = `The server does not answer (${error.message}).`;
+      document.body.dataset.status = "error";
+      updateControls();
+    }
     return;
   }
+  ui.online = true;
   ui.lastState = state;
   ui.status = state.status;
   document.body.dataset.status = state.status;
@@ -93,7 +152,6 @@ async function refresh() {
   $("stat-generation").textContent = `${state.generation} / ${state.generations}`;
   $("stat-best").textContent = state.best_d_end === null ? "–" : `${state.best_d_end.toFixed(2)} m`;
   drawChart($("chart"), state.history);
-  $("undo").disabled = !state.can_undo || ui.answering;
   const waiting = state.status !== "answer";
   $("waiting").hidden = !waiting;
   if (waiting) {
@@ -102,18 +160,32 @@ async function refresh() {
     if (ui.question !== null) {
       ui.question = null;
       document.body.dataset.question = "";
-      setAnswerable(false);
     }
-  } else if (state.question !== ui.question && state.question !== ui.loading) {
+  } else if (
+    (state.question !== ui.question || state.prepared_at !== ui.preparedAt) &&
+    state.question !== ui.loading
+  ) {
+    // a new pair, or the same one offered anew (the server restarted, or an undo
+    // elsewhere): its time on screen starts again, since the server checks the
+    // viewing time against how long it has offered the pair
+    ui.question = null;
     await loadPair(state.question);
   }
+  updateControls();
 }
 
 async function loadPair(question) {
   ui.loading = question;
+  updateControls();
   try {
     const { pair } = await api("/api/pair");
     if (!pair) return;
+    // the same robots again (offered anew): keep the replays where they are
+    const same =
+      ui.replays.left !== null &&
+      pair.left.key === ui.keys.left &&
+      pair.right.key === ui.keys.right;
+    ui.keys = { left: pair.left.key, right: pair.right.key };
     ui.replays.left = pair.left.replay;
     ui.replays.right = pair.right.replay;
     views.left.setReplay(pair.left.replay);
@@ -121,28 +193,37 @@ async function loadPair(question) {
     ui.frames = pair.left.replay.frames;
     ui.frameSeconds = pair.left.replay.frame_seconds;
     ui.bounds = mapBounds(ui.scene, [pair.left.replay, pair.right.replay]);
-    ui.t = 0;
+    if (!same) ui.t = 0;
     ui.question = pair.question;
+    ui.preparedAt = pair.prepared_at;
     document.body.dataset.question = String(pair.question);
     $("waiting").hidden = true;
-    setAnswerable(!ui.answering);
     setMessage(`Pair ${pair.question + 1} (generation ${pair.generation}).`);
     draw(true);
+    ui.shownAt = performance.now();
   } catch (error) {
-    setMessage(`Could not load the pair: ${error.message}`);
+    if (error.unreachable) showUnreachable("offline");
+    else setMessage(`Could not load the pair: ${error.message}`);
   } finally {
     ui.loading = null;
+    updateControls();
   }
 }
 
 // --- answers ------------------------------------------------------------------------
 
 async function answer(choice) {
-  if (ui.answering || ui.question === null || ui.status !== "answer") return;
+  if (!answerable()) return;
   ui.answering = true;
-  setAnswerable(false);
-  $("undo").disabled = true;
-  const body = JSON.stringify({ question: ui.question, choice, request_id: requestId() });
+  updateControls();
+  // measured here, once: a retry sends the same body, as it is the same answer
+  const viewed = Math.max(0, Math.floor(performance.now() - ui.shownAt));
+  const body = JSON.stringify({
+    question: ui.question,
+    choice,
+    request_id: requestId(),
+    viewed_ms: viewed,
+  });
   const label = { left: "left", right: "right", cant_tell: "can't tell" }[choice];
   try {
     // the same request id is stored once, so a lost reply can be retried safely
@@ -159,7 +240,11 @@ async function answer(choice) {
     ui.question = null;
     document.body.dataset.question = "";
   } catch (error) {
-    setMessage(`Not saved: ${error.message}`);
+    if (error.unreachable) {
+      // it may have been stored before the reply was lost: the state says, once back
+      setMessage(`Not saved, as far as this page knows: it ${error.message}.`);
+      showUnreachable("offline");
+    } else setMessage(`Not saved: ${error.message}`);
   } finally {
     ui.answering = false;
     await refresh();
@@ -167,10 +252,9 @@ async function answer(choice) {
 }
 
 async function undo() {
-  if (ui.answering) return;
+  if (ui.answering || !ui.online) return;
   ui.answering = true;
-  setAnswerable(false);
-  $("undo").disabled = true;
+  updateControls();
   try {
     const { undone } = await api("/api/undo", {
       method: "POST",
@@ -180,6 +264,7 @@ async function undo() {
     ui.question = null;
   } catch (error) {
     setMessage(`Nothing undone: ${error.message}`);
+    if (error.unreachable) showUnreachable("offline");
   } finally {
     ui.answering = false;
     await refresh();
@@ -316,8 +401,9 @@ async function main() {
   requestAnimationFrame(tick);
   const poll = async () => {
     await refresh();
-    // quicker while a pair is awaited, so the next one shows as soon as it is ready
-    setTimeout(poll, ui.status === "answer" ? 1000 : 200);
+    // quicker while a pair is awaited, so the next one shows as soon as it is ready;
+    // once a second while the server is away, to come back soon after it does
+    setTimeout(poll, ui.status === "answer" || !ui.online ? 1000 : 200);
   };
   setTimeout(poll, 300);
 }
