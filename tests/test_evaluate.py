@@ -18,13 +18,13 @@ from prefevo.robot.evaluate import (
     evaluate,
     fitness_from_photo_error,
 )
-from prefevo.robot.model import (
+from prefevo.robot.model import build_model
+from prefevo.robot.parameters import (
     DEFAULT_ROBOT,
     LEG_NAMES,
     PHOTO_BODIES,
     PHOTO_LEG_FACINGS,
     RobotParameters,
-    build_model,
 )
 from prefevo.robot.reference import reference_genome
 from prefevo.robot.sensors import photo

@@ -1,25 +1,32 @@
 """Symbolic regression of user models (section 4.1, Table 1, Fig. 4)."""
 
+import contextlib
+import json
 import math
+import sqlite3
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from prefevo.analysis import explain
-from prefevo.analysis.explain import (
-    HALF_AND_END_NAMES,
-    HALF_NAMES,
-    FrontModel,
-    RegressionConfig,
+from prefevo.analysis import explain, explain_output, regression
+from prefevo.analysis.explain import HALF_AND_END_NAMES, HALF_NAMES
+from prefevo.analysis.expressions import (
+    display_number,
     evaluate_expression,
-    pareto_front,
+    round_constants,
     simplify,
     size,
-    symbolic_regression,
     to_string,
 )
+from prefevo.analysis.regression import (
+    FrontModel,
+    RegressionConfig,
+    pareto_front,
+    symbolic_regression,
+)
+from prefevo.analysis.stored import read_trial
 from prefevo.cli import main
 from prefevo.config import trial_config
 from prefevo.experiment import register_single_trial
@@ -58,7 +65,7 @@ def test_recovers_the_size_3_model_of_table_1():
     y = 0.83 - x[:, 4]  # Table 1, size 3: o = 0.83 - s5
     result = symbolic_regression(x, y, HALF_NAMES, SMALL)
     good = [m for m in result.front if m.r2 > 0.99]
-    assert good, explain.format_table(result.front)
+    assert good, explain_output.format_table(result.front)
     best = good[0]
     assert best.size == 3
     assert best.expression == "0.83 - s5"
@@ -73,7 +80,7 @@ def test_recovers_a_quotient_of_table_1():
     config = RegressionConfig(generations=20, population_size=300, progress_every=5, seed=4)
     result = symbolic_regression(x, y, HALF_NAMES, config)
     good = [m for m in result.front if m.r2 > 0.999]
-    assert good, explain.format_table(result.front)
+    assert good, explain_output.format_table(result.front)
     assert good[0].size == 5
     assert good[0].expression == "0.0733/(0.194 + s6)"
     np.testing.assert_allclose(eval(good[0].exact, columns(x)), y, rtol=1e-4)
@@ -89,7 +96,7 @@ def test_front_is_non_dominated_and_starts_with_the_constant():
     assert len(result.front) >= 3
     for model in result.front:  # the reported r^2 is that of the printed (exact) model
         value = np.broadcast_to(eval(model.exact, columns(x)), y.shape)
-        assert explain.r_squared(y, value) == pytest.approx(model.r2, abs=1e-9)
+        assert regression.r_squared(y, value) == pytest.approx(model.r2, abs=1e-9)
     # progress (Fig. 4a) starts at the constant model and never gets worse
     best = [p.best_r2 for p in result.progress]
     assert result.progress[0].generation == 0 and best[0] == pytest.approx(0.0, abs=1e-12)
@@ -163,8 +170,8 @@ def v(name):
     ],
 )
 def test_simplify_and_print(tree, text, expected_size):
-    shown = simplify(explain.round_constants(simplify(tree)))
-    assert to_string(shown, explain.display_number) == text
+    shown = simplify(round_constants(simplify(tree)))
+    assert to_string(shown, display_number) == text
     assert size(shown) == expected_size
 
 
@@ -249,7 +256,7 @@ def test_explain_an_fs_ppl_trial(stored):
     np.testing.assert_array_equal(result.outputs, model.predict(result.inputs))
     assert result.generation_range == (4, 6)  # the later half of a 6-generation trial
     assert_non_dominated(result.regression.front)
-    table = explain.format_table(result.regression.front)
+    table = explain_output.format_table(result.regression.front)
     assert table.splitlines()[0].split() == ["size", "r^2", "user", "model"]
     assert "o = " in table
 
@@ -262,14 +269,41 @@ def test_explain_a_ppl_trial_uses_twelve_inputs(stored):
     assert result.inputs.shape == (10, 12)
 
 
+def test_explain_re_runs_the_policies_on_the_trials_own_robot(stored, tmp_path):
+    """The same trial stored as one of a longer-legged robot: the same policies, other sensors."""
+    path, ids, _ = stored
+    longer_legs = tmp_path / "longer-legs.db"
+    with (
+        contextlib.closing(sqlite3.connect(path)) as source,
+        contextlib.closing(sqlite3.connect(longer_legs)) as target,
+    ):
+        source.backup(target)
+        (config_json,) = target.execute(
+            "SELECT config_json FROM trials WHERE id = ?", (ids["fs-ppl"],)
+        ).fetchone()
+        config = json.loads(config_json)
+        config["robot"]["leg_length"] = 0.6  # world v1's is 0.5
+        target.execute(
+            "UPDATE trials SET config_json = ? WHERE id = ?", (json.dumps(config), ids["fs-ppl"])
+        )
+        target.commit()
+    with Store(path, readonly=True) as store:
+        on_v1 = explain.explain_trial(store, ids["fs-ppl"], policies=12, config=SMALL)
+    with Store(longer_legs, readonly=True) as store:
+        assert read_trial(store, ids["fs-ppl"]).config.robot.leg_length == 0.6
+        on_own = explain.explain_trial(store, ids["fs-ppl"], policies=12, config=SMALL)
+    assert on_own.generation_range == on_v1.generation_range
+    assert on_own.inputs.shape == on_v1.inputs.shape
+    assert not np.array_equal(on_own.inputs, on_v1.inputs)
+
+
 def test_sampling_takes_later_generations_first(stored):
     path, ids, _ = stored
     with Store(path, readonly=True) as store:
         snapshots = {s["generation"]: s for s in store.snapshots(ids["fs-ppl"])}
-        few, few_range = explain.sample_policies(store, ids["fs-ppl"], 5, np.random.default_rng(0))
-        many, many_range = explain.sample_policies(
-            store, ids["fs-ppl"], 1000, np.random.default_rng(0)
-        )
+        trial = read_trial(store, ids["fs-ppl"])
+        few, few_range = explain.sample_policies(trial, 5, np.random.default_rng(0))
+        many, many_range = explain.sample_policies(trial, 1000, np.random.default_rng(0))
     later = np.vstack([s["genomes"] for g, s in snapshots.items() if g >= 4])
     assert few_range == (4, 6)
     assert all((later == g).all(axis=1).any() for g in few)
@@ -296,8 +330,6 @@ def test_explain_command(stored, tmp_path, capsys):
     argv = ["explain", str(path), "--trial", str(ids["fs-ppl"]), "--policies", "12"]
     argv += ["--generations", "4", "--population", "100", "--out", str(out), "--json"]
     assert main(argv) == 0
-    import json
-
     payload = json.loads(capsys.readouterr().out)
     assert payload["front"][0]["size"] == 1
     for name in ("front_csv", "data_csv", "progress_csv", "front_png", "progress_png"):
@@ -312,14 +344,14 @@ def test_explain_figures_have_the_expected_size(stored, tmp_path):
     from PIL import Image
 
     front = [FrontModel(1, 0.0, "0.1", "0.1"), FrontModel(3, 0.5, "0.8 - s5", "0.8 - s5")]
-    progress = [explain.ProgressPoint(0, 0.0, 0.0, 1), explain.ProgressPoint(5, 1.0, 0.5, 2)]
+    progress = [regression.ProgressPoint(0, 0.0, 0.0, 1), regression.ProgressPoint(5, 1.0, 0.5, 2)]
     for saved in (
-        explain.save_front_figure(front, tmp_path / "front.png"),
-        explain.save_progress_figure(progress, tmp_path / "progress.png"),
+        explain_output.save_front_figure(front, tmp_path / "front.png"),
+        explain_output.save_progress_figure(progress, tmp_path / "progress.png"),
     ):
         with Image.open(saved) as image:
             assert image.format == "PNG"
-            assert image.size == explain.FIGURE_PIXELS
+            assert image.size == explain_output.FIGURE_PIXELS
             assert np.asarray(image.convert("L")).std() > 1  # not a blank page
 
 
@@ -334,5 +366,5 @@ def test_explain_command_errors_are_one_line(stored, capsys):
 
 def test_r_squared_of_non_finite_prediction_is_minus_infinity():
     y = np.array([0.0, 1.0, 2.0])
-    assert explain.r_squared(y, np.array([0.0, np.inf, 2.0])) == -math.inf
-    assert explain.r_squared(y, y) == 1.0
+    assert regression.r_squared(y, np.array([0.0, np.inf, 2.0])) == -math.inf
+    assert regression.r_squared(y, y) == 1.0

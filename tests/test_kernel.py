@@ -7,7 +7,7 @@ import pytest
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import motor_outputs
-from prefevo.robot.model import PHOTO_LEG_FACINGS
+from prefevo.robot.parameters import PHOTO_LEG_FACINGS
 
 pytest.importorskip("numba")
 kernel = pytest.importorskip("prefevo.robot.kernel")

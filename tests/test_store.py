@@ -48,3 +48,17 @@ def test_the_generations_table_is_the_record_and_unchanged(tmp_path):
     columns = [row[1] for row in db.execute("PRAGMA table_info(generations)")]
     db.close()
     assert columns == ["trial_id", *(f.name for f in fields(GenerationRecord))]
+
+
+def test_configs_and_the_store_load_without_the_engines():
+    """Reading a config or a results store must not load MuJoCo or scikit-learn."""
+    import sys
+
+    code = (
+        "import sys, prefevo.config, prefevo.world, prefevo.store, prefevo.vocabulary, "
+        "prefevo.files, prefevo.records; "
+        "print(sorted(m for m in ('mujoco', 'sklearn', 'scipy', 'numba') if m in sys.modules))"
+    )
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert loaded.returncode == 0, loaded.stderr
+    assert loaded.stdout.strip() == "[]"

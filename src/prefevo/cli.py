@@ -19,7 +19,15 @@ import numpy as np
 from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.errors import ConfigError, UsageError
 from prefevo.files import database_problem, require_output_file, require_output_folder
-from prefevo.vocabulary import CONDITIONS, DEFAULT_WORLD, VARIANTS, WORLD_NAMES
+from prefevo.vocabulary import (
+    COMBINES,
+    CONDITIONS,
+    DEFAULT_WORLD,
+    STOP_RULES,
+    STRATEGIES,
+    VARIANTS,
+    WORLD_NAMES,
+)
 
 EXIT_USAGE = 2
 
@@ -444,9 +452,9 @@ def build_parser() -> argparse.ArgumentParser:
     trial.add_argument("--cpu-seconds", type=float, help="also stop after this CPU time")
     trial.add_argument("--population", type=int)
     trial.add_argument("--query-interval", type=int)
-    trial.add_argument("--query-strategy", choices=["highest-score", "committee"])
-    trial.add_argument("--combine", choices=["product", "mean"], help="FS-PPL's quality")
-    trial.add_argument("--stop-rule", choices=["shown", "any"], help="FS-PPL user's stop")
+    trial.add_argument("--query-strategy", choices=STRATEGIES)
+    trial.add_argument("--combine", choices=COMBINES, help="FS-PPL's quality")
+    trial.add_argument("--stop-rule", choices=STOP_RULES, help="FS-PPL user's stop")
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
     trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")

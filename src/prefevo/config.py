@@ -7,16 +7,14 @@ Built once at the edge (CLI flags, TOML files, HTTP bodies) with
 from __future__ import annotations
 
 import json
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from prefevo.errors import ConfigError, format_validation_error
-from prefevo.robot.model import RobotParameters
+from prefevo.robot.parameters import RobotParameters
 from prefevo.task import Task
-from prefevo.users.model import Condition
-from prefevo.users.query import Strategy
-from prefevo.variants import VariantName
+from prefevo.vocabulary import Combine, Condition, StopRule, Strategy, VariantName
 from prefevo.world import DEFAULT_WORLD, LEGACY_WORLD, WORLDS, world_named
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -49,7 +47,7 @@ class TrialConfig(BaseModel):
     query_strategy: Strategy = "highest-score"
     committee_size: Annotated[int, Field(ge=2, le=50)] = 5
     """Models in the committee of query_strategy = committee."""
-    combine: Literal["product", "mean"] = "product"
+    combine: Combine = "product"
     """How FS-PPL folds fitness f and the model's score s (clipped to [0, 1]) into one
     objective: f * s or (f + s) / 2."""
     noise: Probability = 0.0
@@ -58,7 +56,7 @@ class TrialConfig(BaseModel):
     """Surrogate: training iterations while the user considers a pair."""
     fatigue: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
     """Surrogate: extra iterations per answer already given."""
-    stop_rule: Literal["shown", "any"] = "shown"
+    stop_rule: StopRule = "shown"
     """FS-PPL's surrogate stops once a robot gets past the barrier (y > task.cleared_y):
     a robot it was shown ("shown", the default: a user judges what they see), or any
     robot the search simulated ("any", the paper's literal wording). See

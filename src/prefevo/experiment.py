@@ -37,7 +37,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from prefevo.config import TrialConfig, stored_trial_config, trial_config
 from prefevo.errors import ConfigError, format_validation_error, read_toml
-from prefevo.robot.model import RobotParameters
+from prefevo.robot.parameters import RobotParameters
 from prefevo.store import Store, StoreError
 from prefevo.task import Task, load_task
 from prefevo.users.model import CONDITIONS, PAPER_CONDITIONS, Condition

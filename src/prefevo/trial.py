@@ -18,6 +18,7 @@ user model trains; then every member's quality is (re)computed and told to AFPO.
 
 from __future__ import annotations
 
+import copy
 import pickle
 import time
 from collections.abc import Callable, Sequence
@@ -30,7 +31,7 @@ from prefevo.config import TrialConfig
 from prefevo.records import GenerationRecord
 from prefevo.robot.controller import N_WEIGHTS, random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
-from prefevo.robot.model import RobotParameters
+from prefevo.robot.parameters import RobotParameters
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.task import Task
 from prefevo.users.base import ShownPolicy, User
@@ -433,6 +434,16 @@ class Trial:
             wall_seconds=self.wall_seconds,
             simulation_seconds=self.simulation_seconds,
         )
+
+    def model_state(self) -> Any:
+        """A copy of the user model (and its committee) as it is now; give it back
+        with :meth:`restore_model_state`. The web page's look-ahead lines train on
+        copies and take the live line's model when it was the one the person saw."""
+        return copy.deepcopy((self.model, self.committee))
+
+    def restore_model_state(self, state: Any) -> None:
+        """Take a copy of the user model made by :meth:`model_state`."""
+        self.model, self.committee = copy.deepcopy(state)
 
     def checkpoint(self) -> bytes:
         """Everything needed to continue this trial exactly, as bytes."""

@@ -4,9 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from prefevo.users.model import Inputs
-from prefevo.users.surrogate import Rule
-from prefevo.vocabulary import VARIANTS, VariantName
+from prefevo.vocabulary import VARIANTS, Inputs, Rule, VariantName
 
 __all__ = ["FS", "FS_PPL", "PPL", "VARIANTS", "Variant", "VariantName", "variant"]
 

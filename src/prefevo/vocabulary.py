@@ -26,3 +26,26 @@ WORLD_NAMES: tuple[str, ...] = ("v1",)
 """The named worlds of prefevo.world (a test checks that the two agree)."""
 DEFAULT_WORLD = "v1"
 """The world new trials and experiments use unless they name one."""
+
+Inputs = Literal["half", "half_and_end"]
+"""Which sensor readings a user model sees: at T/2 (PPL), or at T/2 and T (FS-PPL)."""
+
+Rule = Literal["edge_and_end", "edge"]
+"""The surrogate user's criterion: eq. 8 (dEdge at T/2 and dEnd at T, FS-PPL) or
+eq. 5 (dEdge only, PPL)."""
+
+Strategy = Literal["highest-score", "committee"]
+STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
+"""How the next policy to show is chosen: the model's highest score (the paper),
+or a committee's disagreement."""
+
+Combine = Literal["product", "mean"]
+COMBINES: tuple[Combine, ...] = ("product", "mean")
+"""How FS-PPL folds fitness and the model's score into one objective."""
+
+StopRule = Literal["shown", "any"]
+STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
+"""When FS-PPL's surrogate stops: a robot it was shown got past the barrier, or any."""
+
+PREFERENCE_VARIANTS: tuple[VariantName, ...] = ("ppl", "fs-ppl")
+"""The variants with a user (a person can serve only these)."""

@@ -14,7 +14,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from prefevo.errors import ConfigError, format_validation_error, read_toml
-from prefevo.robot.model import RobotParameters
+from prefevo.robot.parameters import RobotParameters
 from prefevo.task import Task
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 

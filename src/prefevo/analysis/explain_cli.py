@@ -27,11 +27,11 @@ def _open(path: str) -> Any:
 
 
 def cmd_explain(args: argparse.Namespace) -> int:
-    from prefevo.analysis import explain
+    from prefevo.analysis import explain, explain_output, regression
     from prefevo.store import StoreError
 
     try:
-        config = explain.RegressionConfig(
+        config = regression.RegressionConfig(
             generations=args.generations,
             population_size=args.population,
             progress_every=min(args.progress_every, args.generations),
@@ -40,7 +40,7 @@ def cmd_explain(args: argparse.Namespace) -> int:
         )
     except ValueError as error:
         raise UsageError(str(error)) from None
-    explain.require_pyoperon()
+    regression.require_pyoperon()
     out = Path(args.out) if args.out else Path(f"explain-trial-{args.trial}")
     require_output_folder(out)  # before the regression, not after it
     store = _open(args.results)
@@ -71,7 +71,7 @@ def cmd_explain(args: argparse.Namespace) -> int:
             progress.close()
         store.close()
     try:
-        files = explain.save_explanation(result, out)
+        files = explain_output.save_explanation(result, out)
     except OSError as error:
         raise UsageError(f"cannot write the explanation to {str(out)!r}: {error}") from None
     if args.json:
@@ -93,9 +93,9 @@ def cmd_explain(args: argparse.Namespace) -> int:
         }
         print(json.dumps(payload, sort_keys=True))
     else:
-        print(explain.describe(result))
+        print(explain_output.describe(result))
         print()
-        print(explain.format_table(result.regression.front))
+        print(explain_output.format_table(result.regression.front))
         print()
         for path in files.values():
             print(f"wrote {path}")
@@ -103,7 +103,7 @@ def cmd_explain(args: argparse.Namespace) -> int:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from prefevo.analysis import show
+    from prefevo.analysis import show, video
     from prefevo.store import StoreError
 
     out = Path(args.out) if args.out else Path(".")
@@ -123,8 +123,10 @@ def cmd_show(args: argparse.Namespace) -> int:
         print(f"wrote {figure}")
         if args.video:
             sys.stdout.flush()
-            video = show.save_video(store, args.trial, Path(args.video), generation=args.generation)
-            print(f"wrote {video}")
+            video_path = video.save_video(
+                store, args.trial, Path(args.video), generation=args.generation
+            )
+            print(f"wrote {video_path}")
     except StoreError as error:
         raise UsageError(str(error)) from None
     finally:

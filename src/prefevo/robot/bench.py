@@ -34,7 +34,8 @@ import numpy as np
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS, random_genomes
 from prefevo.robot.evaluate import _recorded_controls, default_threads, evaluate
-from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, build_model
+from prefevo.robot.model import build_model
+from prefevo.robot.parameters import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES
 from prefevo.task import Task, paper_task
 
 

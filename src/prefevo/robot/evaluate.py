@@ -26,13 +26,13 @@ import numpy as np
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS, motor_outputs, validate_genomes
-from prefevo.robot.model import (
+from prefevo.robot.model import build_model
+from prefevo.robot.parameters import (
     DEFAULT_ROBOT,
     LEG_NAMES,
     PHOTO_BODIES,
     PHOTO_LEG_FACINGS,
     RobotParameters,
-    build_model,
 )
 from prefevo.task import Task
 

@@ -11,75 +11,16 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from typing import Annotated
 
 import mujoco
-from pydantic import BaseModel, ConfigDict, Field
 
+from prefevo.robot.parameters import (
+    DEFAULT_ROBOT,
+    LEG_CORNERS,
+    LEG_NAMES,
+    RobotParameters,
+)
 from prefevo.task import Task
-
-#: Leg order used everywhere (touch sensors, photosensors 2-5, motors).
-LEG_NAMES = ("front_left", "front_right", "back_right", "back_left")
-#: Corner of the torso each leg hangs from, in the torso frame (x right, y forward).
-LEG_CORNERS = ((-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
-#: Where each leg's directional photosensor looks, in the torso frame: inward along the
-#: torso's diagonal, across the body (see RobotParameters.photo_directional).
-PHOTO_LEG_FACINGS = tuple((-cx, -cy) for cx, cy in LEG_CORNERS)
-#: Bodies carrying a photosensor, in sensor order s1..s5 (paper: one in each body).
-PHOTO_BODIES = ("torso", *LEG_NAMES)
-
-
-_Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-_NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-
-
-class RobotParameters(BaseModel):
-    """Physical parameters of the quadruped; the defaults are world v1's calibration.
-
-    Part of every trial's configuration (through its world, see :mod:`prefevo.world`),
-    so that a stored result keeps reproducing after a later world changes them.
-    """
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    torso_half: tuple[_Positive, _Positive, _Positive] = (0.35, 0.35, 0.08)
-    """Torso half extents (x, y, z): a 0.7 x 0.7 body."""
-    torso_mass: _Positive = 2.0
-    leg_length: _Positive = 0.5
-    """Hip to foot centre."""
-    leg_radius: _Positive = 0.05
-    foot_radius: _Positive = 0.07
-    leg_mass: _Positive = 0.3
-    motor_range_deg: Annotated[float, Field(gt=0, le=90, allow_inf_nan=False)] = 45.0
-    """Joint and target range, +/- (paper: 45 deg)."""
-    motor_kp: _Positive = 40.0
-    """Position servo gain, N m / rad."""
-    motor_force: _Positive = 12.0
-    """Servo torque limit, N m."""
-    joint_damping: _NonNegative = 0.5
-    friction: _Positive = 1.0
-    """Sliding friction of feet and floor."""
-    timestep: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 0.02
-    """Physics step, seconds."""
-    substeps: Annotated[int, Field(ge=1, le=100)] = 1
-    """Physics steps per control step; T = 1000 control steps is 20 s of simulated time."""
-    photo_directional: bool = False
-    """Photosensors as the paper's text leaves them (False: each reads the light's
-    distance alone) or directional (True): each reads the isotropic value times
-    ``(1 + cos a) / 2``, ``a`` the angle between its facing and the direction to the
-    light. The torso's faces its forward axis; each leg's, at its hip, looks inward
-    along the torso's diagonal, across the body (PHOTO_LEG_FACINGS). Directional
-    sensors tell the light's bearing relative to the body, which a reactive
-    controller can steer by and a user model can place the robot by (with the
-    compass). The legs look inward, not outward, because eq. 1 compares every
-    reading with the robot's over the light (s^(r)): there a leg looking outward
-    faces away from the light and reads 0, so that, with outward legs, a robot far
-    from the light would match s^(r) better than one at the barrier (eq. 1 would
-    reward fleeing the light); looking inward, every sensor over the light sees it,
-    and eq. 1 keeps rewarding nearness (docs/calibration.md)."""
-
-
-DEFAULT_ROBOT = RobotParameters()
 
 
 def leg_axis(corner: tuple[float, float]) -> tuple[float, float, float]:

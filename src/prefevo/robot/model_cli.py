@@ -29,7 +29,7 @@ from prefevo.errors import UsageError
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 if TYPE_CHECKING:
-    from prefevo.robot.model import RobotParameters
+    from prefevo.robot.parameters import RobotParameters
     from prefevo.task import Task
 
 MOST_KEYFRAMES = 500

@@ -23,14 +23,13 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
-from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, Condition
+from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, Condition, Inputs
 
 __all__ = ["CONDITIONS", "ORACLE", "PAPER_CONDITIONS", "Condition", "UserModel", "features"]
 
 _QUIET_FIT = threading.Lock()
 """Held while a model trains with its ConvergenceWarning silenced (see train)."""
 
-Inputs = Literal["half", "half_and_end"]
 COMPASS_COLUMN = N_FEATURES - 1
 
 

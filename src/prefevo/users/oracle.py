@@ -21,7 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from prefevo.users.surrogate import Rule, criterion
+from prefevo.users.surrogate import criterion
+from prefevo.vocabulary import Rule
 
 
 class OracleModel:

@@ -9,14 +9,11 @@
 
 from __future__ import annotations
 
-from typing import Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 
 from prefevo.users.model import UserModel
-
-Strategy = Literal["highest-score", "committee"]
-STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
 
 
 class QueryStrategy(Protocol):

@@ -13,14 +13,12 @@ trains longer between answers as the trial goes on.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from prefevo.users.base import ShownPolicy
 from prefevo.users.preferences import CANT_TELL, PREFER_FIRST, PREFER_SECOND
-
-Rule = Literal["edge_and_end", "edge"]
+from prefevo.vocabulary import Rule
 
 
 @dataclass(frozen=True)

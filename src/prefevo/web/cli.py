@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.errors import UsageError
+from prefevo.vocabulary import PREFERENCE_VARIANTS
 
 DEFAULT_DB = "prefevo-session.db"
 DEFAULT_PORT = 8765
@@ -31,7 +32,7 @@ def register(commands: Any) -> None:
         "of two robots you like more. Answers are kept in --db; run the same command "
         "again to resume.",
     )
-    serve.add_argument("--variant", choices=["ppl", "fs-ppl"], help="default: fs-ppl")
+    serve.add_argument("--variant", choices=PREFERENCE_VARIANTS, help="default: fs-ppl")
     serve.add_argument("--task", metavar="FILE", help="task TOML file (default: the paper's)")
     serve.add_argument("--db", default=DEFAULT_DB, help=f"session file (default: {DEFAULT_DB})")
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on")

@@ -173,7 +173,12 @@ class HumanUser:
 
     def observe(self, max_y: np.ndarray) -> None:
         if self.stop_above_y is not None and np.any(np.asarray(max_y) > self.stop_above_y):
-            self._stopped = True
+            self.stop()
+
+    def stop(self) -> None:
+        """Stop answering for good (FS-PPL's user once a robot got past the barrier;
+        a restored session whose person had stopped)."""
+        self._stopped = True
 
     def request(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         if self._line is None:

@@ -36,7 +36,6 @@ method holds it while simulating or training.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import json
 import logging
@@ -165,13 +164,13 @@ class Line(threading.Thread):
 
             def hook() -> None:
                 # the live line's model, trained while this round's pairs were shown
-                trial.model, trial.committee = copy.deepcopy(model_snapshot)
+                trial.restore_model_state(model_snapshot)
 
         cfg = session.config
         stop = cfg.task.cleared_y if variant(cfg.variant).user_stops_past_barrier else None
         user = HumanUser(stop, replay, hook)
         if isinstance(restored, HumanUser) and not restored.active:
-            user._stopped = True
+            user.stop()
         user.attach(self)
         trial.user = user
         # a look-ahead shares the cores with two others; the live line has them all
@@ -398,7 +397,7 @@ class Session:
         last = rows == (n - 2, n - 1)  # section 2.2.1: the new policy meets the last one
         asked = Asked(trial.generation, first, second, last)
         if last and self.lookahead:
-            asked.model_snapshot = copy.deepcopy((trial.model, trial.committee))
+            asked.model_snapshot = trial.model_state()
         # the replays are simulated now, so the pair is complete when it is shown
         self.replays.ensure([first.key, second.key], [first.genome, second.genome])
         with self.cond:
