@@ -26,7 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from prefevo.experiment import experiment_from_dict, run_experiment
+from prefevo.driver import run_experiment
+from prefevo.experiment import experiment_from_dict
 from prefevo.robot.evaluate import default_threads
 from prefevo.store import Store
 

@@ -1,7 +1,8 @@
 """Small experiments and stored trials shared by the tests."""
 
 from prefevo.config import trial_config
-from prefevo.experiment import register_single_trial, run_chunk
+from prefevo.driver import register_single_trial
+from prefevo.workers import run_chunk
 
 
 def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8, steps=100):

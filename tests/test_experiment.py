@@ -9,18 +9,11 @@ import time
 
 import pytest
 
+from prefevo.driver import Progress, run_experiment
 from prefevo.errors import ConfigError
-from prefevo.experiment import (
-    Progress,
-    experiment_from_dict,
-    grid,
-    load_experiment,
-    preset,
-    run_chunk,
-    run_experiment,
-    trial_seed,
-)
+from prefevo.experiment import experiment_from_dict, grid, load_experiment, preset, trial_seed
 from prefevo.store import Store, StoreError
+from prefevo.workers import run_chunk
 from stored_trials import small_experiment
 
 SMALL = small_experiment(
@@ -133,10 +126,10 @@ def test_experiment_runs_and_refuses_another_config(tmp_path):
 
 
 def test_a_failing_trial_is_recorded_and_others_finish(tmp_path, monkeypatch):
-    import prefevo.experiment as experiment
+    import prefevo.driver as driver
     from prefevo.trial import Trial
 
-    monkeypatch.setattr(experiment, "_executor", _inline_executor)
+    monkeypatch.setattr(driver, "executor", _inline_executor)
     with Store(tmp_path / "clean.db") as store:
         run_experiment(experiment_from_dict(SMALL), store, workers=1)
     real_tell = Trial.tell
@@ -161,12 +154,12 @@ def _inline_executor(workers, scheduler, timeout=30.0):
     import concurrent.futures as cf
     from contextlib import contextmanager
 
-    from prefevo.experiment import _Pool
+    from prefevo.workers import Pool
 
     @contextmanager
     def pool():
         with cf.ThreadPoolExecutor(max_workers=workers) as executor:
-            yield _Pool(executor)
+            yield Pool(executor)
 
     return pool()
 

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from prefevo.config import trial_config
-from prefevo.experiment import run_group
 from prefevo.robot.evaluate import evaluate
 from prefevo.trial import Trial, run_in_lockstep, run_trial, step_in_lockstep
+from prefevo.workers import run_group
 
 
 def config(variant, seed, user_model="mlp", steps=100, **overrides):

@@ -7,7 +7,7 @@ import pytest
 from prefevo.analysis.show import population_at
 from prefevo.cli import main
 from prefevo.config import trial_config
-from prefevo.experiment import register_single_trial
+from prefevo.driver import register_single_trial
 from prefevo.robot.evaluate import _recorded_controls, evaluate
 from prefevo.robot.model import build_model
 from prefevo.robot.model_cli import keyframe_interval

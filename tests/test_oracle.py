@@ -74,7 +74,7 @@ def test_oracle_has_no_committee():
 
 def test_explain_refuses_an_oracle_trial(tmp_path):
     from prefevo.analysis.explain import load_user_model
-    from prefevo.experiment import register_single_trial, run_stored_trial
+    from prefevo.driver import register_single_trial, run_stored_trial
     from prefevo.store import Store, StoreError
 
     config = small("fs-ppl", generations=3, task={"steps": 60})

@@ -14,7 +14,8 @@ import scipy.stats
 from prefevo.analysis import report, report_cli, stats
 from prefevo.analysis.stats import Cell
 from prefevo.cli import main
-from prefevo.experiment import experiment_from_dict, run_experiment
+from prefevo.driver import run_experiment
+from prefevo.experiment import experiment_from_dict
 from prefevo.store import Store, TrialRow
 from stored_trials import small_experiment
 from test_stats import HAND_ORACLE, fill_store  # the hand-made stores of the analysis tests

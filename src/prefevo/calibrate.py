@@ -31,7 +31,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.experiment import ExperimentConfig, Progress, experiment_from_dict, run_experiment
+from prefevo.driver import Progress, run_experiment
+from prefevo.experiment import ExperimentConfig, experiment_from_dict
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
 from prefevo.store import Store, StoreError

@@ -227,7 +227,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
 def _stored_trial(args: argparse.Namespace, config: Any, on_generation: Any, bar: Any) -> Any:
     """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
     snapshots; the same command resumes an interrupted one from its checkpoint."""
-    from prefevo.experiment import register_single_trial, run_stored_trial
+    from prefevo.driver import register_single_trial, run_stored_trial
     from prefevo.store import Store, StoreError
 
     try:
@@ -259,7 +259,8 @@ def _experiment_config(args: argparse.Namespace) -> Any:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from prefevo.experiment import ExperimentInterrupted, grid, run_experiment
+    from prefevo.driver import ExperimentInterrupted, run_experiment
+    from prefevo.experiment import grid
     from prefevo.store import Store, StoreError
 
     config = _experiment_config(args)
