@@ -169,7 +169,7 @@ def test_progress_moves_between_chunks_and_a_resumed_run_counts_only_its_work(tm
     before it is stored; a resumed run's head start is not counted as its speed."""
     from tqdm import tqdm
 
-    from prefevo.cli import show_progress
+    from prefevo.run_cli import show_progress
 
     slow = small_experiment(
         "slow", variants=["fs"], generations=8, chunk=8, steps=800, trial={"population": 24}

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from prefevo.config import trial_config
+from prefevo.lockstep import run_in_lockstep, step_in_lockstep
 from prefevo.robot.evaluate import evaluate
-from prefevo.trial import Trial, run_in_lockstep, run_trial, step_in_lockstep
+from prefevo.trial import Trial, run_trial
 from prefevo.workers import run_group
 
 
@@ -70,7 +71,7 @@ def test_lockstep_groups_and_checkpoints_can_change_between_chunks(alone):
 
 
 def test_one_batch_per_world(monkeypatch):
-    import prefevo.trial as trial_module
+    import prefevo.lockstep as lockstep_module
 
     calls = []
 
@@ -78,7 +79,7 @@ def test_one_batch_per_world(monkeypatch):
         calls.append((len(genomes), task.steps))
         return evaluate(genomes, task, robot, threads=threads)
 
-    monkeypatch.setattr(trial_module, "evaluate", counting)
+    monkeypatch.setattr(lockstep_module, "evaluate", counting)
     trials = [Trial(c) for c in CONFIGS]
     step_in_lockstep(trials)
     assert sorted(calls) == [(6, 80), (24, 100)]  # the whole first populations

@@ -16,8 +16,9 @@ import scipy.stats
 
 from prefevo.analysis import stats
 from prefevo.config import trial_config
+from prefevo.records import GenerationRecord
 from prefevo.store import Store, StoreError
-from prefevo.trial import GenerationRecord, TrialResult
+from prefevo.trial_result import TrialResult
 
 # (variant, user model, curve of best dEnd per generation, or a status with no result)
 HAND = [

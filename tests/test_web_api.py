@@ -23,6 +23,7 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 from prefevo.config import trial_config  # noqa: E402
 from prefevo.users.base import ShownPolicy  # noqa: E402
+from prefevo.web import views  # noqa: E402
 from prefevo.web.app import allowed_hosts, create_app  # noqa: E402
 from prefevo.web.db import SessionDBError  # noqa: E402
 from prefevo.web.human import GivenAnswer, HumanUser, ReplayMismatch  # noqa: E402
@@ -59,8 +60,8 @@ def wait_pending(session: Session, question: int | None = None) -> dict:
     def ready(s: Session) -> bool:
         return s.pending is not None and (question is None or s.pending.question == question)
 
-    assert session.wait_for(ready, WAIT), f"no pair came (state: {session.state()['status']})"
-    pair = session.pair()
+    assert session.wait_for(ready, WAIT), f"no pair came (state: {views.state(session)['status']})"
+    pair = views.pair(session)
     assert pair is not None
     return pair
 
@@ -296,7 +297,7 @@ def test_scene_state_pair_best_answers(served):
     assert served.client.get("/api/best").json() == {"best": None}  # no generation yet
     assert served.client.get("/api/answers").json() == {"answers": []}
     assert served.answer(0, "left").status_code == 200
-    assert served.session.wait_for(lambda s: s.state()["generation"] >= 1, WAIT)
+    assert served.session.wait_for(lambda s: views.state(s)["generation"] >= 1, WAIT)
     best = served.client.get("/api/best").json()["best"]
     assert best["replay"]["frames"] == 21 and best["d_end"] > 0
     state = served.client.get("/api/state").json()
@@ -567,7 +568,7 @@ def test_a_restart_resumes_the_same_session(tmp_path):
     trial = session.live.trial
     matrix, genomes = trial.preferences.matrix, trial.search.genomes.copy()
     ids, generation = trial.search.ids.copy(), trial.generation
-    records = session.state()["history"]
+    records = views.state(session)["history"]
     session.close()
 
     again = Session(config, db)
@@ -585,8 +586,8 @@ def test_a_restart_resumes_the_same_session(tmp_path):
         np.testing.assert_array_equal(resumed.search.genomes, genomes)
         np.testing.assert_array_equal(resumed.search.ids, ids)
         assert resumed.model is not None and resumed.model.trained
-        assert again.state()["history"] == records
-        assert again.state()["preferences"] == len(choices)
+        assert views.state(again)["history"] == records
+        assert views.state(again)["preferences"] == len(choices)
     finally:
         again.close()
     with pytest.raises(SessionDBError, match="another configuration"):
@@ -636,7 +637,7 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
         # each has run generations 0 and 1 and is in 2, where it asks the next pair;
         # nothing of it is stored before the answer
         assert all(f.steps_run == 2 for f in forks.values())
-        assert session.db.records() == [] and session.state()["generation"] == 0
+        assert session.db.records() == [] and views.state(session)["generation"] == 0
         stored, _ = session.answer(0, "left", rid())
         # the look-ahead that assumed this answer is live, with its pair already out
         assert session.pending is not None and session.pending.question == 1
@@ -647,7 +648,7 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
             other.join(WAIT)
             assert not other.is_alive()  # a line not chosen ends
         # and it is the pair a restart from the stored state gives
-        expected = session.pair()
+        expected = views.pair(session)
     finally:
         session.close()
     again = Session(small_config(), tmp_path / "s.db")
@@ -710,8 +711,8 @@ def test_fs_ppl_stops_asking_once_a_robot_gets_past(tmp_path):
     try:
         wait_pending(session, 0)
         session.answer(0, "left", rid())
-        assert session.wait_for(lambda s: s.state()["status"] == "finished", WAIT)
-        assert session.pending is None and session.state()["generation"] == 8
+        assert session.wait_for(lambda s: views.state(s)["status"] == "finished", WAIT)
+        assert session.pending is None and views.state(session)["generation"] == 8
     finally:
         session.close()
 

@@ -2,13 +2,12 @@
 
 :class:`Trial` is ask/tell at the generation level: :meth:`Trial.ask` gives the
 genomes to simulate, :meth:`Trial.tell` takes their behaviours and finishes the
-generation (:meth:`Trial.step` does both). So one driver can step many trials in
-lockstep and simulate all their robots in one batch (:func:`step_in_lockstep`,
-:func:`run_in_lockstep`): a robot's behaviour does not depend on the batch it is
-simulated in, so a trial's result is bit-identical alone or beside any others. A
-trial can be saved and restored at any generation boundary
-(:meth:`Trial.checkpoint`, :meth:`Trial.restore`); :func:`run_trial` runs one to
-the end. The same config and seed give the same result bit for bit, resumed or not.
+generation (:meth:`Trial.step` does both), so that :mod:`prefevo.lockstep` can step
+many trials together and simulate all their robots in one batch. A trial can be
+saved and restored at any generation boundary (:meth:`Trial.checkpoint`,
+:meth:`Trial.restore`); :func:`run_trial` runs one to the end and gives its
+:class:`~prefevo.trial_result.TrialResult`. The same config and seed give the same
+result bit for bit, resumed or not.
 
 Each generation: AFPO asks for genomes (the whole population at first, then the
 offspring and the newcomer); they are simulated; the user sees how high they got
@@ -21,78 +20,29 @@ from __future__ import annotations
 import copy
 import pickle
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.lockstep import run_in_lockstep
 from prefevo.records import GenerationRecord
-from prefevo.robot.controller import N_WEIGHTS, random_genomes
+from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
-from prefevo.robot.parameters import RobotParameters
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
-from prefevo.task import Task
+from prefevo.trial_result import TrialResult
 from prefevo.users.base import ShownPolicy, User
 from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
+from prefevo.users.preferences import scores as preference_scores
 from prefevo.users.query import HighestPredictedScore, QueryByCommittee
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant, variant
 
 CHECKPOINT_FORMAT = 1
-
-
-@dataclass
-class TrialResult:
-    config: TrialConfig
-    records: list[GenerationRecord]
-    preferences: list[dict[str, int]]
-    """Every answer: first and second policy ids, answer (+1 first, -1 second, 0), generation."""
-    user_stopped_at: int | None
-    """Generation at which the user stopped answering for good (None: never)."""
-    final_genomes: np.ndarray
-    final_ages: np.ndarray
-    final_qualities: np.ndarray
-    final_ids: np.ndarray
-    final_d_end: np.ndarray
-    user_model: bytes | None
-    """The pickled UserModel (None for FS)."""
-    cpu_seconds: float
-    wall_seconds: float
-    simulation_seconds: float = 0.0
-    """Of wall_seconds, the share spent simulating this trial's robots."""
-
-    @property
-    def generations(self) -> int:
-        return len(self.records)
-
-    @property
-    def best_d_end(self) -> float:
-        return float(self.final_d_end.min())
-
-    @property
-    def final_best_genome(self) -> np.ndarray:
-        return self.final_genomes[int(np.argmin(self.final_d_end))]
-
-    def summary(self) -> dict[str, Any]:
-        """The JSON summary ``prefevo trial --json`` prints."""
-        return {
-            "variant": self.config.variant,
-            "user_model": None if self.config.variant == "fs" else self.config.user_model,
-            "seed": self.config.seed,
-            "generations": self.generations,
-            "best_d_end": self.best_d_end,
-            "best_fitness": self.records[-1].best_fitness,
-            "preferences": len(self.preferences),
-            "user_stopped_at": self.user_stopped_at,
-            "final_best_genome": [float(w) for w in self.final_best_genome],
-            "cpu_seconds": self.cpu_seconds,
-            "wall_seconds": self.wall_seconds,
-            "simulation_seconds": self.simulation_seconds,
-        }
 
 
 @dataclass
@@ -282,6 +232,11 @@ class Trial:
         self.simulation_seconds += simulation_seconds[1]
         return record
 
+    def forget_ask(self) -> None:
+        """Drop the genomes :meth:`ask` gave without telling their behaviours (their
+        generation failed), so that the trial stands between generations again."""
+        self._asked = None
+
     def step(self) -> GenerationRecord:
         """Run one generation alone (:meth:`ask`, simulate, :meth:`tell`)."""
         genomes = self.ask()
@@ -346,9 +301,9 @@ class Trial:
         assert self.model is not None
         if rows < 2 or iterations < 1:
             return  # one policy has no rank yet
-        c = self.preferences.scores()[:rows] if rows == len(self.preferences) else None
-        if c is None:
-            c = _scores_of_first(self.preferences.matrix, rows)
+        # eq. 4 over the first rows alone: while the user considers a pair, the policy
+        # just shown has no answer yet and no rank
+        c = preference_scores(self.preferences.matrix[:rows, :rows])
         if isinstance(self.model, OracleModel):  # a perfect fit at once, however long
             shown = self.shown.policies[:rows]
             self.model.fit(
@@ -473,96 +428,6 @@ class Trial:
         return trial
 
 
-def _scores_of_first(matrix: np.ndarray, rows: int) -> np.ndarray:
-    from prefevo.users.preferences import scores
-
-    return scores(matrix[:rows, :rows])
-
-
-def step_in_lockstep(
-    trials: Sequence[Trial],
-    threads: int = 1,
-    on_error: Callable[[Trial, Exception], None] | None = None,
-) -> list[GenerationRecord | None]:
-    """One generation of every trial, their robots simulated together.
-
-    Trials of the same world (robot and task) share one :func:`evaluate` call, so
-    the engine steps many robots per call, near MuJoCo's own speed; each trial's
-    share of the simulation time is counted into its budget. ``on_error``: called
-    with a trial whose own ask or tell raised (its record is then None) instead of
-    raising, so that one failing trial does not stop the others.
-    """
-    records: dict[int, GenerationRecord] = {}
-
-    def failed(trial: Trial, error: Exception) -> None:
-        if on_error is None:
-            raise error
-        trial._asked = None
-        on_error(trial, error)
-
-    worlds: dict[tuple[Task, RobotParameters], list[Trial]] = {}
-    for trial in trials:
-        worlds.setdefault((trial.config.task, trial.config.robot), []).append(trial)
-    for (task, robot), group in worlds.items():
-        asked: list[tuple[Trial, np.ndarray]] = []
-        for trial in group:
-            try:
-                asked.append((trial, trial.ask()))
-            except Exception as error:
-                failed(trial, error)
-        if not asked:
-            continue
-        genomes = np.concatenate([g for _, g in asked])
-        cpu, wall = time.process_time(), time.perf_counter()
-        behaviors = evaluate(genomes, task, robot, threads=threads)
-        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
-        start = 0
-        for trial, part in asked:
-            stop = start + len(part)
-            share = len(part) / len(genomes)
-            try:
-                records[id(trial)] = trial.tell(
-                    behaviors.take(slice(start, stop)), (cpu * share, wall * share)
-                )
-            except Exception as error:
-                failed(trial, error)
-            start = stop
-    return [records.get(id(t)) for t in trials]
-
-
-def run_in_lockstep(
-    trials: Sequence[Trial],
-    *,
-    threads: int = 1,
-    generations: int | None = None,
-    on_generation: Callable[[Trial, GenerationRecord], None] | None = None,
-    on_error: Callable[[Trial, Exception], None] | None = None,
-) -> None:
-    """Step the trials together until each is done or has run ``generations`` more.
-
-    ``on_error``: as :func:`step_in_lockstep`'s; a trial that failed is not stepped again.
-    """
-    limit = {id(t): np.inf if generations is None else t.generation + generations for t in trials}
-    failed: set[int] = set()
-
-    def record_failure(trial: Trial, error: Exception) -> None:
-        failed.add(id(trial))
-        if on_error is not None:
-            on_error(trial, error)
-
-    while True:
-        running = [
-            t for t in trials if not t.done and id(t) not in failed and t.generation < limit[id(t)]
-        ]
-        if not running:
-            return
-        records = step_in_lockstep(running, threads, None if on_error is None else record_failure)
-        if on_generation is not None:
-            for trial, record in zip(running, records, strict=True):
-                if record is not None:
-                    on_generation(trial, record)
-
-
 def run_trial(
     config: TrialConfig,
     *,
@@ -592,16 +457,6 @@ def run_trial(
         if on_checkpoint is not None and trial.generation % config.checkpoint_every == 0:
             on_checkpoint(trial.generation, trial.checkpoint())
 
+    # a lockstep of one: the path an experiment's workers take, alone
     run_in_lockstep([trial], threads=threads, on_generation=after)
     return trial.result()
-
-
-__all__ = [
-    "N_WEIGHTS",
-    "GenerationRecord",
-    "Trial",
-    "TrialResult",
-    "run_in_lockstep",
-    "run_trial",
-    "step_in_lockstep",
-]

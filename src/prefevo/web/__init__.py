@@ -7,8 +7,11 @@ only queues pairs and records answers (DESIGN.md: "the web app is only an adapte
 
 * :mod:`prefevo.web.db`: the session's SQLite file (answers, checkpoints, generations).
 * :mod:`prefevo.web.human`: the user a person plays, one per line of search.
+* :mod:`prefevo.web.session_file`: the session file's meta, its secret, its permissions.
+* :mod:`prefevo.web.line`: a line of search, one thread running a trial.
 * :mod:`prefevo.web.session`: runs the search in background threads, looks ahead at
   the end of each query round, resumes and undoes from checkpoints.
+* :mod:`prefevo.web.views`: what the HTTP endpoints read of a session.
 * :mod:`prefevo.web.replay`: body poses of a policy for the browser's 3D replay.
 * :mod:`prefevo.web.app`: the HTTP API and the page (FastAPI), with its guards.
 * :mod:`prefevo.web.cli`: the ``serve`` command.

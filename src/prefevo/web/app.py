@@ -39,6 +39,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from prefevo.web import views
 from prefevo.web.session import Conflict, InvalidAnswer, Session
 
 STATIC = Path(__file__).parent / "static"
@@ -226,19 +227,19 @@ def create_app(
 
     @app.get("/api/state")
     def get_state() -> dict[str, Any]:
-        return session.state()
+        return views.state(session)
 
     @app.get("/api/pair")
     def get_pair() -> dict[str, Any]:
-        return {"pair": session.pair()}
+        return {"pair": views.pair(session)}
 
     @app.get("/api/best")
     def get_best() -> dict[str, Any]:
-        return {"best": session.best()}
+        return {"best": views.best(session)}
 
     @app.get("/api/answers")
     def get_answers() -> dict[str, Any]:
-        return {"answers": session.answers()}
+        return {"answers": views.answers(session)}
 
     @app.post("/api/answer")
     def post_answer(body: AnswerIn) -> dict[str, Any]:

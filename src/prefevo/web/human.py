@@ -6,7 +6,7 @@ answer, training the user model between polls, exactly as with a surrogate: sect
 preference". Here the poll reads a thread-safe slot that the HTTP handler fills once
 the answer is safely stored. Nothing in the search knows a person is there.
 
-A human user belongs to one *line* of search (:class:`prefevo.web.session.Line`): the
+A human user belongs to one *line* of search (:class:`prefevo.web.line.Line`): the
 live search, or a look-ahead that has assumed an answer. Two more duties follow:
 
 * **Replay**: after a restart or an undo, the search resumes from a checkpoint at the

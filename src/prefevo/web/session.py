@@ -1,10 +1,11 @@
 """A person's session: the search running in the background, answers in, pairs out.
 
 The search is :class:`prefevo.trial.Trial`, unchanged, run generation by generation
-in a background thread: a *line*. Its :class:`~prefevo.web.human.HumanUser` puts each
-pair the search asks before the person (:meth:`Session.pair`) and hands the answer
-back once it is stored (:meth:`Session.answer`). While the person watches, the line
-trains the user model, as the paper does (section 2.2.1).
+in a background thread: a *line* (:mod:`prefevo.web.line`). Its
+:class:`~prefevo.web.human.HumanUser` puts each pair the search asks before the
+person (:func:`prefevo.web.views.pair`) and hands the answer back once it is stored
+(:meth:`Session.answer`). While the person watches, the line trains the user model,
+as the paper does (section 2.2.1).
 
 **Looking ahead.** Within a query round the next pair is known at once (the new
 policy meets every policy shown before it, section 2.2.1). After the last pair of a
@@ -25,10 +26,9 @@ generation boundary. A restart, or an undo, restores the latest checkpoint taken
 before the answers that stand and replays the stored answers of the round in
 progress: trials are deterministic given the seed, so the same pairs come out again.
 
-**The secret.** A new session file also gets a random ``web_secret`` in its meta: the
-server's token and CSRF token are derived from it (:func:`prefevo.web.app.session_tokens`),
-so a tab opened on the session keeps working when the same file is served again. The
-file is therefore made readable by its owner only.
+The session's file (its meta, its secret, its permissions) is
+:mod:`prefevo.web.session_file`; a line of search is :class:`prefevo.web.line.Line`;
+what the HTTP endpoints read of a session is :mod:`prefevo.web.views`.
 
 Threads: HTTP handlers and lines share one lock (with a condition variable). No
 method holds it while simulating or training.
@@ -37,43 +37,31 @@ method holds it while simulating or training.
 from __future__ import annotations
 
 import hashlib
-import json
 import logging
 import math
-import os
-import secrets
 import sqlite3
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-import numpy as np
-
-from prefevo import files
 from prefevo.config import TrialConfig
+from prefevo.records import GenerationRecord
 from prefevo.robot.evaluate import default_threads
-from prefevo.trial import GenerationRecord, Trial
+from prefevo.trial import Trial
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
 from prefevo.web.db import Checkpoint, SessionDB, SessionDBError, StoredAnswer
-from prefevo.web.human import (
-    AnswerSlot,
-    GivenAnswer,
-    HumanPending,
-    HumanUser,
-    LineCancelled,
-)
+from prefevo.web.human import GivenAnswer, HumanPending
+from prefevo.web.line import Asked, Best, Line, best_of
 from prefevo.web.replay import ReplayCache, scene
+from prefevo.web.session_file import open_session_file
 
 log = logging.getLogger(__name__)
 
 Choice = Literal["left", "right", "cant_tell"]
-SESSION_FORMAT = files.SESSION_FORMAT
-#: The meta key of the secret the server's tokens are derived from.
-SECRET_KEY = "web_secret"
 #: Look-aheads, one per possible answer (the order they are started in).
 ANSWER_VALUES = (1, -1, 0)
 
@@ -85,19 +73,6 @@ class Conflict(Exception):
 class InvalidAnswer(ValueError):
     """An answer whose values cannot be true, e.g. a pair watched for longer than it
     has been on offer (HTTP 422)."""
-
-
-@dataclass
-class Asked:
-    """A pair a line wants the person to compare."""
-
-    generation: int
-    first: ShownPolicy
-    second: ShownPolicy
-    last_of_round: bool
-    slot: AnswerSlot = field(default_factory=AnswerSlot)
-    model_snapshot: Any = None
-    """(model, committee) when the pair was asked: what look-aheads continue from."""
 
 
 @dataclass
@@ -120,99 +95,6 @@ class Pending:
     @property
     def right(self) -> ShownPolicy:
         return self.asked.first if self.swapped else self.asked.second
-
-
-@dataclass
-class _Best:
-    key: int
-    genome: np.ndarray
-    d_end: float
-    generation: int
-
-
-class Line(threading.Thread):
-    """One thread running a trial from a checkpoint: the live search or a look-ahead."""
-
-    def __init__(
-        self,
-        session: Session,
-        trial: Trial,
-        replay: list[GivenAnswer],
-        *,
-        live: bool,
-        name: str,
-        model_snapshot: Any = None,
-        ahead_limit: int | None = None,
-    ) -> None:
-        super().__init__(name=name, daemon=True)
-        self.session = session
-        self.trial = trial
-        self._live = live
-        self.cancelled = False
-        self.ahead_limit = ahead_limit
-        self.steps_run = 0
-        self.parked: Asked | None = None
-        self.forks: dict[int, Line] = {}
-        self.finished = False
-        self.error: str | None = None
-        self.records: list[dict[str, Any]] = []
-        self.checkpoints: list[Checkpoint] = []
-        self.best: _Best | None = None
-        restored = trial.user
-        hook = None
-        if model_snapshot is not None:
-
-            def hook() -> None:
-                # the live line's model, trained while this round's pairs were shown
-                trial.restore_model_state(model_snapshot)
-
-        cfg = session.config
-        stop = cfg.task.cleared_y if variant(cfg.variant).user_stops_past_barrier else None
-        user = HumanUser(stop, replay, hook)
-        if isinstance(restored, HumanUser) and not restored.active:
-            user.stop()
-        user.attach(self)
-        trial.user = user
-        # a look-ahead shares the cores with two others; the live line has them all
-        trial.threads = session.threads if live else 1
-
-    # --- LineHandle ---------------------------------------------------------------
-
-    @property
-    def live(self) -> bool:
-        return self._live
-
-    def check(self) -> None:
-        if self.cancelled:
-            raise LineCancelled(self.name)
-
-    def wait(self, until: Callable[[], bool]) -> None:
-        with self.session.cond:
-            while not until():
-                self.check()
-                self.session.cond.wait(0.5)
-        self.check()
-
-    def ask(self, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
-        return self.session._on_question(self, first, second)
-
-    # --- the thread ---------------------------------------------------------------
-
-    def run(self) -> None:
-        try:
-            while not self.trial.done:
-                ahead = self.ahead_limit
-                if not self._live and ahead is not None and self.steps_run >= ahead:
-                    self.wait(lambda: self._live)  # far enough ahead: wait to be chosen
-                record = self.trial.step()
-                self.steps_run += 1
-                self.session._on_generation(self, record)
-            self.session._on_finished(self)
-        except LineCancelled:
-            return
-        except Exception as error:
-            log.exception("line %s failed", self.name)
-            self.session._on_failed(self, error)
 
 
 class Session:
@@ -252,66 +134,20 @@ class Session:
         """Lines that may still be chosen (the live one and its look-aheads)."""
         self._threads: list[Line] = []
         """Every line started, cancelled ones included, to be joined on close."""
-        self._records: list[dict[str, Any]] = []
-        self._best: _Best | None = None
+        self.records: list[dict[str, Any]] = []
+        """The generation records of the search so far, as stored."""
+        self.best_robot: Best | None = None
+        """The best robot of the live line's latest population."""
         self._closed = False
         self._line_count = 0
-        self.salt, self.web_secret = self._open()
+        self.salt, self.web_secret = open_session_file(self.db, config)
 
-    # --- setup ----------------------------------------------------------------------
-
-    def _open(self) -> tuple[str, str]:
-        """Check or create the session's meta; returns (salt, web secret)."""
-        meta = self.db.meta()
-        config_json = json.dumps(self.config.model_dump(mode="json"), sort_keys=True)
-        if not meta:
-            # before anything secret is written, so that no copy of it is ever readable
-            self._owner_only()
-            salt = secrets.token_hex(16)
-            secret = secrets.token_hex(32)
-            self.db.init_meta(
-                {
-                    "format": SESSION_FORMAT,
-                    "config_json": config_json,
-                    "salt": salt,
-                    SECRET_KEY: secret,
-                    "created": repr(time.time()),
-                }
-            )
-            trial = Trial(self.config, user=HumanUser(None))
-            start = Checkpoint(0, 0, trial.checkpoint())
-            self.db.put_progress([], [start], self.config.query_interval)
-            return salt, secret
-        if meta.get("format") != SESSION_FORMAT or "config_json" not in meta:
-            raise SessionDBError(f"{str(self.db.path)!r} is not a prefevo web session")
-        if meta["config_json"] != config_json:
-            raise SessionDBError(
-                f"{str(self.db.path)!r} holds a session with another configuration: "
-                f"{describe_config(json.loads(meta['config_json']))}"
-            )
-        if SECRET_KEY in meta:
-            return meta["salt"], meta[SECRET_KEY]
-        # a file made before sessions kept a secret: give it one now, kept from here on
-        self._owner_only()
-        return meta["salt"], self.db.meta_setdefault(SECRET_KEY, secrets.token_hex(32))
-
-    def _owner_only(self) -> None:
-        """Let only the file's owner read the session (its secret lets one in)."""
-        # SQLite's -wal and -shm files hold the same pages: they need it too
-        for path in (
-            self.db.path,
-            *(self.db.path.with_name(self.db.path.name + s) for s in ("-wal", "-shm")),
-        ):
-            try:
-                if path.exists():
-                    os.chmod(path, path.stat().st_mode & 0o700)
-            except OSError as error:
-                log.warning("could not make %s private to its owner: %s", path, error)
+    # --- lifecycle ----------------------------------------------------------------------
 
     def start(self) -> None:
         """Resume (or begin) the search from the stored state."""
         with self.cond:
-            self._records = self.db.records()
+            self.records = self.db.records()
             checkpoint = self.db.latest_checkpoint(self.db.count_answers())
             if checkpoint is None:
                 raise SessionDBError("the session has no checkpoint to start from")
@@ -323,7 +159,7 @@ class Session:
         if any(a.generation != checkpoint.generation for a in replay):
             raise SessionDBError("stored answers and checkpoints disagree; the file is damaged")
         trial = Trial.restore(checkpoint.blob, self.config)
-        self._best = _best_of(trial)
+        self.best_robot = best_of(trial)
         line = self._new_line(trial, [_given(a) for a in replay], live=True)
         self.live = line
         line.start()
@@ -354,11 +190,11 @@ class Session:
 
     # --- called by lines (on their threads) -------------------------------------------
 
-    def _on_generation(self, line: Line, record: GenerationRecord) -> None:
+    def on_generation(self, line: Line, record: GenerationRecord) -> None:
         trial = line.trial
         blob = trial.checkpoint()
         checkpoint = Checkpoint(trial.generation, len(trial.preferences.history), blob)
-        best = _best_of(trial)
+        best = best_of(trial)
         with self.cond:
             line.check()
             line.records.append(record.as_dict())
@@ -371,26 +207,26 @@ class Session:
     def _flush(self, line: Line) -> None:
         """Store what a live line produced (lock held)."""
         self.db.put_progress(line.records, line.checkpoints, self.config.query_interval)
-        by_generation = {r["generation"]: r for r in self._records}
+        by_generation = {r["generation"]: r for r in self.records}
         by_generation.update({r["generation"]: r for r in line.records})
-        self._records = [by_generation[g] for g in sorted(by_generation)]
+        self.records = [by_generation[g] for g in sorted(by_generation)]
         if line.best is not None:
-            self._best = line.best
+            self.best_robot = line.best
         line.records, line.checkpoints = [], []
 
-    def _on_finished(self, line: Line) -> None:
+    def on_finished(self, line: Line) -> None:
         with self.cond:
             line.finished = True
             self.cond.notify_all()
 
-    def _on_failed(self, line: Line, error: Exception) -> None:
+    def on_failed(self, line: Line, error: Exception) -> None:
         with self.cond:
             line.error = f"{type(error).__name__}: {error}"
             if line.live:
                 self.error = line.error
             self.cond.notify_all()
 
-    def _on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
         trial = line.trial
         rows = trial.preferences.index(first.key), trial.preferences.index(second.key)
         n = len(trial.preferences)
@@ -566,79 +402,10 @@ class Session:
                 self._cancel(line)
             self.pending = None
             self.error = None
-            self._records = self.db.records()
+            self.records = self.db.records()
             self._start_live(checkpoint)
             self.cond.notify_all()
             return undone, False
-
-    # --- views ----------------------------------------------------------------------
-
-    def state(self) -> dict[str, Any]:
-        """The live panel: answers given, generation, best distance, its history."""
-        with self.cond:
-            live = self.live
-            records = list(self._records)
-            pending = self.pending
-            if self.error is not None:
-                status = "error"
-            elif pending is not None:
-                status = "answer"
-            elif live is not None and live.finished:
-                status = "finished"
-            elif live is not None and live.trial.user is not None and not live.trial.user.active:
-                status = "done-asking"
-            else:
-                status = "evolving"
-            answers = self.db.count_answers()
-        best_so_far = min((r["best_d_end"] for r in records), default=None)
-        return {
-            "variant": self.config.variant,
-            "status": status,
-            "error": self.error,
-            "question": None if pending is None else pending.question,
-            # with the question, tells the page when the pair was offered anew (a
-            # restart, an undo elsewhere): it then reloads it and restarts its clock
-            "prepared_at": None if pending is None else pending.prepared_at,
-            "preferences": answers,
-            "generation": len(records),
-            "generations": self.config.generations,
-            "best_d_end": best_so_far,
-            "history": [[r["generation"], r["best_d_end"]] for r in records],
-            "can_undo": answers > 0,
-        }
-
-    def pair(self) -> dict[str, Any] | None:
-        """The pair on screen with both replays, left and right as shown; None if none."""
-        with self.cond:
-            pending = self.pending
-        if pending is None:
-            return None
-        left, right = pending.left, pending.right
-        replays = self.replays.ensure([left.key, right.key], [left.genome, right.genome])
-        return {
-            "question": pending.question,
-            "generation": pending.asked.generation,
-            "prepared_at": pending.prepared_at,
-            "left": {"key": left.key, "replay": replays[0]},
-            "right": {"key": right.key, "replay": replays[1]},
-        }
-
-    def best(self) -> dict[str, Any] | None:
-        """The robot of the current population that ends nearest the target (eq. 7)."""
-        with self.cond:
-            best = self._best
-        if best is None:
-            return None
-        (replay,) = self.replays.ensure([best.key], [best.genome])
-        return {
-            "key": best.key,
-            "d_end": best.d_end,
-            "generation": best.generation,
-            "replay": replay,
-        }
-
-    def answers(self, include_undone: bool = True) -> list[dict[str, Any]]:
-        return [a.as_dict() for a in self.db.answers(include_undone=include_undone)]
 
     def wait_for(self, predicate: Callable[[Session], bool], timeout: float) -> bool:
         """Block until ``predicate(self)`` holds (for tests and the CLI); False on timeout."""
@@ -652,37 +419,5 @@ class Session:
         return True
 
 
-def _best_of(trial: Trial) -> _Best | None:
-    """The member of the population ending nearest the target (eq. 7), if evaluated."""
-    d_end = trial.population.d_end
-    if trial.generation == 0 or not np.isfinite(d_end).any():
-        return None
-    slot = int(np.nanargmin(d_end))
-    return _Best(
-        key=int(trial.search.ids[slot]),
-        genome=trial.search.genomes[slot].copy(),
-        d_end=float(d_end[slot]),
-        generation=trial.generation - 1,
-    )
-
-
 def _given(answer: StoredAnswer) -> GivenAnswer:
     return GivenAnswer(answer.first_key, answer.second_key, answer.answer, answer.generation)
-
-
-def describe_config(raw: dict[str, Any]) -> str:
-    """A one-line summary of a stored configuration, for error messages."""
-    keys = ("variant", "seed", "population", "generations", "query_interval")
-    return ", ".join(f"{k}={raw.get(k)!r}" for k in keys)
-
-
-__all__ = [
-    "ANSWER_VALUES",
-    "SECRET_KEY",
-    "Conflict",
-    "InvalidAnswer",
-    "Line",
-    "Pending",
-    "Session",
-    "describe_config",
-]

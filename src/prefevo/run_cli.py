@@ -1,0 +1,379 @@
+"""The commands that run trials: ``trial``, ``experiment``, ``calibrate`` and ``demo``
+(registered by :mod:`prefevo.cli`).
+
+One trial alone (:func:`prefevo.trial.run_trial`) or stored in a results database
+(:mod:`prefevo.driver`), a grid of them on local workers or Dask, a calibration of a
+world, and the demo preset end to end. The engines are imported inside the
+handlers, so that ``prefevo --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.cli import main
+from prefevo.errors import UsageError
+from prefevo.files import database_problem, require_output_file, require_output_folder
+from prefevo.vocabulary import (
+    COMBINES,
+    CONDITIONS,
+    DEFAULT_WORLD,
+    STOP_RULES,
+    STRATEGIES,
+    VARIANTS,
+    WORLD_NAMES,
+)
+
+_EXPERIMENT_HELP = """Run every trial of an experiment grid, in parallel, into a SQLite database.
+Interrupted runs resume where they stopped when the same command is given again."""
+
+
+_CALIBRATE_HELP = """Measure whether a world holds the paper's premise: over seeds, the share of
+FS and of oracle FS-PPL trials that reach the light at each budget, how well the user
+models learn dEdge from the T/2 sensors, and the shipped controllers' fitness.
+Resumable: the same command continues an interrupted calibration."""
+
+
+# --- trial ----------------------------------------------------------------------------
+
+
+def _trial_config_from_args(args: argparse.Namespace) -> Any:
+    from prefevo.config import trial_config
+    from prefevo.task import load_task
+
+    raw: dict[str, Any] = {
+        "variant": args.variant,
+        "user_model": args.user_model,
+        "seed": args.seed,
+        "generations": args.generations,
+        "world": args.world,
+    }
+    for option in ("population", "noise", "latency", "fatigue", "query_interval", "cpu_seconds"):
+        value = getattr(args, option)
+        if value is not None:
+            raw[option] = value
+    if args.query_strategy is not None:
+        raw["query_strategy"] = args.query_strategy
+    if args.combine is not None:
+        raw["combine"] = args.combine
+    if args.stop_rule is not None:
+        raw["stop_rule"] = args.stop_rule
+    if args.task:
+        raw["task"] = load_task(args.task).model_dump()
+    return trial_config(raw, source="trial options")
+
+
+def cmd_trial(args: argparse.Namespace) -> int:
+    config = _trial_config_from_args(args)
+    if args.out:  # refused before the bar starts, not after the trial ran
+        problem = database_problem(args.out, "results", write=True)
+        if problem is not None:
+            raise UsageError(problem)
+    progress = None
+    if not args.json:
+        from tqdm import tqdm
+
+        progress = tqdm(
+            total=config.generations, unit="gen", desc=f"{config.variant} seed {config.seed}"
+        )
+
+    def on_generation(record: Any) -> None:
+        if progress is not None:
+            progress.update(1)
+            progress.set_postfix(
+                best_d_end=f"{record.best_d_end:.2f}",
+                prefs=record.preferences,
+                user="on" if record.user_active else "off",
+            )
+
+    try:
+        if args.out:
+            summary = _stored_trial(args, config, on_generation, progress)
+        else:
+            from prefevo.trial import run_trial
+
+            summary = run_trial(config, threads=args.threads, on_generation=on_generation).summary()
+    finally:
+        if progress is not None:
+            progress.close()
+    if args.json:
+        print(json.dumps(summary, sort_keys=True))
+    else:
+        stopped = summary["user_stopped_at"]
+        print(f"best dEnd in the final population  {summary['best_d_end']:.3f}")
+        print(f"best fitness                       {summary['best_fitness']:.4f}")
+        print(f"preferences given                  {summary['preferences']}")
+        print(f"user stopped at generation         {'never' if stopped is None else stopped}")
+        print(f"cpu seconds                        {summary['cpu_seconds']:.1f}")
+        if "trial_id" in summary:
+            print(f"stored as trial {summary['trial_id']} in {args.out}")
+    return 0
+
+
+def _stored_trial(args: argparse.Namespace, config: Any, on_generation: Any, bar: Any) -> Any:
+    """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
+    snapshots; the same command resumes an interrupted one from its checkpoint."""
+    from prefevo.driver import register_single_trial, run_stored_trial
+    from prefevo.store import Store, StoreError
+
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    with store:
+        trial_id = register_single_trial(store, config, resume=True)
+        saved = store.checkpoint(trial_id)
+        if bar is not None and saved is not None:
+            bar.update(saved[0])  # resumed: these generations are stored already
+        summary = run_stored_trial(
+            store, trial_id, threads=args.threads, on_generation=on_generation
+        )
+    summary["trial_id"] = trial_id
+    return summary
+
+
+# --- experiment, calibrate and demo ----------------------------------------------------
+
+
+def _experiment_config(args: argparse.Namespace) -> Any:
+    from prefevo.experiment import load_experiment, override, preset
+
+    if (args.file is None) == (args.preset is None):
+        raise UsageError("give an experiment file or --preset NAME (one of them)")
+    config = preset(args.preset) if args.preset else load_experiment(args.file)
+    return override(config, trials=args.trials, generations=args.generations, name=args.name)
+
+
+def cmd_experiment(args: argparse.Namespace) -> int:
+    from prefevo.driver import ExperimentInterrupted, run_experiment
+    from prefevo.experiment import grid
+    from prefevo.store import Store, StoreError
+
+    config = _experiment_config(args)
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    workers = args.workers or _default_workers()
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    total = len(grid(config))
+    with store:
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total * config.generations, unit="gen", desc=config.name)
+
+        def on_progress(progress: Any) -> None:
+            if bar is None:
+                return
+            show_progress(bar, progress)
+            bar.set_postfix(
+                done=f"{progress.done}/{total}", running=progress.running, failed=progress.failed
+            )
+            bar.refresh()
+
+        try:
+            progress = run_experiment(
+                config,
+                store,
+                workers=workers,
+                scheduler=args.scheduler,
+                on_progress=on_progress,
+                lockstep=args.lockstep,
+            )
+        except StoreError as error:
+            raise UsageError(str(error)) from None
+        except ExperimentInterrupted as error:
+            sys.stderr.write(f"prefevo experiment: {error}\n")
+            return 1
+        finally:
+            if bar is not None:
+                bar.close()
+    print(
+        f"experiment {config.name!r}: {progress.done}/{total} trials done, "
+        f"{progress.failed} failed; results in {args.out}"
+    )
+    return 1 if progress.failed else 0
+
+
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from prefevo.calibrate import CalibrationPlan, format_table, run_calibration
+    from prefevo.store import Store, StoreError
+    from prefevo.world import load_world, world_named
+
+    world = load_world(args.world_file) if args.world_file else world_named(args.world)
+    plan = CalibrationPlan(
+        world=world,
+        seeds=args.seeds,
+        budgets=tuple(sorted(set(args.budgets))),
+        seed=args.seed,
+        learned=args.learned,
+    )
+    plan.experiment()  # validates the grid before anything is written
+    if args.json_out:
+        require_output_file(args.json_out)
+    try:
+        store = Store(args.out)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    with store:
+        bar = None
+        if not args.quiet:
+            from tqdm import tqdm
+
+            bar = tqdm(unit="gen", desc=plan.name)
+
+        def on_progress(progress: Any) -> None:
+            if bar is not None:
+                bar.total = progress.generations_total
+                show_progress(bar, progress)
+                bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
+                bar.refresh()
+
+        try:
+            table = run_calibration(
+                plan, store, workers=args.workers or _default_workers(), on_progress=on_progress
+            )
+        finally:
+            if bar is not None:
+                bar.close()
+    print(format_table(table))
+    if args.json_out:
+        Path(args.json_out).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {args.json_out}")
+    return 0
+
+
+def show_progress(bar: Any, progress: Any) -> None:
+    """An experiment's progress on a tqdm bar: generations stored plus those the
+    workers have computed since (so it moves between chunks). The rate and the
+    estimate count only this run's work: what a resumed run found stored is the
+    bar's ``initial``, which tqdm leaves out of its rate."""
+    if bar.initial == 0 and progress.generations_at_start:
+        bar.initial = bar.last_print_n = progress.generations_at_start
+    bar.n = progress.generations_done + progress.generations_live
+
+
+def _budgets(text: str) -> list[int]:
+    try:
+        values = [int(part) for part in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"budgets must be generations, e.g. 150,300: {text!r}"
+        ) from None
+    if not values or min(values) < 1:
+        raise argparse.ArgumentTypeError(f"budgets must be positive generations: {text!r}")
+    return values
+
+
+def _default_workers() -> int:
+    from prefevo.robot.evaluate import default_threads
+
+    return default_threads()
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    """The demo preset end to end: run it (resumable), then its report with the figures."""
+    out = Path(args.out)
+    require_output_folder(out)
+    db = out / "demo.db"
+    code = main(["experiment", "--preset", "demo", "--out", str(db)])
+    if code not in (0, 1):  # 1: some trial failed; the report shows which
+        return code
+    report = main(["report", str(db), "--out", str(out / "report")])
+    if report != 0:
+        return report
+    print(f"demo: database {db}, report {out / 'report' / 'report.html'}")
+    return code
+
+
+# --- parser ---------------------------------------------------------------------------
+
+
+def register(commands: Any) -> None:
+    trial = commands.add_parser("trial", help="run one trial of a search variant")
+    trial.add_argument("--variant", choices=VARIANTS, required=True)
+    trial.add_argument(
+        "--user-model",
+        choices=CONDITIONS,
+        default="mlp",
+        help="Fig. 3's mlp, linear or no-compass; oracle: the surrogate's own rule (a bound)",
+    )
+    trial.add_argument(
+        "--world",
+        choices=WORLD_NAMES,
+        default=DEFAULT_WORLD,
+        help="robot and task (default: %(default)s)",
+    )
+    trial.add_argument("--seed", type=int, required=True)
+    # Numbers are checked by TrialConfig, which lists every problem together.
+    trial.add_argument("--generations", type=int, default=300)
+    trial.add_argument("--cpu-seconds", type=float, help="also stop after this CPU time")
+    trial.add_argument("--population", type=int)
+    trial.add_argument("--query-interval", type=int)
+    trial.add_argument("--query-strategy", choices=STRATEGIES)
+    trial.add_argument("--combine", choices=COMBINES, help="FS-PPL's quality")
+    trial.add_argument("--stop-rule", choices=STOP_RULES, help="FS-PPL user's stop")
+    trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
+    trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
+    trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
+    trial.add_argument("--threads", type=positive_int, default=1, help="simulation threads")
+    trial.add_argument("--task", help="task TOML file (default: the paper's task)")
+    trial.add_argument("--out", metavar="RESULTS.db", help="store the trial in this database")
+    trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
+    trial.set_defaults(handler=cmd_trial)
+
+    experiment = commands.add_parser(
+        "experiment", help="run (or resume) a grid of trials", description=_EXPERIMENT_HELP
+    )
+    experiment.add_argument("file", nargs="?", help="experiment TOML file")
+    experiment.add_argument("--preset", help="a shipped experiment: paper or demo")
+    experiment.add_argument("--trials", type=int, help="replicates per variant and condition")
+    experiment.add_argument("--generations", type=int, help="generations per trial")
+    experiment.add_argument("--name", help="experiment name in the database")
+    experiment.add_argument("--workers", type=int, help="local worker processes (default: cores)")
+    experiment.add_argument(
+        "--scheduler", metavar="ADDRESS", help="Dask scheduler, tcp://host:8786"
+    )
+    experiment.add_argument(
+        "--lockstep",
+        type=positive_int,
+        help="trials a worker steps together, their robots simulated in one batch "
+        "(default: enough to keep every worker busy, at most 16); results do not depend on it",
+    )
+    experiment.add_argument("--out", default="results.db", help="results database")
+    experiment.add_argument("--quiet", action="store_true", help="no progress bar")
+    experiment.set_defaults(handler=cmd_experiment)
+
+    calibrate = commands.add_parser(
+        "calibrate",
+        help="does a world hold the paper's premise? FS and oracle FS-PPL over seeds",
+        description=_CALIBRATE_HELP,
+    )
+    where = calibrate.add_mutually_exclusive_group()
+    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
+    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
+    calibrate.add_argument("--seeds", type=positive_int, default=10, help="trials per arm")
+    calibrate.add_argument(
+        "--budgets", type=_budgets, default=[150, 300], help="generations, e.g. 150,300,1000"
+    )
+    calibrate.add_argument("--seed", type=non_negative_int, default=2026, help="experiment seed")
+    calibrate.add_argument(
+        "--learned", action="store_true", help="also FS-PPL with the paper's learned model"
+    )
+    calibrate.add_argument("--workers", type=positive_int, help="local worker processes")
+    calibrate.add_argument("--out", default="calibration.db", help="results database")
+    calibrate.add_argument("--json", dest="json_out", metavar="FILE", help="write the table")
+    calibrate.add_argument("--quiet", action="store_true", help="no progress bar")
+    calibrate.set_defaults(handler=cmd_calibrate)
+
+    demo = commands.add_parser("demo", help="a ten-minute experiment, its figures and report")
+    demo.add_argument("--out", default="demo", help="folder for the database and figures")
+    demo.set_defaults(handler=cmd_demo)

@@ -1,0 +1,66 @@
+"""What a finished trial gives: its records, its answers and its final population.
+
+:func:`prefevo.trial.run_trial` and :meth:`prefevo.trial.Trial.result` return it; the
+results store keeps it (:meth:`prefevo.store.Store.finish`) and the analysis reads its
+summary and final population.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from prefevo.config import TrialConfig
+from prefevo.records import GenerationRecord
+
+
+@dataclass
+class TrialResult:
+    config: TrialConfig
+    records: list[GenerationRecord]
+    preferences: list[dict[str, int]]
+    """Every answer: first and second policy ids, answer (+1 first, -1 second, 0), generation."""
+    user_stopped_at: int | None
+    """Generation at which the user stopped answering for good (None: never)."""
+    final_genomes: np.ndarray
+    final_ages: np.ndarray
+    final_qualities: np.ndarray
+    final_ids: np.ndarray
+    final_d_end: np.ndarray
+    user_model: bytes | None
+    """The pickled UserModel (None for FS)."""
+    cpu_seconds: float
+    wall_seconds: float
+    simulation_seconds: float = 0.0
+    """Of wall_seconds, the share spent simulating this trial's robots."""
+
+    @property
+    def generations(self) -> int:
+        return len(self.records)
+
+    @property
+    def best_d_end(self) -> float:
+        return float(self.final_d_end.min())
+
+    @property
+    def final_best_genome(self) -> np.ndarray:
+        return self.final_genomes[int(np.argmin(self.final_d_end))]
+
+    def summary(self) -> dict[str, Any]:
+        """The JSON summary ``prefevo trial --json`` prints."""
+        return {
+            "variant": self.config.variant,
+            "user_model": None if self.config.variant == "fs" else self.config.user_model,
+            "seed": self.config.seed,
+            "generations": self.generations,
+            "best_d_end": self.best_d_end,
+            "best_fitness": self.records[-1].best_fitness,
+            "preferences": len(self.preferences),
+            "user_stopped_at": self.user_stopped_at,
+            "final_best_genome": [float(w) for w in self.final_best_genome],
+            "cpu_seconds": self.cpu_seconds,
+            "wall_seconds": self.wall_seconds,
+            "simulation_seconds": self.simulation_seconds,
+        }

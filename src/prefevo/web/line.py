@@ -1,0 +1,152 @@
+"""A line of search: one thread running a trial from a checkpoint, the live search
+or a look-ahead that has assumed an answer (see :mod:`prefevo.web.session`).
+
+A line gives its trial a :class:`~prefevo.web.human.HumanUser` and is that user's
+:class:`~prefevo.web.human.LineHandle`: the pairs the search asks go to the session
+(:meth:`Session.on_question <prefevo.web.session.Session.on_question>`), and so does
+each generation's end. A look-ahead stops ``ahead_limit`` generations on and waits to
+be chosen; a cancelled line unwinds at its next check.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from prefevo.trial import Trial
+from prefevo.users.base import ShownPolicy
+from prefevo.variants import variant
+from prefevo.web.db import Checkpoint
+from prefevo.web.human import AnswerSlot, GivenAnswer, HumanPending, HumanUser, LineCancelled
+
+if TYPE_CHECKING:
+    from prefevo.web.session import Session
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Asked:
+    """A pair a line wants the person to compare."""
+
+    generation: int
+    first: ShownPolicy
+    second: ShownPolicy
+    last_of_round: bool
+    slot: AnswerSlot = field(default_factory=AnswerSlot)
+    model_snapshot: Any = None
+    """(model, committee) when the pair was asked: what look-aheads continue from."""
+
+
+@dataclass
+class Best:
+    """The member of a population that ends nearest the target (eq. 7)."""
+
+    key: int
+    genome: np.ndarray
+    d_end: float
+    generation: int
+
+
+class Line(threading.Thread):
+    """One thread running a trial from a checkpoint: the live search or a look-ahead."""
+
+    def __init__(
+        self,
+        session: Session,
+        trial: Trial,
+        replay: list[GivenAnswer],
+        *,
+        live: bool,
+        name: str,
+        model_snapshot: Any = None,
+        ahead_limit: int | None = None,
+    ) -> None:
+        super().__init__(name=name, daemon=True)
+        self.session = session
+        self.trial = trial
+        self._live = live
+        self.cancelled = False
+        self.ahead_limit = ahead_limit
+        self.steps_run = 0
+        self.parked: Asked | None = None
+        self.forks: dict[int, Line] = {}
+        self.finished = False
+        self.error: str | None = None
+        self.records: list[dict[str, Any]] = []
+        self.checkpoints: list[Checkpoint] = []
+        self.best: Best | None = None
+        restored = trial.user
+        hook = None
+        if model_snapshot is not None:
+
+            def hook() -> None:
+                # the live line's model, trained while this round's pairs were shown
+                trial.restore_model_state(model_snapshot)
+
+        cfg = session.config
+        stop = cfg.task.cleared_y if variant(cfg.variant).user_stops_past_barrier else None
+        user = HumanUser(stop, replay, hook)
+        if isinstance(restored, HumanUser) and not restored.active:
+            user.stop()
+        user.attach(self)
+        trial.user = user
+        # a look-ahead shares the cores with two others; the live line has them all
+        trial.threads = session.threads if live else 1
+
+    # --- LineHandle ---------------------------------------------------------------
+
+    @property
+    def live(self) -> bool:
+        return self._live
+
+    def check(self) -> None:
+        if self.cancelled:
+            raise LineCancelled(self.name)
+
+    def wait(self, until: Callable[[], bool]) -> None:
+        with self.session.cond:
+            while not until():
+                self.check()
+                self.session.cond.wait(0.5)
+        self.check()
+
+    def ask(self, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+        return self.session.on_question(self, first, second)
+
+    # --- the thread ---------------------------------------------------------------
+
+    def run(self) -> None:
+        try:
+            while not self.trial.done:
+                ahead = self.ahead_limit
+                if not self._live and ahead is not None and self.steps_run >= ahead:
+                    self.wait(lambda: self._live)  # far enough ahead: wait to be chosen
+                record = self.trial.step()
+                self.steps_run += 1
+                self.session.on_generation(self, record)
+            self.session.on_finished(self)
+        except LineCancelled:
+            return
+        except Exception as error:
+            log.exception("line %s failed", self.name)
+            self.session.on_failed(self, error)
+
+
+def best_of(trial: Trial) -> Best | None:
+    """The member of the population ending nearest the target (eq. 7), if evaluated."""
+    d_end = trial.population.d_end
+    if trial.generation == 0 or not np.isfinite(d_end).any():
+        return None
+    slot = int(np.nanargmin(d_end))
+    return Best(
+        key=int(trial.search.ids[slot]),
+        genome=trial.search.genomes[slot].copy(),
+        d_end=float(d_end[slot]),
+        generation=trial.generation - 1,
+    )
