@@ -1,6 +1,7 @@
 """The rows of docs/calibration.md's premise table, from `prefevo calibrate --json` files.
 
-Usage: ``python scripts/calibration_rows.py docs/calibration/*.json``
+Usage: ``python scripts/calibration_rows.py docs/calibration/*.json [--budgets 150,300]``
+(the budgets every file has; the premise table shows 150 and 300).
 """
 
 from __future__ import annotations
@@ -10,10 +11,17 @@ import sys
 
 
 def main() -> None:
-    print("| world | arm | g150 reached | g150 median dEnd | g300 reached | g300 median dEnd |")
-    print("|---|---|---|---|---|---|")
+    args = sys.argv[1:]
+    budgets = ["150", "300"]
+    if "--budgets" in args:
+        at = args.index("--budgets")
+        budgets = args[at + 1].split(",")
+        del args[at : at + 2]
+    header = " | ".join(f"g{b} reached | g{b} median dEnd" for b in budgets)
+    print(f"| world | arm | {header} |")
+    print("|---|---|" + "---|---|" * len(budgets))
     learn = []
-    for path in sys.argv[1:]:
+    for path in args:
         with open(path) as f:
             table = json.load(f)
         name = table["world"]["name"]
@@ -21,20 +29,22 @@ def main() -> None:
             cells = " | ".join(
                 f"{per_budget[b]['reached']:.0%} of {per_budget[b]['n']} | "
                 f"{per_budget[b]['median_d_end']:.2f}"
-                for b in ("150", "300")
+                for b in budgets
             )
             print(f"| {name} | {arm} | {cells} |")
         model = table["learnability"]
+        shown = sorted(model["mlp"], key=int)  # the shown-policy counts m it measured
         learn.append(
             f"| {name} | "
             + " | ".join(
-                "/".join(f"{model[c][m]:.2f}" for m in ("16", "32", "64"))
+                "/".join(f"{model[c][m]:.2f}" for m in shown)
                 for c in ("mlp", "linear", "no-compass")
             )
             + " |"
         )
     print()
-    print("| world | mlp (m = 16/32/64) | linear | no-compass |")
+    counts = "/".join(shown) if learn else ""
+    print(f"| world | mlp (m = {counts}) | linear | no-compass |")
     print("|---|---|---|---|")
     print("\n".join(learn))
 

@@ -61,3 +61,39 @@ def test_calibrate_cli_bad_input_is_one_line(tmp_path, capsys):
         main(["calibrate", "--budgets", "150,x"])
     assert exit_.value.code == 2
     assert not (tmp_path / "calibration.db").exists()
+
+
+def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
+    """docs/calibration.md quotes the numbers of three scripts: each runs on a real
+    (tiny) calibration and gives what the page shows."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    scripts = Path(__file__).resolve().parents[1] / "scripts"
+    plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5))
+    with Store(tmp_path / "c.db") as store:
+        table = run_calibration(plan, store, workers=1)
+    (tmp_path / "c.json").write_text(json.dumps(table))
+
+    def script(*args):
+        done = subprocess.run(
+            [sys.executable, str(scripts / args[0]), *args[1:]], capture_output=True, text=True
+        )
+        assert done.returncode == 0, done.stderr
+        return done.stdout
+
+    picture = tmp_path / "curves.png"
+    assert "wrote" in script(
+        "calibration_curves.py", str(tmp_path / "c.db"), plan.name, str(picture)
+    )
+    assert picture.read_bytes()[:4] == b"\x89PNG"
+    # every robot of a 60-step walk ends within 10 m: each arm's line counts them all
+    lost = script(
+        "lost_at_the_light.py", str(tmp_path / "c.db"), plan.name, "--from", "0", "--near", "10"
+    )
+    assert lost.count("members within 10 m of the light") == 2
+    assert "fs-ppl (oracle):" in lost
+    rows = script("calibration_rows.py", str(tmp_path / "c.json"), "--budgets", "3,5")
+    fs = table["search"]["fs"]["5"]
+    assert "| short | fs | " in rows and f"{fs['median_d_end']:.2f} |" in rows
