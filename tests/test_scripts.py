@@ -1,0 +1,60 @@
+"""The scripts whose numbers docs/replication.md quotes run on a real store.
+
+They need a full store (population snapshots and pickled user models), and they
+refuse a compact one with one line.
+"""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from prefevo.driver import run_experiment
+from prefevo.experiment import experiment_from_dict
+from prefevo.store import Store
+from stored_trials import small_experiment
+
+SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
+
+
+@pytest.fixture(scope="module")
+def full_store(tmp_path_factory):
+    path = tmp_path_factory.mktemp("scripts") / "t.db"
+    with Store(path) as store:
+        run_experiment(experiment_from_dict(small_experiment("t", generations=6, chunk=3)), store)
+    return path
+
+
+def run(name, *args):
+    return subprocess.run(
+        [sys.executable, str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True
+    )
+
+
+def test_learnability_reports_each_model(full_store):
+    done = run(
+        "learnability.py", full_store, "--experiment", "t", "--policies", "60", "--iterations", "50"
+    )
+    assert done.returncode == 0, done.stderr
+    assert "60 distinct policies from t" in done.stdout
+    for condition in ("mlp", "linear", "no-compass"):
+        assert any(line.split()[:1] == [condition] for line in done.stdout.splitlines())
+
+
+def test_model_agreement_reports_each_learned_cell(full_store):
+    done = run("model_agreement.py", full_store, "--experiment", "t")
+    assert done.returncode == 0, done.stderr
+    cells = {tuple(line.split()[:2]) for line in done.stdout.splitlines()}
+    assert {("ppl", "mlp"), ("fs-ppl", "mlp"), ("ppl", "linear")} <= cells
+
+
+def test_a_compact_store_is_refused_in_one_line(full_store, tmp_path):
+    from prefevo.analysis.export import export_compact_store
+
+    with Store(full_store, readonly=True) as store:
+        export_compact_store(store, tmp_path / "compact.db")
+    for name in ("learnability.py", "model_agreement.py"):
+        done = run(name, tmp_path / "compact.db", "--experiment", "t")
+        assert done.returncode == 1
+        assert "compact store" in done.stderr and len(done.stderr.strip().splitlines()) == 1
