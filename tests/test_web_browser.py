@@ -20,6 +20,7 @@ import threading
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 from urllib.parse import urljoin, urlparse
 
 import pytest
@@ -55,6 +56,14 @@ def browser_ready():
         # shown in pytest's warnings summary even without -rs
         warnings.warn(f"browser test skipped: {reason}", stacklevel=1)
         pytest.skip(reason)
+
+
+def open_page(playwright: Any, errors: list[str]) -> tuple[Any, Any]:
+    """Debian's Chromium with one page, whose JavaScript errors go to ``errors``."""
+    browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+    page = browser.new_page(viewport={"width": 1400, "height": 860})
+    page.on("pageerror", lambda error: errors.append(str(error)))
+    return browser, page
 
 
 def start_server(tmp_path: Path, port: int = 0) -> tuple[subprocess.Popen, str, Path]:
@@ -141,9 +150,7 @@ def test_a_person_answers_in_a_real_browser(browser_ready, tmp_path):
     errors: list[str] = []
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1400, "height": 860})
-            page.on("pageerror", lambda error: errors.append(str(error)))
+            browser, page = open_page(p, errors)
             page.goto(url)
             assert "token" not in page.url  # traded for a cookie
             wait_question(page, 0)
@@ -222,9 +229,7 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
     errors: list[str] = []
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-            page = browser.new_page(viewport={"width": 1400, "height": 860})
-            page.on("pageerror", lambda error: errors.append(str(error)))
+            browser, page = open_page(p, errors)
 
             def slow_pair(route) -> None:
                 # the person sees the first pair 2 s after the server offered it

@@ -18,7 +18,7 @@ from typing import Any
 from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.cli import main
 from prefevo.errors import UsageError
-from prefevo.files import database_problem, require_output_file, require_output_folder
+from prefevo.files import require_output_file, require_output_folder
 from prefevo.vocabulary import (
     COMBINES,
     CONDITIONS,
@@ -70,10 +70,8 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
 
 def cmd_trial(args: argparse.Namespace) -> int:
     config = _trial_config_from_args(args)
-    if args.out:  # refused before the bar starts, not after the trial ran
-        problem = database_problem(args.out, "results", write=True)
-        if problem is not None:
-            raise UsageError(problem)
+    # opened (or refused) before the bar starts, not after the trial ran
+    store = _open_results_store(args.out) if args.out else None
     progress = None
     if not args.json:
         from tqdm import tqdm
@@ -92,8 +90,9 @@ def cmd_trial(args: argparse.Namespace) -> int:
             )
 
     try:
-        if args.out:
-            summary = _stored_trial(args, config, on_generation, progress)
+        if store is not None:
+            with store:
+                summary = _stored_trial(store, args, config, on_generation, progress)
         else:
             from prefevo.trial import run_trial
 
@@ -115,24 +114,28 @@ def cmd_trial(args: argparse.Namespace) -> int:
     return 0
 
 
-def _stored_trial(args: argparse.Namespace, config: Any, on_generation: Any, bar: Any) -> Any:
-    """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
-    snapshots; the same command resumes an interrupted one from its checkpoint."""
-    from prefevo.driver import register_single_trial, run_stored_trial
+def _open_results_store(path: str) -> Any:
+    """The results store at ``path`` to write, or the one-line refusal."""
     from prefevo.store import Store, StoreError
 
     try:
-        store = Store(args.out)
+        return Store(path)
     except StoreError as error:
         raise UsageError(str(error)) from None
-    with store:
-        trial_id = register_single_trial(store, config, resume=True)
-        saved = store.checkpoint(trial_id)
-        if bar is not None and saved is not None:
-            bar.update(saved[0])  # resumed: these generations are stored already
-        summary = run_stored_trial(
-            store, trial_id, threads=args.threads, on_generation=on_generation
-        )
+
+
+def _stored_trial(
+    store: Any, args: argparse.Namespace, config: Any, on_generation: Any, bar: Any
+) -> Any:
+    """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
+    snapshots; the same command resumes an interrupted one from its checkpoint."""
+    from prefevo.driver import register_single_trial, run_stored_trial
+
+    trial_id = register_single_trial(store, config, resume=True)
+    saved = store.checkpoint(trial_id)
+    if bar is not None and saved is not None:
+        bar.update(saved[0])  # resumed: these generations are stored already
+    summary = run_stored_trial(store, trial_id, threads=args.threads, on_generation=on_generation)
     summary["trial_id"] = trial_id
     return summary
 
@@ -152,16 +155,13 @@ def _experiment_config(args: argparse.Namespace) -> Any:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from prefevo.driver import ExperimentInterrupted, run_experiment
     from prefevo.experiment import grid
-    from prefevo.store import Store, StoreError
+    from prefevo.store import StoreError
 
     config = _experiment_config(args)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     workers = args.workers or _default_workers()
-    try:
-        store = Store(args.out)
-    except StoreError as error:
-        raise UsageError(str(error)) from None
+    store = _open_results_store(args.out)
     total = len(grid(config))
     with store:
         bar = None
@@ -205,7 +205,6 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from prefevo.calibrate import CalibrationPlan, format_table, run_calibration
-    from prefevo.store import Store, StoreError
     from prefevo.world import load_world, world_named
 
     world = load_world(args.world_file) if args.world_file else world_named(args.world)
@@ -219,10 +218,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     plan.experiment()  # validates the grid before anything is written
     if args.json_out:
         require_output_file(args.json_out)
-    try:
-        store = Store(args.out)
-    except StoreError as error:
-        raise UsageError(str(error)) from None
+    store = _open_results_store(args.out)
     with store:
         bar = None
         if not args.quiet:
