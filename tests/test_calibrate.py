@@ -38,6 +38,24 @@ def test_calibration_table_matches_its_trials(tmp_path):
         assert measure(plan, store) == table  # measuring again reads the same trials
 
 
+def test_the_bound_adds_oracle_ppl_and_leaves_the_other_arms_as_they_are(tmp_path):
+    plain = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,))
+    bound = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,), bound=True)
+    assert bound.name == plain.name
+    with Store(tmp_path / "c.db") as store:
+        table = run_calibration(plain, store, workers=1)
+        before = {r.id: store.generations(r.id) for r in store.trials(plain.name)}
+        with_bound = run_calibration(bound, store, workers=1)
+        # adding the bound runs only its own trials; the others are read as they were
+        assert {r.id: store.generations(r.id) for r in store.trials(plain.name)} == before
+        extra = store.trials(f"{plain.name}-bound")
+        assert [(r.variant, r.user_model, r.status) for r in extra] == [("ppl", "oracle", "done")]
+    assert set(table["search"]) == {"fs", "fs-ppl (oracle)"}
+    assert set(with_bound["search"]) == {"fs", "ppl (oracle)", "fs-ppl (oracle)"}
+    for arm in table["search"]:
+        assert with_bound["search"][arm] == table["search"][arm]
+
+
 def test_world_files_list_every_problem(tmp_path):
     path = tmp_path / "w.toml"
     path.write_text('name = "bad world"\nbase = "v7"\n[robot]\nlegs = 5\n')

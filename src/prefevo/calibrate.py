@@ -11,7 +11,9 @@ user model (prefevo.users.oracle), over many seeds, on the experiment machinery
   model): the share of trials whose best dEnd is within ``reached_below`` of the
   light, and the median best dEnd, at each budget. One experiment runs to the
   largest budget; a trial's generation ``b`` is what a budget of ``b`` gives
-  (a trial's course does not depend on its budget).
+  (a trial's course does not depend on its budget). With ``bound``, PPL with the
+  oracle too: eq. 5 known exactly guides the search, the ceiling of what guidance
+  can give in this world at this budget.
 * learnability: can the user model's T/2 sensors tell dEdge? Policies of the kind
   the loop shows (the oracle FS-PPL trials' populations, up to the smallest budget)
   are simulated once; the paper's 6-3-1 model, the linear one and the one without
@@ -25,7 +27,9 @@ user model (prefevo.users.oracle), over many seeds, on the experiment machinery
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -56,6 +60,12 @@ class CalibrationPlan:
     """The experiment seed (a calibration's trials are not the replication's)."""
     learned: bool = False
     """Also run FS-PPL with the paper's learned 6-3-1 model."""
+    bound: bool = False
+    """Also run PPL with the oracle: the search guided by eq. 5 known exactly (edge at
+    T/2 and light at T, no fitness), the most a user's guidance can give in this world
+    and budget. Where even it does not reach the light, the world is too hard to
+    search at the budget, whatever the quality; where it does and oracle FS-PPL does
+    not, FS-PPL's quality (eq. 1 times the score) is what fails."""
     reached_below: float = 1.0
     trial: dict[str, Any] = field(default_factory=dict)
     """Further TrialConfig options for every trial."""
@@ -69,12 +79,28 @@ class CalibrationPlan:
         return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{kind}"
 
     def experiment(self) -> ExperimentConfig:
+        """FS and FS-PPL (oracle, and learned with ``learned``)."""
+        return self._experiment(
+            self.name, ["fs", "fs-ppl"], ["oracle", "mlp"] if self.learned else ["oracle"]
+        )
+
+    def experiments(self) -> list[ExperimentConfig]:
+        """What the calibration runs: :meth:`experiment`, and with ``bound`` oracle PPL
+        as an experiment of its own (``NAME-bound``), so that adding the bound to a
+        calibration already run adds only its trials. A trial's seed is its place in
+        the grid (prefevo.experiment.trial_seed), not its experiment's name."""
+        main = self.experiment()
+        if not self.bound:
+            return [main]
+        return [main, self._experiment(f"{self.name}-bound", ["ppl"], ["oracle"])]
+
+    def _experiment(self, name: str, variants: list[str], models: list[str]) -> ExperimentConfig:
         return experiment_from_dict(
             {
-                "name": self.name,
+                "name": name,
                 "seed": self.seed,
-                "variants": ["fs", "fs-ppl"],
-                "user_models": ["oracle", "mlp"] if self.learned else ["oracle"],
+                "variants": variants,
+                "user_models": models,
                 "trials": self.seeds,
                 "generations": max(self.budgets),
                 "chunk": 25,
@@ -93,20 +119,29 @@ def run_calibration(
     *,
     workers: int = 2,
     scheduler: str | None = None,
-    on_progress: Any = None,
+    on_progress: Callable[[str, Progress], None] | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the calibration's trials, then measure; returns the table's data."""
-    progress: Progress = run_experiment(
-        plan.experiment(), store, workers=workers, scheduler=scheduler, on_progress=on_progress
-    )
-    if progress.failed:
-        raise StoreError(f"{progress.failed} calibration trials failed; see `prefevo report`")
+    """Run (or resume) the calibration's trials, then measure; returns the table's data.
+
+    ``on_progress(experiment_name, progress)`` follows each experiment in turn."""
+    for experiment in plan.experiments():
+        follow = None if on_progress is None else partial(on_progress, experiment.name)
+        progress: Progress = run_experiment(
+            experiment, store, workers=workers, scheduler=scheduler, on_progress=follow
+        )
+        if progress.failed:
+            raise StoreError(f"{progress.failed} calibration trials failed; see `prefevo report`")
     return measure(plan, store)
 
 
 def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
     """The calibration's table from its stored trials."""
-    rows = [r for r in store.trials(plan.name) if r.status == "done"]
+    rows = [
+        r
+        for experiment in plan.experiments()
+        for r in store.trials(experiment.name)
+        if r.status == "done"
+    ]
     arms: dict[str, list[list[dict[str, Any]]]] = {}
     for row in rows:
         arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"

@@ -214,31 +214,36 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         budgets=tuple(sorted(set(args.budgets))),
         seed=args.seed,
         learned=args.learned,
+        bound=args.bound,
     )
-    plan.experiment()  # validates the grid before anything is written
+    plan.experiments()  # validates the grids before anything is written
     if args.json_out:
         require_output_file(args.json_out)
     store = _open_results_store(args.out)
     with store:
-        bar = None
-        if not args.quiet:
-            from tqdm import tqdm
+        bars: dict[str, Any] = {}  # one bar per experiment (the bound runs second)
 
-            bar = tqdm(unit="gen", desc=plan.name)
+        def on_progress(name: str, progress: Any) -> None:
+            if args.quiet:
+                return
+            if name not in bars:
+                from tqdm import tqdm
 
-        def on_progress(progress: Any) -> None:
-            if bar is not None:
-                bar.total = progress.generations_total
-                show_progress(bar, progress)
-                bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
-                bar.refresh()
+                for done in bars.values():
+                    done.close()
+                bars[name] = tqdm(unit="gen", desc=name)
+            bar = bars[name]
+            bar.total = progress.generations_total
+            show_progress(bar, progress)
+            bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
+            bar.refresh()
 
         try:
             table = run_calibration(
                 plan, store, workers=args.workers or _default_workers(), on_progress=on_progress
             )
         finally:
-            if bar is not None:
+            for bar in bars.values():
                 bar.close()
     print(format_table(table))
     if args.json_out:
@@ -363,6 +368,11 @@ def register(commands: Any) -> None:
     calibrate.add_argument("--seed", type=non_negative_int, default=2026, help="experiment seed")
     calibrate.add_argument(
         "--learned", action="store_true", help="also FS-PPL with the paper's learned model"
+    )
+    calibrate.add_argument(
+        "--bound",
+        action="store_true",
+        help="also PPL with the oracle: the search guided by eq. 5 known exactly",
     )
     calibrate.add_argument("--workers", type=positive_int, help="local worker processes")
     calibrate.add_argument("--out", default="calibration.db", help="results database")

@@ -31,8 +31,8 @@ Inputs = Literal["half", "half_and_end"]
 """Which sensor readings a user model sees: at T/2 (PPL), or at T/2 and T (FS-PPL)."""
 
 Rule = Literal["edge_and_end", "edge"]
-"""The surrogate user's criterion: eq. 8 (dEdge at T/2 and dEnd at T, FS-PPL) or
-eq. 5 (dEdge only, PPL)."""
+"""The surrogate user's criterion: eq. 5 (dEdge at T/2 and dEnd at T, PPL) or
+eq. 8 (dEdge only, FS-PPL)."""
 
 Strategy = Literal["highest-score", "committee"]
 STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
