@@ -12,6 +12,7 @@ from prefevo.robot.controller import (
     random_genomes,
     validate_genomes,
 )
+from prefevo.robot.episodes import Episodes
 from prefevo.robot.evaluate import (
     distance,
     end_state_photo,
@@ -28,6 +29,7 @@ from prefevo.robot.parameters import (
 )
 from prefevo.robot.reference import reference_genome
 from prefevo.robot.sensors import photo
+from prefevo.task import Task, paper_task
 
 
 def test_eq1_hand_computed():
@@ -199,7 +201,8 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
         data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * motor_range
         mujoco.mj_step(model, data)
         inputs = read()
-        error = error + np.abs(inputs[4:9] - target_photo).sum()
+        if step > task.fitness_start:  # eq. 1's window (all T unless fitness_steps)
+            error = error + np.abs(inputs[4:9] - target_photo).sum()
         max_y = max(max_y, data.xpos[torso, 1])
         if step == task.half_step:
             half = {"position_half": data.xpos[torso, :2].copy(), "sensors_half": inputs[4:]}
@@ -208,7 +211,7 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
         "position_end": data.xpos[torso, :2].copy(),
         "sensors_end": inputs[4:],
         "max_y": np.array(max_y),
-        "fitness": fitness_from_photo_error(error, task.steps)[0],
+        "fitness": fitness_from_photo_error(error, task.fitness_count)[0],
     }
 
 
@@ -253,6 +256,41 @@ def test_isotropic_plain_loop_on_both_engine_paths(short_task, engine_path):
     for i, genome in enumerate(genomes):
         for field, value in _evaluate_plainly(genome, task).items():
             assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+
+
+# T = 250 in summing windows of 100: eq. 1 over the last 150 steps starts a window, over
+# the last 151 begins on a window's last step, over the last 1 reads the end alone.
+@pytest.mark.parametrize("fitness_steps", [1, 7, 150, 151, 250])
+def test_eq1_over_the_last_steps_equals_a_plain_loop_on_both_paths(
+    short_task, engine_path, fitness_steps
+):
+    task = Task.model_validate(
+        {**short_task.model_dump(), "steps": 250, "fitness_steps": fitness_steps}
+    )
+    genomes = np.vstack([random_genomes(np.random.default_rng(15), 2) * 2, reference_genome()])
+    behaviors = evaluate(genomes, task, threads=2)
+    whole = evaluate(genomes, task.model_copy(update={"fitness_steps": None}), threads=2)
+    assert (behaviors.fitness == whole.fitness).all() == (fitness_steps == 250)
+    assert behaviors.d_end.tobytes() == whole.d_end.tobytes()  # the walks are the same
+    for i, genome in enumerate(genomes):
+        for field, value in _evaluate_plainly(genome, task).items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+    episodes = Episodes(task, n=len(genomes))
+    weights, inputs = genomes.reshape(-1, 4, 10), episodes.reset()
+    while not episodes.done:
+        episodes.step(motor_outputs(weights, inputs))
+        inputs = episodes.inputs
+    assert episodes.fitness().tobytes() == behaviors.fitness.tobytes()
+
+
+def test_fitness_steps_is_checked_and_left_out_of_the_paper_form():
+    assert "fitness_steps" not in paper_task().model_dump()  # stored tasks keep their form
+    assert Task(fitness_steps=1).model_dump()["fitness_steps"] == 1
+    assert Task(fitness_steps=1).fitness_start == 999
+    with pytest.raises(ValueError, match="fitness_steps must be at most steps"):
+        Task(steps=100, fitness_steps=101)
+    with pytest.raises(ValueError, match="greater than or equal to 1"):
+        Task(fitness_steps=0)
 
 
 @pytest.mark.parametrize("robot", [DEFAULT_ROBOT, DIRECTIONAL], ids=["isotropic", "directional"])

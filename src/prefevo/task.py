@@ -9,9 +9,18 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 from prefevo.errors import ConfigError, format_validation_error, read_toml
 
@@ -60,6 +69,12 @@ class Task(_Frozen):
     """T, the number of control steps of an evaluation (paper: 1000). Must be even."""
     light_falloff: PositiveFloat = 2.0
     """Distance at which a photosensor reads 0.5 (see ``prefevo.robot.sensors.photo``)."""
+    fitness_steps: Annotated[int, Field(ge=1)] | None = None
+    """Eq. 1 over the last K control steps only, t = T-K+1..T, divided by 5K; None sums
+    all T, as eq. 1 is written. K = 1 is eq. 1's form on the readings at T: how much the
+    robot's end state looks like the end-state robot's (a departure from the paper,
+    for worlds where eq. 1 over the whole walk prefers being near the light early to
+    ending at it; docs/calibration.md)."""
 
     @field_validator("steps")
     @classmethod
@@ -67,6 +82,33 @@ class Task(_Frozen):
         if value % 2:
             raise ValueError(f"must be even so that T/2 is a control step, got {value}")
         return value
+
+    @model_validator(mode="after")
+    def _fitness_within_the_walk(self) -> Task:
+        if self.fitness_steps is not None and self.fitness_steps > self.steps:
+            raise ValueError(
+                f"fitness_steps must be at most steps ({self.steps}), got {self.fitness_steps}"
+            )
+        return self
+
+    @model_serializer(mode="wrap")
+    def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
+        # Every task stored before fitness_steps existed summed all T: leaving the
+        # default out keeps their stored form (and experiments' identities) as it was.
+        data = handler(self)
+        if isinstance(data, dict) and data.get("fitness_steps", 0) is None:
+            del data["fitness_steps"]
+        return data
+
+    @property
+    def fitness_start(self) -> int:
+        """Control steps before eq. 1's sum begins (0: from t = 1, as the paper)."""
+        return 0 if self.fitness_steps is None else self.steps - self.fitness_steps
+
+    @property
+    def fitness_count(self) -> int:
+        """The number of steps eq. 1 averages over (T, or ``fitness_steps``)."""
+        return self.steps - self.fitness_start
 
     @property
     def half_step(self) -> int:
@@ -109,6 +151,8 @@ def task_to_toml(task: Task) -> str:
         f"steps = {task.steps}",
         f"light_falloff = {task.light_falloff!r}",
     ]
+    if task.fitness_steps is not None:
+        lines.append(f"fitness_steps = {task.fitness_steps}")
     for box in task.obstacles:
         lines += [
             "",

@@ -16,7 +16,9 @@ is what makes the task a benchmark for preference learning.
   an episode is ``R = -(sum_t sum_i |s_i^(t) - s_i^(r)|) / 5T``, an affine function of
   eq. 1's mean photosensor error, and so ``f = 1 / (1 - R)``: ranking policies by
   return ranks them by the paper's fitness. The fitness itself, bit for bit what
-  prefevo's search computes, is in the last step's ``info["fitness"]``.
+  prefevo's search computes, is in the last step's ``info["fitness"]``. In a world
+  whose eq. 1 runs over its last K steps (``Task.fitness_steps``), the reward is 0
+  before them and ``-sum_i |s_i^(t) - s_i^(r)| / 5K`` in them.
 - ``info``: ``step``; ``torso_position`` (x, y, z); from step T/2 on ``d_edge``
   (eq. 6, the surrogate users' T/2 term); at step T ``d_end`` (eq. 7) and ``fitness``.
 
@@ -91,7 +93,8 @@ def hip_noise(rng: np.random.Generator, reset_noise_deg: float) -> np.ndarray | 
 
 
 def reward_of(deviation: np.ndarray, steps: int) -> np.ndarray:
-    """Eq. 1's per-step term as a reward, ``-sum_i |s_i^(t) - s_i^(r)| / 5T``, ``(n,)``."""
+    """Eq. 1's per-step term as a reward, ``-sum_i |s_i^(t) - s_i^(r)| / 5T``, ``(n,)``;
+    ``steps`` is the number eq. 1 averages over (``Task.fitness_count``)."""
     return -deviation / (sensors.N_PHOTO * steps)
 
 
@@ -200,7 +203,7 @@ class BarrierQuadrupedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 f"the episode ended after its T = {self.world.task.steps} steps; call reset()"
             )
         deviation = self.episodes.step(validate_actions(action, 1))
-        reward = float(reward_of(deviation, self.world.task.steps)[0])
+        reward = float(reward_of(deviation, self.world.task.fitness_count)[0])
         info = _first(step_infos(self.episodes))
         observation = self.episodes.inputs[0].copy()
         return observation, reward, False, self.episodes.done, info

@@ -120,7 +120,7 @@ class BarrierQuadrupedVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             observations, infos = self._reset_all()
             return observations, np.zeros(self.num_envs), no, no.copy(), infos
         deviation = self.episodes.step(validate_actions(actions, self.num_envs))
-        rewards = reward_of(deviation, self.world.task.steps)
+        rewards = reward_of(deviation, self.world.task.fitness_count)
         truncated = np.full(self.num_envs, self.episodes.done)
         self._autoreset = self.episodes.done
         infos = _with_masks(step_infos(self.episodes))

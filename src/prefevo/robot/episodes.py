@@ -112,7 +112,8 @@ class Episodes:
         return self.inputs
 
     def step(self, commands: np.ndarray) -> np.ndarray:
-        """Advance one control step; returns eq. 1's inner sum of the new readings, ``(n,)``.
+        """Advance one control step; returns eq. 1's inner sum of the new readings, ``(n,)``
+        (zeros for a step before eq. 1's window, when the task sets ``fitness_steps``).
 
         ``commands`` ``(n, 4)`` in [-1, 1] (clipped to it) are what the controller's
         tanh outputs are: each sets its servo's target to ``command * motor_range``
@@ -127,8 +128,10 @@ class Episodes:
         self._readout.read_into(self._row)
         # eq. 1: adding each step's term in turn is the order evaluate's sum runs in
         deviation = photo_deviation(self._row.photo, self._target_photo)
-        self.photo_error = self.photo_error + deviation
         self.steps_done += 1
+        if self.steps_done <= self.task.fitness_start:
+            deviation = np.zeros(self.n)  # not in eq. 1's window; adding 0.0 is exact
+        self.photo_error = self.photo_error + deviation
         if self.steps_done == self.task.half_step:
             self.position_half = self.torso_xy()
             self.d_edge = distance(self.position_half, self.task.edge_point)  # eq. 6
@@ -152,4 +155,4 @@ class Episodes:
             raise RuntimeError(
                 f"eq. 1 needs all T = {self.task.steps} steps; {self.steps_done} are done"
             )
-        return fitness_from_photo_error(self.photo_error, self.task.steps)
+        return fitness_from_photo_error(self.photo_error, self.task.fitness_count)

@@ -105,7 +105,10 @@ def distance(points: np.ndarray, to: tuple[float, float]) -> np.ndarray:
 def fitness_from_photo_error(photo_error: np.ndarray, steps: int) -> np.ndarray:
     """Eq. 1: ``f = 1 / (1 + sum_i sum_t |s_i^(t) - s_i^(r)| / 5T)``.
 
-    ``photo_error`` is the double sum over the five photosensors and t = 1..T.
+    ``photo_error`` is the double sum over the five photosensors and t = 1..T, and
+    ``steps`` is T; a task whose eq. 1 runs over its last ``K`` steps only
+    (``Task.fitness_steps``) gives the sum over those and ``K``
+    (``Task.fitness_count``).
     """
     return 1.0 / (1.0 + photo_error / (sensors.N_PHOTO * steps))
 
@@ -422,7 +425,7 @@ def _simulate(
         weights, task, robot, pose_every, kernel, batch, readout, ctrl, target_photo, record_ctrl
     )
     position_end = readout.torso_xy.copy()
-    fitness = fitness_from_photo_error(run.photo_error, task.steps)
+    fitness = fitness_from_photo_error(run.photo_error, task.fitness_count)
     return Behaviors(
         fitness=fitness,
         position_half=run.position_half,
@@ -481,12 +484,13 @@ def _kernel_loop(
     poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
     steps, half, substeps = task.steps, task.half_step, robot.substeps
+    first_summed = task.fitness_start + 1  # eq. 1's sum runs over t = first_summed..T
     for step in range(1, steps + 1):
         if record_ctrl is not None:
             record_ctrl[:, step - 1] = ctrl
         batch.step(nstep=substeps)
         step_fn(xpos, xmat, sensordata, weights, params, ids, loops, inputs, work, photo_error,
-                max_y, ctrl, True)  # fmt: skip
+                max_y, ctrl, step >= first_summed)  # fmt: skip
         if step == half:
             position_half = readout.torso_xy.copy()
             sensors_half = inputs[:, _PHOTO_COLUMNS.start :].copy()
@@ -522,6 +526,7 @@ def _numpy_loop(
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
     unsummed = 1  # first row not yet in photo_error; row 0 holds t = 0, not in eq. 1
+    first_summed = task.fitness_start + 1  # eq. 1's sum runs over t = first_summed..T
     row = rows[0]
     readout.read_into(row)
     max_y = readout.torso_y.copy()
@@ -537,9 +542,12 @@ def _numpy_loop(
         row = rows[slot]
         readout.read_into(row)
         np.maximum(max_y, readout.torso_y, out=max_y)
-        if slot == _WINDOW - 1 or step == steps:
+        if step == first_summed - 1:
+            unsummed = slot + 1  # the steps so far are not in eq. 1 (Task.fitness_steps)
+        if (slot == _WINDOW - 1 or step == steps) and step >= first_summed:
             window = history[unsummed : slot + 1, :, _PHOTO_COLUMNS]
             photo_error = _add_photo_error(photo_error, window, target_photo)
+        if slot == _WINDOW - 1:
             unsummed = 0
         if step == half:
             position_half = readout.torso_xy.copy()
