@@ -1,8 +1,9 @@
 """Every command against a table of bad inputs: exit 2, one line, nothing touched.
 
-Each case runs in a fresh copy of one folder of files (a results store, a web
-session, another program's SQLite file, a damaged and a truncated store, a store of
-a newer schema, a read-only store, an empty file, a text file, a folder). After the
+Each case runs in a fresh copy of one folder of files (a results store, a session
+file of an earlier ``prefevo serve``, another program's SQLite file, a damaged and a
+truncated store, a store of a newer schema, a read-only store, an empty file, a text
+file, a folder). After the
 command, every file in the folder must be byte for byte what it was, and no file may
 have appeared (no ``-wal``/``-shm``, no half-written output).
 """
@@ -20,7 +21,7 @@ import pytest
 
 from prefevo.cli import main
 from prefevo.store import Store
-from prefevo.web.db import SessionDB
+from prefevo.web.legacy import LEGACY_SCHEMA
 from stored_trials import make_stored_trial
 
 # the bad databases, by the name of their file in the case folder
@@ -30,14 +31,14 @@ REFUSED_BY_ALL = {  # neither a reader nor a writer of a results store may use t
     "text file": "afile",
     "empty file": "empty.db",
     "foreign SQLite": "other.db",
-    "web session": "web.db",
+    "earlier web session": "web.db",
     "damaged store": "damaged.db",
     "truncated store": "truncated.db",
     "newer schema": "newer.db",
 }
 READER_BAD = {"missing": MISSING, **REFUSED_BY_ALL, "in a missing folder": "missing/t.db"}
 WRITER_BAD = {**REFUSED_BY_ALL, "read-only store": "readonly.db", "under a file": "afile/t.db"}
-SERVE_BAD = {k: v for k, v in WRITER_BAD.items() if k != "web session"} | {"results store": "t.db"}
+SERVE_BAD = WRITER_BAD  # a results store is what serve keeps a session in
 
 
 def _cases() -> list[tuple[str, list[str]]]:
@@ -67,6 +68,22 @@ def _cases() -> list[tuple[str, list[str]]]:
             cases.append((f"{command} {what}", full))
     for what, name in SERVE_BAD.items():
         cases.append((f"serve --db {what}", ["serve", "--db", name, "--port", "0"]))
+    for what, name in {**READER_BAD, "results store": "t.db"}.items():
+        if name != "web.db":
+            cases.append((f"serve --convert {what}", ["serve", "--convert", name, "--db", "n.db"]))
+    for what, name in WRITER_BAD.items():
+        if name != "web.db":
+            cases.append(
+                (f"serve --convert into {what}", ["serve", "--convert", "web.db", "--db", name])
+            )
+    cases += [
+        (
+            "serve --convert a session without a start",
+            ["serve", "--convert", "web.db", "--db", "n.db"],
+        ),
+        ("serve --convert with --variant", ["serve", "--convert", "web.db", "--variant", "ppl"]),
+        ("serve --experiment empty", ["serve", "--experiment", " ", "--db", "n.db", "--port", "0"]),
+    ]
     outputs = {
         "show --out a file": ["show", "t.db", "--trial", "1", "--out", "afile"],
         "show --out under a file": ["show", "t.db", "--trial", "1", "--out", "afile/x"],
@@ -156,8 +173,11 @@ def files(tmp_path_factory) -> Path:
     foreign.executescript("create table meta(k int); insert into meta values(1);")
     foreign.commit()
     foreign.close()
-    session = SessionDB(root / "web.db")
-    session.init_meta({"format": "1", "config_json": "{}", "salt": "0", "created": "0"})
+    session = sqlite3.connect(root / "web.db")  # as an earlier prefevo serve made them
+    session.executescript(LEGACY_SCHEMA)
+    meta = {"format": "1", "config_json": "{}", "salt": "0", "created": "0"}
+    session.executemany("INSERT INTO meta VALUES (?, ?)", meta.items())
+    session.commit()
     session.close()
     data = (root / "t.db").read_bytes()
     page = 4096
@@ -217,7 +237,8 @@ def _run(argv: list[str]) -> int:
 @pytest.mark.parametrize(
     ("name", "says"),
     [
-        ("web.db", "prefevo serve session"),
+        ("web.db", "session file of an earlier prefevo serve"),
+        ("web.db", "convert it with: prefevo serve --convert 'web.db' --db NEW.db"),
         ("other.db", "another program's SQLite database"),
         ("damaged.db", "damaged"),
         ("newer.db", "schema version 99, newer than this prefevo"),

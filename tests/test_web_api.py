@@ -111,7 +111,8 @@ def stored_rows(db: Path) -> list[dict]:
     conn = sqlite3.connect(db)
     conn.row_factory = sqlite3.Row
     try:
-        return [dict(r) for r in conn.execute("SELECT * FROM answers ORDER BY id")]
+        rows = [dict(r) for r in conn.execute("SELECT * FROM web_answers ORDER BY id")]
+        return [{k: v for k, v in r.items() if k != "trial_id"} for r in rows]
     finally:
         conn.close()
 
@@ -249,7 +250,7 @@ def test_a_session_file_from_before_gets_a_secret_that_lasts(tmp_path):
     Session(small_config(), db).close()
     conn = sqlite3.connect(db)
     with conn:
-        conn.execute("DELETE FROM meta WHERE key = 'web_secret'")  # as files made earlier
+        conn.execute("DELETE FROM web_meta WHERE key = 'web_secret'")  # as files made earlier
     conn.close()
     first = Session(small_config(), db)
     tokens = session_tokens(first)

@@ -205,7 +205,7 @@ def test_a_person_answers_in_a_real_browser(browser_ready, tmp_path):
     conn = sqlite3.connect(db)
     try:
         rows = conn.execute(
-            "SELECT question, choice, left_key, right_key FROM answers ORDER BY id"
+            "SELECT question, choice, left_key, right_key FROM web_answers ORDER BY id"
         ).fetchall()
     finally:
         conn.close()
@@ -275,7 +275,7 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
     conn = sqlite3.connect(db)
     try:
         rows = conn.execute(
-            "SELECT question, choice, shown_at, answered_at FROM answers ORDER BY id"
+            "SELECT question, choice, shown_at, answered_at FROM web_answers ORDER BY id"
         ).fetchall()
     finally:
         conn.close()

@@ -22,7 +22,7 @@ from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.experiment import ExperimentConfig, grid
-from prefevo.store import Store
+from prefevo.store import PERSON_USER, Store
 from prefevo.workers import LIVE_EVERY, executor, run_group
 
 MAX_LOCKSTEP = 16
@@ -75,13 +75,19 @@ def register_single_trial(store: Store, config: TrialConfig, *, resume: bool = F
     config_json = config.model_dump_json()
     rows = store.trials("single")
     for row in rows if resume else []:
-        if row.config_json == config_json and row.status != "done":
+        # a person's session (prefevo serve) of the same config is not the surrogate's
+        if (
+            row.config_json == config_json
+            and row.status != "done"
+            and row.user_model != PERSON_USER
+        ):
             return row.id
+    grid_index = max((row.grid_index for row in rows), default=-1) + 1
     store.add_trials(
         "single",
         [
             {
-                "grid_index": len(rows),
+                "grid_index": grid_index,
                 "variant": config.variant,
                 "user_model": None if config.variant == "fs" else config.user_model,
                 "replicate": 0,
@@ -90,7 +96,8 @@ def register_single_trial(store: Store, config: TrialConfig, *, resume: bool = F
             }
         ],
     )
-    return store.trials("single")[len(rows)].id
+    (added,) = [row for row in store.trials("single") if row.grid_index == grid_index]
+    return added.id
 
 
 def run_stored_trial(

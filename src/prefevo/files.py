@@ -6,9 +6,11 @@ wanted, *before* it creates, migrates or switches anything:
 
 * :func:`identify` reads a database file without writing it: missing, a folder,
   unreadable, empty, not SQLite, damaged (``PRAGMA quick_check``), a prefevo results
-  store of some schema version, a ``prefevo serve`` session, or another program's SQLite.
+  store of some schema version, a session file of an earlier ``prefevo serve`` (its
+  own schema, before sessions were trials of a results store), or another program's SQLite.
 * :func:`database_problem` turns that into the refusal for what a command wants
-  (a results store or a session, to read or to write), or ``None``.
+  (a results store, to read or to write; an earlier session file, to convert it), or
+  ``None``.
 * :func:`connect_readonly` opens a database for reading without leaving ``-wal`` or
   ``-shm`` files behind.
 * :func:`output_file_problem` and :func:`output_folder_problem` check an output path
@@ -31,15 +33,28 @@ from prefevo.errors import UsageError
 
 SQLITE_HEADER = b"SQLite format 3\x00"
 
-#: The schema version of the results store this prefevo writes and reads.
-RESULTS_SCHEMA_VERSION = 1
+#: The schema version of the results store this prefevo writes (version 2 added
+#: the ``web_*`` tables of a person's sessions, :mod:`prefevo.store_schema`).
+RESULTS_SCHEMA_VERSION = 2
 
-#: The ``format`` a ``prefevo serve`` session file records in its ``meta`` table.
+#: Every schema version this prefevo reads; a writer migrates an older store to
+#: :data:`RESULTS_SCHEMA_VERSION` when it opens it (a reader never writes).
+READABLE_RESULTS_VERSIONS = (1, 2)
+
+#: The ``format`` a session file of an earlier ``prefevo serve`` recorded in its own
+#: ``meta`` table (sessions are now trials of a results store; such a file is converted
+#: by :data:`CONVERT_HINT`).
 SESSION_FORMAT = "1"
+
+#: How an earlier ``prefevo serve`` session file becomes a results store.
+CONVERT_HINT = "convert it with: prefevo serve --convert {path} --db NEW.db"
 
 Want = Literal["results", "session"]
 
-_WANTED = {"results": "prefevo results store", "session": "prefevo serve session"}
+_WANTED = {
+    "results": "prefevo results store",
+    "session": "session file of an earlier prefevo serve",
+}
 
 
 class Kind(Enum):
@@ -51,7 +66,7 @@ class Kind(Enum):
     DAMAGED = "a damaged SQLite database"
     BLANK = "a SQLite database with no tables"
     RESULTS = "a prefevo results store"
-    SESSION = "a prefevo serve session"
+    SESSION = "a session file of an earlier prefevo serve"
     FOREIGN = "another program's SQLite database"
 
 
@@ -164,21 +179,25 @@ def database_problem(path: str | Path, want: Want, write: bool) -> str | None:
     )
     if not usable:
         if kind is Kind.RESULTS:
-            return f"{shown} is a prefevo results store, not a {wanted}; give serve another --db"
+            return (
+                f"{shown} is a prefevo results store already, not a {wanted}; "
+                "prefevo serve --db serves it as it is"
+            )
         if kind is Kind.SESSION:
             return (
-                f"{shown} is a prefevo serve session (a person's answers), not a {wanted}; "
-                "it is resumed by prefevo serve --db"
+                f"{shown} is a session file of an earlier prefevo serve (a person's "
+                "answers, in a schema of its own), not a prefevo results store; "
+                + CONVERT_HINT.format(path=shown)
             )
         detail = f" ({found.detail})" if found.detail else ""
         return f"{shown} is {kind.value}{detail}, not a {wanted}; give another path"
     version = found.schema_version
-    if kind is Kind.RESULTS and version != RESULTS_SCHEMA_VERSION:
+    if kind is Kind.RESULTS and version not in READABLE_RESULTS_VERSIONS:
         newer = version is not None and version > RESULTS_SCHEMA_VERSION
         return (
             f"{shown} is a prefevo results store of schema version {version}, "
             + ("newer than this prefevo" if newer else "unknown to this prefevo")
-            + f" (it reads version {RESULTS_SCHEMA_VERSION})"
+            + f" (it reads versions {', '.join(map(str, READABLE_RESULTS_VERSIONS))})"
             + ("; upgrade prefevo to use it" if newer else "")
         )
     if write:

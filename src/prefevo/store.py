@@ -2,8 +2,11 @@
 
 One database holds experiments, their trials, each trial's per-generation records,
 every preference, the latest checkpoint of each running trial and the final
-results. It runs in WAL mode so that readers (``prefevo plot``, ``report``) may read
-while the single writer (the experiment driver) runs. Each chunk of a trial is
+results; and, for a trial whose user is a person, what ``prefevo serve`` keeps of
+its session (the ``web_*`` tables, :mod:`prefevo.store_schema`, written by
+:mod:`prefevo.web.db` inside this store's transactions). It runs in WAL mode so
+that readers (``prefevo plot``, ``report``) may read while the single writer (the
+experiment driver, or ``prefevo serve``) runs. Each chunk of a trial is
 written in one transaction together with its checkpoint, so a killed driver leaves
 every trial at a consistent generation from which it resumes.
 """
@@ -14,6 +17,7 @@ import io
 import json
 import platform
 import sqlite3
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -24,85 +28,12 @@ from typing import Any
 import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
-from prefevo.records import GENERATION_FIELDS, generation_columns_sql
+from prefevo.records import GENERATION_FIELDS
+from prefevo.store_schema import INSERT_GENERATION, PERSON_USER, create_or_migrate
+
+__all__ = ["PERSON_USER", "SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
 
 SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS experiments (
-    name TEXT PRIMARY KEY,
-    config_json TEXT NOT NULL,
-    created REAL NOT NULL
-);
-CREATE TABLE IF NOT EXISTS trials (
-    id INTEGER PRIMARY KEY,
-    experiment TEXT NOT NULL REFERENCES experiments(name),
-    grid_index INTEGER NOT NULL,
-    variant TEXT NOT NULL,
-    user_model TEXT,
-    replicate INTEGER NOT NULL,
-    seed INTEGER NOT NULL,
-    config_json TEXT NOT NULL,
-    status TEXT NOT NULL DEFAULT 'pending'
-        CHECK (status IN ('pending', 'running', 'done', 'failed')),
-    error TEXT,
-    generations_done INTEGER NOT NULL DEFAULT 0,
-    best_d_end REAL,
-    user_stopped_at INTEGER,
-    cpu_seconds REAL,
-    wall_seconds REAL,
-    started REAL,
-    finished REAL,
-    prefevo_version TEXT,
-    numpy_version TEXT,
-    mujoco_version TEXT,
-    machine TEXT,
-    UNIQUE (experiment, grid_index)
-);
-CREATE TABLE IF NOT EXISTS generations (
-    trial_id INTEGER NOT NULL REFERENCES trials(id),
-    {generation_columns},
-    PRIMARY KEY (trial_id, generation)
-);
-CREATE TABLE IF NOT EXISTS preferences (
-    trial_id INTEGER NOT NULL REFERENCES trials(id),
-    seq INTEGER NOT NULL,
-    first_id INTEGER NOT NULL,
-    second_id INTEGER NOT NULL,
-    answer INTEGER NOT NULL,
-    generation INTEGER NOT NULL,
-    PRIMARY KEY (trial_id, seq)
-);
-CREATE TABLE IF NOT EXISTS checkpoints (
-    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
-    generation INTEGER NOT NULL,
-    blob BLOB NOT NULL
-);
-CREATE TABLE IF NOT EXISTS snapshots (
-    trial_id INTEGER NOT NULL REFERENCES trials(id),
-    generation INTEGER NOT NULL,
-    genomes BLOB NOT NULL,
-    ids BLOB NOT NULL,
-    ages BLOB NOT NULL,
-    PRIMARY KEY (trial_id, generation)
-);
-CREATE TABLE IF NOT EXISTS results (
-    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
-    summary_json TEXT NOT NULL,
-    final_genomes BLOB NOT NULL,
-    final_ages BLOB NOT NULL,
-    final_qualities BLOB NOT NULL,
-    final_ids BLOB NOT NULL,
-    final_d_end BLOB NOT NULL,
-    user_model BLOB
-);
-""".replace("{generation_columns}", generation_columns_sql())
-
-_INSERT_GENERATION = (
-    f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "
-    f"VALUES ({', '.join('?' * (len(GENERATION_FIELDS) + 1))})"
-)
 
 
 class StoreError(ValueError):
@@ -154,7 +85,18 @@ class TrialRow:
 class Store:
     """A results database. Open one per process; only one process should write."""
 
-    def __init__(self, path: str | Path, readonly: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        readonly: bool = False,
+        *,
+        durable: bool = False,
+        threaded: bool = False,
+    ) -> None:
+        """``durable``: every commit reaches the disk before it returns (SQLite's
+        ``synchronous=FULL``: a person's acknowledged answer survives a power cut).
+        ``threaded``: the connection may be used from several threads, one
+        :meth:`transaction` at a time."""
         self.path = Path(path)
         # what the file is, found out before anything is created, migrated or
         # switched to WAL: a refused file stays byte for byte as it was
@@ -166,26 +108,24 @@ class Store:
                 self._db = connect_readonly(self.path)
             else:
                 self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._db = sqlite3.connect(self.path, timeout=30.0)
+                self._db = sqlite3.connect(self.path, timeout=30.0, check_same_thread=not threaded)
         except (OSError, sqlite3.Error) as error:
             raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
         self._db.row_factory = sqlite3.Row
+        self._lock = threading.RLock()
+        self._depth = 0  # of nested transactions: only the outermost commits
         if not readonly:
             try:
                 self._db.execute("PRAGMA journal_mode=WAL")
-                self._db.execute("PRAGMA synchronous=NORMAL")
-                self._db.executescript(_SCHEMA)
-                self._db.execute(
-                    "INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                    (str(SCHEMA_VERSION),),
-                )
-                self._db.commit()
+                self._db.execute(f"PRAGMA synchronous={'FULL' if durable else 'NORMAL'}")
+                create_or_migrate(self._db)
             except sqlite3.DatabaseError as error:
                 self._db.close()
                 raise StoreError(f"cannot write {str(self.path)!r}: {error}") from None
 
     def close(self) -> None:
-        self._db.close()
+        with self._lock:
+            self._db.close()
 
     def __enter__(self) -> Store:
         return self
@@ -194,9 +134,28 @@ class Store:
         self.close()
 
     @contextmanager
-    def _transaction(self) -> Iterator[sqlite3.Connection]:
-        with self._db:  # commits, or rolls back on error
-            yield self._db
+    def transaction(self) -> Iterator[sqlite3.Connection]:
+        """One write transaction, committed when the block ends or rolled back if it
+        raises; a transaction opened inside it is part of it. Holds the store's lock
+        (one thread at a time), and SQLite's write lock from its start."""
+        with self._lock:
+            if self._depth:
+                self._depth += 1
+                try:
+                    yield self._db
+                finally:
+                    self._depth -= 1
+                return
+            self._depth = 1
+            try:
+                self._db.execute("BEGIN IMMEDIATE")
+                yield self._db
+                self._db.commit()
+            except BaseException:
+                self._db.rollback()
+                raise
+            finally:
+                self._depth = 0
 
     # --- experiments and trials -------------------------------------------------------
 
@@ -207,7 +166,7 @@ class Store:
             "SELECT config_json FROM experiments WHERE name = ?", (name,)
         ).fetchone()
         if row is None:
-            with self._transaction() as db:
+            with self.transaction() as db:
                 db.execute("INSERT INTO experiments VALUES (?, ?, ?)", (name, text, time.time()))
         elif row[0] != text:
             raise StoreError(
@@ -228,7 +187,7 @@ class Store:
 
     def add_trials(self, experiment: str, trials: Sequence[dict[str, Any]]) -> None:
         """Insert the grid's trials that are not there yet (dicts of TrialRow fields)."""
-        with self._transaction() as db:
+        with self.transaction() as db:
             db.executemany(
                 "INSERT OR IGNORE INTO trials (experiment, grid_index, variant, user_model, "
                 "replicate, seed, config_json) VALUES (:experiment, :grid_index, :variant, "
@@ -260,7 +219,7 @@ class Store:
         raise StoreError(f"no trial {trial_id} in {str(self.path)!r}")
 
     def mark_running(self, trial_id: int) -> None:
-        with self._transaction() as db:
+        with self.transaction() as db:
             db.execute(
                 "UPDATE trials SET status = 'running', started = COALESCE(started, :now), "
                 "prefevo_version = :prefevo, numpy_version = :numpy, mujoco_version = :mujoco, "
@@ -282,7 +241,7 @@ class Store:
         later analysis (``prefevo explain`` samples policies from them).
         Rows already stored (a chunk re-run after a crash) are left as they were.
         """
-        with self._transaction() as db:
+        with self.transaction() as db:
             db.executemany(
                 "INSERT OR IGNORE INTO snapshots VALUES (?, ?, ?, ?, ?)",
                 [
@@ -311,7 +270,7 @@ class Store:
         """Store a TrialResult and mark the trial done; its checkpoint is dropped."""
         summary = result.summary()
         records = [r.as_dict() for r in result.records]
-        with self._transaction() as db:
+        with self.transaction() as db:
             _append(db, trial_id, records, result.preferences)
             db.execute(
                 "INSERT OR REPLACE INTO results VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
@@ -343,7 +302,7 @@ class Store:
             db.execute("DELETE FROM checkpoints WHERE trial_id = ?", (trial_id,))
 
     def fail(self, trial_id: int, error: str) -> None:
-        with self._transaction() as db:
+        with self.transaction() as db:
             db.execute(
                 "UPDATE trials SET status = 'failed', error = ?, finished = ? WHERE id = ?",
                 (error, time.time(), trial_id),
@@ -351,7 +310,7 @@ class Store:
 
     def reset_failed(self, experiment: str) -> int:
         """Put failed trials back to pending (a rerun retries them); returns how many."""
-        with self._transaction() as db:
+        with self.transaction() as db:
             cursor = db.execute(
                 "UPDATE trials SET status = 'pending', error = NULL "
                 "WHERE experiment = ? AND status = 'failed'",
@@ -359,7 +318,73 @@ class Store:
             )
             return cursor.rowcount
 
+    # --- a trial that grows and rewinds (a person's session, prefevo.web.db) -------------
+
+    def save_generations(
+        self,
+        trial_id: int,
+        records: Sequence[dict[str, Any]],
+        snapshots: Sequence[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = (),
+    ) -> None:
+        """Append generation records and population snapshots (as :meth:`save_chunk`)
+        without a checkpoint; ``generations_done`` becomes the number of records stored."""
+        with self.transaction() as db:
+            self.save_chunk(trial_id, records, (), None, snapshots)
+            db.execute(
+                "UPDATE trials SET generations_done = "
+                "(SELECT COUNT(*) FROM generations WHERE trial_id = :id) WHERE id = :id",
+                {"id": trial_id},
+            )
+
+    def add_preference(self, trial_id: int, seq: int, preference: dict[str, int]) -> None:
+        """Store the trial's preference number ``seq`` (first, second, answer, generation)."""
+        with self.transaction() as db:
+            db.execute(
+                "INSERT INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
+                (
+                    trial_id,
+                    seq,
+                    preference["first"],
+                    preference["second"],
+                    preference["answer"],
+                    preference["generation"],
+                ),
+            )
+
+    def rewind(self, trial_id: int, generation: int, preferences: int) -> None:
+        """Take a trial back to where ``generation`` generations were done and its first
+        ``preferences`` preferences given: what came after is deleted, a result too,
+        and the trial is running again (a person's Undo)."""
+        with self.transaction() as db:
+            for table, where in (
+                ("generations", "generation >= :generation"),
+                ("snapshots", "generation > :generation"),
+                ("preferences", "seq >= :preferences"),
+                ("results", "1"),
+            ):
+                db.execute(
+                    f"DELETE FROM {table} WHERE trial_id = :id AND {where}",
+                    {"id": trial_id, "generation": generation, "preferences": preferences},
+                )
+            db.execute(
+                "UPDATE trials SET status = 'running', error = NULL, generations_done = ?, "
+                "best_d_end = NULL, user_stopped_at = NULL, cpu_seconds = NULL, "
+                "wall_seconds = NULL, finished = NULL WHERE id = ?",
+                (generation, trial_id),
+            )
+
     # --- reading ----------------------------------------------------------------------
+
+    def query(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[sqlite3.Row]:
+        """The rows of one SELECT, read under the store's lock: for a module that keeps
+        tables of its own in the store (:mod:`prefevo.web.db`)."""
+        with self._lock:
+            return self._db.execute(sql, params).fetchall()
+
+    def tables(self) -> set[str]:
+        """The tables the file has (a version 1 store read as it is lacks ``web_*``)."""
+        rows = self.query("SELECT name FROM sqlite_master WHERE type = 'table'")
+        return {str(row[0]) for row in rows}
 
     def generations(self, trial_id: int) -> list[dict[str, Any]]:
         rows = self._db.execute(
@@ -429,7 +454,7 @@ class Store:
         pickled user models, into this new store (:func:`export_compact_store`)."""
         marks = ", ".join("?" * len(trial_ids)) or "NULL"
         names = ", ".join("?" * len(experiments)) or "NULL"
-        with self._transaction() as db:
+        with self.transaction() as db:
             db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
             for table, where, args in (
                 ("experiments", f"name IN ({names})", experiments),
@@ -469,7 +494,7 @@ def _append(
 ) -> None:
     """Insert generation records and preferences; rows already there are kept as they are."""
     db.executemany(
-        _INSERT_GENERATION,
+        INSERT_GENERATION,
         [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
     )
     db.executemany(

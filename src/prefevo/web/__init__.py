@@ -5,10 +5,15 @@ the person back. The search is unchanged: :class:`prefevo.web.human.HumanUser` a
 the same :class:`prefevo.users.base.User` protocol as the surrogate, and the web app
 only queues pairs and records answers (DESIGN.md: "the web app is only an adapter").
 
-* :mod:`prefevo.web.db`: the session's SQLite file (answers, checkpoints, generations).
+* :mod:`prefevo.web.db`: the session as a trial of a results store (its records,
+  preferences, snapshots and result), with the web's own tables beside it (answers
+  with their request ids and times, checkpoints); :mod:`prefevo.web.rows` their rows.
+* :mod:`prefevo.web.legacy`: converts a session file of an earlier ``prefevo serve``.
 * :mod:`prefevo.web.human`: the user a person plays, one per line of search.
-* :mod:`prefevo.web.session_file`: the session file's meta, its secret, its permissions.
+* :mod:`prefevo.web.session_file`: the session's place in its store, its secret, the
+  file's permissions.
 * :mod:`prefevo.web.line`: a line of search, one thread running a trial.
+* :mod:`prefevo.web.pending`: the pair on screen, and the checks of an answer to it.
 * :mod:`prefevo.web.session`: runs the search in background threads, looks ahead at
   the end of each query round, resumes and undoes from checkpoints.
 * :mod:`prefevo.web.views`: what the HTTP endpoints read of a session.

@@ -1,5 +1,11 @@
 """``prefevo serve``: start the web page where a person gives the preferences.
 
+The session is a trial of the results store ``--db`` (:mod:`prefevo.web.db`): a new
+store, or one with other trials and experiments beside it (``--experiment`` puts
+the person's trial in one of them, to compare it with its trials in one report).
+``--convert OLD.db`` turns a session file of an earlier ``prefevo serve`` into such
+a store (:mod:`prefevo.web.legacy`) and exits.
+
 Prints a URL with the session's token, as Jupyter does: made afresh for a new session
 file, the same when the file is served again (so that an open tab survives a restart).
 FastAPI and uvicorn are imported inside the handler only, so the rest of prefevo works
@@ -20,6 +26,10 @@ from typing import Any
 from prefevo.errors import UsageError
 from prefevo.vocabulary import PREFERENCE_VARIANTS
 
+PERSON_EXPERIMENT = "person"
+"""prefevo.web.db.PERSON_EXPERIMENT, repeated so that building the command line
+imports no engine (test_web_api checks that the two agree)."""
+
 DEFAULT_DB = "prefevo-session.db"
 DEFAULT_PORT = 8765
 
@@ -29,12 +39,30 @@ def register(commands: Any) -> None:
         "serve",
         help="a local web page where you give the preferences",
         description="Start a local web page where you steer the search by saying which "
-        "of two robots you like more. Answers are kept in --db; run the same command "
-        "again to resume.",
+        "of two robots you like more. The session is a trial of the results store --db "
+        "(user model 'person'; prefevo report, show, explain, export and plot read it); "
+        "run the same command again to resume.",
     )
     serve.add_argument("--variant", choices=PREFERENCE_VARIANTS, help="default: fs-ppl")
     serve.add_argument("--task", metavar="FILE", help="task TOML file (default: the paper's)")
-    serve.add_argument("--db", default=DEFAULT_DB, help=f"session file (default: {DEFAULT_DB})")
+    serve.add_argument(
+        "--db",
+        default=DEFAULT_DB,
+        metavar="RESULTS.db",
+        help=f"the results store that keeps the session (default: {DEFAULT_DB})",
+    )
+    serve.add_argument(
+        "--experiment",
+        metavar="NAME",
+        help=f"the store's experiment a new session joins or creates (default: "
+        f"{PERSON_EXPERIMENT}); name one whose trials it is to be compared with",
+    )
+    serve.add_argument(
+        "--convert",
+        metavar="OLD.db",
+        help="convert a session file of an earlier prefevo serve into the results "
+        "store --db, then exit",
+    )
     serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
     serve.add_argument(
         "--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}; 0 picks one"
@@ -54,10 +82,18 @@ def register(commands: Any) -> None:
     serve.set_defaults(handler=cmd_serve)
 
 
+_TRIAL_OPTIONS = ("variant", "seed", "generations", "population", "query_interval", "task")
+
+
+def _requested_names(args: argparse.Namespace) -> list[str]:
+    """The trial options given on the command line."""
+    return [option for option in _TRIAL_OPTIONS if getattr(args, option) is not None]
+
+
 def _requested(args: argparse.Namespace) -> dict[str, Any]:
     """The trial options given on the command line (not their defaults)."""
     raw: dict[str, Any] = {}
-    for option in ("variant", "seed", "generations", "population", "query_interval"):
+    for option in _TRIAL_OPTIONS[:-1]:
         value = getattr(args, option)
         if value is not None:
             raw[option] = value
@@ -72,22 +108,22 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
     """The TrialConfig to serve: the stored session's (options given must agree with
     it), or a new one from the options, variant fs-ppl by default."""
     from prefevo.config import trial_config
-    from prefevo.files import database_problem
-    from prefevo.web.db import read_meta
+    from prefevo.files import Kind, identify
+    from prefevo.store import StoreError
+    from prefevo.web.db import SessionDBError, read_session
 
-    problem = database_problem(db, "session", write=True)
+    problem = _path_problem(db)
     if problem is not None:
         raise UsageError(problem)
-    stored: dict[str, Any] | None = None
-    if db.exists():
-        meta = read_meta(db)
-        if meta:
-            if "config_json" not in meta:
-                raise UsageError(f"{str(db)!r} is not a prefevo web session")
-            stored = json.loads(meta["config_json"])
-    if stored is None:
+    found = None
+    if identify(db).kind is Kind.RESULTS:
+        try:
+            found = read_session(db)
+        except (StoreError, SessionDBError) as error:
+            raise UsageError(str(error)) from None
+    if found is None:
         return trial_config({"variant": "fs-ppl", **requested}, source="serve options")
-    config = trial_config(stored, source=str(db), stored=True)
+    config = trial_config(json.loads(found.config_json), source=str(db), stored=True)
     dumped = config.model_dump(mode="json")
     for key, value in requested.items():
         if dumped.get(key) != value:
@@ -98,6 +134,44 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
                 f"{flag} out to resume it, or give another --db for a new session"
             )
     return config
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    """``prefevo serve --convert OLD.db --db NEW.db``: convert, report, exit."""
+    given = [f"--{k.replace('_', '-')}" for k in _requested_names(args)]
+    if given:
+        raise UsageError(
+            f"--convert takes the session's configuration from {args.convert!r}: "
+            f"leave out {', '.join(given)}"
+        )
+    from prefevo.web.db import SessionDBError
+    from prefevo.web.legacy import convert
+
+    problem = _path_problem(Path(args.db))
+    if problem is not None:
+        raise UsageError(problem)
+    try:
+        db = convert(args.convert, args.db, args.experiment)
+    except SessionDBError as error:
+        raise UsageError(str(error)) from None
+    try:
+        trial = db.store.trial(db.trial_id or 0)
+        answers = db.count_answers()
+    finally:
+        db.close()
+    print(
+        f"prefevo serve: converted {args.convert} into {args.db}: trial {trial.id} of "
+        f"experiment {trial.experiment!r} ({trial.variant}, {answers} answers, "
+        f"{trial.generations_done} generations, {trial.status})"
+    )
+    print(f"    Resume it with: prefevo serve --db {args.db}")
+    return 0
+
+
+def _path_problem(db: Path) -> str | None:
+    from prefevo.files import database_problem
+
+    return database_problem(db, "results", write=True)
 
 
 def _url_host(host: str) -> str:
@@ -141,6 +215,10 @@ def bind(host: str, port: int) -> socket.socket:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
+    if args.experiment is not None and not args.experiment.strip():
+        raise UsageError("--experiment must name an experiment, got an empty name")
+    if args.convert is not None:
+        return cmd_convert(args)
     try:
         import fastapi  # noqa: F401
         import uvicorn
@@ -163,7 +241,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     port = int(sock.getsockname()[1])
     try:
         try:
-            session = Session(config, db)
+            session = Session(config, db, experiment=args.experiment)
         except SessionDBError as error:
             raise UsageError(str(error)) from None
         try:
@@ -188,14 +266,20 @@ def cmd_serve(args: argparse.Namespace) -> int:
                     "the token is all that keeps others out\n"
                 )
             url = f"http://{_url_host(args.host)}:{port}/?token={token}"
-            print(f"prefevo serve: {config.variant}, session file {db}")
+            print(
+                f"prefevo serve: {config.variant}, trial {session.db.trial_id} of experiment "
+                f"{session.db.experiment!r} in the results store {db}"
+            )
             print(f"    Open this link in a browser:  {url}")
             print("    Stop with Ctrl+C; every answer is kept, and the same command resumes.")
             sys.stdout.flush()
             # uvicorn re-raises the Ctrl+C it shut down on: here that is a normal stop
             with contextlib.suppress(KeyboardInterrupt):
                 server.run(sockets=[sock])
-            print(f"prefevo serve: stopped; the session is kept in {db}")
+            print(
+                f"prefevo serve: stopped; the session is kept in {db} (prefevo report, "
+                f"show, explain, export and plot read it)"
+            )
         finally:
             session.close()
     finally:

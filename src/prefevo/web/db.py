@@ -1,327 +1,374 @@
-"""The SQLite file of one ``prefevo serve`` session: nothing a person gives is lost.
+"""A person's session as a trial of a results store: nothing a person gives is lost.
 
-One database holds one session: its trial configuration and secret, every answer
-(with the pair, the left/right order shown, when the page showed it and when it was
-answered, and whether it was undone), the search's checkpoints at generation
-boundaries and the generation records that feed the live panel. An answer is
-committed before the server acknowledges it; a restart with the same file resumes
-from the checkpoints and the stored answers (:mod:`prefevo.web.session`).
+``prefevo serve --db FILE`` keeps the session in a results store (:mod:`prefevo.store`):
+an experiment row, and a trial row whose variant is ppl or fs-ppl and whose user is a
+person (``user_model`` :data:`~prefevo.store_schema.PERSON_USER`, grid index -1,
+-2, ...: never one of an experiment's grid). Like every trial, it has its
+generation records in ``generations``, its preferences in ``preferences`` (the
+answers that stand, in order), population snapshots every
+:data:`~prefevo.workers.SNAPSHOT_EVERY` generations in ``snapshots``, and a
+``results`` row once the search has run to its end, so that ``report``, ``show``,
+``explain``, ``export`` and ``plot`` read it as they read any other trial. What
+only the web needs is kept beside it in the store's ``web_*`` tables
+(:mod:`prefevo.store_schema`): the session's salt and secret, every answer with its
+request id and its times (undone ones too), and a checkpoint per generation
+boundary (pruned to the query rounds' and the latest) for Undo and restarts.
 
-It is separate from :mod:`prefevo.store` (the results store of experiments): a web
-session is an interactive run whose state changes answer by answer, undo included.
+An answer is committed (``synchronous=FULL``) before the server acknowledges it;
+a restart with the same file resumes from the checkpoints and the stored answers
+(:mod:`prefevo.web.session`). An Undo rewinds the trial: the checkpoints, records,
+snapshots and result after the answer's round are deleted with it, and the trial
+is running again.
 
-Thread safety: one connection, guarded by a lock; every method is one transaction.
+A store holds at most one session (the one ``prefevo serve --db`` resumes); it may
+hold any other trials and experiments beside it.
+
+Thread safety: the store's connection is shared by the HTTP handlers and the
+search's threads, one transaction at a time (:meth:`prefevo.store.Store.transaction`).
 """
 
 from __future__ import annotations
 
-import json
-import sqlite3
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from prefevo.files import connect_readonly, database_problem
+from prefevo.config import TrialConfig, stored_trial_config
+from prefevo.records import GENERATION_FIELDS
+from prefevo.store import PERSON_USER, Store, StoreError
+from prefevo.trial_result import TrialResult
+from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 
-SCHEMA_VERSION = 1
-
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS answers (
-    id INTEGER PRIMARY KEY AUTOINCREMENT,
-    request_id TEXT NOT NULL UNIQUE,
-    question INTEGER NOT NULL CHECK (question >= 0),
-    generation INTEGER NOT NULL,
-    first_key INTEGER NOT NULL,
-    second_key INTEGER NOT NULL,
-    left_key INTEGER NOT NULL,
-    right_key INTEGER NOT NULL,
-    choice TEXT NOT NULL CHECK (choice IN ('left', 'right', 'cant_tell')),
-    answer INTEGER NOT NULL CHECK (answer IN (-1, 0, 1)),
-    shown_at REAL NOT NULL,
-    answered_at REAL NOT NULL,
-    undone_at REAL,
-    undo_request_id TEXT UNIQUE
-);
--- each question is answered at most once among the answers that stand
-CREATE UNIQUE INDEX IF NOT EXISTS answers_standing_question
-    ON answers (question) WHERE undone_at IS NULL;
-CREATE TABLE IF NOT EXISTS checkpoints (
-    generation INTEGER PRIMARY KEY,
-    answers INTEGER NOT NULL,
-    blob BLOB NOT NULL,
-    created REAL NOT NULL
-);
-CREATE TABLE IF NOT EXISTS generations (
-    generation INTEGER PRIMARY KEY,
-    record_json TEXT NOT NULL
-);
-"""
+PERSON_EXPERIMENT = "person"
+"""The experiment a session joins unless ``prefevo serve --experiment`` names another."""
+PERSON_EXPERIMENT_CONFIG = {"kind": "a person's sessions (prefevo serve), one trial each"}
 
 
 class SessionDBError(Exception):
-    """The file is not a prefevo web session, or belongs to another configuration."""
+    """The file cannot hold this session: not a results store, another session's."""
 
 
 @dataclass(frozen=True)
-class StoredAnswer:
-    """One row of ``answers``. ``answer`` is relative to the search's pair order:
-    +1 the first policy preferred, -1 the second, 0 can't tell."""
+class StoredSession:
+    """Where a store keeps its session: the trial, its experiment and configuration."""
 
-    id: int
-    request_id: str
-    question: int
-    generation: int
-    first_key: int
-    second_key: int
-    left_key: int
-    right_key: int
-    choice: str
-    answer: int
-    shown_at: float
-    """When the page showed the pair to the person: ``answered_at`` minus the viewing
-    time the page measured (time.time() of the server's clock, as ``answered_at``)."""
-    answered_at: float
-    undone_at: float | None
-    undo_request_id: str | None
-
-    def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+    trial_id: int
+    experiment: str
+    config_json: str
 
 
-_ANSWER_COLUMNS = (
-    "id, request_id, question, generation, first_key, second_key, left_key, right_key, "
-    "choice, answer, shown_at, answered_at, undone_at, undo_request_id"
-)
+def find_session(store: Store) -> StoredSession | None:
+    """The session a store holds (None if none); SessionDBError if it holds several."""
+    if "web_meta" not in store.tables():  # a version 1 store, read as it is
+        return None
+    rows = store.query(
+        "SELECT id, experiment, config_json FROM trials WHERE user_model = ? AND id IN "
+        "(SELECT trial_id FROM web_meta) ORDER BY id",
+        (PERSON_USER,),
+    )
+    if len(rows) > 1:
+        ids = ", ".join(str(row[0]) for row in rows)
+        raise SessionDBError(
+            f"{str(store.path)!r} holds several sessions (trials {ids}); prefevo serve "
+            "resumes a store of one"
+        )
+    return StoredSession(int(rows[0][0]), str(rows[0][1]), str(rows[0][2])) if rows else None
 
 
-@dataclass(frozen=True)
-class Checkpoint:
-    generation: int
-    """Generations completed when it was taken (the trial's next step is this one)."""
-    answers: int
-    """Answers the trial had recorded in P by then."""
-    blob: bytes
-
-
-def read_meta(path: str | Path) -> dict[str, str]:
-    """A session file's ``meta``, read without writing (empty for a blank file)."""
-    db = connect_readonly(path)
-    try:
-        tables = {r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
-        if "meta" not in tables:
-            return {}
-        return {str(k): str(v) for k, v in db.execute("SELECT key, value FROM meta")}
-    finally:
-        db.close()
+def read_session(path: str | Path) -> StoredSession | None:
+    """The session in the results store at ``path``, read without writing (None for
+    a missing file or a store without one). StoreError for a file that is no store."""
+    with Store(path, readonly=True) as store:
+        return find_session(store)
 
 
 class SessionDB:
-    """The session file; see the module docstring."""
+    """The session in a results store; see the module docstring.
+
+    Opening it creates the store, or migrates an older one; :meth:`create` adds the
+    session's trial where there is none yet (:attr:`trial_id` is None until then).
+    """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        # refuse a results store, a foreign or damaged file before writing anything
-        problem = database_problem(self.path, "session", write=True)
-        if problem is not None:
-            raise SessionDBError(problem)
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._conn = sqlite3.connect(
-                self.path, check_same_thread=False, isolation_level=None, timeout=30.0
-            )
-            self._conn.execute("PRAGMA journal_mode=WAL")
-            self._conn.execute("PRAGMA synchronous=FULL")  # an acknowledged answer survives
-            self._conn.executescript(_SCHEMA)
-        except (OSError, sqlite3.DatabaseError) as error:
-            raise SessionDBError(
-                f"{str(self.path)!r} is not a usable SQLite file: {error}"
-            ) from None
-        self._lock = threading.RLock()
+            self.store = Store(self.path, durable=True, threaded=True)
+        except StoreError as error:
+            raise SessionDBError(str(error)) from None
+        try:
+            found = find_session(self.store)
+        except SessionDBError:
+            self.store.close()
+            raise
+        self.trial_id: int | None = None if found is None else found.trial_id
+        self.experiment: str | None = None if found is None else found.experiment
 
     def close(self) -> None:
-        with self._lock:
-            self._conn.close()
+        self.store.close()
 
-    # --- meta -----------------------------------------------------------------------
+    def _trial(self) -> int:
+        if self.trial_id is None:
+            raise SessionDBError(f"{str(self.path)!r} holds no session yet")
+        return self.trial_id
+
+    # --- the session's trial and meta ------------------------------------------------------
+
+    def config(self) -> TrialConfig:
+        return stored_trial_config(self.store.trial(self._trial()).config_json)
+
+    def create(
+        self,
+        config: TrialConfig,
+        meta: dict[str, str],
+        start: Checkpoint,
+        experiment: str | None = None,
+    ) -> int:
+        """Add the session's trial, its meta and the checkpoint it starts from, in one
+        transaction; returns the trial's id. ``experiment``: an experiment of the store
+        to join (a person beside its surrogates) or to create; default
+        :data:`PERSON_EXPERIMENT`."""
+        if self.trial_id is not None:
+            raise SessionDBError(f"{str(self.path)!r} holds a session already")
+        name = experiment or PERSON_EXPERIMENT
+        store = self.store
+        with store.transaction() as db:
+            if name not in store.experiments():
+                store.ensure_experiment(name, PERSON_EXPERIMENT_CONFIG)
+            lowest = min((row.grid_index for row in store.trials(name)), default=0)
+            store.add_trials(
+                name,
+                [
+                    {
+                        # below every grid's indices, which start at 0
+                        "grid_index": min(lowest, 0) - 1,
+                        "variant": config.variant,
+                        "user_model": PERSON_USER,
+                        "replicate": 0,
+                        "seed": config.seed,
+                        "config_json": config.model_dump_json(),
+                    }
+                ],
+            )
+            (row,) = db.execute(
+                "SELECT id FROM trials WHERE experiment = ? AND grid_index = ?",
+                (name, min(lowest, 0) - 1),
+            ).fetchall()
+            trial_id = int(row[0])
+            db.executemany(
+                "INSERT INTO web_meta (trial_id, key, value) VALUES (?, ?, ?)",
+                [(trial_id, key, value) for key, value in sorted(meta.items())],
+            )
+            self._put_checkpoints(db, trial_id, [start], keep_every=1)
+        self.trial_id, self.experiment = trial_id, name
+        return trial_id
 
     def meta(self) -> dict[str, str]:
-        with self._lock:
-            return dict(self._conn.execute("SELECT key, value FROM meta").fetchall())
-
-    def init_meta(self, values: dict[str, str]) -> None:
-        with self._lock, self._conn:
-            self._conn.execute("BEGIN IMMEDIATE")
-            self._conn.executemany(
-                "INSERT INTO meta (key, value) VALUES (?, ?)", sorted(values.items())
-            )
+        rows = self.store.query(
+            "SELECT key, value FROM web_meta WHERE trial_id = ?", (self._trial(),)
+        )
+        return {str(key): str(value) for key, value in rows}
 
     def meta_setdefault(self, key: str, value: str) -> str:
         """The value stored under ``key``, storing ``value`` first if there is none."""
-        with self._lock, self._conn:
-            self._conn.execute("BEGIN IMMEDIATE")
-            self._conn.execute(
-                "INSERT OR IGNORE INTO meta (key, value) VALUES (?, ?)", (key, value)
+        trial_id = self._trial()
+        with self.store.transaction() as db:
+            db.execute(
+                "INSERT OR IGNORE INTO web_meta (trial_id, key, value) VALUES (?, ?, ?)",
+                (trial_id, key, value),
             )
-            (stored,) = self._conn.execute(
-                "SELECT value FROM meta WHERE key = ?", (key,)
+            (stored,) = db.execute(
+                "SELECT value FROM web_meta WHERE trial_id = ? AND key = ?", (trial_id, key)
             ).fetchone()
         return str(stored)
 
-    # --- answers --------------------------------------------------------------------
+    def mark_running(self) -> None:
+        """Record that the session's search runs (now, on this machine and version)."""
+        trial_id = self._trial()
+        if self.store.trial(trial_id).status != "done":
+            self.store.mark_running(trial_id)
+
+    def finish(self, result: TrialResult) -> None:
+        """Store the trial's result: the search ran to its end."""
+        self.store.finish(self._trial(), result)
+
+    # --- answers ---------------------------------------------------------------------------
 
     def insert_answer(self, row: dict[str, Any]) -> StoredAnswer:
-        """Store an answer (committed when this returns). Raises sqlite3.IntegrityError
-        if its request id was used before or its question already has a standing answer."""
-        with self._lock, self._conn:
-            self._conn.execute("BEGIN IMMEDIATE")
-            cursor = self._conn.execute(
-                "INSERT INTO answers (request_id, question, generation, first_key, second_key, "
-                "left_key, right_key, choice, answer, shown_at, answered_at) "
-                "VALUES (:request_id, :question, :generation, :first_key, :second_key, "
-                ":left_key, :right_key, :choice, :answer, :shown_at, :answered_at)",
-                row,
+        """Store an answer and the trial's preference it is (committed when this
+        returns). Raises sqlite3.IntegrityError if its request id was used before or
+        its question already has a standing answer."""
+        trial_id = self._trial()
+        with self.store.transaction() as db:
+            standing = self.count_answers(db)
+            cursor = db.execute(
+                "INSERT INTO web_answers (trial_id, request_id, question, generation, "
+                "first_key, second_key, left_key, right_key, choice, answer, shown_at, "
+                "answered_at) VALUES (:trial_id, :request_id, :question, :generation, "
+                ":first_key, :second_key, :left_key, :right_key, :choice, :answer, "
+                ":shown_at, :answered_at)",
+                {"trial_id": trial_id, **row},
             )
-            new_id = cursor.lastrowid
-        found = self.answer_by_id(int(new_id or 0))
-        assert found is not None
-        return found
+            stored = self._answers(db, "AND id = ?", (cursor.lastrowid,))[0]
+            self.store.add_preference(trial_id, standing, stored.preference())
+        return stored
 
-    def _answers(self, where: str = "", params: tuple[Any, ...] = ()) -> list[StoredAnswer]:
-        with self._lock:
-            rows = self._conn.execute(
-                f"SELECT {_ANSWER_COLUMNS} FROM answers {where} ORDER BY id", params
-            ).fetchall()
-        return [StoredAnswer(*row) for row in rows]
+    def import_answers(self, answers: list[StoredAnswer]) -> None:
+        """Store answers as they were, undone ones included, and the standing ones as
+        the trial's preferences (the conversion of an earlier session file)."""
+        trial_id = self._trial()
+        with self.store.transaction() as db:
+            for answer in answers:
+                values = answer.as_dict()
+                del values["id"]
+                columns = ", ".join(values)
+                marks = ", ".join(f":{name}" for name in values)
+                db.execute(
+                    f"INSERT INTO web_answers (trial_id, {columns}) VALUES (:trial_id, {marks})",
+                    {"trial_id": trial_id, **values},
+                )
+            standing = [a for a in answers if a.undone_at is None]
+            for seq, answer in enumerate(standing):
+                self.store.add_preference(trial_id, seq, answer.preference())
+
+    def _rows(self, db: Any, sql: str, args: tuple[Any, ...]) -> list[Any]:
+        """Rows read on ``db`` (the connection of a transaction in progress) or, for
+        None, by the store's :meth:`~prefevo.store.Store.query`."""
+        return self.store.query(sql, args) if db is None else db.execute(sql, args).fetchall()
+
+    def _answers(self, db: Any, where: str = "", params: tuple[Any, ...] = ()) -> list:
+        sql = f"SELECT {ANSWER_COLUMNS} FROM web_answers WHERE trial_id = ? {where} ORDER BY id"
+        return [StoredAnswer(*row) for row in self._rows(db, sql, (self._trial(), *params))]
 
     def answers(self, include_undone: bool = False) -> list[StoredAnswer]:
         """Answers in the order given; by default only those that stand (not undone)."""
-        return self._answers("" if include_undone else "WHERE undone_at IS NULL")
-
-    def answer_by_id(self, answer_id: int) -> StoredAnswer | None:
-        found = self._answers("WHERE id = ?", (answer_id,))
-        return found[0] if found else None
+        return self._answers(None, "" if include_undone else "AND undone_at IS NULL")
 
     def answer_by_request(self, request_id: str) -> StoredAnswer | None:
-        found = self._answers("WHERE request_id = ?", (request_id,))
+        found = self._answers(None, "AND request_id = ?", (request_id,))
         return found[0] if found else None
 
     def answer_by_undo_request(self, request_id: str) -> StoredAnswer | None:
-        found = self._answers("WHERE undo_request_id = ?", (request_id,))
+        found = self._answers(None, "AND undo_request_id = ?", (request_id,))
         return found[0] if found else None
 
-    def count_answers(self) -> int:
-        with self._lock:
-            (n,) = self._conn.execute(
-                "SELECT COUNT(*) FROM answers WHERE undone_at IS NULL"
-            ).fetchone()
+    def count_answers(self, db: Any = None) -> int:
+        """How many answers stand (read on ``db``, see :meth:`_rows`)."""
+        sql = "SELECT COUNT(*) FROM web_answers WHERE trial_id = ? AND undone_at IS NULL"
+        ((n,),) = self._rows(db, sql, (self._trial(),))
         return int(n)
 
     def undo_last(self, request_id: str) -> tuple[StoredAnswer, Checkpoint] | None:
-        """Mark the last standing answer undone and drop the search state that used it.
+        """Mark the last standing answer undone and rewind the trial to before it.
 
         Returns the undone answer and the checkpoint to resume from (the latest one
-        taken before that answer entered P), or None if no answer stands. Checkpoints
-        and generation records after it are deleted in the same transaction.
+        taken before that answer entered P), or None if no answer stands. Later
+        checkpoints, and the trial's records, snapshots, preferences and result after
+        it, are deleted in the same transaction (:meth:`prefevo.store.Store.rewind`).
         """
-        with self._lock, self._conn:
-            self._conn.execute("BEGIN IMMEDIATE")
-            row = self._conn.execute(
-                f"SELECT {_ANSWER_COLUMNS} FROM answers WHERE undone_at IS NULL "
-                "ORDER BY id DESC LIMIT 1"
-            ).fetchone()
-            if row is None:
+        trial_id = self._trial()
+        with self.store.transaction() as db:
+            standing = self._answers(db, "AND undone_at IS NULL")
+            if not standing:
                 return None
-            last = StoredAnswer(*row)
-            self._conn.execute(
-                "UPDATE answers SET undone_at = ?, undo_request_id = ? WHERE id = ?",
+            last = standing[-1]
+            db.execute(
+                "UPDATE web_answers SET undone_at = ?, undo_request_id = ? WHERE id = ?",
                 (time.time(), request_id, last.id),
             )
-            standing = self._conn.execute(
-                "SELECT COUNT(*) FROM answers WHERE undone_at IS NULL"
-            ).fetchone()[0]
-            found = self._conn.execute(
-                "SELECT generation, answers, blob FROM checkpoints WHERE answers <= ? "
-                "ORDER BY generation DESC LIMIT 1",
-                (standing,),
-            ).fetchone()
-            if found is None:
+            checkpoint = self._checkpoint(db, "answers <= ?", (len(standing) - 1,))
+            if checkpoint is None:
                 raise SessionDBError("no checkpoint precedes the answer being undone")
-            checkpoint = Checkpoint(int(found[0]), int(found[1]), bytes(found[2]))
-            self._conn.execute(
-                "DELETE FROM checkpoints WHERE generation > ?", (checkpoint.generation,)
+            db.execute(
+                "DELETE FROM web_checkpoints WHERE trial_id = ? AND generation > ?",
+                (trial_id, checkpoint.generation),
             )
-            self._conn.execute(
-                "DELETE FROM generations WHERE generation >= ?", (checkpoint.generation,)
-            )
-        undone = self.answer_by_id(last.id)
-        assert undone is not None
+            self.store.rewind(trial_id, checkpoint.generation, len(standing) - 1)
+            (undone,) = self._answers(db, "AND id = ?", (last.id,))
         return undone, checkpoint
 
-    # --- search state ---------------------------------------------------------------
+    # --- search state ----------------------------------------------------------------------
 
     def put_progress(
         self,
         records: list[dict[str, Any]],
         checkpoints: list[Checkpoint],
         keep_every: int,
+        snapshots: list[Snapshot] | None = None,
     ) -> None:
-        """Store generation records and checkpoints in one transaction.
+        """Store generation records, snapshots and checkpoints in one transaction.
 
         Checkpoints are pruned to the latest one and those at multiples of
         ``keep_every`` (the query rounds' generations), which undo resumes from.
         """
-        if not records and not checkpoints:
+        if not records and not checkpoints and not snapshots:
             return
-        with self._lock, self._conn:
-            self._conn.execute("BEGIN IMMEDIATE")
-            self._conn.executemany(
-                "INSERT OR REPLACE INTO generations (generation, record_json) VALUES (?, ?)",
-                [(r["generation"], json.dumps(r, sort_keys=True)) for r in records],
+        trial_id = self._trial()
+        with self.store.transaction() as db:
+            self.store.save_generations(trial_id, records, snapshots or ())
+            self._put_checkpoints(db, trial_id, checkpoints, keep_every)
+
+    @staticmethod
+    def _put_checkpoints(
+        db: Any, trial_id: int, checkpoints: list[Checkpoint], keep_every: int
+    ) -> None:
+        now = time.time()
+        db.executemany(
+            "INSERT OR REPLACE INTO web_checkpoints (trial_id, generation, answers, blob, "
+            "created) VALUES (?, ?, ?, ?, ?)",
+            [(trial_id, c.generation, c.answers, c.blob, now) for c in checkpoints],
+        )
+        if checkpoints:
+            latest = max(c.generation for c in checkpoints)
+            db.execute(
+                "DELETE FROM web_checkpoints WHERE trial_id = ? AND generation < ? "
+                "AND generation % ? != 0",
+                (trial_id, latest, keep_every),
             )
-            now = time.time()
-            self._conn.executemany(
-                "INSERT OR REPLACE INTO checkpoints (generation, answers, blob, created) "
-                "VALUES (?, ?, ?, ?)",
-                [(c.generation, c.answers, c.blob, now) for c in checkpoints],
-            )
-            if checkpoints:
-                latest = max(c.generation for c in checkpoints)
-                self._conn.execute(
-                    "DELETE FROM checkpoints WHERE generation < ? AND generation % ? != 0",
-                    (latest, keep_every),
-                )
+
+    def _checkpoint(self, db: Any, where: str, params: tuple[Any, ...]) -> Checkpoint | None:
+        """The latest checkpoint that meets ``where`` (read on ``db``, see :meth:`_rows`)."""
+        sql = (
+            "SELECT generation, answers, blob FROM web_checkpoints WHERE trial_id = ? "
+            f"AND {where} ORDER BY generation DESC LIMIT 1"
+        )
+        rows = self._rows(db, sql, (self._trial(), *params))
+        if not rows:
+            return None
+        generation, answers, blob = rows[0]
+        return Checkpoint(int(generation), int(answers), bytes(blob))
 
     def latest_checkpoint(self, max_answers: int) -> Checkpoint | None:
         """The latest checkpoint whose P holds at most ``max_answers`` answers."""
-        with self._lock:
-            found = self._conn.execute(
-                "SELECT generation, answers, blob FROM checkpoints WHERE answers <= ? "
-                "ORDER BY generation DESC LIMIT 1",
-                (max_answers,),
-            ).fetchone()
-        if found is None:
-            return None
-        return Checkpoint(int(found[0]), int(found[1]), bytes(found[2]))
+        return self._checkpoint(None, "answers <= ?", (max_answers,))
 
     def checkpoint_at(self, generation: int) -> Checkpoint | None:
-        with self._lock:
-            found = self._conn.execute(
-                "SELECT generation, answers, blob FROM checkpoints WHERE generation = ?",
-                (generation,),
-            ).fetchone()
-        if found is None:
-            return None
-        return Checkpoint(int(found[0]), int(found[1]), bytes(found[2]))
+        return self._checkpoint(None, "generation = ?", (generation,))
+
+    def checkpoints(self) -> list[Checkpoint]:
+        """Every checkpoint kept, oldest first."""
+        rows = self.store.query(
+            "SELECT generation, answers, blob FROM web_checkpoints WHERE trial_id = ? "
+            "ORDER BY generation",
+            (self._trial(),),
+        )
+        return [Checkpoint(int(g), int(a), bytes(b)) for g, a, b in rows]
 
     def records(self) -> list[dict[str, Any]]:
-        with self._lock:
-            rows = self._conn.execute(
-                "SELECT record_json FROM generations ORDER BY generation"
-            ).fetchall()
-        return [json.loads(row[0]) for row in rows]
+        """The trial's generation records, oldest first (as GenerationRecord.as_dict)."""
+        out = []
+        for stored in self.store.generations(self._trial()):
+            record = {name: stored[name] for name in GENERATION_FIELDS}
+            record["user_active"] = bool(record["user_active"])
+            out.append(record)
+        return out
 
 
-__all__ = ["Checkpoint", "SessionDB", "SessionDBError", "StoredAnswer"]
+__all__ = [
+    "Checkpoint",
+    "SessionDB",
+    "SessionDBError",
+    "StoredAnswer",
+    "find_session",
+    "read_session",
+]

@@ -21,7 +21,7 @@ import numpy as np
 from prefevo.trial import Trial
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
-from prefevo.web.db import Checkpoint
+from prefevo.web.db import Checkpoint, Snapshot
 from prefevo.web.human import AnswerSlot, GivenAnswer, HumanPending, HumanUser, LineCancelled
 
 if TYPE_CHECKING:
@@ -80,6 +80,9 @@ class Line(threading.Thread):
         self.error: str | None = None
         self.records: list[dict[str, Any]] = []
         self.checkpoints: list[Checkpoint] = []
+        self.snapshots: list[Snapshot] = []
+        """What the line produced and the session has not stored yet (a look-ahead's
+        until it is chosen)."""
         self.best: Best | None = None
         restored = trial.user
         hook = None
@@ -104,6 +107,11 @@ class Line(threading.Thread):
     @property
     def live(self) -> bool:
         return self._live
+
+    def make_live(self, threads: int) -> None:
+        """This look-ahead is chosen: it becomes the live search, with every core."""
+        self._live = True
+        self.trial.threads = threads  # read at its next generation
 
     def check(self) -> None:
         if self.cancelled:

@@ -20,15 +20,19 @@ others and the old line are cancelled. The model does not train during that last
 pair (that training would be thrown away with the old line); it trains while every
 other pair is on screen.
 
-**Nothing lost.** Every answer is committed to SQLite (:mod:`prefevo.web.db`) before
-it is acknowledged or given to the search. The live line stores a checkpoint at each
-generation boundary. A restart, or an undo, restores the latest checkpoint taken
-before the answers that stand and replays the stored answers of the round in
-progress: trials are deterministic given the seed, so the same pairs come out again.
+**Nothing lost.** The session is a trial of a results store (:mod:`prefevo.web.db`).
+Every answer is committed there, as the trial's preference, before it is acknowledged
+or given to the search. The live line stores its generation records, a snapshot of
+its population every few generations and a checkpoint at each generation boundary;
+once the search has run to its end, the trial's result. A restart, or an undo,
+restores the latest checkpoint taken before the answers that stand and replays the
+stored answers of the round in progress: trials are deterministic given the seed, so
+the same pairs come out again.
 
-The session's file (its meta, its secret, its permissions) is
+The session's place in its store (its meta, its secret, its permissions) is
 :mod:`prefevo.web.session_file`; a line of search is :class:`prefevo.web.line.Line`;
-what the HTTP endpoints read of a session is :mod:`prefevo.web.views`.
+the pair on screen and the checks of an answer are :mod:`prefevo.web.pending`; what
+the HTTP endpoints read of a session is :mod:`prefevo.web.views`.
 
 Threads: HTTP handlers and lines share one lock (with a condition variable). No
 method holds it while simulating or training.
@@ -38,14 +42,12 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import math
 import sqlite3
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from prefevo.config import TrialConfig
 from prefevo.records import GenerationRecord
@@ -56,53 +58,28 @@ from prefevo.variants import variant
 from prefevo.web.db import Checkpoint, SessionDB, SessionDBError, StoredAnswer
 from prefevo.web.human import GivenAnswer, HumanPending
 from prefevo.web.line import Asked, Best, Line, best_of
+from prefevo.web.pending import Choice, Conflict, InvalidAnswer, Pending, answer_row, check_viewed
 from prefevo.web.replay import ReplayCache, scene
 from prefevo.web.session_file import open_session_file
+from prefevo.workers import SNAPSHOT_EVERY
+
+__all__ = ["ANSWER_VALUES", "Choice", "Conflict", "InvalidAnswer", "Pending", "Session"]
 
 log = logging.getLogger(__name__)
 
-Choice = Literal["left", "right", "cant_tell"]
 #: Look-aheads, one per possible answer (the order they are started in).
 ANSWER_VALUES = (1, -1, 0)
 
 
-class Conflict(Exception):
-    """The request cannot be applied to the session as it is now (HTTP 409)."""
-
-
-class InvalidAnswer(ValueError):
-    """An answer whose values cannot be true, e.g. a pair watched for longer than it
-    has been on offer (HTTP 422)."""
-
-
-@dataclass
-class Pending:
-    """The pair on screen."""
-
-    question: int
-    """How many answers stood when it was shown (0 for the first pair)."""
-    asked: Asked
-    line: Line
-    prepared_at: float
-    """When the server put it on offer (time.time()); the person sees it later."""
-    swapped: bool
-    """True: the search's second policy is shown on the left."""
-
-    @property
-    def left(self) -> ShownPolicy:
-        return self.asked.second if self.swapped else self.asked.first
-
-    @property
-    def right(self) -> ShownPolicy:
-        return self.asked.first if self.swapped else self.asked.second
-
-
 class Session:
-    """One person's session, stored in ``db_path``; see the module docstring.
+    """One person's session, stored in the results store ``db_path``; see the module
+    docstring.
 
     Args:
-        config: the trial (variant ppl or fs-ppl). A database that holds a session
+        config: the trial (variant ppl or fs-ppl). A store that holds a session
             must hold this same configuration.
+        experiment: the store's experiment a new session's trial joins (or creates);
+            default ``person`` (:data:`prefevo.web.db.PERSON_EXPERIMENT`).
         lookahead: run the next generations ahead for each possible answer at the
             end of a round (see the module docstring).
         threads: simulation threads of the live line (default: the cores available);
@@ -114,6 +91,7 @@ class Session:
         config: TrialConfig,
         db_path: str | Path,
         *,
+        experiment: str | None = None,
         lookahead: bool = True,
         threads: int | None = None,
     ) -> None:
@@ -140,7 +118,11 @@ class Session:
         """The best robot of the live line's latest population."""
         self._closed = False
         self._line_count = 0
-        self.salt, self.web_secret = open_session_file(self.db, config)
+        try:
+            self.salt, self.web_secret = open_session_file(self.db, config, experiment)
+        except BaseException:
+            self.db.close()
+            raise
 
     # --- lifecycle ----------------------------------------------------------------------
 
@@ -151,6 +133,7 @@ class Session:
             checkpoint = self.db.latest_checkpoint(self.db.count_answers())
             if checkpoint is None:
                 raise SessionDBError("the session has no checkpoint to start from")
+            self.db.mark_running()
             self._start_live(checkpoint)
 
     def _start_live(self, checkpoint: Checkpoint) -> None:
@@ -195,10 +178,17 @@ class Session:
         blob = trial.checkpoint()
         checkpoint = Checkpoint(trial.generation, len(trial.preferences.history), blob)
         best = best_of(trial)
+        search = trial.search
+        snapshot = None
+        if trial.generation % SNAPSHOT_EVERY == 0:  # as an experiment's trials keep them
+            copies = (search.genomes.copy(), search.ids.copy(), search.ages.copy())
+            snapshot = (trial.generation, *copies)
         with self.cond:
             line.check()
             line.records.append(record.as_dict())
             line.checkpoints.append(checkpoint)
+            if snapshot is not None:
+                line.snapshots.append(snapshot)
             line.best = best
             if line.live:
                 self._flush(line)
@@ -206,17 +196,23 @@ class Session:
 
     def _flush(self, line: Line) -> None:
         """Store what a live line produced (lock held)."""
-        self.db.put_progress(line.records, line.checkpoints, self.config.query_interval)
+        self.db.put_progress(
+            line.records, line.checkpoints, self.config.query_interval, line.snapshots
+        )
         by_generation = {r["generation"]: r for r in self.records}
         by_generation.update({r["generation"]: r for r in line.records})
         self.records = [by_generation[g] for g in sorted(by_generation)]
         if line.best is not None:
             self.best_robot = line.best
-        line.records, line.checkpoints = [], []
+        line.records, line.checkpoints, line.snapshots = [], [], []
+        if line.finished:
+            self.db.finish(line.trial.result())
 
     def on_finished(self, line: Line) -> None:
         with self.cond:
             line.finished = True
+            if line.live:
+                self.db.finish(line.trial.result())  # a look-ahead's, once it is chosen
             self.cond.notify_all()
 
     def on_failed(self, line: Line, error: Exception) -> None:
@@ -296,10 +292,7 @@ class Session:
         for another answer, InvalidAnswer if ``viewed_seconds`` is negative, not finite,
         or longer than the pair has been on offer.
         """
-        if not (math.isfinite(viewed_seconds) and viewed_seconds >= 0):
-            raise InvalidAnswer(
-                f"viewed_ms: must be a finite number >= 0, got {viewed_seconds * 1000!r}"
-            )
+        check_viewed(viewed_seconds)
         with self.cond:
             earlier = self.db.answer_by_request(request_id)
             if earlier is not None:
@@ -307,45 +300,13 @@ class Session:
                     raise Conflict(f"request id {request_id!r} was used for another answer")
                 return earlier, True
             pending = self.pending
-            if pending is None or pending.question != question:
-                on_screen = "no pair" if pending is None else f"question {pending.question}"
-                raise Conflict(
-                    f"question {question} is not the pair on screen ({on_screen} is); "
-                    "reload the pair"
-                )
-            answered_at = time.time()
-            on_offer = answered_at - pending.prepared_at
-            if viewed_seconds > on_offer:
-                viewed_ms, on_offer_ms = viewed_seconds * 1000, on_offer * 1000
-                raise InvalidAnswer(
-                    f"viewed_ms: the page cannot have shown the pair for {viewed_ms:.0f} ms: "
-                    f"it has been on offer for {on_offer_ms:.0f} ms (after a restart of the "
-                    "server it is offered anew; reload the pair)"
-                )
-            asked = pending.asked
-            if choice == "cant_tell":
-                value = 0
-            else:
-                chosen = pending.left if choice == "left" else pending.right
-                value = 1 if chosen.key == asked.first.key else -1
+            row = answer_row(pending, question, choice, request_id, viewed_seconds)
+            assert pending is not None
             try:
-                stored = self.db.insert_answer(
-                    {
-                        "request_id": request_id,
-                        "question": question,
-                        "generation": asked.generation,
-                        "first_key": asked.first.key,
-                        "second_key": asked.second.key,
-                        "left_key": pending.left.key,
-                        "right_key": pending.right.key,
-                        "choice": choice,
-                        "answer": value,
-                        "shown_at": answered_at - viewed_seconds,
-                        "answered_at": answered_at,
-                    }
-                )
+                stored = self.db.insert_answer(row)
             except sqlite3.IntegrityError as error:
                 raise Conflict(f"answer not stored: {error}") from None
+            asked, value = pending.asked, stored.answer
             self.pending = None
             line = pending.line
             line.parked = None
@@ -367,8 +328,7 @@ class Session:
                 self._cancel(other)
         replaced.forks = {}
         self._cancel(replaced)
-        fork._live = True
-        fork.trial.threads = self.threads  # read at its next generation
+        fork.make_live(self.threads)
         self.live = fork
         self._flush(fork)
         if fork.error is not None:

@@ -1,23 +1,21 @@
-"""The session's file: its meta checked (or written, for a new file), its secret, and
-its permissions.
+"""The session's place in its store: its meta checked (or written, for a new session),
+its secret, and the file's permissions.
 
-A new session file gets the trial's configuration, a salt (for the left/right order
-of the pairs), a random ``web_secret`` the server's token and CSRF token are derived
-from (:func:`prefevo.web.app.session_tokens`, so that a tab opened on the session
-keeps working when the same file is served again), and the checkpoint the search
-starts from. The file is therefore made readable by its owner only.
+A new session gets its trial in the store (:meth:`SessionDB.create`), a salt (for the
+left/right order of the pairs), a random ``web_secret`` the server's token and CSRF
+token are derived from (:func:`prefevo.web.app.session_tokens`, so that a tab opened
+on the session keeps working when the same file is served again), and the checkpoint
+the search starts from. The file is therefore made readable by its owner only.
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import secrets
 import time
 from typing import Any
 
-from prefevo import files
 from prefevo.config import TrialConfig
 from prefevo.trial import Trial
 from prefevo.web.db import Checkpoint, SessionDB, SessionDBError
@@ -25,52 +23,56 @@ from prefevo.web.human import HumanUser
 
 log = logging.getLogger(__name__)
 
-SESSION_FORMAT = files.SESSION_FORMAT
 #: The meta key of the secret the server's tokens are derived from.
 SECRET_KEY = "web_secret"
 
 
-def open_session_file(db: SessionDB, config: TrialConfig) -> tuple[str, str]:
-    """Check or create the session's meta; returns (salt, web secret).
+def new_meta() -> dict[str, str]:
+    """The meta of a new session: its salt, its secret, when it was made."""
+    return {
+        "salt": secrets.token_hex(16),
+        SECRET_KEY: secrets.token_hex(32),
+        "created": repr(time.time()),
+    }
 
-    Raises SessionDBError if the file is not a session, or holds another configuration.
+
+def open_session_file(
+    db: SessionDB, config: TrialConfig, experiment: str | None = None
+) -> tuple[str, str]:
+    """Check or create the session in ``db``; returns (salt, web secret).
+
+    ``experiment``: where a new session's trial goes (:meth:`SessionDB.create`); a
+    session that exists must be in it, if given. Raises SessionDBError if the store
+    holds a session of another configuration or experiment.
     """
-    meta = db.meta()
-    config_json = json.dumps(config.model_dump(mode="json"), sort_keys=True)
-    if not meta:
+    if db.trial_id is None:
         # before anything secret is written, so that no copy of it is ever readable
-        _owner_only(db)
-        salt = secrets.token_hex(16)
-        secret = secrets.token_hex(32)
-        db.init_meta(
-            {
-                "format": SESSION_FORMAT,
-                "config_json": config_json,
-                "salt": salt,
-                SECRET_KEY: secret,
-                "created": repr(time.time()),
-            }
-        )
+        owner_only(db)
+        meta = new_meta()
         trial = Trial(config, user=HumanUser(None))
-        start = Checkpoint(0, 0, trial.checkpoint())
-        db.put_progress([], [start], config.query_interval)
-        return salt, secret
-    if meta.get("format") != SESSION_FORMAT or "config_json" not in meta:
-        raise SessionDBError(f"{str(db.path)!r} is not a prefevo web session")
-    if meta["config_json"] != config_json:
+        db.create(config, meta, Checkpoint(0, 0, trial.checkpoint()), experiment)
+        return meta["salt"], meta[SECRET_KEY]
+    stored = db.config()
+    if stored.model_dump(mode="json") != config.model_dump(mode="json"):
         raise SessionDBError(
             f"{str(db.path)!r} holds a session with another configuration: "
-            f"{describe_config(json.loads(meta['config_json']))}"
+            f"{describe_config(stored.model_dump(mode='json'))}"
         )
+    if experiment is not None and experiment != db.experiment:
+        raise SessionDBError(
+            f"the session in {str(db.path)!r} is in experiment {db.experiment!r}; leave "
+            "--experiment out to resume it, or give another --db for a new session"
+        )
+    meta = db.meta()
     if SECRET_KEY in meta:
         return meta["salt"], meta[SECRET_KEY]
-    # a file made before sessions kept a secret: give it one now, kept from here on
-    _owner_only(db)
+    # a session made before sessions kept a secret: give it one now, kept from here on
+    owner_only(db)
     return meta["salt"], db.meta_setdefault(SECRET_KEY, secrets.token_hex(32))
 
 
-def _owner_only(db: SessionDB) -> None:
-    """Let only the file's owner read the session (its secret lets one in)."""
+def owner_only(db: SessionDB) -> None:
+    """Let only the file's owner read the store (the session's secret lets one in)."""
     # SQLite's -wal and -shm files hold the same pages: they need it too
     for path in (
         db.path,

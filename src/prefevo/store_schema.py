@@ -1,0 +1,161 @@
+"""The results store's tables, and the migration of an older store to them.
+
+Schema version 2 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) is version 1 and
+three tables that only ``prefevo serve`` writes, for the trials whose user is a
+person (:data:`PERSON_USER` in ``trials.user_model``):
+
+* ``web_meta``: per session, its salt (the left/right order of the pairs) and the
+  secret its tokens are derived from; readable by the store's owner only.
+* ``web_answers``: every answer the person gave, undone ones included, with the
+  client's request id, the pair, the left/right order shown, when the page showed
+  it, when it was answered and when it was undone. The answers that stand are the
+  trial's ``preferences``, in the same order.
+* ``web_checkpoints``: the search at generation boundaries, so that Undo can go
+  back to the start of a query round (the ``checkpoints`` table keeps one per
+  trial, for the experiment driver; a person's trial keeps its own here).
+
+A version 1 store has none of these: readers read it as it is, and a writer adds
+them when it opens it (:func:`create_or_migrate`). This module imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+
+from prefevo.files import RESULTS_SCHEMA_VERSION
+from prefevo.records import GENERATION_FIELDS, generation_columns_sql
+
+PERSON_USER = "person"
+"""``trials.user_model`` of a trial whose user is a person (``prefevo serve``): not one
+of the surrogate's conditions, so the analysis keeps it apart from them. What the
+search learned with is in the trial's ``config_json`` (its ``user_model``)."""
+
+RESULTS_SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE IF NOT EXISTS experiments (
+    name TEXT PRIMARY KEY,
+    config_json TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS trials (
+    id INTEGER PRIMARY KEY,
+    experiment TEXT NOT NULL REFERENCES experiments(name),
+    grid_index INTEGER NOT NULL,
+    variant TEXT NOT NULL,
+    user_model TEXT,
+    replicate INTEGER NOT NULL,
+    seed INTEGER NOT NULL,
+    config_json TEXT NOT NULL,
+    status TEXT NOT NULL DEFAULT 'pending'
+        CHECK (status IN ('pending', 'running', 'done', 'failed')),
+    error TEXT,
+    generations_done INTEGER NOT NULL DEFAULT 0,
+    best_d_end REAL,
+    user_stopped_at INTEGER,
+    cpu_seconds REAL,
+    wall_seconds REAL,
+    started REAL,
+    finished REAL,
+    prefevo_version TEXT,
+    numpy_version TEXT,
+    mujoco_version TEXT,
+    machine TEXT,
+    UNIQUE (experiment, grid_index)
+);
+CREATE TABLE IF NOT EXISTS generations (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    {generation_columns},
+    PRIMARY KEY (trial_id, generation)
+);
+CREATE TABLE IF NOT EXISTS preferences (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    seq INTEGER NOT NULL,
+    first_id INTEGER NOT NULL,
+    second_id INTEGER NOT NULL,
+    answer INTEGER NOT NULL,
+    generation INTEGER NOT NULL,
+    PRIMARY KEY (trial_id, seq)
+);
+CREATE TABLE IF NOT EXISTS checkpoints (
+    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    blob BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS snapshots (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    genomes BLOB NOT NULL,
+    ids BLOB NOT NULL,
+    ages BLOB NOT NULL,
+    PRIMARY KEY (trial_id, generation)
+);
+CREATE TABLE IF NOT EXISTS results (
+    trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
+    summary_json TEXT NOT NULL,
+    final_genomes BLOB NOT NULL,
+    final_ages BLOB NOT NULL,
+    final_qualities BLOB NOT NULL,
+    final_ids BLOB NOT NULL,
+    final_d_end BLOB NOT NULL,
+    user_model BLOB
+);
+""".replace("{generation_columns}", generation_columns_sql())
+
+WEB_SCHEMA = """
+CREATE TABLE IF NOT EXISTS web_meta (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    key TEXT NOT NULL,
+    value TEXT NOT NULL,
+    PRIMARY KEY (trial_id, key)
+);
+CREATE TABLE IF NOT EXISTS web_answers (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    request_id TEXT NOT NULL,
+    question INTEGER NOT NULL CHECK (question >= 0),
+    generation INTEGER NOT NULL,
+    first_key INTEGER NOT NULL,
+    second_key INTEGER NOT NULL,
+    left_key INTEGER NOT NULL,
+    right_key INTEGER NOT NULL,
+    choice TEXT NOT NULL CHECK (choice IN ('left', 'right', 'cant_tell')),
+    answer INTEGER NOT NULL CHECK (answer IN (-1, 0, 1)),
+    shown_at REAL NOT NULL,
+    answered_at REAL NOT NULL,
+    undone_at REAL,
+    undo_request_id TEXT,
+    UNIQUE (trial_id, request_id),
+    UNIQUE (trial_id, undo_request_id)
+);
+-- each question is answered at most once among the answers that stand
+CREATE UNIQUE INDEX IF NOT EXISTS web_answers_standing_question
+    ON web_answers (trial_id, question) WHERE undone_at IS NULL;
+CREATE TABLE IF NOT EXISTS web_checkpoints (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    answers INTEGER NOT NULL,
+    blob BLOB NOT NULL,
+    created REAL NOT NULL,
+    PRIMARY KEY (trial_id, generation)
+);
+"""
+
+INSERT_GENERATION = (
+    f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "
+    f"VALUES ({', '.join('?' * (len(GENERATION_FIELDS) + 1))})"
+)
+
+
+def create_or_migrate(db: sqlite3.Connection) -> None:
+    """Create the tables a store lacks and record the schema version it now has.
+
+    A new store gets every table; a version 1 store gets the ``web_*`` tables (its
+    own tables and rows are left as they are) and becomes version 2. Commits.
+    """
+    db.executescript(RESULTS_SCHEMA + WEB_SCHEMA)
+    db.execute(
+        "INSERT INTO meta VALUES ('schema_version', ?) "
+        "ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+        (str(RESULTS_SCHEMA_VERSION),),
+    )
+    db.commit()

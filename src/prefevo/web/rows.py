@@ -1,0 +1,61 @@
+"""The rows a person's session keeps in its store's ``web_*`` tables, as dataclasses
+(the tables: :mod:`prefevo.store_schema`; who writes them: :mod:`prefevo.web.db`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class StoredAnswer:
+    """One row of ``web_answers``. ``answer`` is relative to the search's pair order:
+    +1 the first policy preferred, -1 the second, 0 can't tell."""
+
+    id: int
+    request_id: str
+    question: int
+    generation: int
+    first_key: int
+    second_key: int
+    left_key: int
+    right_key: int
+    choice: str
+    answer: int
+    shown_at: float
+    """When the page showed the pair to the person: ``answered_at`` minus the viewing
+    time the page measured (time.time() of the server's clock, as ``answered_at``)."""
+    answered_at: float
+    undone_at: float | None
+    undo_request_id: str | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+    def preference(self) -> dict[str, int]:
+        """The answer as the trial's preference (the store's ``preferences`` row)."""
+        return {
+            "first": self.first_key,
+            "second": self.second_key,
+            "answer": self.answer,
+            "generation": self.generation,
+        }
+
+
+ANSWER_COLUMNS = (
+    "id, request_id, question, generation, first_key, second_key, left_key, right_key, "
+    "choice, answer, shown_at, answered_at, undone_at, undo_request_id"
+)
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    generation: int
+    """Generations completed when it was taken (the trial's next step is this one)."""
+    answers: int
+    """Answers the trial had recorded in P by then."""
+    blob: bytes
+
+
+Snapshot = tuple[int, Any, Any, Any]
+"""(generation, genomes, ids, ages) of a population, as the store keeps them."""
