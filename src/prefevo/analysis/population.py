@@ -67,9 +67,11 @@ def population_at(store: Store, trial_id: int, generation: int | None = None) ->
 
     if generation is None:
         if trial.result is None:
+            # a person's session still in progress, say: show the snapshots it has
+            stored = ", ".join(str(s.generation) for s in trial.snapshots) or "none yet"
             raise StoreError(
                 f"trial {trial_id} is {row.status}, not finished: it has no final population "
-                "(pass a generation of one of its snapshots)"
+                f"(pass --generation of one of its snapshots: {stored})"
             )
         return population(row.generations_done, trial.result.genomes, trial.result.ids)
     for snapshot in trial.snapshots:
