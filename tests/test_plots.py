@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from prefevo.analysis import plots, stats
+from prefevo.analysis import experiment_data, plots
 from prefevo.cli import main
 from prefevo.store import Store
 from test_stats import (  # the hand-made stores shared by the analysis tests
@@ -52,7 +52,7 @@ def test_one_figure_per_condition_as_png_and_pdf(hand_db, tmp_path):
 
 def test_lines_are_the_mean_and_sem_with_the_captions_styles(hand_db):
     with Store(hand_db, readonly=True) as store:
-        data = stats.load(store)
+        data = experiment_data.load(store)
     figure, _ = plots.condition_figure(data, "mlp")
     axes = figure.axes[0]
     by_label = {line.get_label(): line for line in axes.get_lines()}
@@ -86,7 +86,7 @@ def oracle_db(tmp_path_factory):
 
 def test_oracle_curves_in_every_conditions_figure(oracle_db, tmp_path):
     with Store(oracle_db, readonly=True) as store:
-        data = stats.load(store)
+        data = experiment_data.load(store)
         written = plots.save_figures(store, tmp_path / "figs", formats=("png",))
     assert [f.condition for f in written] == ["mlp", "linear"]  # no figure of its own
     assert written[0].counts == {

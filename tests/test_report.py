@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import report, report_cli, stats
-from prefevo.analysis.stats import Cell
+from prefevo.analysis import experiment_data, report, report_cli
+from prefevo.analysis.experiment_data import Cell
 from prefevo.cli import main
 from prefevo.driver import run_experiment
 from prefevo.experiment import experiment_from_dict
@@ -162,7 +162,7 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
     numbers = _json_report(oracle_db, capsys)
     assert list(tmp_path.iterdir()) == []  # --json writes no files
     assert numbers["experiment"] == "orc"
-    assert numbers["reached_below"] == stats.DEFAULT_REACHED_BELOW
+    assert numbers["reached_below"] == experiment_data.DEFAULT_REACHED_BELOW
     assert [c["condition"] for c in numbers["conditions"]] == ["mlp", "linear"]
     mlp, linear = numbers["conditions"]
     assert list(mlp["variants"]) == ["fs", "ppl", "ppl-oracle", "fs-ppl", "fs-ppl-oracle"]
@@ -236,16 +236,16 @@ def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
 
 def test_report_json_numbers_equal_the_tables(oracle_db):
     with Store(oracle_db, readonly=True) as store:
-        data = stats.load(store)
+        data = experiment_data.load(store)
     numbers = report.report_numbers(data, 2.5)
     for condition, entry in zip(data.conditions, numbers["conditions"], strict=True):
-        table = stats.condition_table(data, condition, 2.5)
+        table = experiment_data.condition_table(data, condition, 2.5)
         assert [r.key for r in table.rows] == list(entry["variants"])
         assert [c.p for c in table.comparisons] == [t["p"] for t in entry["tests"]]
 
 
 def test_report_cli_default_threshold_is_the_reports():
-    assert report_cli.DEFAULT_REACHED_BELOW == stats.DEFAULT_REACHED_BELOW
+    assert report_cli.DEFAULT_REACHED_BELOW == experiment_data.DEFAULT_REACHED_BELOW
 
 
 @pytest.mark.parametrize(

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import stats
+from prefevo.analysis import experiment_data, stats
 from prefevo.config import trial_config
 from prefevo.records import GenerationRecord
 from prefevo.store import Store, StoreError
@@ -140,20 +140,20 @@ def test_orders_mirror_the_package():
     from prefevo.users.model import CONDITIONS, ORACLE, PAPER_CONDITIONS
     from prefevo.variants import VARIANTS
 
-    assert stats.VARIANT_ORDER == VARIANTS
-    assert stats.CONDITION_ORDER == CONDITIONS
-    assert stats.PAPER_CONDITION_ORDER == PAPER_CONDITIONS
-    assert stats.ORACLE == ORACLE == stats.CONDITION_ORDER[-1]
-    assert set(stats.CONDITION_TITLES) == {*CONDITIONS, None}
+    assert experiment_data.VARIANT_ORDER == VARIANTS
+    assert experiment_data.CONDITION_ORDER == CONDITIONS
+    assert experiment_data.PAPER_CONDITION_ORDER == PAPER_CONDITIONS
+    assert experiment_data.ORACLE == ORACLE == experiment_data.CONDITION_ORDER[-1]
+    assert set(experiment_data.CONDITION_TITLES) == {*CONDITIONS, None}
 
 
 def test_reading_a_database_imports_neither_scikit_learn_nor_mujoco(hand):
     code = (
         "import sys\n"
         "from prefevo.store import Store\n"
-        "from prefevo.analysis import stats\n"
+        "from prefevo.analysis import experiment_data\n"
         f"with Store({str(hand.path)!r}, readonly=True) as store:\n"
-        "    stats.condition_table(stats.load(store), 'mlp')\n"
+        "    experiment_data.condition_table(experiment_data.load(store), 'mlp')\n"
         "print(sorted(m for m in ('sklearn', 'mujoco') if m in sys.modules))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
@@ -225,7 +225,7 @@ def test_smallest_p_and_magnitudes():
 
 
 def test_load_groups_fs_into_every_condition(hand):
-    data = stats.load(hand)
+    data = experiment_data.load(hand)
     assert data.name == "hand"
     assert data.conditions == ["mlp", "linear"]
     assert data.variants == ["fs", "ppl", "fs-ppl"]
@@ -241,8 +241,8 @@ def test_load_groups_fs_into_every_condition(hand):
 
 
 def test_condition_table_by_hand(hand):
-    data = stats.load(hand)
-    table = stats.condition_table(data, "mlp")
+    data = experiment_data.load(hand)
+    table = experiment_data.condition_table(data, "mlp")
     rows = {r.label: r for r in table.rows}
     assert rows["FS"].final.mean == pytest.approx(2.0)  # (3 + 1) / 2
     assert rows["FS"].final.sem == pytest.approx(1.0)  # sd sqrt(2), over sqrt(2)
@@ -257,35 +257,35 @@ def test_condition_table_by_hand(hand):
     assert pairs[("FS", "PPL")].delta == pytest.approx(-0.5)  # 3>2, 3<6, 1<2, 1<6
     assert pairs[("FS", "FS-PPL")].delta == 1.0
     assert pairs[("FS", "FS-PPL")].p == pytest.approx(1 / 3)
-    looser = stats.condition_table(data, "mlp", reached_below=2.5)
+    looser = experiment_data.condition_table(data, "mlp", reached_below=2.5)
     assert [r.reached for r in looser.rows] == [1, 1, 2]
 
 
 def test_experiment_errors(tmp_path):
     store = Store(tmp_path / "r.db")
     with pytest.raises(StoreError, match="holds no experiments"):
-        stats.load(store)
+        experiment_data.load(store)
     fill_store(tmp_path / "r.db", "one")
     fill_store(tmp_path / "r.db", "waiting", [("fs", None, "pending"), ("ppl", "mlp", "running")])
     with pytest.raises(StoreError, match="several experiments .*one, waiting.*--experiment"):
-        stats.load(store)
+        experiment_data.load(store)
     with pytest.raises(StoreError, match="no experiment 'nope'.*it has: one, waiting"):
-        stats.load(store, "nope")
+        experiment_data.load(store, "nope")
     with pytest.raises(StoreError, match=r"no finished trials yet \(1 running, 1 pending"):
-        stats.load(store, "waiting")
-    assert stats.load(store, "waiting", require_done=False).finished == 0
+        experiment_data.load(store, "waiting")
+    assert experiment_data.load(store, "waiting", require_done=False).finished == 0
 
 
 def test_fs_only_experiment_has_one_condition(tmp_path):
     store = fill_store(tmp_path / "r.db", "fsonly", [("fs", None, [2.0, 1.0])])
-    data = stats.load(store)
+    data = experiment_data.load(store)
     assert data.conditions == [None]
-    table = stats.condition_table(data, None)
+    table = experiment_data.condition_table(data, None)
     assert [r.label for r in table.rows] == ["FS"] and table.comparisons == []
 
 
 def test_oracle_cells_follow_their_variant_in_every_condition(hand_oracle):
-    data = stats.load(hand_oracle)
+    data = experiment_data.load(hand_oracle)
     assert data.conditions == ["mlp", "linear"]  # the oracle is no figure of its own
     assert data.user_models == ["mlp", "linear", "oracle"] and data.has_oracle
     assert [c.label for c in data.cells_of("mlp")] == [
@@ -310,8 +310,8 @@ def test_oracle_cells_follow_their_variant_in_every_condition(hand_oracle):
 
 
 def test_condition_table_with_the_oracle_by_hand(hand_oracle):
-    data = stats.load(hand_oracle)
-    table = stats.condition_table(data, "mlp")
+    data = experiment_data.load(hand_oracle)
+    table = experiment_data.condition_table(data, "mlp")
     rows = {r.key: r for r in table.rows}
     assert [r.label for r in table.rows][2] == "PPL (oracle)"
     assert rows["ppl-oracle"].final.mean == pytest.approx(1.0)  # (1.5 + 0.5) / 2
@@ -339,7 +339,7 @@ def test_condition_table_with_the_oracle_by_hand(hand_oracle):
     assert premise.delta == -1.0 and premise.p == pytest.approx(2 / math.comb(5, 2))
     assert premise.mean_difference == pytest.approx(0.2 - 2.0)
     # linear has no FS-PPL of its own: no learning gap, but the premise
-    linear = stats.condition_table(data, "linear")
+    linear = experiment_data.condition_table(data, "linear")
     assert [(c.first, c.second) for c in linear.comparisons] == [
         ("FS", "PPL"),
         ("FS-PPL (oracle)", "FS"),
@@ -347,10 +347,10 @@ def test_condition_table_with_the_oracle_by_hand(hand_oracle):
 
 
 def test_a_store_without_the_oracle_has_no_oracle_cells(hand):
-    data = stats.load(hand)
+    data = experiment_data.load(hand)
     assert not data.has_oracle and "oracle" not in data.user_models
     for condition in data.conditions:
-        table = stats.condition_table(data, condition)
+        table = experiment_data.condition_table(data, condition)
         assert not any("oracle" in r.key or "oracle" in r.label for r in table.rows)
         assert not any("oracle" in c.first_key + c.second_key for c in table.comparisons)
 
@@ -362,9 +362,9 @@ def test_an_oracle_only_experiment_is_its_own_condition(tmp_path):
         ("fs-ppl", "oracle", [1.0, 0.25]),
     ]
     store = fill_store(tmp_path / "r.db", "bound", spec)
-    data = stats.load(store)
+    data = experiment_data.load(store)
     assert data.conditions == ["oracle"]
-    table = stats.condition_table(data, "oracle")
+    table = experiment_data.condition_table(data, "oracle")
     assert [r.label for r in table.rows] == ["FS", "PPL (oracle)", "FS-PPL (oracle)"]
     assert [(c.first_key, c.second_key) for c in table.comparisons] == [
         ("fs", "ppl-oracle"),

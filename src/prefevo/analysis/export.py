@@ -31,7 +31,8 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.stats import optional_import, resolve_experiment
+from prefevo.analysis.experiment_data import resolve_experiment
+from prefevo.extras import optional_import
 from prefevo.store import GENERATION_FIELDS
 
 if TYPE_CHECKING:

@@ -24,13 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.stats import (
-    CONDITION_TITLES,
-    ExperimentData,
-    curve_band,
-    load,
-    optional_import,
-)
+from prefevo.analysis.experiment_data import CONDITION_TITLES, ExperimentData, load
+from prefevo.analysis.stats import curve_band
+from prefevo.extras import optional_import
 
 if TYPE_CHECKING:
     from prefevo.store import Store

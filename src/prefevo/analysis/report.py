@@ -36,8 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.analysis.plots import FigureFiles, save_figures
-from prefevo.analysis.stats import (
+from prefevo.analysis.experiment_data import (
     CONDITION_TITLES,
     DEFAULT_REACHED_BELOW,
     STATUSES,
@@ -45,9 +44,10 @@ from prefevo.analysis.stats import (
     ConditionTable,
     ExperimentData,
     condition_table,
-    delta_magnitude,
     load,
 )
+from prefevo.analysis.plots import FigureFiles, save_figures
+from prefevo.analysis.stats import delta_magnitude
 from prefevo.store import TrialRow
 
 if TYPE_CHECKING:

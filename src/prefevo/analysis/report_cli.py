@@ -21,7 +21,7 @@ from prefevo.errors import UsageError
 from prefevo.files import require_output_folder
 
 DEFAULT_REACHED_BELOW = 1.0
-"""prefevo.analysis.stats.DEFAULT_REACHED_BELOW, repeated so that building the command
+"""prefevo.analysis.experiment_data.DEFAULT_REACHED_BELOW, repeated so that building the command
 line imports none of the analysis modules (test_report checks that the two agree)."""
 
 JSON_SHAPE = """\
@@ -43,7 +43,7 @@ def _open_store(path: str, out: str | None = None) -> Iterator[Any]:
     known to be usable; every problem with either becomes a UsageError."""
     if out is not None:
         require_output_folder(out)
-    from prefevo.analysis.stats import MissingExtraError
+    from prefevo.extras import MissingExtraError
     from prefevo.store import Store, StoreError
 
     try:
@@ -107,8 +107,8 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
+    from prefevo.analysis.experiment_data import load
     from prefevo.analysis.report import report_numbers
-    from prefevo.analysis.stats import load
 
     with _open_store(args.database) as store:
         numbers = report_numbers(load(store, args.experiment), args.reached_below)

@@ -1,0 +1,318 @@
+"""An experiment's results, read from a store into Fig. 3's cells and tables.
+
+The measure is the paper's: the best (smallest) distance to the target, dEnd
+(eq. 7), in the population at each generation; a trial's *final* distance is that
+value at its last generation. Only finished trials (status ``done``) count: the
+store may be read while the experiment driver is still writing, and a running
+trial's curve is not yet comparable with the others.
+
+FS uses no user model, so it runs once per replicate and its trials belong to
+every user-model condition, as in Fig. 3 (a: mlp, b: linear, c: no-compass).
+
+The ``oracle`` user model (the surrogate's own rule instead of a learned model) is
+not one of Fig. 3's conditions but the upper bound of all three: its PPL and
+FS-PPL trials, labelled "PPL (oracle)" and "FS-PPL (oracle)", are shown beside the
+learned ones in every condition, like FS. Only an experiment with no learned
+condition at all has an ``oracle`` condition of its own.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from prefevo.analysis.stats import Comparison, Summary, compare, summarize
+from prefevo.store import StoreError, TrialRow
+from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, VARIANTS
+
+if TYPE_CHECKING:
+    from prefevo.store import Store
+
+# The orders come from prefevo.vocabulary, the light module behind prefevo.variants
+# and prefevo.users.model (importing those two loads scikit-learn and MuJoCo, which
+# reading a database does not need; test_stats checks both).
+
+#: The variants in the order of the paper (section 2).
+VARIANT_ORDER: tuple[str, ...] = VARIANTS
+VARIANT_LABELS = {"fs": "FS", "ppl": "PPL", "fs-ppl": "FS-PPL"}
+#: The learned user models of Fig. 3a, 3b and 3c.
+PAPER_CONDITION_ORDER: tuple[str, ...] = PAPER_CONDITIONS
+#: Every user-model condition, the oracle last, in this order in figures, tables and JSON.
+CONDITION_ORDER: tuple[str, ...] = CONDITIONS
+CONDITION_TITLES: dict[str | None, str] = {
+    "mlp": "user model with one hidden layer of three neurons (Fig. 3a)",
+    "linear": "user model with no hidden layer (Fig. 3b)",
+    "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
+    ORACLE: "oracle user model, the surrogate's own rule (the upper bound of learning)",
+    None: "fitness-based search only",
+}
+#: "Reached the target": final best dEnd below this, about one body length.
+DEFAULT_REACHED_BELOW = 1.0
+STATUSES = ("pending", "running", "done", "failed")
+
+
+# --- an experiment's data ----------------------------------------------------------------
+
+
+def resolve_experiment(store: Store, name: str | None) -> str:
+    """The experiment to read: ``name``, or the store's only one."""
+    names = store.experiments()
+    if name is not None:
+        if name not in names:
+            have = ", ".join(names) if names else "none"
+            raise StoreError(f"no experiment {name!r} in {str(store.path)!r} (it has: {have})")
+        return name
+    if not names:
+        raise StoreError(f"{str(store.path)!r} holds no experiments yet")
+    if len(names) > 1:
+        raise StoreError(
+            f"{str(store.path)!r} holds several experiments ({', '.join(names)}); "
+            "choose one with --experiment"
+        )
+    return names[0]
+
+
+def final_distance(row: TrialRow, curve: np.ndarray | None) -> float:
+    """A finished trial's final best dEnd (its row, else its curve's last value)."""
+    if row.best_d_end is not None:
+        return float(row.best_d_end)
+    if curve is not None and curve.size:
+        return float(curve[-1])
+    raise StoreError(f"trial {row.id} is done but has no final distance")
+
+
+@dataclass
+class Cell:
+    """The trials of one variant in one condition (FS: the same trials in every one)."""
+
+    variant: str
+    condition: str | None
+    rows: list[TrialRow]
+    """All of the cell's trials, whatever their status."""
+    curves: list[np.ndarray]
+    """Per-generation best dEnd of the done trials, in the order of ``done``."""
+    done: list[TrialRow]
+    finals: np.ndarray
+    """(len(done),) final best dEnd of each done trial."""
+
+    @property
+    def oracle(self) -> bool:
+        """Whether the cell's trials use the oracle user model."""
+        return self.condition == ORACLE
+
+    @property
+    def label(self) -> str:
+        """ "FS", "PPL", "FS-PPL", or "PPL (oracle)", "FS-PPL (oracle)"."""
+        label = VARIANT_LABELS.get(self.variant, self.variant)
+        return f"{label} ({ORACLE})" if self.oracle else label
+
+    @property
+    def key(self) -> str:
+        """The cell's name in JSON: the variant, or "ppl-oracle", "fs-ppl-oracle"."""
+        return f"{self.variant}-{ORACLE}" if self.oracle else self.variant
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(STATUSES, 0)
+        for row in self.rows:
+            out[row.status] = out.get(row.status, 0) + 1
+        return out
+
+
+@dataclass
+class ExperimentData:
+    """What the figures and the report need, read once from a store."""
+
+    name: str
+    rows: list[TrialRow]
+    curves: dict[int, np.ndarray]
+    conditions: list[str | None]
+    """User-model conditions with a figure and a table of their own, in Fig. 3's
+    order: the learned ones present (the oracle's trials are shown in each of
+    them), else ["oracle"] if only the oracle ran, else [None] for an FS-only run."""
+    variants: list[str]
+    cells: dict[tuple[str, str | None], Cell] = field(default_factory=dict)
+
+    def cell(self, variant: str, condition: str | None) -> Cell:
+        """The variant's trials in a condition (FS ignores the condition)."""
+        return self.cells[(variant, None if variant == "fs" else condition)]
+
+    @property
+    def user_models(self) -> list[str]:
+        """Every user model of a PPL or FS-PPL trial, the oracle included, in order."""
+        return _order({m for _, m in self.cells if m is not None}, CONDITION_ORDER)
+
+    @property
+    def has_oracle(self) -> bool:
+        """Whether any trial uses the oracle user model."""
+        return any(cell.oracle for cell in self.cells.values())
+
+    def cells_of(self, condition: str | None) -> list[Cell]:
+        """The cells shown in one condition's figure and table, in the paper's order.
+
+        In a learned condition each preference variant is followed by its oracle
+        cell, where there is one: FS, PPL, PPL (oracle), FS-PPL, FS-PPL (oracle).
+        """
+        out = []
+        for variant in self.variants:
+            if variant == "fs":
+                keys: list[tuple[str, str | None]] = [(variant, None)]
+            elif condition is None:
+                continue
+            elif condition == ORACLE:
+                keys = [(variant, ORACLE)]
+            else:
+                keys = [(variant, condition), (variant, ORACLE)]
+            out += [self.cells[key] for key in keys if key in self.cells]
+        return out
+
+    def all_cells(self) -> list[Cell]:
+        """Every cell once, by variant and then user model (FS first, the oracle last)."""
+        out = []
+        models = self.user_models
+        for variant in self.variants:
+            for model in [None] if variant == "fs" else models:
+                cell = self.cells.get((variant, model))
+                if cell is not None:
+                    out.append(cell)
+        return out
+
+    def counts(self) -> dict[str, int]:
+        out = dict.fromkeys(STATUSES, 0)
+        for row in self.rows:
+            out[row.status] = out.get(row.status, 0) + 1
+        return out
+
+    @property
+    def finished(self) -> int:
+        return sum(1 for row in self.rows if row.status == "done")
+
+
+def _order(values: set[Any], order: Sequence[Any]) -> list[Any]:
+    known = [v for v in order if v in values]
+    return known + sorted(v for v in values if v not in order)
+
+
+def load(
+    store: Store, experiment: str | None = None, *, require_done: bool = True
+) -> ExperimentData:
+    """Read an experiment's trials and the curves of its finished ones.
+
+    Raises StoreError if the experiment is absent or, with ``require_done``, has no
+    finished trial yet (the message says how many are running or pending).
+    """
+    name = resolve_experiment(store, experiment)
+    rows = store.trials(name)
+    curves = store.curves(name)
+    variants = _order({row.variant for row in rows}, VARIANT_ORDER)
+    present = {row.user_model for row in rows if row.variant != "fs"}
+    present.discard(None)
+    user_models = _order(present, CONDITION_ORDER)
+    learned = [m for m in user_models if m != ORACLE]
+    conditions: list[str | None] = list(learned or user_models) or [None]
+    data = ExperimentData(name, rows, curves, conditions, variants)
+    for row in rows:
+        key = (row.variant, None if row.variant == "fs" else row.user_model)
+        cell = data.cells.get(key)
+        if cell is None:
+            cell = data.cells[key] = Cell(row.variant, key[1], [], [], [], np.zeros(0))
+        cell.rows.append(row)
+        if row.status == "done":
+            curve = curves.get(row.id)
+            cell.done.append(row)
+            cell.curves.append(curve if curve is not None else np.zeros(0))
+    for cell in data.cells.values():
+        cell.finals = np.array(
+            [final_distance(r, c) for r, c in zip(cell.done, cell.curves, strict=True)]
+        )
+    if require_done and data.finished == 0:
+        counts = data.counts()
+        raise StoreError(
+            f"experiment {name!r} has no finished trials yet ({counts['running']} running, "
+            f"{counts['pending']} pending, {counts['failed']} failed)"
+        )
+    return data
+
+
+# --- the report's table ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class VariantRow:
+    """One line of a condition's table."""
+
+    variant: str
+    label: str
+    final: Summary
+    reached: int
+    """Done trials whose final best dEnd is below the threshold."""
+    unfinished: int
+    """Trials of the cell not (yet) done: pending, running or failed."""
+    key: str = ""
+    """The cell's key (Cell.key): "fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle"."""
+
+    @property
+    def reached_share(self) -> float:
+        return self.reached / self.final.n if self.final.n else math.nan
+
+
+@dataclass(frozen=True)
+class ConditionTable:
+    condition: str | None
+    rows: list[VariantRow]
+    comparisons: list[Comparison]
+    reached_below: float
+
+
+def comparison_pairs(data: ExperimentData, condition: str | None) -> list[tuple[Cell, Cell]]:
+    """The pairs of cells a condition's table tests, first against second.
+
+    Every pair of the condition's own cells (FS, PPL, FS-PPL: for an oracle-only
+    experiment, its oracle cells); then, where the oracle ran beside a learned
+    condition, FS-PPL vs FS-PPL (oracle), the learning gap, and FS-PPL (oracle) vs
+    FS, whether the world holds the paper's premise that preferences help FS.
+    """
+    cells = data.cells_of(condition)
+    own = [c for c in cells if not c.oracle or condition == ORACLE]
+    pairs = [(first, second) for i, first in enumerate(own) for second in own[i + 1 :]]
+    if condition not in (None, ORACLE):
+        by_key = {c.key: c for c in cells}
+        for first, second in (("fs-ppl", "fs-ppl-oracle"), ("fs-ppl-oracle", "fs")):
+            if first in by_key and second in by_key:
+                pairs.append((by_key[first], by_key[second]))
+    return pairs
+
+
+def condition_table(
+    data: ExperimentData, condition: str | None, reached_below: float = DEFAULT_REACHED_BELOW
+) -> ConditionTable:
+    """Final distances per variant and Mann-Whitney tests (comparison_pairs), for one condition."""
+    rows = []
+    for cell in data.cells_of(condition):
+        rows.append(
+            VariantRow(
+                cell.variant,
+                cell.label,
+                summarize(cell.finals),
+                int(np.sum(cell.finals < reached_below)),
+                len(cell.rows) - len(cell.done),
+                cell.key,
+            )
+        )
+    comparisons = []
+    for first, second in comparison_pairs(data, condition):
+        if first.finals.size and second.finals.size:
+            comparisons.append(
+                compare(
+                    first.label,
+                    first.finals,
+                    second.label,
+                    second.finals,
+                    first_key=first.key,
+                    second_key=second.key,
+                )
+            )
+    return ConditionTable(condition, rows, comparisons, reached_below)
