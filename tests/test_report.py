@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import experiment_data, report, report_cli
+from prefevo.analysis import document, experiment_data, report, report_cli
 from prefevo.analysis.experiment_data import Cell
 from prefevo.cli import main
 from prefevo.driver import run_experiment
@@ -373,7 +373,7 @@ def test_a_failing_picture_does_not_lose_the_report(hand_db, tmp_path, monkeypat
 
 
 def test_document_escapes_markdown_and_html():
-    doc = report.Document("a_b")
+    doc = document.Document("a_b")
     doc.table(["x|y"], [["<b>*"]])
     doc.code("has ``` inside")
     md = doc.markdown()
