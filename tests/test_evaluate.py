@@ -13,12 +13,8 @@ from prefevo.robot.controller import (
     validate_genomes,
 )
 from prefevo.robot.episodes import Episodes
-from prefevo.robot.evaluate import (
-    distance,
-    end_state_photo,
-    evaluate,
-    fitness_from_photo_error,
-)
+from prefevo.robot.evaluate import evaluate
+from prefevo.robot.measures import distance, end_state_photo, fitness_from_photo_error
 from prefevo.robot.model import build_model
 from prefevo.robot.parameters import (
     DEFAULT_ROBOT,

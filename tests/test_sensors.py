@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from prefevo.robot import sensors
-from prefevo.robot.evaluate import end_state_photo, sense_at
+from prefevo.robot.measures import end_state_photo
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_CORNERS, LEG_NAMES, RobotParameters
+from prefevo.robot.readout import sense_at
 
 
 @pytest.mark.parametrize("heading, expected", [(0, 0.0), (90, 0.25), (180, 0.5), (270, 0.75)])

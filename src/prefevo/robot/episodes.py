@@ -21,15 +21,14 @@ import numpy as np
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS
-from prefevo.robot.evaluate import (
-    _InputRow,
-    _Readout,
+from prefevo.robot.measures import (
     distance,
     end_state_photo,
     fitness_from_photo_error,
     photo_deviation,
 )
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, RobotParameters, build_model
+from prefevo.robot.readout import InputRow, Readout
 from prefevo.task import Task
 
 
@@ -58,7 +57,7 @@ class Episodes:
         self.model = build_model(task, robot)
         self.batch = mujoco.batch.Batch(self.model, nsim=n, nthread=threads)
         # bind before any call: the batch fills bound outputs on calls
-        self._readout = _Readout(self.model, self.batch, task, robot)
+        self._readout = Readout(self.model, self.batch, task, robot)
         self._ctrl = self.batch.bind("ctrl")
         self.qpos = self.batch.bind("qpos")
         """The simulations' state ``(n, nq)``: the torso's free joint, then the four hips."""
@@ -71,7 +70,7 @@ class Episodes:
         self._commands = np.empty((n, N_MOTORS))
         self.inputs = np.empty((n, sensors.N_INPUTS))
         """The controller's inputs after the last call, ``(n, 10)`` (overwritten by the next)."""
-        self._row = _InputRow.of(self.inputs)
+        self._row = InputRow.of(self.inputs)
         self.steps_done = 0
         """Control steps taken since the last reset."""
         self.photo_error = np.zeros(n)

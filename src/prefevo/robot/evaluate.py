@@ -17,7 +17,6 @@ from __future__ import annotations
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from functools import lru_cache
 from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
@@ -26,14 +25,18 @@ import numpy as np
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS, motor_outputs, validate_genomes
+from prefevo.robot.measures import (
+    add_photo_error,
+    distance,
+    end_state_photo,
+    fitness_from_photo_error,
+)
 from prefevo.robot.model import build_model
 from prefevo.robot.parameters import (
     DEFAULT_ROBOT,
-    LEG_NAMES,
-    PHOTO_BODIES,
-    PHOTO_LEG_FACINGS,
     RobotParameters,
 )
+from prefevo.robot.readout import LEG_FACINGS, PHOTO_COLUMNS, InputRow, Readout
 from prefevo.task import Task
 
 if TYPE_CHECKING:
@@ -95,210 +98,8 @@ def default_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def distance(points: np.ndarray, to: tuple[float, float]) -> np.ndarray:
-    """Euclidean distance of ``(n, 2)`` points to one point, as eq. 6 and 7."""
-    dx = points[:, 0] - to[0]
-    dy = points[:, 1] - to[1]
-    return np.sqrt(dx * dx + dy * dy)
-
-
-def fitness_from_photo_error(photo_error: np.ndarray, steps: int) -> np.ndarray:
-    """Eq. 1: ``f = 1 / (1 + sum_i sum_t |s_i^(t) - s_i^(r)| / 5T)``.
-
-    ``photo_error`` is the double sum over the five photosensors and t = 1..T, and
-    ``steps`` is T; a task whose eq. 1 runs over its last ``K`` steps only
-    (``Task.fitness_steps``) gives the sum over those and ``K``
-    (``Task.fitness_count``).
-    """
-    return 1.0 / (1.0 + photo_error / (sensors.N_PHOTO * steps))
-
-
-class _Readout:
-    """The sensors of every simulation of a batch, read from its bound outputs.
-
-    The views into MuJoCo's arrays are made once: the batch refreshes the bound
-    arrays in place after every call, and slicing them anew at each step would
-    only cost time in the simulation loop.
-    """
-
-    def __init__(
-        self,
-        model: mujoco.MjModel,
-        batch: mujoco.batch.Batch,
-        task: Task,
-        robot: RobotParameters = DEFAULT_ROBOT,
-        poses: bool = False,
-    ) -> None:
-        self.light_falloff = task.light_falloff
-        self.light = np.asarray(task.target, dtype=np.float64)
-        self.directional = robot.photo_directional
-        xpos, xmat = batch.bind("xpos"), batch.bind("xmat")
-        # the batch copies every bound output after each call: orientations only
-        # for replays
-        self.xquat = batch.bind("xquat") if poses else None
-        self.xpos, self.xmat = xpos, xmat
-        self.sensordata = batch.bind("sensordata")
-        self.photo_bodies = _consecutive([model.body(name).id for name in PHOTO_BODIES])
-        self.torso = torso = model.body("torso").id
-        self.touch_sensors = touch = _consecutive(
-            [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
-        )
-        self.photo_xy = xpos[:, self.photo_bodies, :2]
-        self.torso_xy = xpos[:, torso, :2]
-        self.torso_y = xpos[:, torso, 1]
-        # xmat is row-major: elements 1 and 4 are the torso's local +y (forward) axis
-        # in world x and y, and elements 0, 1, 3, 4 the horizontal block that turns
-        # the legs' photosensor facings into the world.
-        self.forward = xmat[:, torso, 1:5:3]
-        self.rotation = _rotation_xy(xmat[:, torso, :])
-        self.contact_force = self.sensordata[:, touch]
-        n = batch.nsim
-        self._photo_scratch = np.empty(self.photo_xy.shape)
-        self._compass_scratch = np.empty(n)
-        if self.directional:
-            self._facing = np.empty((n, sensors.N_PHOTO, 2))
-            self._facing_scratch = np.empty((n, sensors.N_TOUCH, 2))
-            self._gain = np.empty((n, sensors.N_PHOTO))
-            self._gain_scratch = np.empty((n, sensors.N_PHOTO, 7))
-
-    def photo(self) -> np.ndarray:
-        return _photo(
-            self.photo_xy, self.rotation, self.light, self.light_falloff, self.directional
-        )
-
-    def compass(self) -> np.ndarray:
-        return sensors.compass(self.forward)
-
-    def touch(self) -> np.ndarray:
-        return sensors.touch(self.contact_force)
-
-    def read_into(self, row: _InputRow) -> None:
-        """Write every sensor into a controller-input row (the methods' values)."""
-        sensors.touch(self.contact_force, out=row.touch)
-        sensors.photo(
-            self.photo_xy,
-            self.light,
-            self.light_falloff,
-            out=row.photo,
-            scratch=self._photo_scratch,
-        )
-        if self.directional:
-            facing = sensors.photo_facings(
-                self.rotation, _CORNERS, out=self._facing, scratch=self._facing_scratch
-            )
-            gain = sensors.photo_direction(
-                self.photo_xy, facing, self.light, out=self._gain, scratch=self._gain_scratch
-            )
-            np.multiply(row.photo, gain, out=row.photo)
-        sensors.compass(self.forward, out=row.compass, scratch=self._compass_scratch)
-
-    def pose(self) -> np.ndarray:
-        assert self.xquat is not None, "made with poses=True"
-        return np.concatenate(
-            [self.xpos[:, self.photo_bodies, :], self.xquat[:, self.photo_bodies, :]], axis=2
-        )
-
-
-_CORNERS = np.array(PHOTO_LEG_FACINGS, dtype=np.float64)
-"""Where the legs' photosensors face in the torso frame, ``(4, 2)`` (inward along the
-diagonals: RobotParameters.photo_directional; sensors.photo_facings)."""
-
-
-def _rotation_xy(xmat: np.ndarray) -> np.ndarray:
-    """The upper-left 2 x 2 blocks of row-major rotation matrices ``(n, 9)``, as a view
-    ``(n, 2, 2)`` (``[:, r, c]``: world axis r of body axis c)."""
-    block = xmat[:, :6].reshape(xmat.shape[0], 2, 3)[:, :, :2]
-    assert np.shares_memory(block, xmat), "a view, refreshed with the batch's outputs"
-    return block
-
-
-def _photo(
-    body_xy: np.ndarray,
-    rotation: np.ndarray,
-    light: tuple[float, float] | np.ndarray,
-    falloff: float,
-    directional: bool,
-) -> np.ndarray:
-    """The photosensors ``(n, 5)`` of bodies ``(n, 5, 2)`` on a torso turned by
-    ``rotation`` ``(n, 2, 2)``: isotropic, or directional (RobotParameters)."""
-    value = sensors.photo(body_xy, light, falloff)
-    if directional:
-        facing = sensors.photo_facings(rotation, _CORNERS)
-        value = value * sensors.photo_direction(body_xy, facing, light)
-    return value
-
-
-def _consecutive(ids: list[int]) -> slice:
-    """Consecutive ids as a slice, so that indexing with it gives a view, not a copy."""
-    if ids != list(range(ids[0], ids[0] + len(ids))):
-        raise AssertionError(f"the robot model's ids {ids} must be consecutive")
-    return slice(ids[0], ids[0] + len(ids))
-
-
-class _InputRow(NamedTuple):
-    """One step's controller inputs ``(n, 10)`` and views of their sensor columns."""
-
-    inputs: np.ndarray
-    touch: np.ndarray
-    photo: np.ndarray
-    compass: np.ndarray
-
-    @classmethod
-    def of(cls, inputs: np.ndarray) -> _InputRow:
-        return cls(
-            inputs, inputs[:, : _PHOTO_COLUMNS.start], inputs[:, _PHOTO_COLUMNS], inputs[:, -1]
-        )
-
-
-_PHOTO_COLUMNS = slice(sensors.N_TOUCH, sensors.N_TOUCH + sensors.N_PHOTO)
-"""The photosensors' columns among the controller's inputs (touch x4, photo x5, compass)."""
-
 _WINDOW = 100
 """Steps of readings kept for eq. 1's sum, which is folded in once per window."""
-
-
-def photo_deviation(photo: np.ndarray, target_photo: np.ndarray) -> np.ndarray:
-    """Eq. 1's inner sum ``sum_i |s_i^(t) - s_i^(r)|``, ``(..., 5) -> (...)``: one step's
-    term of the double sum. It runs strictly from sensor 1 to 5 (a cumulative sum),
-    so its value does not depend on the array's shape."""
-    return np.cumsum(np.abs(photo - target_photo), axis=-1)[..., -1]
-
-
-def _add_photo_error(total: np.ndarray, photo: np.ndarray, target_photo: np.ndarray) -> np.ndarray:
-    """Eq. 1's double sum: ``total`` plus ``sum_t sum_i |s_i^(t) - s_i^(r)|`` over a
-    window of steps, ``photo`` ``(steps, n, 5)``. Both sums run strictly in order
-    (sensor 1 to 5, then step by step), so the total does not depend on the window
-    or the batch: it is what adding one step at a time would give."""
-    per_step = photo_deviation(photo, target_photo)
-    running = np.cumsum(np.concatenate([total[None, :], per_step]), axis=0)
-    return running[-1]
-
-
-def end_state_photo(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> np.ndarray:
-    """s^(r) of eq. 1: the photosensors of the robot standing over the target, ``(5,)``.
-
-    The robot is placed in its rest pose with its torso on the target, facing the
-    start heading (the light green robot of the paper's Fig. 1).
-    """
-    return _end_state_photo(task, robot).copy()
-
-
-@lru_cache(maxsize=16)
-def _end_state_photo(task: Task, robot: RobotParameters) -> np.ndarray:
-    # cached: every evaluate call needs it, and an MjData costs a millisecond
-    model = build_model(task, robot)
-    data = mujoco.MjData(model)
-    data.qpos[0] = task.target[0]
-    data.qpos[1] = task.target[1]
-    mujoco.mj_forward(model, data)
-    ids = [model.body(name).id for name in PHOTO_BODIES]
-    rotation = _rotation_xy(data.xmat[None, model.body("torso").id])
-    value = _photo(
-        data.xpos[None, ids, :2], rotation, task.target, task.light_falloff,
-        robot.photo_directional,
-    )[0]  # fmt: skip
-    value.flags.writeable = False
-    return value
 
 
 def evaluate(
@@ -417,7 +218,7 @@ def _simulate(
     model = build_model(task, robot)
     batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
     # bind before any call: outputs fill on calls
-    readout = _Readout(model, batch, task, robot, poses=pose_every is not None)
+    readout = Readout(model, batch, task, robot, poses=pose_every is not None)
     ctrl = batch.bind("ctrl")
     batch.reset()
     loop = _kernel_loop if kernel is not None else _numpy_loop
@@ -447,7 +248,7 @@ def _kernel_loop(
     pose_every: int | None,
     kernel: FusedKernel | None,
     batch: mujoco.batch.Batch,
-    readout: _Readout,
+    readout: Readout,
     ctrl: np.ndarray,
     target_photo: np.ndarray,
     record_ctrl: np.ndarray | None,
@@ -464,7 +265,7 @@ def _kernel_loop(
     params[k.P_MOTOR_RANGE] = np.radians(robot.motor_range_deg)
     params[k.P_TOUCH_THRESHOLD] = sensors.TOUCH_THRESHOLD
     params[k.P_TARGET_PHOTO : k.P_TARGET_PHOTO + sensors.N_PHOTO] = target_photo
-    params[k.P_CORNERS : k.P_CORNERS + 8] = _CORNERS.ravel()
+    params[k.P_CORNERS : k.P_CORNERS + 8] = LEG_FACINGS.ravel()
     ids = np.zeros(k.N_IDS, dtype=np.int64)
     ids[k.I_PHOTO_BODY] = readout.photo_bodies.start
     ids[k.I_TORSO] = readout.torso
@@ -493,12 +294,12 @@ def _kernel_loop(
                 max_y, ctrl, step >= first_summed)  # fmt: skip
         if step == half:
             position_half = readout.torso_xy.copy()
-            sensors_half = inputs[:, _PHOTO_COLUMNS.start :].copy()
+            sensors_half = inputs[:, PHOTO_COLUMNS.start :].copy()
         if pose_every is not None and step % pose_every == 0:
             poses.append(readout.pose())
     assert position_half is not None and sensors_half is not None  # steps >= 2
     return _Run(photo_error, max_y, position_half, sensors_half,
-                inputs[:, _PHOTO_COLUMNS.start :].copy(), poses)  # fmt: skip
+                inputs[:, PHOTO_COLUMNS.start :].copy(), poses)  # fmt: skip
 
 
 def _numpy_loop(
@@ -508,7 +309,7 @@ def _numpy_loop(
     pose_every: int | None,
     kernel: FusedKernel | None,
     batch: mujoco.batch.Batch,
-    readout: _Readout,
+    readout: Readout,
     ctrl: np.ndarray,
     target_photo: np.ndarray,
     record_ctrl: np.ndarray | None,
@@ -520,7 +321,7 @@ def _numpy_loop(
     # for the last _WINDOW steps, and every buffer exists before the loop: a step
     # then allocates nothing, and eq. 1's sum is folded in once per window.
     history = np.empty((_WINDOW, n, sensors.N_INPUTS))
-    rows = [_InputRow.of(history[k]) for k in range(_WINDOW)]
+    rows = [InputRow.of(history[k]) for k in range(_WINDOW)]
     action = np.empty((n, N_MOTORS))
     products = np.empty((n, N_MOTORS, sensors.N_INPUTS))
     steps, half = task.steps, task.half_step
@@ -545,8 +346,8 @@ def _numpy_loop(
         if step == first_summed - 1:
             unsummed = slot + 1  # the steps so far are not in eq. 1 (Task.fitness_steps)
         if (slot == _WINDOW - 1 or step == steps) and step >= first_summed:
-            window = history[unsummed : slot + 1, :, _PHOTO_COLUMNS]
-            photo_error = _add_photo_error(photo_error, window, target_photo)
+            window = history[unsummed : slot + 1, :, PHOTO_COLUMNS]
+            photo_error = add_photo_error(photo_error, window, target_photo)
         if slot == _WINDOW - 1:
             unsummed = 0
         if step == half:
@@ -557,46 +358,3 @@ def _numpy_loop(
     assert position_half is not None and sensors_half is not None  # steps >= 2
     return _Run(photo_error, max_y, position_half, sensors_half,
                 np.column_stack([row.photo, row.compass]), poses)  # fmt: skip
-
-
-@dataclass(frozen=True)
-class Readings:
-    """Sensor values of ``n`` robots: touch ``(n, 4)``, photo ``(n, 5)``, compass ``(n,)``."""
-
-    touch: np.ndarray
-    photo: np.ndarray
-    compass: np.ndarray
-
-
-def sense_at(
-    task: Task,
-    placements: np.ndarray,
-    robot: RobotParameters = DEFAULT_ROBOT,
-    settle_steps: int = 0,
-) -> Readings:
-    """Place robots by hand and read their sensors (for tests and figures).
-
-    Args:
-        placements: ``(n, 4)`` rows of torso x, y, height above the standing pose,
-            and heading in degrees counter-clockwise from +y.
-        settle_steps: physics steps to run first with the motors at 0 (lets the
-            robot come to rest on its feet).
-    """
-    placements = np.atleast_2d(np.asarray(placements, dtype=np.float64))
-    if placements.ndim != 2 or placements.shape[1] != 4 or not np.isfinite(placements).all():
-        raise ValueError(f"placements must be finite (n, 4) rows, got {placements.shape}")
-    model = build_model(task, robot)
-    n = placements.shape[0]
-    batch = mujoco.batch.Batch(model, nsim=n, nthread=1)
-    readout = _Readout(model, batch, task, robot)  # bind before any call: outputs fill on calls
-    batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
-    qpos = batch.bind("qpos")
-    base_z = model.body("torso").pos[2]
-    for i, (x, y, lift, heading_deg) in enumerate(placements):
-        half = np.radians(heading_deg) / 2.0
-        qpos[i, :7] = [x, y, base_z + lift, np.cos(half), 0.0, 0.0, np.sin(half)]
-    batch.forward()
-    if settle_steps:
-        batch.step(nstep=settle_steps)
-        batch.forward()
-    return Readings(touch=readout.touch(), photo=readout.photo(), compass=readout.compass())
