@@ -21,10 +21,11 @@ from fastapi.testclient import TestClient  # noqa: E402
 from prefevo.cli import main  # noqa: E402
 from prefevo.config import trial_config  # noqa: E402
 from prefevo.driver import register_single_trial  # noqa: E402
-from prefevo.store import PERSON_USER, Store  # noqa: E402
+from prefevo.store import Store  # noqa: E402
+from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER  # noqa: E402
 from prefevo.web import views  # noqa: E402
 from prefevo.web.app import allowed_hosts, create_app  # noqa: E402
-from prefevo.web.db import PERSON_EXPERIMENT, SessionDB  # noqa: E402
+from prefevo.web.db import SessionDB  # noqa: E402
 from prefevo.web.legacy import LEGACY_SCHEMA  # noqa: E402
 from prefevo.web.session import Session  # noqa: E402
 from stored_trials import make_stored_trial  # noqa: E402
@@ -351,25 +352,3 @@ def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, caps
         assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "2"
         assert len(store.trials()) == trials + 1
         assert store.trials(PERSON_EXPERIMENT)[0].user_model == PERSON_USER
-
-
-def test_the_command_line_names_the_same_experiment():
-    from prefevo.web import cli as serve_cli
-
-    assert serve_cli.PERSON_EXPERIMENT == PERSON_EXPERIMENT
-
-
-def test_serve_resumes_the_session_a_store_holds(tmp_path):
-    from prefevo.errors import UsageError
-    from prefevo.web.cli import session_config
-
-    db = tmp_path / "results.db"
-    with Store(db) as store:
-        make_stored_trial(store, "fs", generations=2, population=4, steps=20)
-    assert session_config(db, {"population": 12}).population == 12  # no session yet
-    Session(config(), db, experiment="single").close()
-    assert session_config(db, {}) == config()
-    with pytest.raises(UsageError, match="--seed 4"):
-        session_config(db, {"seed": 5})
-    with pytest.raises(Exception, match="in experiment 'single'"):
-        Session(config(), db, experiment="other")

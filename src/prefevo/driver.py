@@ -22,7 +22,8 @@ from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.experiment import ExperimentConfig, grid
-from prefevo.store import PERSON_USER, Store
+from prefevo.store import Store
+from prefevo.vocabulary import PERSON_USER
 from prefevo.workers import LIVE_EVERY, executor, run_group
 
 MAX_LOCKSTEP = 16

@@ -29,9 +29,9 @@ import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
-from prefevo.store_schema import INSERT_GENERATION, PERSON_USER, create_or_migrate
+from prefevo.store_schema import INSERT_GENERATION, create_or_migrate
 
-__all__ = ["PERSON_USER", "SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
+__all__ = ["SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
 
 SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 

@@ -25,11 +25,6 @@ import sqlite3
 from prefevo.files import RESULTS_SCHEMA_VERSION
 from prefevo.records import GENERATION_FIELDS, generation_columns_sql
 
-PERSON_USER = "person"
-"""``trials.user_model`` of a trial whose user is a person (``prefevo serve``): not one
-of the surrogate's conditions, so the analysis keeps it apart from them. What the
-search learned with is in the trial's ``config_json`` (its ``user_model``)."""
-
 RESULTS_SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 CREATE TABLE IF NOT EXISTS experiments (

@@ -49,3 +49,11 @@ STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
 
 PREFERENCE_VARIANTS: tuple[VariantName, ...] = ("ppl", "fs-ppl")
 """The variants with a user (a person can serve only these)."""
+
+PERSON_USER = "person"
+"""``trials.user_model`` of a trial whose user is a person (``prefevo serve``): not one
+of the surrogate's conditions, so the analysis keeps it apart from them. What the
+search learned with is in the trial's ``config_json`` (its ``user_model``)."""
+PERSON_EXPERIMENT = "person"
+"""The experiment a person's session joins unless ``prefevo serve --experiment`` names
+another."""

@@ -27,7 +27,7 @@ import numpy as np
 
 from prefevo.analysis.stats import Comparison, Summary, compare, summarize
 from prefevo.store import StoreError, TrialRow
-from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, VARIANTS
+from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, PERSON_USER, VARIANTS
 
 if TYPE_CHECKING:
     from prefevo.store import Store
@@ -48,6 +48,7 @@ CONDITION_TITLES: dict[str | None, str] = {
     "linear": "user model with no hidden layer (Fig. 3b)",
     "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
     ORACLE: "oracle user model, the surrogate's own rule (the upper bound of learning)",
+    PERSON_USER: "a person's preferences instead of the surrogate's (prefevo serve)",
     None: "fitness-based search only",
 }
 #: "Reached the target": final best dEnd below this, about one body length.

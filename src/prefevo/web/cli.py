@@ -24,11 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.errors import UsageError
-from prefevo.vocabulary import PREFERENCE_VARIANTS
-
-PERSON_EXPERIMENT = "person"
-"""prefevo.web.db.PERSON_EXPERIMENT, repeated so that building the command line
-imports no engine (test_web_api checks that the two agree)."""
+from prefevo.vocabulary import PERSON_EXPERIMENT, PREFERENCE_VARIANTS
 
 DEFAULT_DB = "prefevo-session.db"
 DEFAULT_PORT = 8765

@@ -36,12 +36,11 @@ from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.records import GENERATION_FIELDS
-from prefevo.store import PERSON_USER, Store, StoreError
+from prefevo.store import Store, StoreError
 from prefevo.trial_result import TrialResult
+from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER
 from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 
-PERSON_EXPERIMENT = "person"
-"""The experiment a session joins unless ``prefevo serve --experiment`` names another."""
 PERSON_EXPERIMENT_CONFIG = {"kind": "a person's sessions (prefevo serve), one trial each"}
 
 

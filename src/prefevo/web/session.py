@@ -79,7 +79,7 @@ class Session:
         config: the trial (variant ppl or fs-ppl). A store that holds a session
             must hold this same configuration.
         experiment: the store's experiment a new session's trial joins (or creates);
-            default ``person`` (:data:`prefevo.web.db.PERSON_EXPERIMENT`).
+            default ``person`` (:data:`prefevo.vocabulary.PERSON_EXPERIMENT`).
         lookahead: run the next generations ahead for each possible answer at the
             end of a round (see the module docstring).
         threads: simulation threads of the live line (default: the cores available);
