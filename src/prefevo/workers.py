@@ -11,7 +11,12 @@ their progress between chunks) or a Dask distributed cluster.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import ctypes
 import math
+import multiprocessing
+import os
+import signal
+import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -44,6 +49,7 @@ def run_group(
     in a local worker, the generations computed are sent to the driver under this
     number every :data:`LIVE_EVERY` seconds (they are stored only with the chunk).
     """
+    # the engine (MuJoCo, scikit-learn) loads in the workers only, not in the driver
     from prefevo.lockstep import run_in_lockstep
     from prefevo.trial import Trial
 
@@ -146,13 +152,7 @@ def _die_with_parent(parent: int) -> None:
     Otherwise a killed driver leaves its workers finishing their chunks for nobody,
     holding the cores the resumed run needs.
     """
-    import os
-    import signal
-    import threading
-
     try:  # Linux: the kernel signals us when the parent dies
-        import ctypes
-
         libc = ctypes.CDLL(None, use_errno=True)
         pr_set_pdeathsig = 1
         libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
@@ -182,9 +182,6 @@ def executor(workers: int, scheduler: str | None, timeout: float = 30.0) -> Iter
     """The driver's workers: ``workers`` local processes, or the Dask cluster whose
     scheduler is at ``scheduler``."""
     if scheduler is None:
-        import multiprocessing
-        import os
-
         # One trial per core: keep BLAS (the user model's training) from spawning
         # threads of its own in every worker. Workers inherit this environment.
         for variable in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
