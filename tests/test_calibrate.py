@@ -81,6 +81,20 @@ def test_calibrate_cli_bad_input_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "calibration.db").exists()
 
 
+def test_calibrate_combine_runs_fs_ppl_with_that_quality(tmp_path, capsys):
+    world = tmp_path / "short.toml"
+    world.write_text('name = "short"\nbase = "v1"\n[task]\nsteps = 60\n')
+    db = tmp_path / "c.db"
+    args = ["calibrate", "--world-file", str(world), "--seeds", "1", "--budgets", "3"]
+    assert main([*args, "--combine", "handover", "--out", str(db), "--quiet"]) == 0
+    assert "fs-ppl (oracle)" in capsys.readouterr().out
+    with Store(db, readonly=True) as store:
+        (name,) = store.experiments()
+        assert name == "calibrate-short-s2026-g3-combine-handover"
+        combines = {json.loads(r.config_json)["combine"] for r in store.trials(name)}
+    assert combines == {"handover"}
+
+
 def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
     """docs/calibration.md quotes the numbers of three scripts: each runs on a real
     (tiny) calibration and gives what the page shows."""

@@ -157,6 +157,46 @@ def test_fs_ppl_combination(monkeypatch):
     f, s = np.array([0.6, 0.5]), np.array([1.4, 0.5])
     np.testing.assert_allclose(_quality_fs_ppl(f, s, "product"), [0.6, 0.25])
     np.testing.assert_allclose(_quality_fs_ppl(f, s, "mean"), [0.8, 0.5])
+    # handover: the product until the user stops, then scores at s* or above count fully
+    np.testing.assert_allclose(_quality_fs_ppl(f, s, "handover"), [0.6, 0.25])
+    np.testing.assert_allclose(_quality_fs_ppl(f, s, "handover", 0.5), [0.6, 0.5])
+    np.testing.assert_allclose(_quality_fs_ppl(f, np.array([0.2, 0.5]), "handover", 0.8),
+                               [0.15, 0.3125])  # fmt: skip
+
+
+@pytest.mark.parametrize("user_model", ["oracle", "mlp"])
+def test_handover_ranks_by_fitness_what_the_model_rates_as_a_clearing_policy(user_model):
+    import prefevo.trial as trial_module
+
+    config = small("fs-ppl", generations=12, combine="handover", query_interval=2,
+                   user_model=user_model)  # fmt: skip
+    product = Trial(config.model_copy(update={"combine": "product"}))
+    trial = Trial(config)
+    for current in (trial, product):
+        while not current.done:
+            behaviors = trial_module.evaluate(current.ask(), config.task, config.robot)
+            if current.generation >= 6:
+                behaviors.max_y[:] = 3.5  # every robot is past the barrier from generation 6
+            current.tell(behaviors)
+    assert trial.user_stopped_at == product.user_stopped_at == 6
+    # the same course before the stop (in generation 6's round), the product's quality
+    assert [r.as_dict() for r in trial.result().records[:6]] == [
+        r.as_dict() for r in product.result().records[:6]
+    ]
+    # then f * min(1, s / s*), s* the model's highest score of the shown policies past the
+    # barrier (the frozen model's, so computed here from what was shown)
+    cleared = [i for i, p in enumerate(trial.shown.policies) if p.max_y > 3.0]
+    assert cleared
+    shown = [trial.shown.policies[i] for i in cleared]
+    if user_model == "oracle":
+        s_star = trial.model.predict(np.array([p.d_edge for p in shown]),
+                                     np.array([p.d_end for p in shown])).max()  # fmt: skip
+    else:
+        s_star = trial.model.predict(np.array([trial.shown.inputs[i] for i in cleared])).max()
+    scores = trial._predict(trial.population.as_behaviors())
+    expected = trial.population.fitness * np.minimum(1.0, np.clip(scores, 0, 1) / min(1.0, s_star))
+    np.testing.assert_array_equal(trial.search.qualities, expected)
+    assert (trial.search.qualities >= trial.population.fitness * np.clip(scores, 0, 1)).all()
 
 
 def test_cpu_budget_stops_early():

@@ -76,7 +76,8 @@ class CalibrationPlan:
     @property
     def name(self) -> str:
         kind = "-learned" if self.learned else ""
-        return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{kind}"
+        options = "".join(f"-{key}-{value}" for key, value in sorted(self.trial.items()))
+        return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{kind}{options}"
 
     def experiment(self) -> ExperimentConfig:
         """FS and FS-PPL (oracle, and learned with ``learned``)."""

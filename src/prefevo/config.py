@@ -49,7 +49,13 @@ class TrialConfig(BaseModel):
     """Models in the committee of query_strategy = committee."""
     combine: Combine = "product"
     """How FS-PPL folds fitness f and the model's score s (clipped to [0, 1]) into one
-    objective: f * s or (f + s) / 2."""
+    objective: ``product`` f * s, ``mean`` (f + s) / 2, or ``handover``: f * s while
+    the user answers, and once the user has stopped f * min(1, s / s*), s* the score
+    the model gives the shown policies that got past the barrier (their highest):
+    among the policies the model rates as highly as one that cleared the barrier,
+    fitness alone decides, as section 2.3 says it does after the stop ("among
+    policies that get the robot beyond the barrier, the fitness function will favor
+    those that get closer to the target object")."""
     noise: Probability = 0.0
     """Surrogate: probability of preferring the worse policy."""
     latency: Annotated[int, Field(ge=1, le=10_000_000)] = 100

@@ -215,6 +215,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
         seed=args.seed,
         learned=args.learned,
         bound=args.bound,
+        trial={} if args.combine is None else {"combine": args.combine},
     )
     plan.experiments()  # validates the grids before anything is written
     if args.json_out:
@@ -373,6 +374,9 @@ def register(commands: Any) -> None:
         "--bound",
         action="store_true",
         help="also PPL with the oracle: the search guided by eq. 5 known exactly",
+    )
+    calibrate.add_argument(
+        "--combine", choices=COMBINES, help="FS-PPL's quality (default: the trial's, product)"
     )
     calibrate.add_argument("--workers", type=positive_int, help="local worker processes")
     calibrate.add_argument("--out", default="calibration.db", help="results database")

@@ -81,11 +81,17 @@ class _Shown:
     inputs: list[np.ndarray] = field(default_factory=list)
 
 
-def _quality_fs_ppl(fitness: np.ndarray, score: np.ndarray, combine: str) -> np.ndarray:
+def _quality_fs_ppl(
+    fitness: np.ndarray, score: np.ndarray, combine: str, handed_over_at: float | None = None
+) -> np.ndarray:
+    """FS-PPL's quality (TrialConfig.combine). ``handed_over_at``: s* of ``handover``
+    once the user has stopped (None before)."""
     score = np.clip(score, 0.0, 1.0)  # c lies in [0, 1] (eq. 4)
-    if combine == "product":
-        return fitness * score
-    return (fitness + score) / 2.0
+    if combine == "mean":
+        return (fitness + score) / 2.0
+    if combine == "handover" and handed_over_at is not None:
+        return fitness * np.minimum(1.0, score / handed_over_at)
+    return fitness * score
 
 
 class Trial:
@@ -262,8 +268,28 @@ class Trial:
             return fitness.copy(), None
         scores = self._predict(self.population.as_behaviors())
         if self.variant.uses_fitness:
-            return _quality_fs_ppl(fitness, scores, self.config.combine), scores
+            handover = self._handover_score() if self.config.combine == "handover" else None
+            return _quality_fs_ppl(fitness, scores, self.config.combine, handover), scores
         return scores, scores
+
+    def _handover_score(self) -> float | None:
+        """s* of ``combine = "handover"``: once the user has stopped, the model's highest
+        score of the shown policies that got past the barrier (of every shown policy
+        where none did, as the ``any`` stop rule allows); None while the user answers.
+        The model no longer changes then, so s* does not either."""
+        if self.user_stopped_at is None or not self.shown.policies:
+            return None
+        past = [p.max_y > self.config.task.cleared_y for p in self.shown.policies]
+        rows = [i for i, cleared in enumerate(past) if cleared] or list(range(len(past)))
+        shown = self.shown.policies
+        if isinstance(self.model, OracleModel):
+            scores = self.model.predict(
+                np.array([shown[i].d_edge for i in rows]), np.array([shown[i].d_end for i in rows])
+            )
+        else:
+            scores = self._model().predict(np.array([self.shown.inputs[i] for i in rows]))
+        best = float(np.clip(scores, 0.0, 1.0).max())
+        return best if best > 0.0 else None  # a model scoring them all 0 hands nothing over
 
     def _predict(self, behaviors: Behaviors) -> np.ndarray:
         """The user model's score of each policy (the oracle reads what the robots did)."""

@@ -39,9 +39,9 @@ STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
 """How the next policy to show is chosen: the model's highest score (the paper),
 or a committee's disagreement."""
 
-Combine = Literal["product", "mean"]
-COMBINES: tuple[Combine, ...] = ("product", "mean")
-"""How FS-PPL folds fitness and the model's score into one objective."""
+Combine = Literal["product", "mean", "handover"]
+COMBINES: tuple[Combine, ...] = ("product", "mean", "handover")
+"""How FS-PPL folds fitness and the model's score into one objective (prefevo.config)."""
 
 StopRule = Literal["shown", "any"]
 STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
