@@ -139,12 +139,14 @@ def hand_oracle(tmp_path_factory):
 def test_orders_mirror_the_package():
     from prefevo.users.model import CONDITIONS, ORACLE, PAPER_CONDITIONS
     from prefevo.variants import VARIANTS
+    from prefevo.vocabulary import PERSON_USER
 
     assert experiment_data.VARIANT_ORDER == VARIANTS
     assert experiment_data.CONDITION_ORDER == CONDITIONS
     assert experiment_data.PAPER_CONDITION_ORDER == PAPER_CONDITIONS
     assert experiment_data.ORACLE == ORACLE == experiment_data.CONDITION_ORDER[-1]
-    assert set(experiment_data.CONDITION_TITLES) == {*CONDITIONS, None}
+    # every condition has a title, and so does a person's trial (prefevo serve)
+    assert set(experiment_data.CONDITION_TITLES) == {*CONDITIONS, PERSON_USER, None}
 
 
 def test_reading_a_database_imports_neither_scikit_learn_nor_mujoco(hand):
