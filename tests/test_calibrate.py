@@ -129,3 +129,13 @@ def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
     rows = script("calibration_rows.py", str(tmp_path / "c.json"), "--budgets", "3,5")
     fs = table["search"]["fs"]["5"]
     assert "| short | fs | " in rows and f"{fs['median_d_end']:.2f} |" in rows
+    # the what-if replays the snapshots (checking its eq. 1 against the evaluation's)
+    # and, everyone being within 10 m, the best member is always one of them
+    what_if = script(
+        "quality_what_if.py", str(tmp_path / "c.db"), plan.name, "--from", "0", "--near", "10"
+    )
+    assert what_if.count("populations replayed") == 2
+    assert what_if.count("is one of them in 100% of populations") == 2 * 5
+    # the final populations' qualities, recomputed, are the stored ones (it asserts so)
+    final = script("final_quality.py", str(tmp_path / "c.db"), plan.name)
+    assert final.count("(oracle, user stopped at") == 2 and "best by quality" in final
