@@ -13,7 +13,6 @@ every trial at a consistent generation from which it resumes.
 
 from __future__ import annotations
 
-import io
 import json
 import platform
 import sqlite3
@@ -29,7 +28,13 @@ import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
-from prefevo.store_schema import INSERT_GENERATION, create_or_migrate
+from prefevo.store_schema import (
+    INSERT_GENERATION,
+    array_to_blob,
+    blob_to_array,
+    create_or_migrate,
+    sql_value,
+)
 
 __all__ = ["SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
 
@@ -38,16 +43,6 @@ SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 
 class StoreError(ValueError):
     """The database cannot be used as asked (another config, not a prefevo store)."""
-
-
-def array_to_blob(array: np.ndarray) -> bytes:
-    buffer = io.BytesIO()
-    np.save(buffer, np.asarray(array), allow_pickle=False)
-    return buffer.getvalue()
-
-
-def blob_to_array(blob: bytes) -> np.ndarray:
-    return np.load(io.BytesIO(blob), allow_pickle=False)
 
 
 def environment() -> dict[str, str]:
@@ -447,36 +442,6 @@ class Store:
         row = self._db.execute("SELECT value FROM meta WHERE key = 'compact_of'").fetchone()
         return None if row is None else str(row[0])
 
-    def copy_from(
-        self, source: Store, experiments: list[str], trial_ids: list[int], compact_of: str
-    ) -> None:
-        """Copy ``source``'s experiments and trials, without checkpoints, snapshots or
-        pickled user models, into this new store (:func:`export_compact_store`)."""
-        marks = ", ".join("?" * len(trial_ids)) or "NULL"
-        names = ", ".join("?" * len(experiments)) or "NULL"
-        with self.transaction() as db:
-            db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
-            for table, where, args in (
-                ("experiments", f"name IN ({names})", experiments),
-                ("trials", f"id IN ({marks})", trial_ids),
-                ("generations", f"trial_id IN ({marks})", trial_ids),
-                ("preferences", f"trial_id IN ({marks})", trial_ids),
-            ):
-                columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
-                select = f"SELECT {', '.join(columns)} FROM {table} WHERE {where}"
-                rows = source._db.execute(select, args).fetchall()
-                insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
-                db.executemany(insert, [tuple(r) for r in rows])
-            columns = [r[1] for r in db.execute("PRAGMA table_info(results)")]
-            kept = ["NULL" if c == "user_model" else c for c in columns]
-            rows = source._db.execute(
-                f"SELECT {', '.join(kept)} FROM results WHERE trial_id IN ({marks})", trial_ids
-            ).fetchall()
-            db.executemany(
-                f"INSERT INTO results VALUES ({', '.join('?' * len(columns))})",
-                [tuple(r) for r in rows],
-            )
-
     def environment_of(self, trial_id: int) -> dict[str, str | None]:
         row = self._db.execute(
             "SELECT prefevo_version, numpy_version, mujoco_version, machine FROM trials "
@@ -495,7 +460,7 @@ def _append(
     """Insert generation records and preferences; rows already there are kept as they are."""
     db.executemany(
         INSERT_GENERATION,
-        [(trial_id, *[_sql(r[k]) for k in GENERATION_FIELDS]) for r in records],
+        [(trial_id, *[sql_value(r[k]) for k in GENERATION_FIELDS]) for r in records],
     )
     db.executemany(
         "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
@@ -514,11 +479,3 @@ def _env_params() -> dict[str, str]:
         "mujoco": env["mujoco_version"],
         "machine": env["machine"],
     }
-
-
-def _sql(value: Any) -> Any:
-    if isinstance(value, bool):
-        return int(value)
-    if isinstance(value, np.generic):
-        return value.item()
-    return value

@@ -1,4 +1,5 @@
-"""The results store's tables, and the migration of an older store to them.
+"""The results store's tables, the migration of an older store to them, and how values
+are kept in them (arrays as .npy bytes, no pickles).
 
 Schema version 2 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) is version 1 and
 three tables that only ``prefevo serve`` writes, for the trials whose user is a
@@ -20,7 +21,11 @@ them when it opens it (:func:`create_or_migrate`). This module imports nothing h
 
 from __future__ import annotations
 
+import io
 import sqlite3
+from typing import Any
+
+import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION
 from prefevo.records import GENERATION_FIELDS, generation_columns_sql
@@ -154,3 +159,25 @@ def create_or_migrate(db: sqlite3.Connection) -> None:
         (str(RESULTS_SCHEMA_VERSION),),
     )
     db.commit()
+
+
+# --- how values are kept in the tables ---------------------------------------------------
+
+
+def array_to_blob(array: np.ndarray) -> bytes:
+    buffer = io.BytesIO()
+    np.save(buffer, np.asarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def blob_to_array(blob: bytes) -> np.ndarray:
+    return np.load(io.BytesIO(blob), allow_pickle=False)
+
+
+def sql_value(value: Any) -> Any:
+    """A record's value as SQLite keeps it (bools as 0/1, numpy scalars as Python's)."""
+    if isinstance(value, bool):
+        return int(value)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -191,6 +191,37 @@ def export_tables(
 _COMPACT_TABLES = ("experiments", "trials", "generations", "preferences")
 
 
+def _copy_compact(
+    source: Store, target: Store, experiments: list[str], trial_ids: list[int], compact_of: str
+) -> None:
+    """Copy ``source``'s experiments and trials, without checkpoints, snapshots or
+    pickled user models (nor the web's tables: a session's secret stays home), into
+    the new store ``target``."""
+    marks = ", ".join("?" * len(trial_ids)) or "NULL"
+    names = ", ".join("?" * len(experiments)) or "NULL"
+    with target.transaction() as db:
+        db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
+        for table, where, args in (
+            ("experiments", f"name IN ({names})", experiments),
+            ("trials", f"id IN ({marks})", trial_ids),
+            ("generations", f"trial_id IN ({marks})", trial_ids),
+            ("preferences", f"trial_id IN ({marks})", trial_ids),
+        ):
+            columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
+            rows = source.query(f"SELECT {', '.join(columns)} FROM {table} WHERE {where}", args)
+            insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
+            db.executemany(insert, [tuple(r) for r in rows])
+        columns = [r[1] for r in db.execute("PRAGMA table_info(results)")]
+        kept = ["NULL" if c == "user_model" else c for c in columns]
+        rows = source.query(
+            f"SELECT {', '.join(kept)} FROM results WHERE trial_id IN ({marks})", trial_ids
+        )
+        db.executemany(
+            f"INSERT INTO results VALUES ({', '.join('?' * len(columns))})",
+            [tuple(r) for r in rows],
+        )
+
+
 def export_compact_store(store: Store, target: str | Path, experiment: str | None = None) -> int:
     """Write a compact results store at ``target`` (see the module docstring); returns
     the number of trials copied. ``target`` must not exist: an export never
@@ -207,7 +238,7 @@ def export_compact_store(store: Store, target: str | Path, experiment: str | Non
     partial = target.with_name(target.name + ".partial")
     partial.unlink(missing_ok=True)
     with Store(partial) as compact:
-        compact.copy_from(store, names, ids, compact_of=str(store.path.name))
+        _copy_compact(store, compact, names, ids, compact_of=str(store.path.name))
     with sqlite3.connect(partial) as db:  # one file, no WAL beside it, nothing slack
         db.execute("PRAGMA journal_mode=DELETE")
     vacuum = sqlite3.connect(partial)
