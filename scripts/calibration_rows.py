@@ -25,6 +25,12 @@ def main() -> None:
         with open(path) as f:
             table = json.load(f)
         name = table["world"]["name"]
+        # the trial options a calibration ran with (calibrate --combine) end its name
+        options = table["experiment"].split(f"-g{max(budgets, key=int)}", 1)[-1].lstrip("-")
+        options = options.replace("learned", "").strip("-")
+        if options:
+            key, _, value = options.partition("-")
+            name = f"{name} ({key} {value})"
         for arm, per_budget in table["search"].items():
             cells = " | ".join(
                 f"{per_budget[b]['reached']:.0%} of {per_budget[b]['n']} | "

@@ -167,6 +167,7 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
     return {
         "world": plan.world.model_dump(mode="json"),
         "experiment": plan.name,
+        "trial": dict(plan.trial),
         "seeds": plan.seeds,
         "reached_below": plan.reached_below,
         "search": search,
