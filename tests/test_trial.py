@@ -54,6 +54,32 @@ def test_resume_from_checkpoint_is_bit_identical():
     assert digest(resumed) == digest(whole)
 
 
+def test_checkpoints_that_name_the_former_classes_still_resume():
+    """Checkpoints written before the population and shown-policy classes moved to
+    prefevo.trial_state reference prefevo.trial._Population and _Shown: they resume
+    bit for bit. Such a checkpoint is written here by giving the classes their former
+    module and names while pickling, which is what pickle wrote for them then."""
+    from prefevo import trial_state
+
+    config = small("fs-ppl", generations=9)
+    whole = run_trial(config)
+    trial = Trial(config)
+    for _ in range(4):
+        trial.step()
+    classes = {trial_state.PopulationBehaviors: "_Population", trial_state.ShownPolicies: "_Shown"}
+    try:
+        for cls, former in classes.items():
+            cls.__module__, cls.__qualname__ = "prefevo.trial", former
+        blob = trial.checkpoint()
+    finally:
+        for cls in classes:
+            cls.__module__, cls.__qualname__ = "prefevo.trial_state", cls.__name__
+    assert b"_Population" in blob and b"_Shown" in blob and b"trial_state" not in blob
+    resumed = run_trial(config, resume_from=blob)
+    assert type(Trial.restore(blob, config).population) is trial_state.PopulationBehaviors
+    assert digest(resumed) == digest(whole)
+
+
 def test_checkpoint_refuses_other_config():
     trial = Trial(small())
     trial.step()
@@ -152,15 +178,15 @@ def test_retrained_model_rescores_the_population():
 
 
 def test_fs_ppl_combination(monkeypatch):
-    from prefevo.trial import _quality_fs_ppl
+    from prefevo.trial_state import fs_ppl_quality
 
     f, s = np.array([0.6, 0.5]), np.array([1.4, 0.5])
-    np.testing.assert_allclose(_quality_fs_ppl(f, s, "product"), [0.6, 0.25])
-    np.testing.assert_allclose(_quality_fs_ppl(f, s, "mean"), [0.8, 0.5])
+    np.testing.assert_allclose(fs_ppl_quality(f, s, "product"), [0.6, 0.25])
+    np.testing.assert_allclose(fs_ppl_quality(f, s, "mean"), [0.8, 0.5])
     # handover: the product until the user stops, then scores at s* or above count fully
-    np.testing.assert_allclose(_quality_fs_ppl(f, s, "handover"), [0.6, 0.25])
-    np.testing.assert_allclose(_quality_fs_ppl(f, s, "handover", 0.5), [0.6, 0.5])
-    np.testing.assert_allclose(_quality_fs_ppl(f, np.array([0.2, 0.5]), "handover", 0.8),
+    np.testing.assert_allclose(fs_ppl_quality(f, s, "handover"), [0.6, 0.25])
+    np.testing.assert_allclose(fs_ppl_quality(f, s, "handover", 0.5), [0.6, 0.5])
+    np.testing.assert_allclose(fs_ppl_quality(f, np.array([0.2, 0.5]), "handover", 0.8),
                                [0.15, 0.3125])  # fmt: skip
 
 

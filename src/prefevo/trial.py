@@ -21,7 +21,6 @@ import copy
 import pickle
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -33,6 +32,7 @@ from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.trial_result import TrialResult
+from prefevo.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
 from prefevo.users.base import ShownPolicy, User
 from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
@@ -45,53 +45,10 @@ from prefevo.variants import Variant, variant
 CHECKPOINT_FORMAT = 1
 
 
-@dataclass
-class _Population:
-    """Behaviours of the current population, aligned with AFPO's slots."""
-
-    fitness: np.ndarray
-    d_edge: np.ndarray
-    d_end: np.ndarray
-    max_y: np.ndarray
-    sensors_half: np.ndarray
-    sensors_end: np.ndarray
-    position_half: np.ndarray
-    position_end: np.ndarray
-
-    @classmethod
-    def empty(cls, n: int) -> _Population:
-        return cls(
-            *(np.full(shape, np.nan) for shape in [n, n, n, n, (n, 6), (n, 6), (n, 2), (n, 2)])
-        )
-
-    def update(self, slots: np.ndarray, behaviors: Behaviors) -> None:
-        for name in self.__dataclass_fields__:
-            getattr(self, name)[slots] = getattr(behaviors, name)
-
-    def as_behaviors(self) -> Behaviors:
-        return Behaviors(**{name: getattr(self, name) for name in self.__dataclass_fields__})
-
-
-@dataclass
-class _Shown:
-    """The policies shown to the user, in P's row order."""
-
-    ids: list[int] = field(default_factory=list)
-    policies: list[ShownPolicy] = field(default_factory=list)
-    inputs: list[np.ndarray] = field(default_factory=list)
-
-
-def _quality_fs_ppl(
-    fitness: np.ndarray, score: np.ndarray, combine: str, handed_over_at: float | None = None
-) -> np.ndarray:
-    """FS-PPL's quality (TrialConfig.combine). ``handed_over_at``: s* of ``handover``
-    once the user has stopped (None before)."""
-    score = np.clip(score, 0.0, 1.0)  # c lies in [0, 1] (eq. 4)
-    if combine == "mean":
-        return (fitness + score) / 2.0
-    if combine == "handover" and handed_over_at is not None:
-        return fitness * np.minimum(1.0, score / handed_over_at)
-    return fitness * score
+# Checkpoints written before these moved to prefevo.trial_state name them
+# prefevo.trial._Population and prefevo.trial._Shown: pickle finds them by these names.
+_Population = PopulationBehaviors
+_Shown = ShownPolicies
 
 
 class Trial:
@@ -111,9 +68,9 @@ class Trial:
             random_genomes,
         )
         self._query_rng = query_rng
-        self.population = _Population.empty(config.population)
+        self.population = PopulationBehaviors.empty(config.population)
         self.preferences = PreferenceMatrix()
-        self.shown = _Shown()
+        self.shown = ShownPolicies()
         self.records: list[GenerationRecord] = []
         self.user_stopped_at: int | None = None
         self.evaluations = 0
@@ -269,7 +226,7 @@ class Trial:
         scores = self._predict(self.population.as_behaviors())
         if self.variant.uses_fitness:
             handover = self._handover_score() if self.config.combine == "handover" else None
-            return _quality_fs_ppl(fitness, scores, self.config.combine, handover), scores
+            return fs_ppl_quality(fitness, scores, self.config.combine, handover), scores
         return scores, scores
 
     def _handover_score(self) -> float | None:
