@@ -237,7 +237,7 @@ def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
 def test_report_json_numbers_equal_the_tables(oracle_db):
     with Store(oracle_db, readonly=True) as store:
         data = experiment_data.load(store)
-    numbers = report.report_numbers(data, 2.5)
+    numbers = experiment_data.report_numbers(data, 2.5)
     for condition, entry in zip(data.conditions, numbers["conditions"], strict=True):
         table = experiment_data.condition_table(data, condition, 2.5)
         assert [r.key for r in table.rows] == list(entry["variants"])

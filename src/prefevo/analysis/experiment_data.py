@@ -317,3 +317,52 @@ def condition_table(
                 )
             )
     return ConditionTable(condition, rows, comparisons, reached_below)
+
+
+# --- the numbers as JSON -----------------------------------------------------------------
+
+
+def _finite(value: float) -> float | None:
+    """A number for JSON: NaN (no value, e.g. the s.e.m. of one trial) becomes null."""
+    return float(value) if math.isfinite(value) else None
+
+
+def report_numbers(
+    data: ExperimentData, reached_below: float = DEFAULT_REACHED_BELOW
+) -> dict[str, Any]:
+    """The numbers of the report's tables, ready for json.dumps (``prefevo report --json``).
+
+    ``{"experiment", "reached_below", "conditions": [{"condition", "variants", "tests"}]}``:
+    per condition of the report (null for an FS-only experiment), ``variants`` maps
+    each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
+    "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached"}``: finished trials, mean
+    and standard error of their final best dEnd, and the share of them whose final
+    best dEnd is below ``reached_below``. ``tests`` are the table's two-sided
+    Mann-Whitney tests ``{"a", "b", "p", "delta", "cliffs_delta"}``: cell keys,
+    the p-value, mean(a) - mean(b) and Cliff's delta of a against b. A value that
+    does not exist (the s.e.m. of one trial, anything of none) is null.
+    """
+    conditions = []
+    for condition in data.conditions:
+        table = condition_table(data, condition, reached_below)
+        variants = {
+            row.key: {
+                "n": row.final.n,
+                "mean": _finite(row.final.mean),
+                "sem": _finite(row.final.sem),
+                "reached": _finite(row.reached_share),
+            }
+            for row in table.rows
+        }
+        tests = [
+            {
+                "a": c.first_key,
+                "b": c.second_key,
+                "p": _finite(c.p),
+                "delta": _finite(c.mean_difference),
+                "cliffs_delta": _finite(c.delta),
+            }
+            for c in table.comparisons
+        ]
+        conditions.append({"condition": condition, "variants": variants, "tests": tests})
+    return {"experiment": data.name, "reached_below": reached_below, "conditions": conditions}

@@ -107,8 +107,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
-    from prefevo.analysis.experiment_data import load
-    from prefevo.analysis.report import report_numbers
+    from prefevo.analysis.experiment_data import load, report_numbers
 
     with _open_store(args.database) as store:
         numbers = report_numbers(load(store, args.experiment), args.reached_below)
