@@ -8,7 +8,6 @@ import sqlite3
 import sys
 import threading
 import time
-import uuid
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,39 +20,15 @@ pytest.importorskip("httpx")
 
 from fastapi.testclient import TestClient  # noqa: E402
 
-from prefevo.config import trial_config  # noqa: E402
 from prefevo.users.base import ShownPolicy  # noqa: E402
 from prefevo.web import views  # noqa: E402
 from prefevo.web.app import allowed_hosts, create_app  # noqa: E402
 from prefevo.web.db import SessionDBError  # noqa: E402
 from prefevo.web.human import GivenAnswer, HumanUser, ReplayMismatch  # noqa: E402
 from prefevo.web.session import Session  # noqa: E402
+from web_helpers import BASE, CSRF, PORT, TOKEN, make_app, rid, web_config  # noqa: E402
 
-PORT = 8765
-BASE = f"http://127.0.0.1:{PORT}"
-TOKEN = "test-token-0123456789abcdef"
-CSRF = "test-csrf-0123456789abcdef"
 WAIT = 30.0
-
-
-def small_config(variant="ppl", **overrides):
-    """A round every 2 generations of 10 robots walking T = 100 steps: pairs come fast."""
-    raw = dict(
-        variant=variant,
-        seed=4,
-        generations=80,
-        population=10,
-        query_interval=2,
-        train_after_round=20,
-        train_burst=5,
-        task={"steps": 100},
-    )
-    raw.update(overrides)
-    return trial_config(raw)
-
-
-def rid() -> str:
-    return uuid.uuid4().hex
 
 
 def wait_pending(session: Session, question: int | None = None) -> dict:
@@ -85,20 +60,10 @@ class Served:
         return self.post("/api/answer", {**body, "viewed_ms": viewed_ms})
 
 
-def make_app(session: Session):
-    return create_app(
-        session,
-        token=TOKEN,
-        csrf_token=CSRF,
-        hosts=allowed_hosts("127.0.0.1", PORT),
-        port=PORT,
-    )
-
-
 @pytest.fixture
 def served(tmp_path):
     db = tmp_path / "session.db"
-    session = Session(small_config(), db)
+    session = Session(web_config(), db)
     session.start()
     with TestClient(make_app(session), base_url=BASE) as client:
         login = client.get(f"/?token={TOKEN}", follow_redirects=False)
@@ -121,7 +86,7 @@ def stored_rows(db: Path) -> list[dict]:
 
 
 def test_first_visit_trades_the_token_for_a_cookie(tmp_path):
-    session = Session(small_config(), tmp_path / "s.db")
+    session = Session(web_config(), tmp_path / "s.db")
     session.start()
     try:
         with TestClient(make_app(session), base_url=BASE) as client:
@@ -146,7 +111,7 @@ def test_first_visit_trades_the_token_for_a_cookie(tmp_path):
     [("/", "html"), ("/api/state", "json"), ("/api/pair", "json"), ("/static/app.js", "html")],
 )
 def test_no_token_no_entry(tmp_path, path, kind):
-    session = Session(small_config(), tmp_path / "s.db")
+    session = Session(web_config(), tmp_path / "s.db")
     try:
         with TestClient(make_app(session), base_url=BASE) as client:
             for attempt in (client.get(path), client.get(path + "?token=wrong-token")):
@@ -204,7 +169,7 @@ def test_the_token_and_csrf_token_survive_a_restart_of_the_same_session(tmp_path
     db = tmp_path / "s.db"
     tokens = []
     for run in range(2):
-        session = Session(small_config(), db)
+        session = Session(web_config(), db)
         session.start()
         token, csrf = session_tokens(session)
         tokens.append((token, csrf))
@@ -233,7 +198,7 @@ def test_the_token_and_csrf_token_survive_a_restart_of_the_same_session(tmp_path
     token, csrf = tokens[0]
     assert token != csrf and len(token) >= 43 and len(csrf) >= 43
     # another session file: other tokens, made afresh
-    other = Session(small_config(), tmp_path / "other.db")
+    other = Session(web_config(), tmp_path / "other.db")
     try:
         assert set(session_tokens(other)).isdisjoint(tokens[0])
     finally:
@@ -247,15 +212,15 @@ def test_a_session_file_from_before_gets_a_secret_that_lasts(tmp_path):
     from prefevo.web.app import session_tokens
 
     db = tmp_path / "s.db"
-    Session(small_config(), db).close()
+    Session(web_config(), db).close()
     conn = sqlite3.connect(db)
     with conn:
         conn.execute("DELETE FROM web_meta WHERE key = 'web_secret'")  # as files made earlier
     conn.close()
-    first = Session(small_config(), db)
+    first = Session(web_config(), db)
     tokens = session_tokens(first)
     first.close()
-    again = Session(small_config(), db)
+    again = Session(web_config(), db)
     try:
         assert session_tokens(again) == tokens
     finally:
@@ -484,7 +449,7 @@ def run_server(session: Session):
 def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
     import httpx
 
-    session = Session(small_config(generations=200), tmp_path / "s.db")
+    session = Session(web_config(generations=200), tmp_path / "s.db")
     session.start()
     base, stop = run_server(session)
     headers = {"Authorization": f"token {TOKEN}", "X-CSRF-Token": CSRF}
@@ -558,7 +523,7 @@ def test_50_concurrent_answers_are_all_stored_exactly_once(tmp_path):
 
 def test_a_restart_resumes_the_same_session(tmp_path):
     db = tmp_path / "s.db"
-    config = small_config()
+    config = web_config()
     session = Session(config, db)
     session.start()
     choices = ["left", "right", "cant_tell", "left", "right"]
@@ -592,14 +557,14 @@ def test_a_restart_resumes_the_same_session(tmp_path):
     finally:
         again.close()
     with pytest.raises(SessionDBError, match="another configuration"):
-        Session(small_config(seed=5), db)
+        Session(web_config(seed=5), db)
 
 
 def test_a_restarted_server_shows_the_same_pending_pair(tmp_path):
     db = tmp_path / "s.db"
     seen = []
     for run in range(2):
-        session = Session(small_config(), db)
+        session = Session(web_config(), db)
         session.start()
         try:
             with TestClient(make_app(session), base_url=BASE) as client:
@@ -624,7 +589,7 @@ def test_a_restarted_server_shows_the_same_pending_pair(tmp_path):
 
 
 def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
-    session = Session(small_config(), tmp_path / "s.db")
+    session = Session(web_config(), tmp_path / "s.db")
     session.start()
     try:
         wait_pending(session, 0)  # generation 0: one pair, the last of its round
@@ -652,7 +617,7 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
         expected = views.pair(session)
     finally:
         session.close()
-    again = Session(small_config(), tmp_path / "s.db")
+    again = Session(web_config(), tmp_path / "s.db")
     again.start()
     try:
         got = wait_pending(again, 1)
@@ -665,7 +630,7 @@ def test_the_next_pair_is_ready_before_the_last_answer_of_a_round(tmp_path):
 
 
 def test_a_look_ahead_keeps_the_training_done_while_the_person_watched(tmp_path):
-    session = Session(small_config(), tmp_path / "s.db")
+    session = Session(web_config(), tmp_path / "s.db")
     session.start()
     try:
         wait_pending(session, 0)
@@ -690,7 +655,7 @@ def test_a_look_ahead_keeps_the_training_done_while_the_person_watched(tmp_path)
 
 
 def test_without_look_ahead_the_model_trains_until_the_answer(tmp_path):
-    session = Session(small_config(), tmp_path / "s.db", lookahead=False)
+    session = Session(web_config(), tmp_path / "s.db", lookahead=False)
     session.start()
     try:
         for question in range(2):
@@ -706,7 +671,7 @@ def test_without_look_ahead_the_model_trains_until_the_answer(tmp_path):
 
 def test_fs_ppl_stops_asking_once_a_robot_gets_past(tmp_path):
     # every robot counts as past the barrier: the first answer is the last
-    config = small_config("fs-ppl", task={"steps": 100, "cleared_y": -50.0}, generations=8)
+    config = web_config("fs-ppl", task={"steps": 100, "cleared_y": -50.0}, generations=8)
     session = Session(config, tmp_path / "s.db")
     session.start()
     try:
@@ -738,7 +703,7 @@ def test_a_replayed_pair_must_match_the_stored_one():
 
 def test_fs_is_refused(tmp_path):
     with pytest.raises(ValueError, match="asks no one"):
-        Session(small_config("fs"), tmp_path / "s.db")
+        Session(web_config("fs"), tmp_path / "s.db")
 
 
 # --- the command ------------------------------------------------------------------------
@@ -758,7 +723,7 @@ def test_serve_refuses_options_that_disagree_with_the_stored_session(tmp_path):
     from prefevo.web.cli import session_config
 
     db = tmp_path / "s.db"
-    Session(small_config("ppl"), db).close()
+    Session(web_config("ppl"), db).close()
     stored = session_config(db, {})
     assert stored.variant == "ppl" and stored.population == 10
     assert session_config(db, {"variant": "ppl"}) == stored

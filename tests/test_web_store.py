@@ -8,7 +8,6 @@ import hashlib
 import json
 import shutil
 import sqlite3
-import uuid
 from pathlib import Path
 
 import pytest
@@ -19,43 +18,23 @@ pytest.importorskip("httpx")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from prefevo.cli import main  # noqa: E402
-from prefevo.config import trial_config  # noqa: E402
 from prefevo.driver import register_single_trial  # noqa: E402
 from prefevo.store import Store  # noqa: E402
 from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER  # noqa: E402
 from prefevo.web import views  # noqa: E402
-from prefevo.web.app import allowed_hosts, create_app  # noqa: E402
 from prefevo.web.db import SessionDB  # noqa: E402
 from prefevo.web.legacy import LEGACY_SCHEMA  # noqa: E402
 from prefevo.web.session import Session  # noqa: E402
 from stored_trials import make_stored_trial  # noqa: E402
+from web_helpers import BASE, CSRF, TOKEN, make_app, rid, web_config  # noqa: E402
 
-PORT = 8765
-BASE = f"http://127.0.0.1:{PORT}"
-TOKEN = "test-token-0123456789abcdef"
-CSRF = "test-csrf-0123456789abcdef"
 WAIT = 60.0
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def config(variant="ppl", **overrides):
+def config(variant="ppl", generations=6, **overrides):
     """Rounds at generations 0, 2 and 4 (six pairs), then the search runs to 6."""
-    raw = dict(
-        variant=variant,
-        seed=4,
-        generations=6,
-        population=10,
-        query_interval=2,
-        train_after_round=20,
-        train_burst=5,
-        task={"steps": 100},
-    )
-    raw.update(overrides)
-    return trial_config(raw)
-
-
-def rid() -> str:
-    return uuid.uuid4().hex
+    return web_config(variant, generations, **overrides)
 
 
 class Page:
@@ -92,10 +71,7 @@ class Page:
 def serve(db: Path, cfg, **options):
     session = Session(cfg, db, **options)
     session.start()
-    app = create_app(
-        session, token=TOKEN, csrf_token=CSRF, hosts=allowed_hosts("127.0.0.1", PORT), port=PORT
-    )
-    client = TestClient(app, base_url=BASE)
+    client = TestClient(make_app(session), base_url=BASE)
     client.__enter__()
     assert client.get(f"/?token={TOKEN}", follow_redirects=False).status_code == 303
     return session, client, Page(client, session)
