@@ -42,8 +42,8 @@ from prefevo.store import Store
 QUALITIES = ("eq1", "eq1-second-half", "eq1-last-quarter", "final", "-dEnd")
 
 
-def walk_qualities(episodes: Episodes, genomes: np.ndarray) -> tuple[dict[str, np.ndarray], ...]:
-    """Each quality of each genome's walk (higher is better), and its dEnd and fitness."""
+def walk_qualities(episodes: Episodes, genomes: np.ndarray) -> dict[str, np.ndarray]:
+    """Each quality of each genome's walk, higher is better (``-dEnd`` holds -dEnd)."""
     steps = episodes.task.steps
     weights = genomes.reshape(len(genomes), 4, 10)
     inputs = episodes.reset()
@@ -64,7 +64,7 @@ def walk_qualities(episodes: Episodes, genomes: np.ndarray) -> tuple[dict[str, n
         "final": form(terms[-1], 1),
         "-dEnd": -d_end,
     }
-    return qualities, {"d_end": d_end}
+    return qualities
 
 
 def main() -> None:
@@ -89,13 +89,13 @@ def main() -> None:
                 genomes = snapshot["genomes"]
                 if episodes is None or episodes.n != len(genomes):
                     episodes = Episodes(config.task, config.robot, n=len(genomes), threads=2)
-                qualities, facts = walk_qualities(episodes, genomes)
+                qualities = walk_qualities(episodes, genomes)
                 if not checked:  # the replay is the evaluation, bit for bit
                     direct = evaluate(genomes, config.task, config.robot)
                     assert np.array_equal(direct.fitness, qualities["eq1"]), "replay differs"
                     checked = True
                 populations[arm] += 1
-                near = np.flatnonzero(facts["d_end"] < args.near)
+                near = np.flatnonzero(-qualities["-dEnd"] < args.near)
                 if near.size == 0:
                     continue
                 for name, values in qualities.items():
@@ -107,7 +107,7 @@ def main() -> None:
         print(
             f"{arm}: {populations[arm]} populations replayed, {with_near} with a member "
             f"within {args.near:g} m of the light "
-            f"({sum(len(v) for v in [ranks[arm]['eq1']]) if with_near else 0} members)"
+            f"({len(ranks[arm]['eq1'])} members)"
         )
         if not with_near:
             continue
