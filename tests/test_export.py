@@ -37,9 +37,10 @@ def test_csv_tables_have_the_columns_and_rows(db, tmp_path):
         trials = store.trials()
         generations = sum(len(store.generations(t.id)) for t in trials)
         preferences = sum(len(store.preferences(t.id)) for t in trials)
-    assert set(written) == {"trials", "generations", "preferences"}
+    assert set(written) == {"trials", "generations", "preferences", "answers"}
     assert len(trials) == 7 + 10
-    assert [count for _, count in written.values()] == [len(trials), generations, preferences]
+    counts = [count for _, count in written.values()]
+    assert counts == [len(trials), generations, preferences, 0]  # no person answered here
     # real: 7 trials x 3; hand: six curves of 3, one of 2, and the running trial's one
     assert generations == 7 * 3 + (6 * 3 + 2) + 1
     rows = read_csv(tmp_path / "x" / "trials.csv")
@@ -64,6 +65,8 @@ def test_csv_tables_have_the_columns_and_rows(db, tmp_path):
     prefs = read_csv(tmp_path / "x" / "preferences.csv")
     assert list(prefs[0]) == [name for name, _ in export.PREFERENCE_COLUMNS]
     assert all(p["answer"] in {"1", "-1", "0"} for p in prefs)
+    header = (tmp_path / "x" / "answers.csv").read_text().splitlines()
+    assert header == [",".join(name for name, _ in export.ANSWER_COLUMNS)]
 
 
 def test_one_experiment_only(db, tmp_path):

@@ -4,6 +4,7 @@ earlier session file converts; an older store is read as it is and migrated on w
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import shutil
@@ -167,6 +168,18 @@ def test_every_analysis_command_reads_the_file_the_server_wrote(finished_session
     preferences = (out / "export" / "preferences.csv").read_text().splitlines()
     assert len(preferences) == 1 + len(choices)
     assert f",{PERSON_USER}," in preferences[1]
+    # the person's answers with their times, the undone one too
+    with (out / "export" / "answers.csv").open() as handle:
+        answers = list(csv.DictReader(handle))
+    assert [a["choice"] for a in answers if not a["undone_at"]] == choices
+    assert len(answers) == len(choices) + 1
+    assert all(float(a["seconds"]) >= 0 for a in answers)
+    assert {a["user_model"] for a in answers} == {PERSON_USER}
+    cli(capsys, "export", db, "--format", "store", "--out", out / "compact")
+    with Store(out / "compact" / "results.db", readonly=True) as compact:
+        kept = compact.query("SELECT choice, undone_at FROM web_answers ORDER BY id")
+        assert [row["choice"] for row in kept if row["undone_at"] is None] == choices
+        assert compact.query("SELECT * FROM web_meta") == []  # the secret stays home
     cli(capsys, "plot", db, "--out", out / "figures")
     assert (out / "figures" / f"fig3-{PERSON_EXPERIMENT}-{PERSON_USER}.png").exists()
     pytest.importorskip("pyoperon")

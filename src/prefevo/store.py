@@ -20,7 +20,6 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,21 +27,12 @@ import numpy as np
 
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
-from prefevo.store_schema import (
-    INSERT_GENERATION,
-    array_to_blob,
-    blob_to_array,
-    create_or_migrate,
-    sql_value,
-)
+from prefevo.store_reader import StoreError, StoreReader, TrialRow
+from prefevo.store_schema import INSERT_GENERATION, array_to_blob, create_or_migrate, sql_value
 
 __all__ = ["SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
 
 SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
-
-
-class StoreError(ValueError):
-    """The database cannot be used as asked (another config, not a prefevo store)."""
 
 
 def environment() -> dict[str, str]:
@@ -60,25 +50,11 @@ def environment() -> dict[str, str]:
     }
 
 
-@dataclass(frozen=True)
-class TrialRow:
-    id: int
-    experiment: str
-    grid_index: int
-    variant: str
-    user_model: str | None
-    replicate: int
-    seed: int
-    config_json: str
-    status: str
-    error: str | None
-    generations_done: int
-    best_d_end: float | None
-    user_stopped_at: int | None
+class Store(StoreReader):
+    """A results database. Open one per process; only one process should write.
 
-
-class Store:
-    """A results database. Open one per process; only one process should write."""
+    The queries are :class:`~prefevo.store_reader.StoreReader`'s; this class opens the
+    file and writes."""
 
     def __init__(
         self,
@@ -169,17 +145,6 @@ class Store:
                 "configuration; use another --out database or another experiment name"
             )
 
-    def experiment_config(self, name: str) -> dict[str, Any]:
-        row = self._db.execute(
-            "SELECT config_json FROM experiments WHERE name = ?", (name,)
-        ).fetchone()
-        if row is None:
-            raise StoreError(f"no experiment {name!r} in {str(self.path)!r}")
-        return dict(json.loads(row[0]))
-
-    def experiments(self) -> list[str]:
-        return [r[0] for r in self._db.execute("SELECT name FROM experiments ORDER BY created")]
-
     def add_trials(self, experiment: str, trials: Sequence[dict[str, Any]]) -> None:
         """Insert the grid's trials that are not there yet (dicts of TrialRow fields)."""
         with self.transaction() as db:
@@ -189,29 +154,6 @@ class Store:
                 ":user_model, :replicate, :seed, :config_json)",
                 [{"experiment": experiment, **t} for t in trials],
             )
-
-    def trials(self, experiment: str | None = None) -> list[TrialRow]:
-        query = (
-            "SELECT id, experiment, grid_index, variant, user_model, replicate, seed, "
-            "config_json, status, error, generations_done, best_d_end, user_stopped_at "
-            "FROM trials"
-        )
-        args: tuple[Any, ...] = ()
-        if experiment is not None:
-            query += " WHERE experiment = ?"
-            args = (experiment,)
-        rows = self._db.execute(query + " ORDER BY experiment, grid_index", args)
-        return [TrialRow(*row) for row in rows]
-
-    def trial(self, trial_id: int) -> TrialRow:
-        for row in self._db.execute(
-            "SELECT id, experiment, grid_index, variant, user_model, replicate, seed, "
-            "config_json, status, error, generations_done, best_d_end, user_stopped_at "
-            "FROM trials WHERE id = ?",
-            (trial_id,),
-        ):
-            return TrialRow(*row)
-        raise StoreError(f"no trial {trial_id} in {str(self.path)!r}")
 
     def mark_running(self, trial_id: int) -> None:
         with self.transaction() as db:
@@ -254,12 +196,6 @@ class Store:
                 db.execute(
                     "UPDATE trials SET generations_done = ? WHERE id = ?", (generation, trial_id)
                 )
-
-    def checkpoint(self, trial_id: int) -> tuple[int, bytes] | None:
-        row = self._db.execute(
-            "SELECT generation, blob FROM checkpoints WHERE trial_id = ?", (trial_id,)
-        ).fetchone()
-        return None if row is None else (int(row[0]), bytes(row[1]))
 
     def finish(self, trial_id: int, result: Any) -> None:
         """Store a TrialResult and mark the trial done; its checkpoint is dropped."""
@@ -367,88 +303,6 @@ class Store:
                 "wall_seconds = NULL, finished = NULL WHERE id = ?",
                 (generation, trial_id),
             )
-
-    # --- reading ----------------------------------------------------------------------
-
-    def query(self, sql: str, params: Sequence[Any] | dict[str, Any] = ()) -> list[sqlite3.Row]:
-        """The rows of one SELECT, read under the store's lock: for a module that keeps
-        tables of its own in the store (:mod:`prefevo.web.db`)."""
-        with self._lock:
-            return self._db.execute(sql, params).fetchall()
-
-    def tables(self) -> set[str]:
-        """The tables the file has (a version 1 store read as it is lacks ``web_*``)."""
-        rows = self.query("SELECT name FROM sqlite_master WHERE type = 'table'")
-        return {str(row[0]) for row in rows}
-
-    def generations(self, trial_id: int) -> list[dict[str, Any]]:
-        rows = self._db.execute(
-            "SELECT * FROM generations WHERE trial_id = ? ORDER BY generation", (trial_id,)
-        )
-        return [dict(row) for row in rows]
-
-    def curves(self, experiment: str) -> dict[int, np.ndarray]:
-        """best_d_end per generation of every done trial of an experiment."""
-        rows = self._db.execute(
-            "SELECT g.trial_id, g.best_d_end FROM generations g JOIN trials t "
-            "ON t.id = g.trial_id WHERE t.experiment = ? AND t.status = 'done' "
-            "ORDER BY g.trial_id, g.generation",
-            (experiment,),
-        )
-        curves: dict[int, list[float]] = {}
-        for trial_id, value in rows:
-            curves.setdefault(trial_id, []).append(value)
-        return {k: np.array(v) for k, v in curves.items()}
-
-    def snapshots(self, trial_id: int) -> list[dict[str, Any]]:
-        """Population snapshots (generation, genomes (n, 40), ids, ages), oldest first."""
-        rows = self._db.execute(
-            "SELECT generation, genomes, ids, ages FROM snapshots WHERE trial_id = ? "
-            "ORDER BY generation",
-            (trial_id,),
-        )
-        return [
-            {
-                "generation": int(r[0]),
-                "genomes": blob_to_array(r[1]),
-                "ids": blob_to_array(r[2]),
-                "ages": blob_to_array(r[3]),
-            }
-            for r in rows
-        ]
-
-    def preferences(self, trial_id: int) -> list[dict[str, int]]:
-        rows = self._db.execute(
-            "SELECT first_id AS first, second_id AS second, answer, generation "
-            "FROM preferences WHERE trial_id = ? ORDER BY seq",
-            (trial_id,),
-        )
-        return [dict(row) for row in rows]
-
-    def result(self, trial_id: int) -> dict[str, Any]:
-        row = self._db.execute("SELECT * FROM results WHERE trial_id = ?", (trial_id,)).fetchone()
-        if row is None:
-            raise StoreError(f"trial {trial_id} has no final result (not finished)")
-        out: dict[str, Any] = {"summary": json.loads(row["summary_json"])}
-        for name in ("final_genomes", "final_ages", "final_qualities", "final_ids", "final_d_end"):
-            out[name] = blob_to_array(row[name])
-        out["user_model"] = row["user_model"]
-        return out
-
-    @property
-    def compact_of(self) -> str | None:
-        """For a compact store (``prefevo export --format store``): the file it was
-        made from; None for a full store."""
-        row = self._db.execute("SELECT value FROM meta WHERE key = 'compact_of'").fetchone()
-        return None if row is None else str(row[0])
-
-    def environment_of(self, trial_id: int) -> dict[str, str | None]:
-        row = self._db.execute(
-            "SELECT prefevo_version, numpy_version, mujoco_version, machine FROM trials "
-            "WHERE id = ?",
-            (trial_id,),
-        ).fetchone()
-        return dict(row) if row else {}
 
 
 def _append(

@@ -1,20 +1,24 @@
 """Export a results database as flat tables for pandas or R: CSV or Parquet.
 
-Three tables, one file each:
+Four tables, one file each:
 
 * ``trials``: one row per trial of every status, with the versions and machine that
   ran it and, for finished trials, CPU and wall time and the number of preferences;
 * ``generations``: one row per trial and generation (the Fig. 3 measure is
   ``best_d_end``), with the trial's experiment, variant, user model, replicate,
   seed and status, so it can be grouped without a join;
-* ``preferences``: every answer the user gave, with the same trial columns.
+* ``preferences``: every answer the user gave, with the same trial columns;
+* ``answers``: every answer a person gave on the web page (``prefevo serve``), those
+  undone included, with when the page showed the pair, when it was answered and how
+  long the person looked; empty for a store of surrogate users only.
 
 Trials that are still running are exported too (filter on ``status == "done"``
 for comparable results).
 
 ``store`` format (:func:`export_compact_store`): a compact copy of the results store
 itself, what the project commits. Every table the analysis reads (experiments,
-trials, generations, preferences, final populations) is kept; checkpoints, population
+trials, generations, preferences, final populations, a person's answers) is kept;
+the web page's secrets and checkpoints, population
 snapshots and the pickled user models are left out (they are large, and pickles load
 only in the scikit-learn version that wrote them and are unsafe from a stranger).
 Every reader works on it (``report``, ``plot``, ``export``, ``show`` of the final
@@ -89,10 +93,28 @@ PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
     ("answer", "int64"),
     ("generation", "int64"),
 )
+ANSWER_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
+    ("question", "int64"),
+    ("request_id", "string"),
+    ("generation", "int64"),
+    ("first", "int64"),
+    ("second", "int64"),
+    ("left", "int64"),
+    ("right", "int64"),
+    ("choice", "string"),
+    ("answer", "int64"),
+    ("shown_at", "float64"),
+    ("answered_at", "float64"),
+    ("seconds", "float64"),
+    ("undone_at", "float64"),
+)
+"""Times are the server's clock, seconds since the epoch; ``seconds`` is how long the
+pair was on the page before the answer."""
 TABLES: dict[str, tuple[tuple[str, str], ...]] = {
     "trials": TRIAL_COLUMNS,
     "generations": GENERATION_COLUMNS,
     "preferences": PREFERENCE_COLUMNS,
+    "answers": ANSWER_COLUMNS,
 }
 
 
@@ -127,6 +149,21 @@ def _preference_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict
             yield {**common, "seq": seq, **answer}
 
 
+def _answer_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict[str, Any]]:
+    if "web_answers" not in store.tables():
+        return  # a store from before a person's session could be one of its trials
+    for row in rows:
+        common = {"trial_id": row.id, **{key: getattr(row, key) for key in _TRIAL_KEYS}}
+        for answer in store.query(
+            "SELECT question, request_id, generation, first_key AS first, "
+            "second_key AS second, left_key AS left, right_key AS right, choice, answer, "
+            "shown_at, answered_at, answered_at - shown_at AS seconds, undone_at "
+            "FROM web_answers WHERE trial_id = ? ORDER BY id",
+            (row.id,),
+        ):
+            yield {**common, **dict(answer)}
+
+
 def _write_csv(path: Path, columns: tuple[tuple[str, str], ...], records: Iterable[dict]) -> int:
     names = [name for name, _ in columns]
     count = 0
@@ -157,7 +194,7 @@ def _write_parquet(
 def export_tables(
     store: Store, out_dir: str | Path, fmt: str = "csv", experiment: str | None = None
 ) -> dict[str, tuple[Path, int]]:
-    """Write trials, generations and preferences as ``<table>.<fmt>`` under ``out_dir``.
+    """Write the four tables as ``<table>.<fmt>`` under ``out_dir``.
 
     ``experiment`` limits the export to one experiment (default: all). Returns each
     table's path and row count. Raises StoreError for an unknown experiment and
@@ -178,6 +215,7 @@ def export_tables(
         "trials": (_trial_record(store, row) for row in rows),
         "generations": _generation_records(store, rows),
         "preferences": _preference_records(store, rows),
+        "answers": _answer_records(store, rows),
     }
     written = {}
     for name, records in sources.items():
@@ -188,25 +226,25 @@ def export_tables(
 
 #: Tables copied whole into a compact store (``results`` is copied without its
 #: pickled user models; ``checkpoints`` and ``snapshots`` stay empty).
-_COMPACT_TABLES = ("experiments", "trials", "generations", "preferences")
+_COMPACT_TABLES = ("experiments", "trials", "generations", "preferences", "web_answers")
 
 
 def _copy_compact(
     source: Store, target: Store, experiments: list[str], trial_ids: list[int], compact_of: str
 ) -> None:
     """Copy ``source``'s experiments and trials, without checkpoints, snapshots or
-    pickled user models (nor the web's tables: a session's secret stays home), into
-    the new store ``target``."""
+    pickled user models, into the new store ``target``. Of the web's tables only a
+    person's answers come along (a session's secret stays home)."""
     marks = ", ".join("?" * len(trial_ids)) or "NULL"
     names = ", ".join("?" * len(experiments)) or "NULL"
+    copied = [("experiments", f"name IN ({names})", experiments)] + [
+        (table, f"{'id' if table == 'trials' else 'trial_id'} IN ({marks})", trial_ids)
+        for table in _COMPACT_TABLES[1:]
+        if table in source.tables()  # a store of version 1 has no web_answers
+    ]
     with target.transaction() as db:
         db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
-        for table, where, args in (
-            ("experiments", f"name IN ({names})", experiments),
-            ("trials", f"id IN ({marks})", trial_ids),
-            ("generations", f"trial_id IN ({marks})", trial_ids),
-            ("preferences", f"trial_id IN ({marks})", trial_ids),
-        ):
+        for table, where, args in copied:
             columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
             rows = source.query(f"SELECT {', '.join(columns)} FROM {table} WHERE {where}", args)
             insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
