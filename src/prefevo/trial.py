@@ -33,7 +33,7 @@ from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.trial_result import TrialResult
 from prefevo.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
-from prefevo.users.base import ShownPolicy, User
+from prefevo.users.base import User
 from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
@@ -236,8 +236,7 @@ class Trial:
         The model no longer changes then, so s* does not either."""
         if self.user_stopped_at is None or not self.shown.policies:
             return None
-        past = [p.max_y > self.config.task.cleared_y for p in self.shown.policies]
-        rows = [i for i, cleared in enumerate(past) if cleared] or list(range(len(past)))
+        rows = self.shown.past(self.config.task.cleared_y) or list(range(len(self.shown.ids)))
         shown = self.shown.policies
         if isinstance(self.model, OracleModel):
             scores = self.model.predict(
@@ -257,21 +256,11 @@ class Trial:
     # --- queries (section 2.2) --------------------------------------------------------
 
     def _show(self, slot: int) -> int:
-        p = self.population
-        policy = ShownPolicy(
-            key=int(self.search.ids[slot]),
-            d_edge=float(p.d_edge[slot]),
-            d_end=float(p.d_end[slot]),
-            max_y=float(p.max_y[slot]),
-            position_half=(float(p.position_half[slot, 0]), float(p.position_half[slot, 1])),
-            position_end=(float(p.position_end[slot, 0]), float(p.position_end[slot, 1])),
-            genome=self.search.genomes[slot].copy(),
-        )
-        row = self.preferences.add(policy.key)
-        self.shown.ids.append(policy.key)
-        self.shown.policies.append(policy)
-        self.shown.inputs.append(self._features(p.as_behaviors().take([slot]))[0])
-        return row
+        """Show the member in ``slot`` to the user: a new row of P."""
+        key, genome = int(self.search.ids[slot]), self.search.genomes[slot]
+        inputs = self._features(self.population.as_behaviors().take([slot]))[0]
+        self.shown.add(self.population.policy(slot, key, genome), inputs)
+        return self.preferences.add(key)
 
     def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
         if self.config.stop_rule == "shown":

@@ -43,6 +43,18 @@ class PopulationBehaviors:
     def as_behaviors(self) -> Behaviors:
         return Behaviors(**{name: getattr(self, name) for name in self.__dataclass_fields__})
 
+    def policy(self, slot: int, key: int, genome: np.ndarray) -> ShownPolicy:
+        """The member in ``slot`` as the user sees it (``key``: its genome id)."""
+        return ShownPolicy(
+            key=key,
+            d_edge=float(self.d_edge[slot]),
+            d_end=float(self.d_end[slot]),
+            max_y=float(self.max_y[slot]),
+            position_half=(float(self.position_half[slot, 0]), float(self.position_half[slot, 1])),
+            position_end=(float(self.position_end[slot, 0]), float(self.position_end[slot, 1])),
+            genome=genome.copy(),
+        )
+
 
 @dataclass
 class ShownPolicies:
@@ -51,6 +63,16 @@ class ShownPolicies:
     ids: list[int] = field(default_factory=list)
     policies: list[ShownPolicy] = field(default_factory=list)
     inputs: list[np.ndarray] = field(default_factory=list)
+
+    def add(self, policy: ShownPolicy, inputs: np.ndarray) -> None:
+        """A policy shown next, with the user model's inputs for it."""
+        self.ids.append(policy.key)
+        self.policies.append(policy)
+        self.inputs.append(inputs)
+
+    def past(self, cleared_y: float) -> list[int]:
+        """The rows of the policies that got past the barrier (max y above ``cleared_y``)."""
+        return [row for row, policy in enumerate(self.policies) if policy.max_y > cleared_y]
 
 
 def fs_ppl_quality(
