@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from prefevo import code_version
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
 from prefevo.store_reader import StoreError, StoreReader, TrialRow
@@ -37,9 +38,7 @@ SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 
 def environment() -> dict[str, str]:
     """Versions and machine recorded with each trial."""
-    import mujoco
-
-    from prefevo import code_version
+    import mujoco  # the version only, when a trial starts: readers stay light
 
     return {
         "prefevo_version": code_version(),

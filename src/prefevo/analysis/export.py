@@ -33,14 +33,11 @@ import csv
 import sqlite3
 from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from prefevo.analysis.experiment_data import resolve_experiment
 from prefevo.extras import optional_import
-from prefevo.store import GENERATION_FIELDS
-
-if TYPE_CHECKING:
-    from prefevo.store import Store, TrialRow
+from prefevo.store import GENERATION_FIELDS, Store, StoreError, TrialRow
 
 FORMATS = ("csv", "parquet", "store")
 
@@ -264,8 +261,6 @@ def export_compact_store(store: Store, target: str | Path, experiment: str | Non
     """Write a compact results store at ``target`` (see the module docstring); returns
     the number of trials copied. ``target`` must not exist: an export never
     overwrites a database, least of all its own source."""
-    from prefevo.store import Store, StoreError
-
     target = Path(target)
     if target.exists():
         raise StoreError(f"{str(target)!r} exists already; a compact store is written new")

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prefevo import __version__
 from prefevo.analysis.document import Document
 from prefevo.analysis.experiment_data import (
     CONDITION_TITLES,
@@ -212,8 +213,6 @@ def _environments(store: Store, rows: Sequence[TrialRow]) -> list[list[str]]:
 
 
 def _reporter_versions() -> str:
-    from prefevo import __version__
-
     parts = [f"prefevo {__version__}", f"python {platform.python_version()}"]
     parts.append(f"numpy {np.__version__}")
     for name in ("scipy", "matplotlib"):
