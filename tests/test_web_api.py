@@ -654,6 +654,38 @@ def test_a_look_ahead_keeps_the_training_done_while_the_person_watched(tmp_path)
         session.close()
 
 
+def test_a_look_ahead_that_ran_to_the_end_is_stored_as_the_result_when_chosen(tmp_path):
+    # rounds at generations 0 (one pair) and 2 (two pairs); after the last pair's
+    # look-aheads start they run generation 2 out, and the budget with it
+    session = Session(web_config(generations=3), tmp_path / "s.db")
+    session.start()
+    try:
+        for question in range(2):
+            wait_pending(session, question)
+            session.answer(question, "left", rid())
+        wait_pending(session, 2)
+        line = session.pending.line
+
+        def all_finished(s: Session) -> bool:
+            return len(line.forks) == 3 and all(f.finished for f in line.forks.values())
+
+        assert session.wait_for(all_finished, WAIT)
+        assert session.db.store.trial(session.db.trial_id).status == "running"
+        forks = dict(line.forks)
+        stored, _ = session.answer(2, "right", rid())
+        chosen = forks[stored.answer]
+        assert session.live is chosen
+        assert views.state(session)["status"] == "finished"
+        row = session.db.store.trial(session.db.trial_id)
+        assert (row.status, row.generations_done) == ("done", 3)
+        result = session.db.store.result(row.id)
+        np.testing.assert_array_equal(result["final_genomes"], chosen.trial.search.genomes)
+        assert result["summary"]["preferences"] == 3
+        assert [r["generation"] for r in session.db.records()] == [0, 1, 2]
+    finally:
+        session.close()
+
+
 def test_without_look_ahead_the_model_trains_until_the_answer(tmp_path):
     session = Session(web_config(), tmp_path / "s.db", lookahead=False)
     session.start()
