@@ -7,6 +7,7 @@ import pytest
 from prefevo.calibrate import CalibrationPlan, measure, run_calibration
 from prefevo.cli import main
 from prefevo.errors import ConfigError
+from prefevo.experiment import experiment_from_dict, grid
 from prefevo.store import Store
 from prefevo.world import load_world, world_from_dict, world_named
 
@@ -38,22 +39,33 @@ def test_calibration_table_matches_its_trials(tmp_path):
         assert measure(plan, store) == table  # measuring again reads the same trials
 
 
-def test_the_bound_adds_oracle_ppl_and_leaves_the_other_arms_as_they_are(tmp_path):
+@pytest.mark.parametrize(
+    ("option", "suffix", "arm"),
+    [("bound", "bound", ("ppl", "oracle")), ("learned", "learned", ("fs-ppl", "mlp"))],
+)
+def test_an_added_arm_runs_alone_and_leaves_the_other_arms_as_they_are(
+    tmp_path, option, suffix, arm
+):
     plain = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,))
-    bound = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,), bound=True)
-    assert bound.name == plain.name
+    more = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,), **{option: True})
+    assert more.name == plain.name
     with Store(tmp_path / "c.db") as store:
         table = run_calibration(plain, store, workers=1)
         before = {r.id: store.generations(r.id) for r in store.trials(plain.name)}
-        with_bound = run_calibration(bound, store, workers=1)
-        # adding the bound runs only its own trials; the others are read as they were
+        with_arm = run_calibration(more, store, workers=1)
+        # adding the arm runs only its own trials; the others are read as they were
         assert {r.id: store.generations(r.id) for r in store.trials(plain.name)} == before
-        extra = store.trials(f"{plain.name}-bound")
-        assert [(r.variant, r.user_model, r.status) for r in extra] == [("ppl", "oracle", "done")]
+        extra = store.trials(f"{plain.name}-{suffix}")
+        assert [(r.variant, r.user_model, r.status) for r in extra] == [(*arm, "done")]
+        # and it is the trial it would be in one grid with the others
+        every_arm = {"variants": ["fs", "ppl", "fs-ppl"], "user_models": ["oracle", "mlp"]}
+        together = experiment_from_dict({**plain.experiment().model_dump(), **every_arm})
+        (same,) = [t for t in grid(together) if (t.variant, t.user_model) == arm]
+        assert extra[0].seed == same.config.seed
     assert set(table["search"]) == {"fs", "fs-ppl (oracle)"}
-    assert set(with_bound["search"]) == {"fs", "ppl (oracle)", "fs-ppl (oracle)"}
-    for arm in table["search"]:
-        assert with_bound["search"][arm] == table["search"][arm]
+    assert set(with_arm["search"]) == {"fs", "fs-ppl (oracle)", f"{arm[0]} ({arm[1]})"}
+    for name in table["search"]:
+        assert with_arm["search"][name] == table["search"][name]
 
 
 def test_world_files_list_every_problem(tmp_path):

@@ -59,7 +59,7 @@ class CalibrationPlan:
     seed: int = 2026
     """The experiment seed (a calibration's trials are not the replication's)."""
     learned: bool = False
-    """Also run FS-PPL with the paper's learned 6-3-1 model."""
+    """Also run FS-PPL with the paper's learned 6-3-1 model (``NAME-learned``)."""
     bound: bool = False
     """Also run PPL with the oracle: the search guided by eq. 5 known exactly (edge at
     T/2 and light at T, no fitness), the most a user's guidance can give in this world
@@ -75,25 +75,25 @@ class CalibrationPlan:
 
     @property
     def name(self) -> str:
-        kind = "-learned" if self.learned else ""
         options = "".join(f"-{key}-{value}" for key, value in sorted(self.trial.items()))
-        return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{kind}{options}"
+        return f"calibrate-{self.world.name}-s{self.seed}-g{max(self.budgets)}{options}"
 
     def experiment(self) -> ExperimentConfig:
-        """FS and FS-PPL (oracle, and learned with ``learned``)."""
-        return self._experiment(
-            self.name, ["fs", "fs-ppl"], ["oracle", "mlp"] if self.learned else ["oracle"]
-        )
+        """FS and oracle FS-PPL, what every calibration runs."""
+        return self._experiment(self.name, ["fs", "fs-ppl"], ["oracle"])
 
     def experiments(self) -> list[ExperimentConfig]:
-        """What the calibration runs: :meth:`experiment`, and with ``bound`` oracle PPL
-        as an experiment of its own (``NAME-bound``), so that adding the bound to a
-        calibration already run adds only its trials. A trial's seed is its place in
-        the grid (prefevo.experiment.trial_seed), not its experiment's name."""
-        main = self.experiment()
-        if not self.bound:
-            return [main]
-        return [main, self._experiment(f"{self.name}-bound", ["ppl"], ["oracle"])]
+        """What the calibration runs: :meth:`experiment`; with ``learned``, FS-PPL with
+        the 6-3-1 model as an experiment of its own (``NAME-learned``); with ``bound``,
+        oracle PPL likewise (``NAME-bound``). So adding an arm to a calibration already
+        run runs only its trials: a trial's seed is its place in the grid
+        (prefevo.experiment.trial_seed), not its experiment's name."""
+        out = [self.experiment()]
+        if self.learned:
+            out.append(self._experiment(f"{self.name}-learned", ["fs-ppl"], ["mlp"]))
+        if self.bound:
+            out.append(self._experiment(f"{self.name}-bound", ["ppl"], ["oracle"]))
+        return out
 
     def _experiment(self, name: str, variants: list[str], models: list[str]) -> ExperimentConfig:
         return experiment_from_dict(

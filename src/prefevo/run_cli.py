@@ -368,7 +368,9 @@ def register(commands: Any) -> None:
     )
     calibrate.add_argument("--seed", type=non_negative_int, default=2026, help="experiment seed")
     calibrate.add_argument(
-        "--learned", action="store_true", help="also FS-PPL with the paper's learned model"
+        "--learned",
+        action="store_true",
+        help="also FS-PPL with the paper's learned model (experiment NAME-learned)",
     )
     calibrate.add_argument(
         "--bound",
