@@ -83,6 +83,8 @@ def _cases() -> list[tuple[str, list[str]]]:
         ),
         ("serve --convert with --variant", ["serve", "--convert", "web.db", "--variant", "ppl"]),
         ("serve --experiment empty", ["serve", "--experiment", " ", "--db", "n.db", "--port", "0"]),
+        ("serve --session a path", ["serve", "--session", "../x", "--db", "n.db", "--port", "0"]),
+        ("serve --session empty", ["serve", "--session", "", "--db", "n.db", "--port", "0"]),
     ]
     outputs = {
         "show --out a file": ["show", "t.db", "--trial", "1", "--out", "afile"],

@@ -23,7 +23,7 @@ from prefevo.driver import register_single_trial  # noqa: E402
 from prefevo.store import Store  # noqa: E402
 from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER  # noqa: E402
 from prefevo.web import views  # noqa: E402
-from prefevo.web.db import SessionDB  # noqa: E402
+from prefevo.web.db import SessionDB, SessionDBError, find_session, session_names  # noqa: E402
 from prefevo.web.legacy import LEGACY_SCHEMA  # noqa: E402
 from prefevo.web.session import Session  # noqa: E402
 from stored_trials import make_stored_trial  # noqa: E402
@@ -217,6 +217,34 @@ def test_a_person_and_surrogates_in_one_report(tmp_path, capsys):
         assert store.trial(surrogate).user_model == "mlp"
 
 
+def test_a_store_holds_a_session_per_person_and_resumes_each_by_name(tmp_path, capsys):
+    db = tmp_path / "study.db"
+    alice, bob = config(), config(seed=9)
+    assert run_to_the_end(db, alice, undo_at=None, name="alice")
+    assert run_to_the_end(db, bob, undo_at=None, name="bob")
+    with Store(db, readonly=True) as store:
+        names = session_names(store)
+        assert set(names) == {"alice", "bob"} and len(set(names.values())) == 2
+        rows = {row.id: row for row in store.trials()}
+        assert all(
+            rows[i].status == "done" and rows[i].user_model == PERSON_USER for i in names.values()
+        )
+        assert json.loads(rows[names["bob"]].config_json)["seed"] == 9
+        assert find_session(store) is None  # neither is the default session
+    for name, cfg in (("alice", alice), ("bob", bob)):
+        session = Session(cfg, db, name=name)
+        try:
+            assert session.db.trial_id == names[name]
+        finally:
+            session.close()
+    with pytest.raises(SessionDBError, match="'bob' with another configuration"):
+        Session(alice, db, name="bob")
+    # both in one report: the person condition has two PPL trials
+    numbers = json.loads(cli(capsys, "report", db, "--json"))
+    (condition,) = numbers["conditions"]
+    assert condition["condition"] == PERSON_USER and condition["variants"]["ppl"]["n"] == 2
+
+
 def test_an_undo_after_the_end_reopens_the_trial(tmp_path):
     db = tmp_path / "results.db"
     person = config("fs-ppl", task={"steps": 100, "cleared_y": -50.0})
@@ -321,7 +349,7 @@ def test_an_earlier_session_file_converts_and_resumes_where_it_was(tmp_path, cap
     finally:
         again.close()
     assert main(["serve", "--convert", str(old), "--db", str(new)]) == 2
-    assert "holds a session already" in capsys.readouterr().err
+    assert "holds session 'default' already" in capsys.readouterr().err
 
 
 def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, capsys):

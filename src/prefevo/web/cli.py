@@ -3,6 +3,8 @@
 The session is a trial of the results store ``--db`` (:mod:`prefevo.web.db`): a new
 store, or one with other trials and experiments beside it (``--experiment`` puts
 the person's trial in one of them, to compare it with its trials in one report).
+A store holds any number of sessions by name (``--session``: one per person of a
+study, all in one report).
 ``--convert OLD.db`` turns a session file of an earlier ``prefevo serve`` into such
 a store (:mod:`prefevo.web.legacy`) and exits.
 
@@ -18,6 +20,7 @@ import argparse
 import contextlib
 import ipaddress
 import json
+import re
 import socket
 import sys
 from pathlib import Path
@@ -25,8 +28,10 @@ from typing import Any
 
 from prefevo.errors import UsageError
 from prefevo.vocabulary import PERSON_EXPERIMENT, PREFERENCE_VARIANTS
+from prefevo.web.db import DEFAULT_SESSION
 
 DEFAULT_DB = "prefevo-session.db"
+SESSION_NAME = re.compile(r"[\w.-]{1,64}", re.ASCII)
 DEFAULT_PORT = 8765
 
 
@@ -52,6 +57,13 @@ def register(commands: Any) -> None:
         metavar="NAME",
         help=f"the store's experiment a new session joins or creates (default: "
         f"{PERSON_EXPERIMENT}); name one whose trials it is to be compared with",
+    )
+    serve.add_argument(
+        "--session",
+        default=DEFAULT_SESSION,
+        metavar="NAME",
+        help=f"the session of the store to resume or begin (default: {DEFAULT_SESSION}); "
+        "a store holds any number, one per person, say",
     )
     serve.add_argument(
         "--convert",
@@ -100,9 +112,9 @@ def _requested(args: argparse.Namespace) -> dict[str, Any]:
     return raw
 
 
-def session_config(db: Path, requested: dict[str, Any]) -> Any:
-    """The TrialConfig to serve: the stored session's (options given must agree with
-    it), or a new one from the options, variant fs-ppl by default."""
+def session_config(db: Path, requested: dict[str, Any], name: str = DEFAULT_SESSION) -> Any:
+    """The TrialConfig to serve: the stored session ``name``'s (options given must
+    agree with it), or a new one from the options, variant fs-ppl by default."""
     from prefevo.config import trial_config
     from prefevo.files import Kind, identify
     from prefevo.store import StoreError
@@ -114,7 +126,7 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
     found = None
     if identify(db).kind is Kind.RESULTS:
         try:
-            found = read_session(db)
+            found = read_session(db, name)
         except (StoreError, SessionDBError) as error:
             raise UsageError(str(error)) from None
     if found is None:
@@ -126,8 +138,8 @@ def session_config(db: Path, requested: dict[str, Any]) -> Any:
             flag = "--" + key.replace("_", "-")
             shown = "another task" if key == "task" else repr(dumped.get(key))
             raise UsageError(
-                f"the session in {str(db)!r} was started with {flag} {shown}; leave "
-                f"{flag} out to resume it, or give another --db for a new session"
+                f"session {name!r} in {str(db)!r} was started with {flag} {shown}; leave "
+                f"{flag} out to resume it, or give another --session for a new session"
             )
     return config
 
@@ -147,7 +159,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
     if problem is not None:
         raise UsageError(problem)
     try:
-        db = convert(args.convert, args.db, args.experiment)
+        db = convert(args.convert, args.db, args.experiment, args.session)
     except SessionDBError as error:
         raise UsageError(str(error)) from None
     try:
@@ -160,7 +172,8 @@ def cmd_convert(args: argparse.Namespace) -> int:
         f"experiment {trial.experiment!r} ({trial.variant}, {answers} answers, "
         f"{trial.generations_done} generations, {trial.status})"
     )
-    print(f"    Resume it with: prefevo serve --db {args.db}")
+    again = "" if args.session == DEFAULT_SESSION else f" --session {args.session}"
+    print(f"    Resume it with: prefevo serve --db {args.db}{again}")
     return 0
 
 
@@ -213,6 +226,10 @@ def bind(host: str, port: int) -> socket.socket:
 def cmd_serve(args: argparse.Namespace) -> int:
     if args.experiment is not None and not args.experiment.strip():
         raise UsageError("--experiment must name an experiment, got an empty name")
+    if not SESSION_NAME.fullmatch(args.session):
+        raise UsageError(
+            f"--session must be 1 to 64 letters, digits, '.', '-' or '_', got {args.session!r}"
+        )
     if args.convert is not None:
         return cmd_convert(args)
     try:
@@ -232,12 +249,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # (catch_warnings in UserModel.train is not thread-safe, so filter for the process)
     warnings.filterwarnings("ignore", category=ConvergenceWarning)
     db = Path(args.db)
-    config = session_config(db, _requested(args))
+    config = session_config(db, _requested(args), args.session)
     sock = bind(args.host, args.port)
     port = int(sock.getsockname()[1])
     try:
         try:
-            session = Session(config, db, experiment=args.experiment)
+            session = Session(config, db, experiment=args.experiment, name=args.session)
         except SessionDBError as error:
             raise UsageError(str(error)) from None
         try:
@@ -263,8 +280,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 )
             url = f"http://{_url_host(args.host)}:{port}/?token={token}"
             print(
-                f"prefevo serve: {config.variant}, trial {session.db.trial_id} of experiment "
-                f"{session.db.experiment!r} in the results store {db}"
+                f"prefevo serve: session {args.session!r}, {config.variant}, trial "
+                f"{session.db.trial_id} of experiment {session.db.experiment!r} in the "
+                f"results store {db}"
             )
             print(f"    Open this link in a browser:  {url}")
             print("    Stop with Ctrl+C; every answer is kept, and the same command resumes.")

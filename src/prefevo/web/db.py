@@ -20,8 +20,10 @@ a restart with the same file resumes from the checkpoints and the stored answers
 snapshots and result after the answer's round are deleted with it, and the trial
 is running again.
 
-A store holds at most one session (the one ``prefevo serve --db`` resumes); it may
-hold any other trials and experiments beside it.
+A store holds any number of sessions, each named (``prefevo serve --session NAME``,
+default :data:`DEFAULT_SESSION`: one per person of a study, say), and any other
+trials and experiments beside them. A session's name is its ``web_meta`` key
+``session``; one stored before sessions had names is the default one.
 
 Thread safety: the store's connection is shared by the HTTP handlers and the
 search's threads, one transaction at a time (:meth:`prefevo.store.Store.transaction`).
@@ -43,6 +45,11 @@ from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 
 PERSON_EXPERIMENT_CONFIG = {"kind": "a person's sessions (prefevo serve), one trial each"}
 
+DEFAULT_SESSION = "default"
+"""The name of the session ``prefevo serve`` resumes unless ``--session`` names one."""
+SESSION_KEY = "session"
+"""The ``web_meta`` key of a session's name."""
+
 
 class SessionDBError(Exception):
     """The file cannot hold this session: not a results store, another session's."""
@@ -57,49 +64,51 @@ class StoredSession:
     config_json: str
 
 
-def find_session(store: Store) -> StoredSession | None:
-    """The session a store holds (None if none); SessionDBError if it holds several."""
+def session_names(store: Store) -> dict[str, int]:
+    """Every session the store holds: its name and its trial's id, oldest first."""
     if "web_meta" not in store.tables():  # a version 1 store, read as it is
-        return None
+        return {}
     rows = store.query(
-        "SELECT id, experiment, config_json FROM trials WHERE user_model = ? AND id IN "
-        "(SELECT trial_id FROM web_meta) ORDER BY id",
-        (PERSON_USER,),
+        "SELECT t.id, (SELECT value FROM web_meta m WHERE m.trial_id = t.id AND m.key = ?) "
+        "FROM trials t WHERE t.user_model = ? AND t.id IN (SELECT trial_id FROM web_meta) "
+        "ORDER BY t.id",
+        (SESSION_KEY, PERSON_USER),
     )
-    if len(rows) > 1:
-        ids = ", ".join(str(row[0]) for row in rows)
-        raise SessionDBError(
-            f"{str(store.path)!r} holds several sessions (trials {ids}); prefevo serve "
-            "resumes a store of one"
-        )
-    return StoredSession(int(rows[0][0]), str(rows[0][1]), str(rows[0][2])) if rows else None
+    return {str(name or DEFAULT_SESSION): int(trial_id) for trial_id, name in rows}
 
 
-def read_session(path: str | Path) -> StoredSession | None:
-    """The session in the results store at ``path``, read without writing (None for
-    a missing file or a store without one). StoreError for a file that is no store."""
+def find_session(store: Store, name: str = DEFAULT_SESSION) -> StoredSession | None:
+    """The session called ``name`` in a store (None if there is none by that name)."""
+    trial_id = session_names(store).get(name)
+    if trial_id is None:
+        return None
+    row = store.trial(trial_id)
+    return StoredSession(row.id, row.experiment, row.config_json)
+
+
+def read_session(path: str | Path, name: str = DEFAULT_SESSION) -> StoredSession | None:
+    """The session ``name`` in the results store at ``path``, read without writing
+    (None for a missing file or a store without it). StoreError for a file that is
+    no store."""
     with Store(path, readonly=True) as store:
-        return find_session(store)
+        return find_session(store, name)
 
 
 class SessionDB:
-    """The session in a results store; see the module docstring.
+    """The session ``name`` in a results store; see the module docstring.
 
     Opening it creates the store, or migrates an older one; :meth:`create` adds the
     session's trial where there is none yet (:attr:`trial_id` is None until then).
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, name: str = DEFAULT_SESSION) -> None:
         self.path = Path(path)
+        self.name = name
         try:
             self.store = Store(self.path, durable=True, threaded=True)
         except StoreError as error:
             raise SessionDBError(str(error)) from None
-        try:
-            found = find_session(self.store)
-        except SessionDBError:
-            self.store.close()
-            raise
+        found = find_session(self.store, name)
         self.trial_id: int | None = None if found is None else found.trial_id
         self.experiment: str | None = None if found is None else found.experiment
 
@@ -128,7 +137,8 @@ class SessionDB:
         to join (a person beside its surrogates) or to create; default
         :data:`PERSON_EXPERIMENT`."""
         if self.trial_id is not None:
-            raise SessionDBError(f"{str(self.path)!r} holds a session already")
+            raise SessionDBError(f"{str(self.path)!r} holds session {self.name!r} already")
+        meta = {**meta, SESSION_KEY: self.name}
         name = experiment or PERSON_EXPERIMENT
         store = self.store
         with store.transaction() as db:

@@ -28,7 +28,7 @@ from prefevo.files import connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
 from prefevo.trial import Trial
 from prefevo.trial_result import TrialResult
-from prefevo.web.db import SessionDB, SessionDBError
+from prefevo.web.db import DEFAULT_SESSION, SessionDB, SessionDBError
 from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 from prefevo.web.session_file import owner_only
 from prefevo.workers import SNAPSHOT_EVERY
@@ -147,19 +147,21 @@ def _snapshots_and_result(session: LegacySession) -> tuple[list[Snapshot], Trial
     return snapshots, result
 
 
-def convert(old: str | Path, new: str | Path, experiment: str | None = None) -> SessionDB:
+def convert(
+    old: str | Path, new: str | Path, experiment: str | None = None, name: str = DEFAULT_SESSION
+) -> SessionDB:
     """Add the session of the earlier session file ``old`` to the results store ``new``
-    (see the module docstring), in one transaction; returns the store, open, for
-    the caller to read what it holds and close. SessionDBError (one line) where
-    either file cannot be used; ``old`` is never written."""
+    as session ``name`` (see the module docstring), in one transaction; returns the
+    store, open, for the caller to read what it holds and close. SessionDBError (one
+    line) where either file cannot be used; ``old`` is never written."""
     session = read_legacy(old)
     snapshots, result = _snapshots_and_result(session)
-    db = SessionDB(new)
+    db = SessionDB(new, name)
     try:
         if db.trial_id is not None:
             raise SessionDBError(
-                f"{str(new)!r} holds a session already (trial {db.trial_id}); convert into "
-                "another --db"
+                f"{str(new)!r} holds session {name!r} already (trial {db.trial_id}); "
+                "convert into another --session or --db"
             )
         owner_only(db)  # the session's secret comes with it
         meta = {k: session.meta[k] for k in _KEPT_META if k in session.meta}

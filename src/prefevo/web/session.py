@@ -55,7 +55,7 @@ from prefevo.robot.evaluate import default_threads
 from prefevo.trial import Trial
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
-from prefevo.web.db import Checkpoint, SessionDB, SessionDBError, StoredAnswer
+from prefevo.web.db import DEFAULT_SESSION, Checkpoint, SessionDB, SessionDBError, StoredAnswer
 from prefevo.web.human import GivenAnswer, HumanPending
 from prefevo.web.line import Asked, Best, Line, best_of
 from prefevo.web.pending import Choice, Conflict, InvalidAnswer, Pending, answer_row, check_viewed
@@ -80,6 +80,8 @@ class Session:
             must hold this same configuration.
         experiment: the store's experiment a new session's trial joins (or creates);
             default ``person`` (:data:`prefevo.vocabulary.PERSON_EXPERIMENT`).
+        name: the session's name in the store (one store may hold many: one per
+            person, say); the session of that name is resumed or begun.
         lookahead: run the next generations ahead for each possible answer at the
             end of a round (see the module docstring).
         threads: simulation threads of the live line (default: the cores available);
@@ -92,6 +94,7 @@ class Session:
         db_path: str | Path,
         *,
         experiment: str | None = None,
+        name: str = DEFAULT_SESSION,
         lookahead: bool = True,
         threads: int | None = None,
     ) -> None:
@@ -100,7 +103,7 @@ class Session:
         self.config = config
         self.lookahead = lookahead
         self.threads = default_threads() if threads is None else threads
-        self.db = SessionDB(db_path)
+        self.db = SessionDB(db_path, name)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
         self.replays = ReplayCache(config.task)

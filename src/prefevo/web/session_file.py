@@ -55,13 +55,13 @@ def open_session_file(
     stored = db.config()
     if stored.model_dump(mode="json") != config.model_dump(mode="json"):
         raise SessionDBError(
-            f"{str(db.path)!r} holds a session with another configuration: "
+            f"{str(db.path)!r} holds session {db.name!r} with another configuration: "
             f"{describe_config(stored.model_dump(mode='json'))}"
         )
     if experiment is not None and experiment != db.experiment:
         raise SessionDBError(
-            f"the session in {str(db.path)!r} is in experiment {db.experiment!r}; leave "
-            "--experiment out to resume it, or give another --db for a new session"
+            f"session {db.name!r} in {str(db.path)!r} is in experiment {db.experiment!r}; "
+            "leave --experiment out to resume it, or give another --session for a new one"
         )
     meta = db.meta()
     if SECRET_KEY in meta:
