@@ -160,8 +160,8 @@ def test_demo_runs_an_experiment_and_writes_its_report(tmp_path, monkeypatch, ca
 def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):
     from prefevo.config import trial_config
     from prefevo.driver import register_single_trial
+    from prefevo.lockstep import run_trial
     from prefevo.store import Store
-    from prefevo.trial import run_trial
     from prefevo.workers import SNAPSHOT_EVERY, run_group
 
     argv = ["trial", "--variant", "ppl", "--seed", "9", "--generations", "12"]

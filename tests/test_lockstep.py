@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 
 from prefevo.config import trial_config
-from prefevo.lockstep import run_in_lockstep, step_in_lockstep
+from prefevo.lockstep import run_in_lockstep, run_trial, step_in_lockstep
 from prefevo.robot.evaluate import evaluate
-from prefevo.trial import Trial, run_trial
+from prefevo.trial import Trial
 from prefevo.workers import run_group
 
 

@@ -7,7 +7,8 @@ from pydantic import ValidationError
 
 from prefevo.config import TrialConfig, trial_config
 from prefevo.errors import ConfigError
-from prefevo.trial import Trial, run_trial
+from prefevo.lockstep import run_trial
+from prefevo.trial import Trial
 from prefevo.users.base import ShownPolicy
 
 

@@ -1,4 +1,5 @@
-"""Many trials stepped together, their robots simulated in one batch per world.
+"""Running trials: many stepped together, their robots simulated in one batch per
+world, or one alone to its end (:func:`run_trial`, a lockstep of one).
 
 Each :class:`~prefevo.trial.Trial` is ask/tell at the generation level, so a driver
 can ask every trial for its genomes, simulate the genomes of all trials of a world
@@ -15,13 +16,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from prefevo.config import TrialConfig
 from prefevo.records import GenerationRecord
 from prefevo.robot.evaluate import evaluate
+from prefevo.trial import Trial
+from prefevo.trial_result import TrialResult
 
 if TYPE_CHECKING:
     from prefevo.robot.parameters import RobotParameters
     from prefevo.task import Task
-    from prefevo.trial import Trial
 
 
 def step_in_lockstep(
@@ -106,3 +109,37 @@ def run_in_lockstep(
             for trial, record in zip(running, records, strict=True):
                 if record is not None:
                     on_generation(trial, record)
+
+
+def run_trial(
+    config: TrialConfig,
+    *,
+    threads: int = 1,
+    resume_from: bytes | None = None,
+    on_generation: Callable[[GenerationRecord], None] | None = None,
+    on_checkpoint: Callable[[int, bytes], None] | None = None,
+) -> TrialResult:
+    """Run a trial to the end of its budget.
+
+    Args:
+        resume_from: a checkpoint to continue from.
+        on_generation: called with each generation's record.
+        on_checkpoint: called with (generation, checkpoint bytes) every
+            ``config.checkpoint_every`` generations.
+    """
+    trial = (
+        Trial(config, threads=threads)
+        if resume_from is None
+        else Trial.restore(resume_from, config)
+    )
+    trial.threads = threads
+
+    def after(trial: Trial, record: GenerationRecord) -> None:
+        if on_generation is not None:
+            on_generation(record)
+        if on_checkpoint is not None and trial.generation % config.checkpoint_every == 0:
+            on_checkpoint(trial.generation, trial.checkpoint())
+
+    # a lockstep of one: the path an experiment's workers take, alone
+    run_in_lockstep([trial], threads=threads, on_generation=after)
+    return trial.result()

@@ -1,7 +1,7 @@
 """The commands that run trials: ``trial``, ``experiment``, ``calibrate`` and ``demo``
 (registered by :mod:`prefevo.cli`).
 
-One trial alone (:func:`prefevo.trial.run_trial`) or stored in a results database
+One trial alone (:func:`prefevo.lockstep.run_trial`) or stored in a results database
 (:mod:`prefevo.driver`), a grid of them on local workers or Dask, a calibration of a
 world, and the demo preset end to end. The engines are imported inside the
 handlers, so that ``prefevo --help`` stays fast.
@@ -94,7 +94,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
             with store:
                 summary = _stored_trial(store, args, config, on_generation, progress)
         else:
-            from prefevo.trial import run_trial
+            from prefevo.lockstep import run_trial
 
             summary = run_trial(config, threads=args.threads, on_generation=on_generation).summary()
     finally:

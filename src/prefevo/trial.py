@@ -5,9 +5,9 @@ genomes to simulate, :meth:`Trial.tell` takes their behaviours and finishes the
 generation (:meth:`Trial.step` does both), so that :mod:`prefevo.lockstep` can step
 many trials together and simulate all their robots in one batch. A trial can be
 saved and restored at any generation boundary (:meth:`Trial.checkpoint`,
-:meth:`Trial.restore`); :func:`run_trial` runs one to the end and gives its
-:class:`~prefevo.trial_result.TrialResult`. The same config and seed give the same
-result bit for bit, resumed or not.
+:meth:`Trial.restore`); :func:`prefevo.lockstep.run_trial` runs one to the end and
+gives its :class:`~prefevo.trial_result.TrialResult`. The same config and seed give
+the same result bit for bit, resumed or not.
 
 Each generation: AFPO asks for genomes (the whole population at first, then the
 offspring and the newcomer); they are simulated; the user sees how high they got
@@ -20,13 +20,11 @@ from __future__ import annotations
 import copy
 import pickle
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.lockstep import run_in_lockstep
 from prefevo.records import GenerationRecord
 from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
@@ -398,37 +396,3 @@ class Trial:
         trial.simulation_seconds = 0.0
         trial.__dict__.update(state["trial"])
         return trial
-
-
-def run_trial(
-    config: TrialConfig,
-    *,
-    threads: int = 1,
-    resume_from: bytes | None = None,
-    on_generation: Callable[[GenerationRecord], None] | None = None,
-    on_checkpoint: Callable[[int, bytes], None] | None = None,
-) -> TrialResult:
-    """Run a trial to the end of its budget.
-
-    Args:
-        resume_from: a checkpoint to continue from.
-        on_generation: called with each generation's record.
-        on_checkpoint: called with (generation, checkpoint bytes) every
-            ``config.checkpoint_every`` generations.
-    """
-    trial = (
-        Trial(config, threads=threads)
-        if resume_from is None
-        else Trial.restore(resume_from, config)
-    )
-    trial.threads = threads
-
-    def after(trial: Trial, record: GenerationRecord) -> None:
-        if on_generation is not None:
-            on_generation(record)
-        if on_checkpoint is not None and trial.generation % config.checkpoint_every == 0:
-            on_checkpoint(trial.generation, trial.checkpoint())
-
-    # a lockstep of one: the path an experiment's workers take, alone
-    run_in_lockstep([trial], threads=threads, on_generation=after)
-    return trial.result()

@@ -1,6 +1,6 @@
 """What a finished trial gives: its records, its answers and its final population.
 
-:func:`prefevo.trial.run_trial` and :meth:`prefevo.trial.Trial.result` return it; the
+:func:`prefevo.lockstep.run_trial` and :meth:`prefevo.trial.Trial.result` return it; the
 results store keeps it (:meth:`prefevo.store.Store.finish`) and the analysis reads its
 summary and final population.
 """
