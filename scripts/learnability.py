@@ -8,7 +8,12 @@ correlation on the other third. High held-out correlation with many examples mea
 the sensors do encode the robot's place at T/2 and a failing trial lacked
 preferences; low means the inputs themselves alias the places.
 
-With ``--photosensors directional`` the same robots, in the same poses at T/2, are
+``--shown M ...`` measures instead what the loop can give: each model trained on eq.
+4's scores of a full tournament among M of the policies (as ``prefevo calibrate``'s
+learnability, :func:`prefevo.calibrate.held_out_spearman`), scored on the others.
+
+The robots are simulated in their trials' own world (robot and task). With
+``--photosensors directional`` the same robots, in the same poses at T/2, are
 read by hypothetical directional photosensors instead of the task's isotropic ones
 (a what-if computed from the recorded poses; the robots' motion is unchanged):
 each sensor faces outward (the torso's forward, each leg from the torso's centre
@@ -20,6 +25,8 @@ robot's place.
     python scripts/learnability.py results/paper.db --experiment paper-g150
     python scripts/learnability.py results/paper.db --experiment paper-g150 \
         --photosensors directional --hidden 3 16
+    python scripts/learnability.py calibration.db --experiment NAME --shown 32 64 128 \
+        --hidden 3 16
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
+from prefevo.calibrate import held_out_spearman
 from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
@@ -74,9 +82,12 @@ def main() -> None:
     parser.add_argument(
         "--hidden", type=int, nargs="+", default=[3], help="hidden units to try (paper: 3)"
     )
+    parser.add_argument(
+        "--shown", type=int, nargs="+", help="train on a tournament among M policies instead"
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
-    genomes, task = [], None
+    genomes, task, robot = [], None, None
     with Store(args.database, readonly=True) as store:
         if store.compact_of is not None:
             raise SystemExit(
@@ -86,22 +97,43 @@ def main() -> None:
         for row in store.trials(args.experiment):
             if row.status != "done":
                 continue
-            task = stored_trial_config(row.config_json).task
+            config = stored_trial_config(row.config_json)
+            task, robot = config.task, config.robot
             for snapshot in store.snapshots(row.id):
                 genomes.append(snapshot["genomes"])
-    if task is None:
+    if task is None or robot is None:
         raise SystemExit("no finished trials")
     pool = np.unique(np.vstack(genomes), axis=0)
     chosen = pool[rng.choice(len(pool), size=min(args.policies, len(pool)), replace=False)]
-    behaviors = evaluate(chosen, task, pose_every=task.half_step)
+    behaviors = evaluate(chosen, task, robot, pose_every=task.half_step)
     if args.photosensors == "directional":
         behaviors = reread(behaviors, task)
+    kind = "directional (what-if)" if args.photosensors == "directional" else "the world's"
+    if args.shown:
+        print(f"{len(chosen)} distinct policies from {args.experiment}; {kind} photosensors")
+        print("condition   hidden  " + "  ".join(f"m={m:<4d}" for m in args.shown))
+        for condition in ("mlp", "linear", "no-compass"):
+            for hidden in [1] if condition == "linear" else args.hidden:
+                rhos = [
+                    held_out_spearman(
+                        behaviors,
+                        condition,
+                        m,
+                        hidden=hidden,
+                        seed=args.seed,
+                        iterations=args.iterations,
+                    )  # fmt: skip
+                    for m in args.shown
+                ]
+                shown = "-" if condition == "linear" else hidden
+                print(f"{condition:11s} {shown:>6}  " + "  ".join(f"{r:6.2f}" for r in rhos))
+        return
     order = rng.permutation(len(chosen))
     train, test = order[: 2 * len(order) // 3], order[2 * len(order) // 3 :]
     target = -behaviors.d_edge  # higher is better, like a score
     print(
         f"{len(chosen)} distinct policies from {args.experiment}; train {len(train)}, "
-        f"test {len(test)}; {args.photosensors} photosensors; "
+        f"test {len(test)}; {kind} photosensors; "
         f"dEdge range {behaviors.d_edge.min():.2f}..{behaviors.d_edge.max():.2f}"
     )
     print("condition   hidden  held-out spearman(prediction, -dEdge)")

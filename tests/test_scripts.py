@@ -42,6 +42,21 @@ def test_learnability_reports_each_model(full_store):
         assert any(line.split()[:1] == [condition] for line in done.stdout.splitlines())
 
 
+def test_learnability_measures_what_m_shown_policies_teach(full_store):
+    done = run(
+        "learnability.py", full_store, "--experiment", "t", "--policies", "60",
+        "--iterations", "50", "--shown", "10", "20", "--hidden", "3", "8",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[1].split() == ["condition", "hidden", "m=10", "m=20"]
+    rows = [line.split() for line in lines[2:]]
+    assert [row[:2] for row in rows] == [
+        ["mlp", "3"], ["mlp", "8"], ["linear", "-"], ["no-compass", "3"], ["no-compass", "8"]
+    ]  # fmt: skip
+    assert all(-1.0 <= float(value) <= 1.0 for row in rows for value in row[2:])
+
+
 def test_model_agreement_reports_each_learned_cell(full_store):
     done = run("model_agreement.py", full_store, "--experiment", "t")
     assert done.returncode == 0, done.stderr

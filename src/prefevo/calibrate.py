@@ -201,28 +201,47 @@ def learnability(plan: CalibrationPlan, store: Store, rows: list[Any]) -> dict[s
     out: dict[str, Any] = {"policies": len(genomes)}
     for condition in LEARNABILITY_CONDITIONS:
         out[condition] = {
-            str(m): _held_out_spearman(plan, behaviors, condition, m)
+            str(m): held_out_spearman(
+                behaviors,
+                condition,
+                m,
+                seed=plan.seed,
+                repeats=plan.learnability_repeats,
+                iterations=plan.learnability_iterations,
+            )
             for m in LEARNABILITY_SHOWN
             if m < len(genomes) - 10
         }
     return out
 
 
-def _held_out_spearman(
-    plan: CalibrationPlan, behaviors: Behaviors, condition: str, shown: int
+def held_out_spearman(
+    behaviors: Behaviors,
+    condition: str,
+    shown: int,
+    *,
+    hidden: int = 3,
+    seed: int = 2026,
+    repeats: int = 5,
+    iterations: int = 2000,
 ) -> float:
+    """How well a user model learns dEdge from ``shown`` policies of ``behaviors``:
+    trained on eq. 4's scores of a full tournament among them under eq. 8, the mean
+    over ``repeats`` draws of the Spearman correlation of its predictions with
+    -dEdge on the other policies."""
     x = features(behaviors, "half", condition)  # type: ignore[arg-type]
     d_edge = behaviors.d_edge
-    rng = np.random.default_rng([plan.seed, shown, LEARNABILITY_CONDITIONS.index(condition)])
+    rng = np.random.default_rng([seed, shown, LEARNABILITY_CONDITIONS.index(condition)])
+    config = UserModelConfig(condition=condition, hidden=hidden)  # type: ignore[arg-type]
     values = []
-    for repeat in range(plan.learnability_repeats):
+    for repeat in range(repeats):
         order = rng.permutation(len(d_edge))
         train, test = order[:shown], order[shown:]
         # eq. 4 on a full tournament under eq. 8: P[i, j] = +1 if i is nearer the edge
         tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
-        model = UserModel(UserModelConfig(condition=condition), seed=repeat)  # type: ignore[arg-type]
+        model = UserModel(config, seed=repeat)
         model.fit_scaling(x)
-        model.train(x[train], scores(tournament), plan.learnability_iterations)
+        model.train(x[train], scores(tournament), iterations)
         rho = spearmanr(model.predict(x[test]), -d_edge[test]).statistic
         values.append(0.0 if not np.isfinite(rho) else float(rho))
     return float(np.mean(values))
