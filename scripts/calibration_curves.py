@@ -1,7 +1,8 @@
 """Each trial's best dEnd per generation in a `prefevo calibrate` database, one panel per arm.
 
-Usage: ``python scripts/calibration_curves.py calibration.db NAME OUT.png``
-(NAME: the calibration's experiment, e.g. ``calibrate-v1-s2026-g2000``).
+Usage: ``python scripts/calibration_curves.py calibration.db NAME [NAME ...] OUT.png``
+(NAME: the calibration's experiments, e.g. ``calibrate-v1-s2026-g2000``; with
+``--learned`` or ``--bound`` its arms' experiments, ``NAME-learned``, follow it).
 """
 
 from __future__ import annotations
@@ -20,10 +21,12 @@ REACHED = 1.0  # m: the calibration's "reached the light"
 
 
 def main() -> None:
-    database, name, out = sys.argv[1:4]
+    if len(sys.argv) < 4:
+        raise SystemExit(__doc__.split("\n\n")[1])
+    database, names, out = sys.argv[1], sys.argv[2:-1], sys.argv[-1]
     with Store(database, readonly=True) as store:
         arms: dict[str, list[np.ndarray]] = {}
-        for row in store.trials(name):
+        for row in (row for name in names for row in store.trials(name)):
             arm = row.variant if row.user_model is None else f"{row.variant} ({row.user_model})"
             curve = np.array([r["best_d_end"] for r in store.generations(row.id)])
             arms.setdefault(arm, []).append(curve)
@@ -37,7 +40,7 @@ def main() -> None:
         axis.set_title(f"{arm}: {reached} of {len(curves)} within {REACHED:g} m at the end")
         axis.set_xlabel("generation")
     np.atleast_1d(axes)[0].set_ylabel("best dEnd in the population (m)")
-    figure.suptitle(name)
+    figure.suptitle(names[0])
     figure.tight_layout()
     figure.savefig(out, dpi=110)
     print(f"wrote {out}")
