@@ -8,7 +8,7 @@ import pytest
 from prefevo import vocabulary
 from prefevo.config import stored_trial_config, trial_config
 from prefevo.errors import ConfigError
-from prefevo.trial import run_trial
+from prefevo.lockstep import run_trial
 from prefevo.world import LEGACY_WORLD, WORLDS, world_named
 from test_trial import digest  # the same digest as the golden trials
 
