@@ -122,7 +122,7 @@ def main() -> None:
                         hidden=hidden,
                         seed=args.seed,
                         iterations=args.iterations,
-                    )  # fmt: skip
+                    )
                     for m in args.shown
                 ]
                 shown = "-" if condition == "linear" else hidden

@@ -77,10 +77,7 @@ class StoreReader:
         return [TrialRow(*row) for row in rows]
 
     def trial(self, trial_id: int) -> TrialRow:
-        for row in self._db.execute(
-            _SELECT_TRIALS + " WHERE id = ?",
-            (trial_id,),
-        ):
+        for row in self._db.execute(_SELECT_TRIALS + " WHERE id = ?", (trial_id,)):
             return TrialRow(*row)
         raise StoreError(f"no trial {trial_id} in {str(self.path)!r}")
 

@@ -234,10 +234,11 @@ def _copy_compact(
     person's answers come along (a session's secret stays home)."""
     marks = ", ".join("?" * len(trial_ids)) or "NULL"
     names = ", ".join("?" * len(experiments)) or "NULL"
+    present = source.tables()  # a store of version 1 has no web_answers
     copied = [("experiments", f"name IN ({names})", experiments)] + [
         (table, f"{'id' if table == 'trials' else 'trial_id'} IN ({marks})", trial_ids)
         for table in _COMPACT_TABLES[1:]
-        if table in source.tables()  # a store of version 1 has no web_answers
+        if table in present
     ]
     with target.transaction() as db:
         db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
