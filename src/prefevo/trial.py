@@ -36,7 +36,7 @@ from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
 from prefevo.users.preferences import scores as preference_scores
-from prefevo.users.query import HighestPredictedScore, QueryByCommittee
+from prefevo.users.query import HighestPredictedScore, QueryByCommittee, RandomUnseen
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant, variant
 
@@ -313,6 +313,8 @@ class Trial:
             if self.committee is not None:
                 inputs = self._features(self.population.as_behaviors())
                 new_row = self._show(self.committee.choose(inputs, unseen))
+            elif self.config.query_strategy == "random":
+                new_row = self._show(RandomUnseen(self._query_rng).choose(np.empty(0), unseen))
             else:
                 predicted = self._predict(self.population.as_behaviors())
                 new_row = self._show(HighestPredictedScore.pick(predicted, unseen))

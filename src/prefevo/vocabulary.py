@@ -34,10 +34,10 @@ Rule = Literal["edge_and_end", "edge"]
 """The surrogate user's criterion: eq. 5 (dEdge at T/2 and dEnd at T, PPL) or
 eq. 8 (dEdge only, FS-PPL)."""
 
-Strategy = Literal["highest-score", "committee"]
-STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee")
+Strategy = Literal["highest-score", "committee", "random"]
+STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee", "random")
 """How the next policy to show is chosen: the model's highest score (the paper),
-or a committee's disagreement."""
+a committee's disagreement, or a draw among the members not shown (an instrument)."""
 
 Combine = Literal["product", "mean", "handover"]
 COMBINES: tuple[Combine, ...] = ("product", "mean", "handover")

@@ -5,6 +5,9 @@
 * :class:`QueryByCommittee`: the member on which a committee of user models,
   trained on the same preferences from different initial weights, disagrees most
   (largest standard deviation of their predictions).
+* :class:`RandomUnseen`: a member drawn at random among those not shown before. Not
+  the paper's: the instrument that tells whether the paper's choice, which shows
+  what the model already rates highest, starves the model of contrast.
 """
 
 from __future__ import annotations
@@ -56,3 +59,17 @@ class QueryByCommittee:
         predictions = np.stack([m.predict(features) for m in [self.model, *self.members]])
         disagreement = np.where(unseen, predictions.std(axis=0), -np.inf)
         return int(np.argmax(disagreement))
+
+
+class RandomUnseen:
+    """A member drawn uniformly among those not shown before."""
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self.rng = rng
+
+    def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
+        del features  # the draw ignores what the policies did
+        candidates = np.flatnonzero(unseen)
+        if candidates.size == 0:
+            raise ValueError("every policy of the population has been shown already")
+        return int(self.rng.choice(candidates))
