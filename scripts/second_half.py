@@ -33,12 +33,13 @@ def main() -> None:
     parser.add_argument("database")
     parser.add_argument("experiments", nargs="+")
     args = parser.parse_args()
-    print(
-        "experiment / trial      variant  user_model  dEdge  light@T/2  "
-        "1st: disp  track   2nd: disp  track  toward  dEnd"
+    header = (
+        "trial  variant  user_model  dEdge  light@T/2  1st: disp  track  2nd: disp  track"
+        "  toward  dEnd"
     )
     with Store(args.database, readonly=True) as store:
         for experiment in args.experiments:
+            print(f"{experiment}\n{header}")
             towards = []
             for row in store.trials(experiment):
                 if row.status != "done":
@@ -64,15 +65,16 @@ def main() -> None:
                     return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
                 print(
-                    f"{experiment[-22:]:>20s} {row.id:<4d} {row.variant:7s}  "
+                    f"{row.id:<5d}  {row.variant:7s}  "
                     f"{row.user_model or '-':10s}  {b.d_edge[best]:5.2f}  {remaining:9.2f}  "
                     f"{np.linalg.norm(first[-1] - first[0]):9.2f}  {length(first):5.2f}  "
                     f"{np.linalg.norm(step):9.2f}  {length(second):5.2f}  {toward:6.2f}  "
                     f"{b.d_end[best]:4.2f}"
                 )
             if towards:
-                print(f"{experiment}: median walked towards the light in the 2nd half "
-                      f"{np.median(towards):.2f} m")
+                print(
+                    f"median walked towards the light in the 2nd half: {np.median(towards):.2f} m"
+                )
 
 
 if __name__ == "__main__":

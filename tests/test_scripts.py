@@ -73,3 +73,17 @@ def test_a_compact_store_is_refused_in_one_line(full_store, tmp_path):
         done = run(name, tmp_path / "compact.db", "--experiment", "t")
         assert done.returncode == 1
         assert "compact store" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+
+
+def test_second_half_follows_each_trials_best_robot(full_store):
+    done = run("second_half.py", full_store, "t")
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0] == "t" and lines[1].split()[:3] == ["trial", "variant", "user_model"]
+    with Store(full_store, readonly=True) as store:
+        stored = {row.id: row for row in store.trials("t")}
+    rows = [line.split() for line in lines[2:-1]]
+    assert sorted(int(row[0]) for row in rows) == sorted(stored)
+    for row in rows:  # the re-simulated final population's best is the stored one
+        assert float(row[-1]) == pytest.approx(stored[int(row[0])].best_d_end, abs=0.006)
+    assert lines[-1].startswith("median walked towards the light in the 2nd half:")
