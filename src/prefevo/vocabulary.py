@@ -22,7 +22,7 @@ upper bound of what learning can give, shown beside the learned models."""
 CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE)
 """Every user-model condition; a grid trial's seed depends on its index here."""
 
-WORLD_NAMES: tuple[str, ...] = ("v1",)
+WORLD_NAMES: tuple[str, ...] = ("v1", "v2")
 """The named worlds of prefevo.world (a test checks that the two agree)."""
 DEFAULT_WORLD = "v1"
 """The world new trials and experiments use unless they name one."""

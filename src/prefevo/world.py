@@ -3,7 +3,9 @@
 A world is data, as Gymnasium versions its environments (v4, v5) instead of
 changing them in place: a stored trial names its world and carries its parameters,
 so that every result keeps reproducing bit for bit after a later world changes
-the defaults. ``v1`` is the first calibration (docs/calibration.md).
+the defaults. ``v1`` is the first calibration; ``v2`` the first world found where
+the paper's premise holds at 300 generations (docs/calibration.md, seventh session:
+experiments/worlds/directional-falloff6-end-arena08.toml).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from prefevo.errors import ConfigError, format_validation_error, read_toml
 from prefevo.robot.parameters import RobotParameters
-from prefevo.task import Task
+from prefevo.task import Box, Task
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 __all__ = [
@@ -51,6 +53,23 @@ WORLDS: dict[str, World] = {
             description="the first calibration: isotropic photosensors, light falloff 2 m",
             robot=RobotParameters(),
             task=Task(),
+        ),
+        World(
+            name="v2",
+            description=(
+                "v1's robot with directional photosensors, in an arena scaled by 0.8 "
+                "(barrier across y = 2.4, light at (0, 4.8)), light falloff 4.8 m, "
+                "eq. 1 on the readings at T"
+            ),
+            robot=RobotParameters(photo_directional=True),
+            task=Task(
+                obstacles=(Box(center=(0.0, 2.4), half_size=(3.6, 0.1, 0.5)),),
+                target=(0.0, 4.8),
+                edge_point=(3.6, 2.4),
+                cleared_y=2.4,
+                light_falloff=4.8,
+                fitness_steps=1,
+            ),
         ),
     )
 }
