@@ -46,3 +46,26 @@ def test_unknown_world_and_bad_robot_are_clear_errors():
     text = "\n".join(error.value.problems)
     assert "unknown world 'v99'" in text
     assert "robot.timestep" in text and "robot.legs" in text
+
+
+def test_v2_is_the_calibrated_candidate_world():
+    """v2 is exactly the candidate whose calibration docs/calibration.md reports."""
+    from prefevo.world import load_world
+
+    root = Path(__file__).resolve().parents[1]
+    candidate = load_world(root / "experiments/worlds/directional-falloff6-end-arena08.toml")
+    v2 = world_named("v2")
+    assert (candidate.robot, candidate.task) == (v2.robot, v2.task)
+    # the paper's geometry in proportion: the edge is the barrier's end, the light behind it
+    (barrier,) = v2.task.obstacles
+    assert v2.task.edge_point == (barrier.x_range[1], barrier.center[1]) == (3.6, 2.4)
+    assert v2.task.cleared_y == barrier.center[1] and v2.task.target[1] == 2 * barrier.center[1]
+
+
+def test_a_v2_config_differs_from_v1_only_where_v2_does():
+    v1, v2 = trial_config({"world": "v1"}), trial_config({"world": "v2"})
+    assert v2.robot == v1.robot.model_copy(update={"photo_directional": True})
+    changed = {k for k in type(v1.task).model_fields if getattr(v1.task, k) != getattr(v2.task, k)}
+    assert changed == {
+        "obstacles", "target", "edge_point", "cleared_y", "light_falloff", "fitness_steps"
+    }  # fmt: skip
