@@ -1,5 +1,7 @@
 """The oracle user model: the surrogate's criterion on eq. 4's scale."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -83,3 +85,45 @@ def test_explain_refuses_an_oracle_trial(tmp_path):
         run_stored_trial(store, trial_id)
         with pytest.raises(StoreError, match="oracle user model: it learned nothing"):
             load_user_model(store, trial_id)
+
+
+def test_policy_noise_is_a_standard_normal_fixed_per_policy():
+    from prefevo.users.oracle import policy_noise
+
+    d_edge, d_end = np.linspace(0.0, 5.0, 20_000), np.linspace(1.0, 2.0, 20_000)
+    z = policy_noise(d_edge, d_end, key=7)
+    assert abs(z.mean()) < 0.03 and abs(z.std() - 1.0) < 0.03
+    assert np.array_equal(policy_noise(d_edge[::-1], d_end[::-1], key=7), z[::-1])
+    assert not np.array_equal(policy_noise(d_edge, d_end, key=8), z)
+    assert not np.array_equal(policy_noise(d_edge, d_end[::-1], key=7), z)
+
+
+def test_a_noisy_oracle_fits_the_shown_exactly_and_misranks_others():
+    shown_edge = np.array([3.0, 1.0, 2.0, 4.0])
+    c = np.array([1 / 3, 1.0, 2 / 3, 0.0])
+    noisy = OracleModel("edge", noise=1.0, key=3)
+    noisy.fit(shown_edge, np.zeros(4), c)
+    # each shown policy keeps its own score c: its error is the same when predicted
+    np.testing.assert_allclose(noisy.predict(shown_edge, np.zeros(4)), c, rtol=0, atol=1e-12)
+    d_edge = np.linspace(0.5, 4.5, 200)
+    exact = OracleModel("edge")
+    exact.fit(shown_edge, np.zeros(4), c)
+    assert np.all(np.diff(exact.predict(d_edge, np.zeros(200))) <= 0)  # monotone in dEdge
+    assert np.any(np.diff(noisy.predict(d_edge, np.zeros(200))) > 0)  # no longer
+
+
+def test_oracle_noise_is_left_out_of_the_stored_config_when_zero():
+    with pytest.raises(ConfigError, match="oracle_noise"):
+        small("fs-ppl", oracle_noise=-1.0)
+    assert "oracle_noise" not in small("fs-ppl").model_dump_json()  # stored as before
+    noisy = small("fs-ppl", oracle_noise=0.5)
+    assert json.loads(noisy.model_dump_json())["oracle_noise"] == 0.5
+
+
+def test_a_noisy_oracle_trial_reproduces_and_differs_from_the_exact_one():
+    runs = [Trial(small("fs-ppl", oracle_noise=n)) for n in (2.0, 2.0, 0.0)]
+    for trial in runs:
+        while not trial.done:
+            trial.step()
+    noisy, again, exact = (t.result().final_genomes.tobytes() for t in runs)
+    assert noisy == again and noisy != exact

@@ -9,7 +9,16 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    ValidationError,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 from prefevo.errors import ConfigError, format_validation_error
 from prefevo.robot.parameters import RobotParameters
@@ -56,6 +65,12 @@ class TrialConfig(BaseModel):
     fitness alone decides, as section 2.3 says it does after the stop ("among
     policies that get the robot beyond the barrier, the fitness function will favor
     those that get closer to the target object")."""
+    oracle_noise: Annotated[float, Field(ge=0.0, le=1000.0, allow_inf_nan=False)] = 0.0
+    """The oracle user model's error, in metres: the standard deviation of what it
+    adds to each policy's criterion, the same for a policy every time (an
+    instrument: an oracle as inaccurate as a learned model; prefevo.users.oracle).
+    0 reads the criterion exactly. Ignored by the learned models and by fs, so that
+    an experiment's [trial] can set it for a grid with oracle and learned rows."""
     noise: Probability = 0.0
     """Surrogate: probability of preferring the worse policy."""
     latency: Annotated[int, Field(ge=1, le=10_000_000)] = 100
@@ -111,6 +126,15 @@ class TrialConfig(BaseModel):
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
         return self
+
+    @model_serializer(mode="wrap")
+    def _leave_out_the_exact_oracle(self, handler: SerializerFunctionWrapHandler) -> Any:
+        # Every trial stored before oracle_noise existed had an exact oracle: leaving
+        # the default out keeps their stored form, so their checkpoints still resume.
+        data = handler(self)
+        if isinstance(data, dict) and data.get("oracle_noise", 1.0) == 0.0:
+            del data["oracle_noise"]
+        return data
 
 
 def trial_config(raw: dict, source: str = "trial", *, stored: bool = False) -> TrialConfig:

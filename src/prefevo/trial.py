@@ -87,7 +87,7 @@ class Trial:
             return
         if config.user_model == ORACLE:
             assert self.variant.surrogate_rule is not None
-            self.model = OracleModel(self.variant.surrogate_rule)
+            self.model = OracleModel(self.variant.surrogate_rule, config.oracle_noise, model_seed)
         else:
             model_config = UserModelConfig(
                 condition=config.user_model,
