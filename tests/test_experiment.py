@@ -99,7 +99,9 @@ def test_bad_experiment_files(tmp_path):
 def test_presets_are_valid():
     paper = preset("paper")
     assert paper.trials == 100 and len(grid(paper)) == 100 * 7
-    assert len(grid(preset("demo"))) == 14
+    demo = preset("demo")
+    assert len(grid(demo)) == 3 * 5  # fs, and ppl and fs-ppl with mlp and the oracle
+    assert demo.world == "v2" and demo.trial["combine"] == "handover"  # as v2 was calibrated
 
 
 def test_experiment_runs_and_refuses_another_config(tmp_path):
