@@ -231,9 +231,12 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
         with sync_playwright() as p:
             browser, page = open_page(p, errors)
 
+            released: list[float] = []
+
             def slow_pair(route) -> None:
                 # the person sees the first pair 2 s after the server offered it
                 time.sleep(2.0)
+                released.append(time.time())
                 route.continue_()
 
             page.route("**/api/pair", slow_pair)
@@ -242,6 +245,7 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
             page.unroute("**/api/pair")
             page.click("#play")  # pause: software WebGL at 30 frames a second slows the search
             page.click("#answer-left")
+            clicked = time.time()
             wait_question(page, 1)
 
             stop_server(server)
@@ -280,6 +284,8 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
     finally:
         conn.close()
     assert [(q, c) for q, c, _, _ in rows] == [(0, "left"), (1, "right")]
-    # shown_at is when the page showed the pair, not when the server offered it 2 s before
+    # shown_at is when the page showed the pair, not when the server offered it 2 s
+    # before: the time it was in view is at most the time from the pair's release to
+    # the click, however slow the machine (a shown_at of the offer would add 2 s)
     viewed = rows[0][3] - rows[0][2]
-    assert 0 <= viewed < 1.5, viewed
+    assert 0 <= viewed <= clicked - released[-1] + 0.5, (viewed, clicked - released[-1])
