@@ -8,6 +8,11 @@ correlation on the other third. High held-out correlation with many examples mea
 the sensors do encode the robot's place at T/2 and a failing trial lacked
 preferences; low means the inputs themselves alias the places.
 
+``--oracle-noise S ...`` gives, for comparison, the rank correlation with -dEdge of
+the noisy oracle's criterion (``oracle_noise = S``; dEdge plus its per-policy
+error) over the same policies, mean of 5 keys: the accuracy of that oracle on the
+scale of the models' held-out Spearman.
+
 ``--shown M ...`` measures instead what the loop can give: each model trained on eq.
 4's scores of a full tournament among M of the policies (as ``prefevo calibrate``'s
 learnability, :func:`prefevo.calibrate.held_out_spearman`), scored on the others.
@@ -44,6 +49,7 @@ from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store
 from prefevo.task import Task
 from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.oracle import policy_noise
 
 
 def directional_photo(poses: np.ndarray, task: Task) -> np.ndarray:
@@ -85,6 +91,9 @@ def main() -> None:
     parser.add_argument(
         "--shown", type=int, nargs="+", help="train on a tournament among M policies instead"
     )
+    parser.add_argument(
+        "--oracle-noise", type=float, nargs="+", metavar="S", help="the noisy oracle's accuracy"
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     genomes, task, robot = [], None, None
@@ -109,6 +118,12 @@ def main() -> None:
     if args.photosensors == "directional":
         behaviors = reread(behaviors, task)
     kind = "directional (what-if)" if args.photosensors == "directional" else "the world's"
+    for sigma in args.oracle_noise or []:
+        rhos = [
+            spearmanr(behaviors.d_edge, behaviors.d_edge + sigma * noise).statistic
+            for noise in (policy_noise(behaviors.d_edge, behaviors.d_end, key) for key in range(5))
+        ]
+        print(f"oracle_noise {sigma:g}: Spearman with -dEdge {np.mean(rhos):.2f}")
     if args.shown:
         print(f"{len(chosen)} distinct policies from {args.experiment}; {kind} photosensors")
         print("condition   hidden  " + "  ".join(f"m={m:<4d}" for m in args.shown))

@@ -87,3 +87,18 @@ def test_second_half_follows_each_trials_best_robot(full_store):
     for row in rows:  # the re-simulated final population's best is the stored one
         assert float(row[-1]) == pytest.approx(stored[int(row[0])].best_d_end, abs=0.006)
     assert lines[-1].startswith("median walked towards the light in the 2nd half:")
+
+
+def test_learnability_gives_the_noisy_oracles_accuracy(full_store):
+    done = run(
+        "learnability.py", full_store, "--experiment", "t", "--policies", "60",
+        "--iterations", "10", "--oracle-noise", "0", "100",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    rho = {
+        float(line.split()[1].rstrip(":")): float(line.split()[-1])
+        for line in done.stdout.splitlines()
+        if line.startswith("oracle_noise")
+    }
+    assert rho[0.0] == 1.0  # the exact oracle ranks as dEdge does
+    assert abs(rho[100.0]) < 0.5  # an error far wider than dEdge's spread ranks at random
