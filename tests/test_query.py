@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from prefevo.config import trial_config
 from prefevo.trial import Trial
 from prefevo.users.query import HighestPredictedScore, QueryByCommittee, RandomUnseen
+from test_trial import small  # the same small trial
 
 
 class Fixed:
@@ -46,21 +46,8 @@ def test_a_population_shown_entirely_is_refused(strategy):
         strategy.choose(np.zeros((1, 6)), np.zeros(1, dtype=bool))
 
 
-def run(strategy, seed=5):
-    config = trial_config(
-        dict(
-            variant="fs-ppl",
-            query_strategy=strategy,
-            seed=seed,
-            generations=13,
-            population=8,
-            latency=5,
-            train_after_round=5,
-            query_interval=2,
-            task={"steps": 100},
-        )
-    )
-    trial = Trial(config)
+def run(strategy):
+    trial = Trial(small(query_strategy=strategy, generations=13, query_interval=2))
     while not trial.done:
         trial.step()
     return trial
