@@ -28,6 +28,11 @@ TRACK_POINTS = 40
 """Poses recorded per walk, for the track's length."""
 
 
+def length(points: np.ndarray) -> float:
+    """The length of a track of (x, y) points."""
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("database")
@@ -60,9 +65,6 @@ def main() -> None:
                 step = second[-1] - second[0]
                 toward = float(step @ to_light / remaining) if remaining > 0 else 0.0
                 towards.append(toward)
-
-                def length(points: np.ndarray) -> float:
-                    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
 
                 print(
                     f"{row.id:<5d}  {row.variant:7s}  "

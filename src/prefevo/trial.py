@@ -314,7 +314,7 @@ class Trial:
                 inputs = self._features(self.population.as_behaviors())
                 new_row = self._show(self.committee.choose(inputs, unseen))
             elif self.config.query_strategy == "random":
-                new_row = self._show(RandomUnseen(self._query_rng).choose(np.empty(0), unseen))
+                new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
             else:
                 predicted = self._predict(self.population.as_behaviors())
                 new_row = self._show(HighestPredictedScore.pick(predicted, unseen))

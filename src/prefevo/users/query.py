@@ -69,7 +69,12 @@ class RandomUnseen:
 
     def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
         del features  # the draw ignores what the policies did
+        return self.pick(self.rng, unseen)
+
+    @staticmethod
+    def pick(rng: np.random.Generator, unseen: np.ndarray) -> int:
+        """Index of a member drawn from ``rng`` among the ``unseen`` policies."""
         candidates = np.flatnonzero(unseen)
         if candidates.size == 0:
             raise ValueError("every policy of the population has been shown already")
-        return int(self.rng.choice(candidates))
+        return int(rng.choice(candidates))
