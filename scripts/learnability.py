@@ -16,6 +16,8 @@ scale of the models' held-out Spearman.
 ``--shown M ...`` measures instead what the loop can give: each model trained on eq.
 4's scores of a full tournament among M of the policies (as ``prefevo calibrate``'s
 learnability, :func:`prefevo.calibrate.held_out_spearman`), scored on the others.
+With ``--target d-edge`` the models are trained on the M policies' -dEdge instead:
+what any rescaling of eq. 4's scores (Bradley-Terry's) could give at most.
 
 The robots are simulated in their trials' own world (robot and task). With
 ``--photosensors directional`` the same robots, in the same poses at T/2, are
@@ -92,6 +94,12 @@ def main() -> None:
         "--shown", type=int, nargs="+", help="train on a tournament among M policies instead"
     )
     parser.add_argument(
+        "--target",
+        choices=("eq4", "d-edge"),
+        default="eq4",
+        help="with --shown: train on eq. 4's scores (the loop's) or on -dEdge itself (what-if)",
+    )
+    parser.add_argument(
         "--oracle-noise", type=float, nargs="+", metavar="S", help="the noisy oracle's accuracy"
     )
     args = parser.parse_args()
@@ -125,7 +133,11 @@ def main() -> None:
         ]
         print(f"oracle_noise {sigma:g}: Spearman with -dEdge {np.mean(rhos):.2f}")
     if args.shown:
-        print(f"{len(chosen)} distinct policies from {args.experiment}; {kind} photosensors")
+        trained_on = "eq. 4's scores" if args.target == "eq4" else "-dEdge itself (what-if)"
+        print(
+            f"{len(chosen)} distinct policies from {args.experiment}; {kind} photosensors; "
+            f"trained on {trained_on}"
+        )
         print("condition   hidden  " + "  ".join(f"m={m:<4d}" for m in args.shown))
         for condition in ("mlp", "linear", "no-compass"):
             for hidden in [1] if condition == "linear" else args.hidden:
@@ -137,6 +149,7 @@ def main() -> None:
                         hidden=hidden,
                         seed=args.seed,
                         iterations=args.iterations,
+                        target=args.target,
                     )
                     for m in args.shown
                 ]

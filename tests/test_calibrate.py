@@ -151,3 +151,41 @@ def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
     # the final populations' qualities, recomputed, are the stored ones (it asserts so)
     final = script("final_quality.py", str(tmp_path / "c.db"), plan.name)
     assert final.count("(oracle, user stopped at") == 2 and "best by quality" in final
+
+
+def synthetic_behaviors(n: int, seed: int):
+    """``n`` robots whose six T/2 sensor values encode dEdge through a smooth curve."""
+    import numpy as np
+
+    from prefevo.robot.evaluate import Behaviors
+
+    rng = np.random.default_rng(seed)
+    d_edge = rng.uniform(0.2, 5.0, n)
+    sensors = np.column_stack(
+        [np.exp(-d_edge / (k + 1)) + 0.01 * rng.normal(size=n) for k in range(5)]
+        + [rng.uniform(0, 1, n)]
+    )
+    xy = np.zeros((n, 2))
+    return Behaviors(
+        fitness=np.full(n, 0.5), position_half=xy, position_end=xy, d_edge=d_edge,
+        d_end=d_edge, max_y=np.zeros(n), sensors_half=sensors, sensors_end=sensors,
+    )  # fmt: skip
+
+
+def test_held_out_spearman_learns_from_eq4_scores_or_from_the_distances():
+    from prefevo.calibrate import held_out_spearman
+
+    behaviors = synthetic_behaviors(120, seed=1)
+    for target in ("eq4", "d-edge"):
+        rho = held_out_spearman(behaviors, "mlp", 40, repeats=2, iterations=400, target=target)
+        assert rho > 0.8, target  # the sensors tell dEdge: either target teaches it
+    # sensors shuffled across the robots tell nothing about each one's dEdge
+    import dataclasses
+
+    import numpy as np
+
+    order = np.random.default_rng(2).permutation(len(behaviors))
+    blind = dataclasses.replace(behaviors, sensors_half=behaviors.sensors_half[order])
+    assert abs(held_out_spearman(blind, "mlp", 40, repeats=2, iterations=400)) < 0.4
+    with pytest.raises(ValueError, match="target"):
+        held_out_spearman(behaviors, "mlp", 40, target="ranks")  # type: ignore[arg-type]

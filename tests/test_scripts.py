@@ -102,3 +102,14 @@ def test_learnability_gives_the_noisy_oracles_accuracy(full_store):
     }
     assert rho[0.0] == 1.0  # the exact oracle ranks as dEdge does
     assert abs(rho[100.0]) < 0.5  # an error far wider than dEdge's spread ranks at random
+
+
+def test_learnability_trains_on_the_distances_themselves_as_a_what_if(full_store):
+    args = ["--experiment", "t", "--policies", "60", "--iterations", "50", "--shown", "20"]
+    eq4 = run("learnability.py", full_store, *args)
+    truth = run("learnability.py", full_store, *args, "--target", "d-edge")
+    assert eq4.returncode == truth.returncode == 0, eq4.stderr + truth.stderr
+    assert "trained on eq. 4's scores" in eq4.stdout.splitlines()[0]
+    assert "trained on -dEdge itself" in truth.stdout.splitlines()[0]
+    # same policies, same draws, another target: the models differ
+    assert eq4.stdout.splitlines()[2:] != truth.stdout.splitlines()[2:]

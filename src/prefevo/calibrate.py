@@ -30,7 +30,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from scipy.stats import spearmanr
@@ -224,11 +224,20 @@ def held_out_spearman(
     seed: int = 2026,
     repeats: int = 5,
     iterations: int = 2000,
+    target: Literal["eq4", "d-edge"] = "eq4",
 ) -> float:
     """How well a user model learns dEdge from ``shown`` policies of ``behaviors``:
     trained on eq. 4's scores of a full tournament among them under eq. 8, the mean
     over ``repeats`` draws of the Spearman correlation of its predictions with
-    -dEdge on the other policies."""
+    -dEdge on the other policies.
+
+    ``target = "d-edge"`` trains on -dEdge itself, scaled to [0, 1] over the shown
+    policies, instead of eq. 4's scores: a what-if with the distances the answers
+    cannot give. Eq. 4's scores of a full noiseless tournament are the policies'
+    ranks, evenly spaced; any scoring of the same answers (Bradley-Terry's, say)
+    can change only the spacing, and this is the spacing of the truth."""
+    if target not in ("eq4", "d-edge"):
+        raise ValueError(f"target must be 'eq4' or 'd-edge', got {target!r}")
     x = features(behaviors, "half", condition)  # type: ignore[arg-type]
     d_edge = behaviors.d_edge
     rng = np.random.default_rng([seed, shown, LEARNABILITY_CONDITIONS.index(condition)])
@@ -238,10 +247,15 @@ def held_out_spearman(
         order = rng.permutation(len(d_edge))
         train, test = order[:shown], order[shown:]
         # eq. 4 on a full tournament under eq. 8: P[i, j] = +1 if i is nearer the edge
-        tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
+        if target == "eq4":
+            tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
+            y = scores(tournament)
+        else:
+            nearness = -d_edge[train]
+            y = (nearness - nearness.min()) / np.ptp(nearness)
         model = UserModel(config, seed=repeat)
         model.fit_scaling(x)
-        model.train(x[train], scores(tournament), iterations)
+        model.train(x[train], y, iterations)
         rho = spearmanr(model.predict(x[test]), -d_edge[test]).statistic
         values.append(0.0 if not np.isfinite(rho) else float(rho))
     return float(np.mean(values))
