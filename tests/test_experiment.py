@@ -100,7 +100,7 @@ def test_presets_are_valid():
     paper = preset("paper")
     assert paper.trials == 100 and len(grid(paper)) == 100 * 7
     demo = preset("demo")
-    assert len(grid(demo)) == 3 * 5  # fs, and ppl and fs-ppl with mlp and the oracle
+    assert len(grid(demo)) == 4 * 5  # fs, and ppl and fs-ppl with mlp and the oracle
     assert demo.world == "v2" and demo.trial["combine"] == "handover"  # as v2 was calibrated
 
 
