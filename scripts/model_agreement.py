@@ -43,7 +43,7 @@ def main() -> None:
             config = stored_trial_config(row.config_json)
             result = store.result(row.id)
             model = pickle.loads(result["user_model"])
-            b = evaluate(result["final_genomes"], config.task)
+            b = evaluate(result["final_genomes"], config.task, config.robot)
             v = variant(row.variant)
             assert v.model_inputs is not None
             predicted = model.predict(features(b, v.model_inputs, config.user_model))

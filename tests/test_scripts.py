@@ -113,3 +113,19 @@ def test_learnability_trains_on_the_distances_themselves_as_a_what_if(full_store
     assert "trained on -dEdge itself" in truth.stdout.splitlines()[0]
     # same policies, same draws, another target: the models differ
     assert eq4.stdout.splitlines()[2:] != truth.stdout.splitlines()[2:]
+
+
+def test_model_agreement_simulates_each_trial_in_its_own_world(tmp_path):
+    # v2's robot is not v1's: re-simulated with the wrong one, the final population's
+    # best robot would not be the stored best
+    path = tmp_path / "v2.db"
+    experiment = small_experiment(
+        "w", generations=4, world="v2", variants=["fs-ppl"], user_models=["mlp"], trials=2
+    )
+    with Store(path) as store:
+        run_experiment(experiment_from_dict(experiment), store)
+        stored = [row.best_d_end for row in store.trials("w")]
+    done = run("model_agreement.py", path, "--experiment", "w")
+    assert done.returncode == 0, done.stderr
+    row = next(line.split() for line in done.stdout.splitlines() if line.startswith("fs-ppl"))
+    assert float(row[-1]) == pytest.approx(sum(stored) / len(stored), abs=0.006)
