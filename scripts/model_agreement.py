@@ -22,6 +22,7 @@ from prefevo.config import stored_trial_config
 from prefevo.robot.evaluate import evaluate
 from prefevo.store import Store
 from prefevo.users.model import features
+from prefevo.users.oracle import OracleModel
 from prefevo.variants import variant
 
 
@@ -46,7 +47,10 @@ def main() -> None:
             b = evaluate(result["final_genomes"], config.task, config.robot)
             v = variant(row.variant)
             assert v.model_inputs is not None
-            predicted = model.predict(features(b, v.model_inputs, config.user_model))
+            if isinstance(model, OracleModel):  # reads what the robots did, not the sensors
+                predicted = model.predict(b.d_edge, b.d_end)
+            else:
+                predicted = model.predict(features(b, v.model_inputs, config.user_model))
             criterion = -b.d_edge if row.variant == "fs-ppl" else -(b.d_edge + b.d_end) / 2
             rho = spearmanr(predicted, criterion).statistic
             rows_by_cell[(row.variant, str(row.user_model))].append(

@@ -117,15 +117,17 @@ def test_learnability_trains_on_the_distances_themselves_as_a_what_if(full_store
 
 def test_model_agreement_simulates_each_trial_in_its_own_world(tmp_path):
     # v2's robot is not v1's: re-simulated with the wrong one, the final population's
-    # best robot would not be the stored best
+    # best robot would not be the stored best. The oracle's rows are reported too.
     path = tmp_path / "v2.db"
     experiment = small_experiment(
-        "w", generations=4, world="v2", variants=["fs-ppl"], user_models=["mlp"], trials=2
+        "w", generations=4, world="v2", variants=["fs-ppl"], user_models=["mlp", "oracle"]
     )
     with Store(path) as store:
         run_experiment(experiment_from_dict(experiment), store)
-        stored = [row.best_d_end for row in store.trials("w")]
+        stored = {row.user_model: row.best_d_end for row in store.trials("w")}
     done = run("model_agreement.py", path, "--experiment", "w")
     assert done.returncode == 0, done.stderr
-    row = next(line.split() for line in done.stdout.splitlines() if line.startswith("fs-ppl"))
-    assert float(row[-1]) == pytest.approx(sum(stored) / len(stored), abs=0.006)
+    rows = {line.split()[1]: line.split() for line in done.stdout.splitlines()[1:]}
+    assert set(rows) == {"mlp", "oracle"}
+    for model, row in rows.items():
+        assert float(row[-1]) == pytest.approx(stored[model], abs=0.006)
