@@ -115,6 +115,7 @@ def _cases() -> list[tuple[str, list[str]]]:
         "simulate --weights a store": ["simulate", "--weights", "t.db"],
         "simulate --task text": ["simulate", "--reference", "--task", "afile"],
         "simulate --task missing": ["simulate", "--reference", "--task", "nope.toml"],
+        "simulate --world unknown": ["simulate", "--reference", "--world", "v9"],
         "trial --task a folder": ["trial", "--variant", "fs", "--seed", "1", "--task", "folder"],
         "experiment file text": ["experiment", "afile", "--out", "new.db"],
         "experiment file missing": ["experiment", "nope.toml", "--out", "new.db"],

@@ -22,6 +22,18 @@ def test_simulate_reference_json(capsys):
     assert result["d_end"] < 1.0
 
 
+def test_simulate_in_a_named_world(capsys):
+    from prefevo.robot.evaluate import evaluate
+    from prefevo.robot.reference import reference_genome
+    from prefevo.world import world_named
+
+    v1 = json.loads(run(capsys, "simulate", "--reference", "--json")[1])
+    code, out, _ = run(capsys, "simulate", "--reference", "--world", "v2", "--json")
+    v2 = world_named("v2")
+    expected = evaluate(reference_genome()[None, :], v2.task, v2.robot)
+    assert code == 0 and json.loads(out)["d_end"] == float(expected.d_end[0]) != v1["d_end"]
+
+
 def test_simulate_weights_file_and_random(tmp_path, capsys):
     path = tmp_path / "w.npy"
     np.save(path, np.zeros(40))

@@ -16,12 +16,16 @@ import numpy as np
 
 from prefevo.argtypes import non_negative_int, positive_int
 from prefevo.errors import UsageError
+from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 
-def _task(args: argparse.Namespace) -> Any:
-    from prefevo.task import load_task, paper_task
+def _world(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The robot and task: the named world's, with ``--task FILE`` in place of its task."""
+    from prefevo.task import load_task
+    from prefevo.world import world_named
 
-    return load_task(args.task) if args.task else paper_task()
+    world = world_named(args.world)
+    return world.robot, load_task(args.task) if args.task else world.task
 
 
 def _load_weights(path: str) -> np.ndarray:
@@ -74,14 +78,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from prefevo.robot.evaluate import evaluate
     from prefevo.robot.reference import reference_genome
 
-    task = _task(args)
+    robot, task = _world(args)
     if args.reference:
         genome = reference_genome()
     elif args.weights is not None:
         genome = _load_weights(args.weights)
     else:
         genome = random_genomes(np.random.default_rng(args.random), 1)[0]
-    behavior = evaluate(genome[None, :], task)
+    behavior = evaluate(genome[None, :], task, robot)
     result = {
         "fitness": float(behavior.fitness[0]),
         "d_edge": float(behavior.d_edge[0]),
@@ -121,7 +125,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any) -> None:
     simulate = commands.add_parser("simulate", help="evaluate one controller on a task")
-    simulate.add_argument("--task", help="task TOML file (default: the paper's task)")
+    simulate.add_argument(
+        "--world",
+        choices=WORLD_NAMES,
+        default=DEFAULT_WORLD,
+        help="robot and task (default: %(default)s, the paper's)",
+    )
+    simulate.add_argument("--task", help="task TOML file, in place of the world's task")
     which = simulate.add_mutually_exclusive_group(required=True)
     which.add_argument("--reference", action="store_true", help="the shipped reference")
     which.add_argument("--weights", metavar="FILE.npy", help="40 weights in a .npy file")
