@@ -252,7 +252,7 @@ def held_out_spearman(
             y = scores(tournament)
         else:
             nearness = -d_edge[train]
-            y = (nearness - nearness.min()) / np.ptp(nearness)
+            y = (nearness - nearness.min()) / (np.ptp(nearness) or 1.0)  # all equal: all 0
         model = UserModel(config, seed=repeat)
         model.fit_scaling(x)
         model.train(x[train], y, iterations)
