@@ -1,13 +1,16 @@
 """prefevo calibrate: the premise measured on the experiment machinery."""
 
+import dataclasses
 import json
 
+import numpy as np
 import pytest
 
-from prefevo.calibrate import CalibrationPlan, measure, run_calibration
+from prefevo.calibrate import CalibrationPlan, held_out_spearman, measure, run_calibration
 from prefevo.cli import main
 from prefevo.errors import ConfigError
 from prefevo.experiment import experiment_from_dict, grid
+from prefevo.robot.evaluate import Behaviors
 from prefevo.store import Store
 from prefevo.world import load_world, world_from_dict, world_named
 
@@ -155,10 +158,6 @@ def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
 
 def synthetic_behaviors(n: int, seed: int):
     """``n`` robots whose six T/2 sensor values encode dEdge through a smooth curve."""
-    import numpy as np
-
-    from prefevo.robot.evaluate import Behaviors
-
     rng = np.random.default_rng(seed)
     d_edge = rng.uniform(0.2, 5.0, n)
     sensors = np.column_stack(
@@ -173,17 +172,11 @@ def synthetic_behaviors(n: int, seed: int):
 
 
 def test_held_out_spearman_learns_from_eq4_scores_or_from_the_distances():
-    from prefevo.calibrate import held_out_spearman
-
     behaviors = synthetic_behaviors(120, seed=1)
     for target in ("eq4", "d-edge"):
         rho = held_out_spearman(behaviors, "mlp", 40, repeats=2, iterations=400, target=target)
         assert rho > 0.8, target  # the sensors tell dEdge: either target teaches it
     # sensors shuffled across the robots tell nothing about each one's dEdge
-    import dataclasses
-
-    import numpy as np
-
     order = np.random.default_rng(2).permutation(len(behaviors))
     blind = dataclasses.replace(behaviors, sensors_half=behaviors.sensors_half[order])
     assert abs(held_out_spearman(blind, "mlp", 40, repeats=2, iterations=400)) < 0.4
