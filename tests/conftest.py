@@ -18,3 +18,7 @@ def short_task() -> Task:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+# engine-bound tests fail with a sentence under another engine (tests/engine_fixtures.py)
+from engine_fixtures import pytest_configure, pytest_runtest_makereport  # noqa: E402, F401

@@ -14,6 +14,7 @@ def run(capsys, *argv):
     return code, out.out, out.err
 
 
+@pytest.mark.engine_bound
 def test_simulate_reference_json(capsys):
     code, out, _ = run(capsys, "simulate", "--reference", "--json")
     assert code == 0

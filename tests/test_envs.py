@@ -295,6 +295,7 @@ def test_render_rgb_array():
     assert done.stdout.strip() == "ok"
 
 
+@pytest.mark.engine_bound
 def test_docs_example_runs_as_written():
     text = (DOCS / "gym.md").read_text()
     example = re.search(r"<!-- example -->\s*```python\n(.*?)```", text, re.S)

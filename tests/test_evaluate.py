@@ -120,6 +120,7 @@ def test_single_genome_accepted():
     assert validate_genomes(np.zeros(40)).shape == (1, 40)
 
 
+@pytest.mark.engine_bound
 def test_reference_controller_walks_around_the_barrier(task):
     b = evaluate(reference_genome(), task)
     assert b.d_end[0] < 1.0, "ends within a body length of the target"
@@ -127,6 +128,7 @@ def test_reference_controller_walks_around_the_barrier(task):
     assert b.position_half[0, 0] > 3.0, "passes the barrier's right edge"
 
 
+@pytest.mark.engine_bound
 def test_walking_into_the_barrier_is_worse_than_going_around(task):
     """Calibration (b): the fitness-only optimum found by CMA-ES is stuck at the
     barrier, and the reference controller that goes around scores higher (eq. 1),

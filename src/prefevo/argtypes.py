@@ -1,4 +1,5 @@
-"""argparse types shared by the commands: each rejects a bad value with one clear line."""
+"""argparse types and flags shared by the commands: each type rejects a bad value with one
+clear line."""
 
 from __future__ import annotations
 
@@ -35,3 +36,13 @@ def positive_float(text: str) -> float:
     if not (value > 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"must be a positive number, got {text}")
     return value
+
+
+def add_engine_change_flag(parser: argparse.ArgumentParser) -> None:
+    """``--allow-engine-change``, for the commands that resume stored work."""
+    parser.add_argument(
+        "--allow-engine-change",
+        action="store_true",
+        help="resume work stored under another MuJoCo, numpy, numba, scikit-learn or "
+        "Python (refused without it: the bits would differ); the change is recorded",
+    )

@@ -54,6 +54,7 @@ COMMAND_MODULES = (
     "prefevo.analysis.explain_cli",  # explain, show
     "prefevo.web.cli",  # serve
     "prefevo.robot.model_cli",  # model
+    "prefevo.engine",  # engine
 )
 
 

@@ -22,7 +22,7 @@ from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.experiment import ExperimentConfig, grid
-from prefevo.store import Store
+from prefevo.store import EngineMismatch, Store
 from prefevo.vocabulary import PERSON_USER
 from prefevo.workers import LIVE_EVERY, executor, run_group
 
@@ -154,8 +154,9 @@ def run_experiment(
         stored = store.experiment_config(config.name)
         if "world" not in stored:
             identity = legacy  # stored before worlds had names: it is v1's
-    store.ensure_experiment(config.name, identity)
     plan = grid(config)
+    _check_engine(store, config.name, len(plan))
+    store.ensure_experiment(config.name, identity)
     store.add_trials(
         config.name,
         [
@@ -310,6 +311,19 @@ def drive(
                     store.mark_running(row.id)
                 submit(nxt)
         report()
+
+
+def _check_engine(store: Store, name: str, planned: int) -> None:
+    """Refuse, before anything is written, to resume or extend an experiment whose
+    trials ran under another engine; one with nothing left to run is left alone."""
+    if name not in store.experiments():
+        return
+    stored = store.trials(name)
+    if len(stored) >= planned and all(row.status == "done" for row in stored):
+        return
+    problem = store.engine_problem(name)
+    if problem is not None:
+        raise EngineMismatch(problem)
 
 
 def experiment_summary(store: Store, name: str) -> dict[str, Any]:

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.argtypes import add_engine_change_flag, non_negative_int, positive_int
 from prefevo.cli import main
 from prefevo.errors import UsageError
 from prefevo.files import require_output_file, require_output_folder
@@ -71,7 +71,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
 def cmd_trial(args: argparse.Namespace) -> int:
     config = _trial_config_from_args(args)
     # opened (or refused) before the bar starts, not after the trial ran
-    store = _open_results_store(args.out) if args.out else None
+    store = _open_results_store(args.out, args.allow_engine_change) if args.out else None
     progress = None
     if not args.json:
         from tqdm import tqdm
@@ -114,12 +114,12 @@ def cmd_trial(args: argparse.Namespace) -> int:
     return 0
 
 
-def _open_results_store(path: str) -> Any:
+def _open_results_store(path: str, allow_engine_change: bool = False) -> Any:
     """The results store at ``path`` to write, or the one-line refusal."""
     from prefevo.store import Store, StoreError
 
     try:
-        return Store(path)
+        return Store(path, allow_engine_change=allow_engine_change)
     except StoreError as error:
         raise UsageError(str(error)) from None
 
@@ -161,7 +161,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     workers = args.workers or _default_workers()
-    store = _open_results_store(args.out)
+    store = _open_results_store(args.out, args.allow_engine_change)
     total = len(grid(config))
     with store:
         bar = None
@@ -220,7 +220,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     plan.experiments()  # validates the grids before anything is written
     if args.json_out:
         require_output_file(args.json_out)
-    store = _open_results_store(args.out)
+    store = _open_results_store(args.out, args.allow_engine_change)
     with store:
         bars: dict[str, Any] = {}  # one bar per experiment (the bound runs second)
 
@@ -330,6 +330,7 @@ def register(commands: Any) -> None:
     trial.add_argument("--task", help="task TOML file (default: the paper's task)")
     trial.add_argument("--out", metavar="RESULTS.db", help="store the trial in this database")
     trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
+    add_engine_change_flag(trial)
     trial.set_defaults(handler=cmd_trial)
 
     experiment = commands.add_parser(
@@ -352,6 +353,7 @@ def register(commands: Any) -> None:
     )
     experiment.add_argument("--out", default="results.db", help="results database")
     experiment.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_engine_change_flag(experiment)
     experiment.set_defaults(handler=cmd_experiment)
 
     calibrate = commands.add_parser(
@@ -384,6 +386,7 @@ def register(commands: Any) -> None:
     calibrate.add_argument("--out", default="calibration.db", help="results database")
     calibrate.add_argument("--json", dest="json_out", metavar="FILE", help="write the table")
     calibrate.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_engine_change_flag(calibrate)
     calibrate.set_defaults(handler=cmd_calibrate)
 
     demo = commands.add_parser("demo", help="a ten-minute experiment, its figures and report")

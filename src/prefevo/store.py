@@ -26,12 +26,13 @@ from typing import Any
 import numpy as np
 
 from prefevo import code_version
+from prefevo.engine import current_engine, engine_differences, mismatch_message
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
 from prefevo.store_reader import StoreError, StoreReader, TrialRow
 from prefevo.store_schema import INSERT_GENERATION, array_to_blob, create_or_migrate, sql_value
 
-__all__ = ["SCHEMA_VERSION", "Store", "StoreError", "TrialRow"]
+__all__ = ["SCHEMA_VERSION", "EngineMismatch", "Store", "StoreError", "TrialRow"]
 
 SCHEMA_VERSION = RESULTS_SCHEMA_VERSION
 
@@ -49,6 +50,11 @@ def environment() -> dict[str, str]:
     }
 
 
+class EngineMismatch(StoreError):
+    """A trial or an experiment made under one engine would go on under another
+    (:mod:`prefevo.engine`); the store is left as it was."""
+
+
 class Store(StoreReader):
     """A results database. Open one per process; only one process should write.
 
@@ -62,12 +68,16 @@ class Store(StoreReader):
         *,
         durable: bool = False,
         threaded: bool = False,
+        allow_engine_change: bool = False,
     ) -> None:
         """``durable``: every commit reaches the disk before it returns (SQLite's
         ``synchronous=FULL``: a person's acknowledged answer survives a power cut).
         ``threaded``: the connection may be used from several threads, one
-        :meth:`transaction` at a time."""
+        :meth:`transaction` at a time. ``allow_engine_change``: a trial made under
+        another engine goes on under this one, the change recorded, instead of
+        :class:`EngineMismatch` (the CLI's ``--allow-engine-change``)."""
         self.path = Path(path)
+        self.allow_engine_change = allow_engine_change
         # what the file is, found out before anything is created, migrated or
         # switched to WAL: a refused file stays byte for byte as it was
         problem = database_problem(self.path, "results", write=not readonly)
@@ -155,13 +165,57 @@ class Store(StoreReader):
             )
 
     def mark_running(self, trial_id: int) -> None:
+        """The trial's work starts (or resumes) in this process: its engine is recorded
+        when it first runs, and checked against this process's when it resumes
+        (:class:`EngineMismatch`, unless the store allows the change, which is then
+        appended to the trial's record)."""
+        engine = current_engine()
         with self.transaction() as db:
+            recorded = self.engine_of(trial_id)
+            (done,) = db.execute(
+                "SELECT generations_done FROM trials WHERE id = ?", (trial_id,)
+            ).fetchone()
+            started = done > 0 or self.checkpoint(trial_id) is not None
+            changes = engine_differences(recorded, engine) if started else []
+            if changes and not self.allow_engine_change:
+                raise EngineMismatch(mismatch_message(f"trial {trial_id}", recorded, engine))
+            if changes:
+                history = self.engine_changes_of(trial_id)
+                history.append({"at": time.time(), "changes": changes, "engine": engine})
+                db.execute(
+                    "UPDATE trials SET engine_changes_json = ? WHERE id = ?",
+                    (json.dumps(history, sort_keys=True), trial_id),
+                )
+            # the engine that made the trial's first generations stays its record
+            first = recorded if started else engine
             db.execute(
                 "UPDATE trials SET status = 'running', started = COALESCE(started, :now), "
                 "prefevo_version = :prefevo, numpy_version = :numpy, mujoco_version = :mujoco, "
-                "machine = :machine WHERE id = :id",
-                {"now": time.time(), "id": trial_id, **_env_params()},
+                "machine = :machine, engine_json = :engine WHERE id = :id",
+                {
+                    "now": time.time(),
+                    "id": trial_id,
+                    "engine": json.dumps(first or engine, sort_keys=True),
+                    **_env_params(),
+                },
             )
+
+    def engine_problem(self, experiment: str) -> str | None:
+        """Why the experiment cannot go on (resumed, or extended with more trials) in
+        this process without ``allow_engine_change``: the first of its trials that ran
+        under another engine; None where all that ran, ran under this one."""
+        if self.allow_engine_change:
+            return None
+        engine = current_engine()
+        for row in self.trials(experiment):
+            if row.generations_done == 0 and row.status != "done":
+                continue
+            recorded = self.engine_of(row.id)
+            if engine_differences(recorded, engine):
+                return mismatch_message(
+                    f"experiment {experiment!r} (its trial {row.id})", recorded, engine
+                )
+        return None
 
     def save_chunk(
         self,

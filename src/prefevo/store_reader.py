@@ -168,3 +168,31 @@ class StoreReader:
             (trial_id,),
         ).fetchone()
         return dict(row) if row else {}
+
+    def _has_engine_columns(self) -> bool:
+        columns = {row[1] for row in self.query("PRAGMA table_info(trials)")}
+        return "engine_json" in columns
+
+    def engine_of(self, trial_id: int) -> dict[str, str | None]:
+        """The engine the trial first ran under (:mod:`prefevo.engine`). A trial of a
+        store from before the record gives what its version columns kept (MuJoCo's and
+        numpy's versions, where it ran), and a trial that never ran gives ``{}``."""
+        if self._has_engine_columns():
+            (text,) = self.query("SELECT engine_json FROM trials WHERE id = ?", (trial_id,))[0]
+            if text:
+                return dict(json.loads(text))
+        env = self.environment_of(trial_id)
+        legacy = {
+            "mujoco": env.get("mujoco_version"),
+            "numpy": env.get("numpy_version"),
+            "prefevo": env.get("prefevo_version"),
+        }
+        return {key: value for key, value in legacy.items() if value}
+
+    def engine_changes_of(self, trial_id: int) -> list[dict[str, Any]]:
+        """Each time the trial was resumed under another engine by request
+        (``--allow-engine-change``): when, and the engine it went on under."""
+        if not self._has_engine_columns():
+            return []
+        (text,) = self.query("SELECT engine_changes_json FROM trials WHERE id = ?", (trial_id,))[0]
+        return list(json.loads(text)) if text else []

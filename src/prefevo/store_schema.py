@@ -1,9 +1,8 @@
 """The results store's tables, the migration of an older store to them, and how values
 are kept in them (arrays as .npy bytes, no pickles).
 
-Schema version 2 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) is version 1 and
-three tables that only ``prefevo serve`` writes, for the trials whose user is a
-person (:data:`PERSON_USER` in ``trials.user_model``):
+Schema version 2 is version 1 and three tables that only ``prefevo serve`` writes,
+for the trials whose user is a person (:data:`PERSON_USER` in ``trials.user_model``):
 
 * ``web_meta``: per session, its salt (the left/right order of the pairs) and the
   secret its tokens are derived from; readable by the store's owner only.
@@ -15,8 +14,14 @@ person (:data:`PERSON_USER` in ``trials.user_model``):
   back to the start of a query round (the ``checkpoints`` table keeps one per
   trial, for the experiment driver; a person's trial keeps its own here).
 
-A version 1 store has none of these: readers read it as it is, and a writer adds
-them when it opens it (:func:`create_or_migrate`). This module imports nothing heavy.
+Schema version 3 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) adds two columns to
+``trials``: ``engine_json``, the versions that decided the trial's bits when it first
+ran (:mod:`prefevo.engine`), and ``engine_changes_json``, each resume forced under
+another engine (``--allow-engine-change``).
+
+An older store lacks these: readers read it as it is (its trials say "engine not
+recorded", or what the version 1 columns kept), and a writer adds them when it opens
+it (:func:`create_or_migrate`). This module imports nothing heavy.
 """
 
 from __future__ import annotations
@@ -60,6 +65,8 @@ CREATE TABLE IF NOT EXISTS trials (
     numpy_version TEXT,
     mujoco_version TEXT,
     machine TEXT,
+    engine_json TEXT,
+    engine_changes_json TEXT,
     UNIQUE (experiment, grid_index)
 );
 CREATE TABLE IF NOT EXISTS generations (
@@ -140,6 +147,9 @@ CREATE TABLE IF NOT EXISTS web_checkpoints (
 );
 """
 
+#: The columns schema version 3 added to ``trials``.
+ENGINE_COLUMNS = ("engine_json", "engine_changes_json")
+
 INSERT_GENERATION = (
     f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "
     f"VALUES ({', '.join('?' * (len(GENERATION_FIELDS) + 1))})"
@@ -149,10 +159,15 @@ INSERT_GENERATION = (
 def create_or_migrate(db: sqlite3.Connection) -> None:
     """Create the tables a store lacks and record the schema version it now has.
 
-    A new store gets every table; a version 1 store gets the ``web_*`` tables (its
-    own tables and rows are left as they are) and becomes version 2. Commits.
+    A new store gets every table; an older store gets the ``web_*`` tables and the
+    engine columns (its own rows are left as they are, the new columns empty) and
+    becomes version 3. Commits.
     """
     db.executescript(RESULTS_SCHEMA + WEB_SCHEMA)
+    columns = {row[1] for row in db.execute("PRAGMA table_info(trials)")}
+    for column in ENGINE_COLUMNS:
+        if column not in columns:
+            db.execute(f"ALTER TABLE trials ADD COLUMN {column} TEXT")
     db.execute(
         "INSERT INTO meta VALUES ('schema_version', ?) "
         "ON CONFLICT (key) DO UPDATE SET value = excluded.value",

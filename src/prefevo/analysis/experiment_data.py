@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from prefevo.analysis.stats import Comparison, Summary, compare, summarize
+from prefevo.engine import engine_line
 from prefevo.store import StoreError, TrialRow
 from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, PERSON_USER, VARIANTS
 
@@ -136,6 +137,10 @@ class ExperimentData:
     them), else ["oracle"] if only the oracle ran, else [None] for an FS-only run."""
     variants: list[str]
     cells: dict[tuple[str, str | None], Cell] = field(default_factory=dict)
+    engines: dict[str, int] = field(default_factory=dict)
+    """The engines that made the trials that ran (:func:`prefevo.engine.engine_line`),
+    with how many trials each made; trials resumed under another engine by request
+    count under "changed"."""
 
     def cell(self, variant: str, condition: str | None) -> Cell:
         """The variant's trials in a condition (FS ignores the condition)."""
@@ -215,6 +220,7 @@ def load(
     learned = [m for m in user_models if m != ORACLE]
     conditions: list[str | None] = list(learned or user_models) or [None]
     data = ExperimentData(name, rows, curves, conditions, variants)
+    data.engines = engine_counts(store, rows)
     for row in rows:
         key = (row.variant, None if row.variant == "fs" else row.user_model)
         cell = data.cells.get(key)
@@ -236,6 +242,45 @@ def load(
             f"{counts['pending']} pending, {counts['failed']} failed)"
         )
     return data
+
+
+def engine_counts(store: Store, rows: Sequence[TrialRow]) -> dict[str, int]:
+    """Trials per engine that made them (those never started are left out); a trial
+    resumed under another engine by request counts under its first engine and under
+    ``changed: ...``."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        if row.status == "pending" and row.generations_done == 0:
+            continue
+        line = engine_line(store.engine_of(row.id))
+        counts[line] = counts.get(line, 0) + 1
+        for change in store.engine_changes_of(row.id):
+            key = "changed: " + "; ".join(change["changes"])
+            counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items()))
+
+
+def engines_sentence(engines: dict[str, int]) -> str:
+    """The report's sentence on what made the results."""
+    if not engines:
+        return "No trial has run yet."
+    made = [(line, n) for line, n in engines.items() if not line.startswith("changed: ")]
+    changed = [(line, n) for line, n in engines.items() if line.startswith("changed: ")]
+    if len(made) == 1:
+        text = f"Every trial that ran was made under {made[0][0]}."
+    else:
+        text = (
+            "The trials were made under several engines: "
+            + "; ".join(f"{n} under {line}" for line, n in made)
+            + "."
+        )
+    if changed:
+        text += (
+            " Resumed under another engine by request (--allow-engine-change): "
+            + "; ".join(f"{n} trials ({line.removeprefix('changed: ')})" for line, n in changed)
+            + "."
+        )
+    return text
 
 
 # --- the report's table ----------------------------------------------------------------
@@ -332,7 +377,9 @@ def report_numbers(
 ) -> dict[str, Any]:
     """The numbers of the report's tables, ready for json.dumps (``prefevo report --json``).
 
-    ``{"experiment", "reached_below", "conditions": [{"condition", "variants", "tests"}]}``:
+    ``{"experiment", "reached_below", "engines", "conditions": [{"condition", "variants",
+    "tests"}]}``: ``engines`` lists ``{"engine", "trials"}``, the engines that made the
+    trials (:func:`engine_counts`).
     per condition of the report (null for an FS-only experiment), ``variants`` maps
     each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
     "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached"}``: finished trials, mean
@@ -365,4 +412,10 @@ def report_numbers(
             for c in table.comparisons
         ]
         conditions.append({"condition": condition, "variants": variants, "tests": tests})
-    return {"experiment": data.name, "reached_below": reached_below, "conditions": conditions}
+    engines = [{"engine": line, "trials": n} for line, n in data.engines.items()]
+    return {
+        "experiment": data.name,
+        "reached_below": reached_below,
+        "engines": engines,
+        "conditions": conditions,
+    }

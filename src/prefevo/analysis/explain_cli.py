@@ -102,6 +102,21 @@ def cmd_explain(args: argparse.Namespace) -> int:
     return 0
 
 
+def _say_engine(store: Any, trial_id: int) -> None:
+    """``show`` re-simulates the trial: which engine made it, and a warning where this
+    one is another (the paths then need not be the ones the search saw)."""
+    from prefevo.engine import current_engine, engine_differences, engine_line
+
+    recorded = store.engine_of(trial_id)
+    print(f"trial {trial_id} was made under {engine_line(recorded)}")
+    changes = engine_differences(recorded, current_engine())
+    if changes:
+        sys.stderr.write(
+            f"prefevo show: warning: re-simulated under another engine ({'; '.join(changes)}):"
+            " the paths need not be the ones the search saw\n"
+        )
+
+
 def cmd_show(args: argparse.Namespace) -> int:
     from prefevo.analysis import show, video
     from prefevo.store import StoreError
@@ -121,6 +136,7 @@ def cmd_show(args: argparse.Namespace) -> int:
             best=args.best,
         )
         print(f"wrote {figure}")
+        _say_engine(store, args.trial)
         if args.video:
             sys.stdout.flush()
             video_path = video.save_video(

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.analysis.experiment_data import resolve_experiment
+from prefevo.engine import engine_line
 from prefevo.extras import optional_import
 from prefevo.store import GENERATION_FIELDS, Store, StoreError, TrialRow
 
@@ -64,6 +65,7 @@ TRIAL_COLUMNS: tuple[tuple[str, str], ...] = (
     ("numpy_version", "string"),
     ("mujoco_version", "string"),
     ("machine", "string"),
+    ("engine", "string"),
     ("config_json", "string"),
 )
 #: Integer fields of a generation record; the others (distances, scores) are floats.
@@ -124,6 +126,7 @@ def _trial_rows(store: Store, experiment: str | None) -> list[TrialRow]:
 def _trial_record(store: Store, row: TrialRow) -> dict[str, Any]:
     record: dict[str, Any] = {name: getattr(row, name, None) for name, _ in TRIAL_COLUMNS}
     record.update(store.environment_of(row.id))
+    record["engine"] = engine_line(store.engine_of(row.id))
     record.update(preferences=None, cpu_seconds=None, wall_seconds=None)
     if row.status == "done":
         summary = store.result(row.id)["summary"]
@@ -244,7 +247,10 @@ def _copy_compact(
         db.execute("INSERT INTO meta VALUES ('compact_of', ?)", (compact_of,))
         for table, where, args in copied:
             columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
-            rows = source.query(f"SELECT {', '.join(columns)} FROM {table} WHERE {where}", args)
+            # a column an older source lacks (the engine record) is copied empty
+            present_columns = {r[1] for r in source.query(f"PRAGMA table_info({table})")}
+            selected = [c if c in present_columns else "NULL" for c in columns]
+            rows = source.query(f"SELECT {', '.join(selected)} FROM {table} WHERE {where}", args)
             insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
             db.executemany(insert, [tuple(r) for r in rows])
         columns = [r[1] for r in db.execute("PRAGMA table_info(results)")]

@@ -44,6 +44,7 @@ from prefevo.analysis.experiment_data import (
     ConditionTable,
     ExperimentData,
     condition_table,
+    engines_sentence,
     load,
 )
 from prefevo.analysis.plots import FigureFiles, save_figures
@@ -242,7 +243,7 @@ def build_document(
         f"Results database {store.path} (read-only), experiment {data.name}. "
         f"Written {now} with {_reporter_versions()}. "
         f"{counts['done']} of {len(data.rows)} trials have finished; figures and tables "
-        "show finished trials only."
+        "show finished trials only. " + engines_sentence(data.engines)
     )
     if counts["pending"] or counts["running"]:
         doc.paragraph(
@@ -339,7 +340,13 @@ def build_document(
         if len(failed) > MAX_FAILED_LISTED:
             doc.paragraph(f"... and {len(failed) - MAX_FAILED_LISTED} more failed trials.")
 
-    doc.heading(1, "Versions and machines")
+    doc.heading(1, "Engine, versions and machines")
+    doc.paragraph(
+        "The engine is what decides a trial's bits (MuJoCo, numpy, numba, scikit-learn, "
+        "Python): the same seed gives the same result only under the same engine."
+    )
+    if data.engines:
+        doc.table(["engine", "trials"], [[line, str(n)] for line, n in data.engines.items()])
     env_rows = _environments(store, data.rows)
     if env_rows:
         doc.table(["prefevo", "numpy", "mujoco", "machine", "trials"], env_rows)

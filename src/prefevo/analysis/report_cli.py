@@ -116,13 +116,17 @@ def _report_json(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
+    from prefevo.analysis.experiment_data import engine_counts, engines_sentence, resolve_experiment
     from prefevo.analysis.export import export_tables
 
     with _open_store(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)
+        name = None if args.experiment is None else resolve_experiment(store, args.experiment)
+        engines = engine_counts(store, store.trials(name))
     unit = "trials" if args.format == "store" else "rows"
     for path, count in written.values():
         print(f"wrote {path} ({count} {unit})")
+    print(engines_sentence(engines))
     return 0
 
 

@@ -26,6 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from prefevo.argtypes import add_engine_change_flag
 from prefevo.errors import UsageError
 from prefevo.vocabulary import PERSON_EXPERIMENT, PREFERENCE_VARIANTS
 from prefevo.web.db import DEFAULT_SESSION
@@ -87,6 +88,7 @@ def register(commands: Any) -> None:
     serve.add_argument("--generations", type=int, help="default 300")
     serve.add_argument("--population", type=int, help="default 30")
     serve.add_argument("--query-interval", type=int, help="generations between rounds (10)")
+    add_engine_change_flag(serve)
     serve.set_defaults(handler=cmd_serve)
 
 
@@ -254,7 +256,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
     port = int(sock.getsockname()[1])
     try:
         try:
-            session = Session(config, db, experiment=args.experiment, name=args.session)
+            session = Session(
+                config,
+                db,
+                experiment=args.experiment,
+                name=args.session,
+                allow_engine_change=args.allow_engine_change,
+            )
         except SessionDBError as error:
             raise UsageError(str(error)) from None
         try:

@@ -101,11 +101,15 @@ class SessionDB:
     session's trial where there is none yet (:attr:`trial_id` is None until then).
     """
 
-    def __init__(self, path: str | Path, name: str = DEFAULT_SESSION) -> None:
+    def __init__(
+        self, path: str | Path, name: str = DEFAULT_SESSION, *, allow_engine_change: bool = False
+    ) -> None:
         self.path = Path(path)
         self.name = name
         try:
-            self.store = Store(self.path, durable=True, threaded=True)
+            self.store = Store(
+                self.path, durable=True, threaded=True, allow_engine_change=allow_engine_change
+            )
         except StoreError as error:
             raise SessionDBError(str(error)) from None
         found = find_session(self.store, name)

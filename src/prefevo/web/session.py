@@ -97,13 +97,16 @@ class Session:
         name: str = DEFAULT_SESSION,
         lookahead: bool = True,
         threads: int | None = None,
+        allow_engine_change: bool = False,
     ) -> None:
+        """``allow_engine_change``: a session stored under another engine goes on under
+        this one, the change recorded (:class:`prefevo.store.EngineMismatch` without)."""
         if not variant(config.variant).uses_user:
             raise ValueError(f"the {config.variant} variant asks no one; use ppl or fs-ppl")
         self.config = config
         self.lookahead = lookahead
         self.threads = default_threads() if threads is None else threads
-        self.db = SessionDB(db_path, name)
+        self.db = SessionDB(db_path, name, allow_engine_change=allow_engine_change)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
         self.replays = ReplayCache(config.task)

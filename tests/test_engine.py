@@ -1,0 +1,231 @@
+"""The engine record: every trial keeps the versions that decided its bits, a resume
+or an extension under another engine is refused in one line unless asked for, and the
+readers say which engine made the results."""
+
+import json
+import sqlite3
+
+import pytest
+
+from engine_fixtures import FIXTURE_ENGINE, engine_failure
+from prefevo.cli import main
+from prefevo.driver import run_experiment
+from prefevo.engine import DECIDING, NOT_RECORDED, current_engine, engine_differences, engine_line
+from prefevo.experiment import experiment_from_dict
+from prefevo.store import EngineMismatch, Store
+from prefevo.workers import run_group
+from stored_trials import make_stored_trial, small_experiment
+
+OLD_MUJOCO = "3.0.0"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def fake_recorded(db, trial_id, **versions):
+    """Make the store say the trial was made under other versions (what a store from
+    another machine, or from before an upgrade, says)."""
+    with sqlite3.connect(db) as raw:
+        (text,) = raw.execute("SELECT engine_json FROM trials WHERE id = ?", (trial_id,)).fetchone()
+        engine = {**json.loads(text), **versions}
+        raw.execute(
+            "UPDATE trials SET engine_json = ? WHERE id = ?", (json.dumps(engine), trial_id)
+        )
+
+
+def test_the_engine_names_every_deciding_version():
+    engine = current_engine()
+    assert set(engine) == {*DECIDING, "control_step", "prefevo"}
+    import mujoco
+    import numpy
+
+    assert engine["mujoco"] == mujoco.__version__ and engine["numpy"] == numpy.__version__
+    assert engine["control_step"] in ("compiled", "numpy")
+    line = engine_line(engine)
+    assert line.startswith(f"MuJoCo {mujoco.__version__}, numpy {numpy.__version__}, numpy SIMD ")
+    assert "not recorded" not in line
+    assert engine_line({}) == NOT_RECORDED
+    partial = engine_line({"mujoco": "4.0.1", "numpy": "2.4.6"})
+    assert partial == (
+        "MuJoCo 4.0.1, numpy 2.4.6 (numpy SIMD, numba, scikit-learn, Python not recorded)"
+    )
+
+
+def test_differences_compare_only_what_both_recorded():
+    now = current_engine()
+    assert engine_differences(now, now) == []
+    assert engine_differences({"mujoco": OLD_MUJOCO}, now) == [f"MuJoCo 3.0.0 -> {now['mujoco']}"]
+    # the control step and the code's commit are shown, not compared (prefevo.engine)
+    assert engine_differences({**now, "control_step": "x", "prefevo": "y"}, now) == []
+
+
+def test_a_stored_trial_records_its_engine(tmp_path):
+    with Store(tmp_path / "r.db") as store:
+        trial_id = make_stored_trial(store, "fs", generations=2)
+        assert store.engine_of(trial_id) == current_engine()
+        assert store.engine_changes_of(trial_id) == []
+
+
+def interrupted_trial(db, argv_config):
+    """A `prefevo trial --out` whose first chunk is stored, as a killed run leaves it."""
+    from prefevo.config import trial_config
+    from prefevo.driver import register_single_trial
+
+    config = trial_config(argv_config)
+    with Store(db) as store:
+        trial_id = register_single_trial(store, config)
+        store.mark_running(trial_id)
+        (part,) = run_group([(config.model_dump_json(), None)], 10)
+        store.save_chunk(
+            trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
+        )
+    return trial_id
+
+
+def test_a_resume_under_another_mujoco_is_refused_in_one_line(tmp_path, capsys):
+    db = tmp_path / "r.db"
+    raw = dict(variant="fs", seed=4, generations=12, population=6)
+    trial_id = interrupted_trial(db, raw)
+    fake_recorded(db, trial_id, mujoco=OLD_MUJOCO)
+    before = db.read_bytes()
+    argv = ["trial", "--variant", "fs", "--seed", "4", "--generations", "12"]
+    argv += ["--population", "6", "--json", "--out", db]
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"MuJoCo {OLD_MUJOCO} -> {current_engine()['mujoco']}" in err
+    assert "--allow-engine-change" in err and "Traceback" not in err
+    with Store(db, readonly=True) as store:
+        assert store.trial(trial_id).generations_done == 10  # nothing ran
+        assert store.engine_changes_of(trial_id) == []
+    del before
+
+    # asked for, it goes on, and the store says so
+    code, out, _ = run(capsys, *argv, "--allow-engine-change")
+    assert code == 0 and json.loads(out)["trial_id"] == trial_id
+    with Store(db, readonly=True) as store:
+        assert store.trial(trial_id).status == "done"
+        assert store.engine_of(trial_id)["mujoco"] == OLD_MUJOCO  # what made its start
+        (change,) = store.engine_changes_of(trial_id)
+        assert change["engine"] == current_engine() and "MuJoCo" in change["changes"][0]
+    code, out, _ = run(capsys, "report", db, "--json")
+    engines = {e["engine"]: e["trials"] for e in json.loads(out)["engines"]}
+    assert any(line.startswith("changed: MuJoCo 3.0.0 -> ") for line in engines)
+    assert any(line.startswith(f"MuJoCo {OLD_MUJOCO}, ") for line in engines)
+
+
+def test_extending_an_experiment_under_another_engine_is_refused(tmp_path):
+    db = tmp_path / "r.db"
+    raw = small_experiment("ext", seed=5, variants=["fs"], generations=2)
+    with Store(db) as store:
+        run_experiment(experiment_from_dict(raw), store, workers=1)
+        (row,) = store.trials("ext")
+    fake_recorded(db, row.id, numpy="1.0.0")
+    more = experiment_from_dict({**raw, "trials": 2})
+    with Store(db) as store, pytest.raises(EngineMismatch) as refused:
+        run_experiment(more, store, workers=1)
+    assert "numpy 1.0.0 -> " in str(refused.value) and "experiment 'ext'" in str(refused.value)
+    with Store(db, readonly=True) as store:
+        assert len(store.trials("ext")) == 1  # nothing was added
+    with Store(db) as store:  # the same experiment, nothing left to run: left alone
+        run_experiment(experiment_from_dict(raw), store, workers=1)
+    with Store(db, allow_engine_change=True) as store:
+        run_experiment(more, store, workers=1)
+        rows = store.trials("ext")
+        assert [r.status for r in rows] == ["done", "done"]
+        assert store.engine_of(rows[1].id) == current_engine()
+
+
+def test_a_store_from_before_the_record_says_so_and_is_migrated(tmp_path, capsys):
+    db = tmp_path / "old.db"
+    with Store(db) as store:
+        done = make_stored_trial(store, "fs", generations=2)
+    with sqlite3.connect(db) as raw:  # a schema version 2 store: no engine columns
+        raw.execute("ALTER TABLE trials DROP COLUMN engine_json")
+        raw.execute("ALTER TABLE trials DROP COLUMN engine_changes_json")
+        raw.execute("UPDATE meta SET value = '2' WHERE key = 'schema_version'")
+        raw.execute("UPDATE trials SET numpy_version = NULL, mujoco_version = '4.0.1'")
+    with Store(db, readonly=True) as store:
+        assert store.engine_of(done) == {
+            "mujoco": "4.0.1",
+            "prefevo": store.environment_of(done)["prefevo_version"],
+        }
+        assert "not recorded" in engine_line(store.engine_of(done))
+    code, out, _ = run(capsys, "report", db, "--json")
+    assert code == 0
+    (engine,) = json.loads(out)["engines"]
+    assert engine["engine"] == (
+        "MuJoCo 4.0.1 (numpy, numpy SIMD, numba, scikit-learn, Python not recorded)"
+    )
+    with sqlite3.connect(db) as raw:
+        raw.execute("UPDATE trials SET mujoco_version = NULL, prefevo_version = NULL")
+    code, out, _ = run(capsys, "report", db, "--json")
+    assert json.loads(out)["engines"] == [{"engine": NOT_RECORDED, "trials": 1}]
+    with Store(db) as store:  # a writer migrates it: the columns come, the rows stay
+        assert store.engine_of(done) == {}
+        columns = {r[1] for r in store.query("PRAGMA table_info(trials)")}
+        assert {"engine_json", "engine_changes_json"} <= columns
+
+
+def test_report_export_and_show_say_which_engine_made_the_results(tmp_path, capsys):
+    db = tmp_path / "r.db"
+    with Store(db) as store:
+        trial_id = make_stored_trial(store, "fs", generations=2)
+    line = engine_line(current_engine())
+    code, out, _ = run(capsys, "report", db, "--out", tmp_path / "report")
+    assert code == 0
+    report = (tmp_path / "report" / "report.md").read_text().replace("\\_", "_")
+    assert f"Every trial that ran was made under {line}." in report
+    code, out, _ = run(capsys, "export", db, "--format", "csv", "--out", tmp_path / "csv")
+    assert code == 0 and f"made under {line}" in out
+    assert line in (tmp_path / "csv" / "trials.csv").read_text()
+    code, out, err = run(capsys, "show", db, "--trial", trial_id, "--out", tmp_path)
+    assert code == 0 and f"trial {trial_id} was made under {line}" in out and err == ""
+    fake_recorded(db, trial_id, mujoco=OLD_MUJOCO)
+    code, out, err = run(capsys, "show", db, "--trial", trial_id, "--out", tmp_path)
+    assert code == 0 and "re-simulated under another engine (MuJoCo 3.0.0 -> " in err
+
+
+def test_a_fixture_names_its_engine_when_another_one_runs():
+    assert engine_failure(FIXTURE_ENGINE, dict(FIXTURE_ENGINE)) is None  # a real regression
+    sentence = engine_failure(FIXTURE_ENGINE, {**FIXTURE_ENGINE, "mujoco": "9.9.9"})
+    assert sentence is not None and sentence.count(". ") == 0
+    assert f"made under MuJoCo {FIXTURE_ENGINE['mujoco']}" in sentence
+    assert f"MuJoCo {FIXTURE_ENGINE['mujoco']} -> 9.9.9" in sentence
+    assert "docs/upgrading.md" in sentence
+
+
+def test_engine_bound_failures_are_explained_by_the_hook(pytester, monkeypatch):
+    import engine_fixtures
+
+    monkeypatch.setattr(engine_fixtures, "FIXTURE_ENGINE", {**FIXTURE_ENGINE, "mujoco": "0.1"})
+    pytester.makeconftest(
+        "from engine_fixtures import pytest_configure, pytest_runtest_makereport  # noqa"
+    )
+    pytester.makepyfile(
+        """
+        import pytest
+
+        @pytest.mark.engine_bound
+        def test_bits():
+            assert "digest-a" == "digest-b"
+
+        def test_plain():
+            assert "digest-a" == "digest-b"
+        """
+    )
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider")
+    result.assert_outcomes(failed=2)
+    text = result.stdout.str()
+    assert "fixtures made under MuJoCo 0.1" in text
+    assert text.count("digest-a") >= 1  # the plain test's failure is shown as it is
+
+
+def test_the_fixtures_engine_is_the_locks_mujoco():
+    from pathlib import Path
+
+    pins = (Path(__file__).parents[1] / "lock" / "pins.txt").read_text()
+    assert f"mujoco=={FIXTURE_ENGINE['mujoco']}" in pins.splitlines()
