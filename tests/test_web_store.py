@@ -369,3 +369,35 @@ def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, caps
         assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "2"
         assert len(store.trials()) == trials + 1
         assert store.trials(PERSON_EXPERIMENT)[0].user_model == PERSON_USER
+
+
+def test_a_session_stored_under_another_engine_resumes_only_when_asked(tmp_path):
+    from prefevo.engine import current_engine
+    from prefevo.store import EngineMismatch
+
+    db = tmp_path / "results.db"
+    cfg = config()
+    session, client, page = serve(db, cfg)
+    try:
+        page.answer(page.next_question(), "left")
+        assert session.wait_for(lambda s: s.db.store.trial(s.db.trial_id).generations_done, WAIT)
+    finally:
+        client.__exit__(None, None, None)
+        session.close()
+    with sqlite3.connect(db) as raw:  # the store says another MuJoCo made the session
+        (trial_id, text) = raw.execute("SELECT id, engine_json FROM trials").fetchone()
+        engine = {**json.loads(text), "mujoco": "3.0.0"}
+        raw.execute("UPDATE trials SET engine_json = ?", (json.dumps(engine),))
+    refused = Session(cfg, db)
+    try:
+        with pytest.raises(EngineMismatch, match="MuJoCo 3.0.0 -> "):
+            refused.start()
+    finally:
+        refused.close()
+    session = Session(cfg, db, allow_engine_change=True)
+    try:
+        session.start()
+        (change,) = session.db.store.engine_changes_of(trial_id)
+        assert change["engine"] == current_engine()
+    finally:
+        session.close()

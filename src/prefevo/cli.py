@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 COMMAND_MODULES = (
     "prefevo.robot.simulate_cli",  # simulate, bench
     "prefevo.run_cli",  # trial, experiment, calibrate, demo
+    "prefevo.robustness_cli",  # robustness
     "prefevo.analysis.report_cli",  # plot, report, export
     "prefevo.analysis.explain_cli",  # explain, show
     "prefevo.web.cli",  # serve

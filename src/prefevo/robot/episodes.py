@@ -21,13 +21,14 @@ import numpy as np
 
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS
+from prefevo.robot.evaluate import hip_addresses
 from prefevo.robot.measures import (
     distance,
     end_state_photo,
     fitness_from_photo_error,
     photo_deviation,
 )
-from prefevo.robot.model import DEFAULT_ROBOT, LEG_NAMES, RobotParameters, build_model
+from prefevo.robot.model import DEFAULT_ROBOT, RobotParameters, build_model
 from prefevo.robot.readout import InputRow, Readout
 from prefevo.task import Task
 
@@ -62,9 +63,7 @@ class Episodes:
         self.qpos = self.batch.bind("qpos")
         """The simulations' state ``(n, nq)``: the torso's free joint, then the four hips."""
         self.qvel = self.batch.bind("qvel")
-        self._hips = np.array(
-            [self.model.joint(f"{name}_hip").qposadr[0] for name in LEG_NAMES], dtype=np.intp
-        )
+        self._hips = hip_addresses(self.model)
         self._target_photo = end_state_photo(task, robot)
         self._motor_range = np.radians(robot.motor_range_deg)
         self._commands = np.empty((n, N_MOTORS))

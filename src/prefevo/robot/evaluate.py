@@ -34,6 +34,7 @@ from prefevo.robot.measures import (
 from prefevo.robot.model import build_model
 from prefevo.robot.parameters import (
     DEFAULT_ROBOT,
+    LEG_NAMES,
     RobotParameters,
 )
 from prefevo.robot.readout import LEG_FACINGS, PHOTO_COLUMNS, InputRow, Readout
@@ -109,6 +110,7 @@ def evaluate(
     *,
     threads: int | None = None,
     pose_every: int | None = None,
+    hip_angles: np.ndarray | None = None,
 ) -> Behaviors:
     """Simulate each genome for ``task.steps`` control steps; see :class:`Behaviors`.
 
@@ -118,6 +120,10 @@ def evaluate(
         robot: physical parameters (the calibrated defaults unless studying them).
         threads: simulation threads; default, the cores available.
         pose_every: record body poses every this many control steps, for replay.
+        hip_angles: ``(n, 4)`` start angles of the hips in radians, one row per genome
+            (a perturbed start: :mod:`prefevo.robustness`); None starts every robot
+            from the rest pose, as the paper does. The same start as
+            :meth:`prefevo.robot.episodes.Episodes.reset`'s.
 
     Each control step reads the sensors (touch, photo, compass), sets the motor
     targets ``tanh(W x) * 45 deg`` and advances the physics by ``robot.substeps``
@@ -136,13 +142,28 @@ def evaluate(
         raise ValueError(f"threads must be a positive integer, got {threads!r}")
     if pose_every is not None and (not isinstance(pose_every, int) or pose_every < 1):
         raise ValueError(f"pose_every must be a positive integer or None, got {pose_every!r}")
+    starts = None
+    if hip_angles is not None:
+        starts = np.asarray(hip_angles, dtype=np.float64)
+        if starts.shape != (weights.shape[0], N_MOTORS) or not np.isfinite(starts).all():
+            raise ValueError(
+                f"hip_angles must be finite, shape ({weights.shape[0]}, {N_MOTORS}), "
+                f"got shape {starts.shape}"
+            )
     kernel = _kernel()  # loaded (or compiled) once, before the threads start
     target_photo = end_state_photo(task, robot)
 
-    def simulate(group: np.ndarray) -> Behaviors:
-        return _simulate(group, task, robot, pose_every, kernel, target_photo)
+    def simulate(group: tuple[np.ndarray, np.ndarray | None]) -> Behaviors:
+        group_weights, group_starts = group
+        return _simulate(
+            group_weights, task, robot, pose_every, kernel, target_photo, hips=group_starts
+        )
 
-    groups = [g for g in np.array_split(weights, min(threads, weights.shape[0])) if len(g)]
+    count = min(threads, weights.shape[0])
+    split_starts = [None] * count if starts is None else np.array_split(starts, count)
+    groups = [
+        (g, h) for g, h in zip(np.array_split(weights, count), split_starts, strict=True) if len(g)
+    ]
     if len(groups) == 1:
         return simulate(groups[0])
     with ThreadPoolExecutor(max_workers=len(groups)) as pool:
@@ -161,6 +182,11 @@ def _recorded_controls(
     target_photo = end_state_photo(task, robot)
     behaviors = _simulate(weights, task, robot, None, _kernel(), target_photo, controls)
     return behaviors, controls
+
+
+def hip_addresses(model: mujoco.MjModel) -> np.ndarray:
+    """Where the four hips' angles are in ``qpos``, in leg order."""
+    return np.array([model.joint(f"{name}_hip").qposadr[0] for name in LEG_NAMES], dtype=np.intp)
 
 
 def _kernel() -> FusedKernel | None:
@@ -207,12 +233,14 @@ def _simulate(
     kernel: FusedKernel | None,
     target_photo: np.ndarray,
     record_ctrl: np.ndarray | None = None,
+    hips: np.ndarray | None = None,
 ) -> Behaviors:
     """One batch of robots, ``weights`` ``(n, 4, 10)``, on one thread.
 
     ``target_photo`` is s^(r) of eq. 1 (:func:`end_state_photo`). ``record_ctrl``
     ``(n, T, nu)``, if given, receives the motor targets of every step (the
-    benchmark replays them open-loop).
+    benchmark replays them open-loop). ``hips`` ``(n, 4)``: the hips' start angles
+    (None: the rest pose).
     """
     n = weights.shape[0]
     model = build_model(task, robot)
@@ -220,7 +248,13 @@ def _simulate(
     # bind before any call: outputs fill on calls
     readout = Readout(model, batch, task, robot, poses=pose_every is not None)
     ctrl = batch.bind("ctrl")
-    batch.reset()
+    if hips is None:
+        batch.reset()  # runs mj_forward: the readings at t = 0
+    else:  # what Episodes.reset does with hip angles
+        qpos = batch.bind("qpos")
+        batch.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        qpos[:, hip_addresses(model)] = hips
+        batch.forward()
     loop = _kernel_loop if kernel is not None else _numpy_loop
     run = loop(
         weights, task, robot, pose_every, kernel, batch, readout, ctrl, target_photo, record_ctrl

@@ -1,0 +1,256 @@
+"""Does a controller's behaviour belong to it? The instrument, and the robust count.
+
+A walk decided by floating-point noise is not a behaviour: a robot that reaches the
+light from the paper's exact start but not from a start a fraction of a degree off
+has found a lucky bit pattern, not a way to the light. This module measures that
+(``prefevo robustness``) and counts "reached the light" robustly (``prefevo report``,
+``prefevo calibrate``).
+
+For each controller, against its own unperturbed run:
+
+* **weight perturbation**: the weights times ``1 + e N(0, 1)``, for e in
+  :data:`WEIGHT_SCALES`; the spread is the median distance between the perturbed
+  runs' end positions and the unperturbed one, in metres and as a share of the
+  unperturbed walk's displacement (start to end);
+* **start perturbation**: the four hips turned at the start by angles uniform in
+  +/- d degrees, for d in :data:`START_DEGREES` (the Gymnasium env's
+  ``reset_noise_deg``); the same spread, and the share of those starts that end
+  within :data:`REACHED_WITHIN` of the light (dEnd, eq. 7) and within it of the
+  barrier's edge at T/2 (dEdge, eq. 6): the two things the paper's user and fitness
+  care about;
+* **divergence**: the first control step at which two runs 1e-9 apart (weights)
+  are :data:`DIVERGENCE_METRES` apart (the torso's x, y), or None if never.
+
+The perturbed starts are the same for every controller (one fixed seed,
+:data:`ROBUSTNESS_SEED`), so that controllers are compared on common draws, and a
+measurement is reproducible bit for bit.
+
+**Reached robustly**: a controller reaches the light robustly when it ends within
+:data:`REACHED_WITHIN` of it from at least :data:`ROBUST_SHARE` of
+:data:`ROBUST_STARTS` starts at :data:`ROBUST_DEGREES` of hip noise; a trial reached
+it robustly when its final best robot (the final population's least dEnd) does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from prefevo.robot.parameters import RobotParameters
+    from prefevo.task import Task
+
+WEIGHT_SCALES = (1e-9, 1e-6, 1e-3)
+"""Relative weight perturbations measured."""
+START_DEGREES = (0.1, 0.5, 2.0)
+"""Hip-angle start perturbations measured, degrees (uniform in +/- this)."""
+WEIGHT_DRAWS = 8
+"""Perturbed runs per weight scale."""
+ROBUST_STARTS = 20
+"""Perturbed starts per start perturbation, and for the robust count."""
+ROBUST_DEGREES = 0.5
+ROBUST_SHARE = 0.8
+REACHED_WITHIN = 1.0
+"""Metres: "at the light" (dEnd) and "at the edge" (dEdge)."""
+DIVERGENCE_METRES = 0.01
+DIVERGENCE_SCALE = 1e-9
+ROBUSTNESS_SEED = 23
+"""The seed of every perturbation here (the same draws for every controller)."""
+
+
+def start_angles(count: int, degrees: float, seed: int = ROBUSTNESS_SEED) -> np.ndarray:
+    """``(count, 4)`` hip start angles in radians, uniform in +/- ``degrees``; the
+    same for every caller with the same arguments."""
+    sequence = np.random.SeedSequence(seed, spawn_key=(0, int(round(degrees * 1e6))))
+    bound = np.radians(degrees)
+    return np.random.default_rng(sequence).uniform(-bound, bound, size=(count, 4))
+
+
+def weight_factors(
+    count: int, scale: float, n_weights: int, seed: int = ROBUSTNESS_SEED
+) -> np.ndarray:
+    """``(count, n_weights)`` factors ``1 + scale N(0, 1)``, the same for every caller."""
+    sequence = np.random.SeedSequence(seed, spawn_key=(1, int(round(-np.log10(scale) * 1e3))))
+    return 1.0 + scale * np.random.default_rng(sequence).standard_normal((count, n_weights))
+
+
+def robust_shares(
+    genomes: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    *,
+    starts: int = ROBUST_STARTS,
+    degrees: float = ROBUST_DEGREES,
+    threads: int | None = None,
+) -> np.ndarray:
+    """For each genome of ``(n, 40)``: the share of ``starts`` perturbed starts
+    (:func:`start_angles`) from which it ends within :data:`REACHED_WITHIN` of the
+    light, ``(n,)``."""
+    from prefevo.robot.evaluate import evaluate
+
+    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
+    angles = start_angles(starts, degrees)
+    repeated = np.repeat(genomes, starts, axis=0)
+    hips = np.tile(angles, (genomes.shape[0], 1))
+    behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
+    reached = behaviors.d_end.reshape(genomes.shape[0], starts) < REACHED_WITHIN
+    return np.asarray(reached.mean(axis=1))
+
+
+def reached_robustly(share: float) -> bool:
+    return bool(share >= ROBUST_SHARE)
+
+
+@dataclass(frozen=True)
+class ControllerRobustness:
+    """What :func:`measure` found for one controller (see the module)."""
+
+    label: str
+    d_end: float
+    d_edge: float
+    displacement: float
+    """Metres from the start to the unperturbed run's end."""
+    weight_spread: dict[str, float]
+    """Scale (as text, "1e-09") -> median end-position distance, metres."""
+    start_spread: dict[str, float]
+    """Degrees (as text, "0.5") -> median end-position distance, metres."""
+    light_share: dict[str, float]
+    """Degrees -> share of perturbed starts ending within 1 m of the light."""
+    edge_share: dict[str, float]
+    """Degrees -> share of perturbed starts within 1 m of the edge at T/2."""
+    divergence_step: int | None
+    """First step two runs 1e-9 apart are 1 cm apart; None if never."""
+
+    @property
+    def robust(self) -> bool:
+        return reached_robustly(self.light_share[_key(ROBUST_DEGREES)])
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "reached_robustly": self.robust}
+
+
+def _key(value: float) -> str:
+    return f"{value:g}"
+
+
+def measure(
+    genomes: np.ndarray,
+    labels: Sequence[str],
+    task: Task,
+    robot: RobotParameters,
+    *,
+    draws: int = WEIGHT_DRAWS,
+    starts: int = ROBUST_STARTS,
+    threads: int | None = None,
+) -> list[ControllerRobustness]:
+    """The instrument on each genome of ``(n, 40)``; see the module."""
+    from prefevo.robot.evaluate import evaluate
+
+    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
+    n, n_weights = genomes.shape
+    if len(labels) != n:
+        raise ValueError(f"{len(labels)} labels for {n} controllers")
+    rows: list[np.ndarray] = []  # every run of every controller, one batch
+    hips: list[np.ndarray] = []
+    rest = np.zeros((1, 4))
+    factors = {scale: weight_factors(draws, scale, n_weights) for scale in WEIGHT_SCALES}
+    angles = {degrees: start_angles(starts, degrees) for degrees in START_DEGREES}
+    for genome in genomes:
+        rows.append(genome[None])
+        hips.append(rest)
+        for scale in WEIGHT_SCALES:
+            rows.append(genome[None] * factors[scale])
+            hips.append(np.zeros((draws, 4)))
+        for degrees in START_DEGREES:
+            rows.append(np.repeat(genome[None], starts, axis=0))
+            hips.append(angles[degrees])
+    per_controller = 1 + draws * len(WEIGHT_SCALES) + starts * len(START_DEGREES)
+    behaviors = evaluate(
+        np.concatenate(rows), task, robot, threads=threads, hip_angles=np.concatenate(hips)
+    )
+    divergence = divergence_steps(genomes, task, robot, threads=threads)
+    start_xy = np.asarray(task.start, dtype=np.float64)
+    out = []
+    for i in range(n):
+        first = i * per_controller
+        ends = behaviors.position_end[first : first + per_controller]
+        base_end = ends[0]
+        moved = float(np.linalg.norm(base_end - start_xy))
+        cursor = 1
+        weight_spread = {}
+        for scale in WEIGHT_SCALES:
+            part = ends[cursor : cursor + draws]
+            weight_spread[_key(scale)] = float(np.median(np.linalg.norm(part - base_end, axis=1)))
+            cursor += draws
+        start_spread, light_share, edge_share = {}, {}, {}
+        for degrees in START_DEGREES:
+            chosen = slice(first + cursor, first + cursor + starts)
+            part = ends[cursor : cursor + starts]
+            start_spread[_key(degrees)] = float(np.median(np.linalg.norm(part - base_end, axis=1)))
+            light_share[_key(degrees)] = float(np.mean(behaviors.d_end[chosen] < REACHED_WITHIN))
+            edge_share[_key(degrees)] = float(np.mean(behaviors.d_edge[chosen] < REACHED_WITHIN))
+            cursor += starts
+        out.append(
+            ControllerRobustness(
+                label=labels[i],
+                d_end=float(behaviors.d_end[first]),
+                d_edge=float(behaviors.d_edge[first]),
+                displacement=moved,
+                weight_spread=weight_spread,
+                start_spread=start_spread,
+                light_share=light_share,
+                edge_share=edge_share,
+                divergence_step=divergence[i],
+            )
+        )
+    return out
+
+
+def divergence_steps(
+    genomes: np.ndarray, task: Task, robot: RobotParameters, *, threads: int | None = None
+) -> list[int | None]:
+    """For each genome: the first control step at which its run and a run with weights
+    :data:`DIVERGENCE_SCALE` apart are :data:`DIVERGENCE_METRES` apart; None if never."""
+    from prefevo.robot.evaluate import evaluate
+
+    n, n_weights = genomes.shape
+    nudged = genomes * weight_factors(1, DIVERGENCE_SCALE, n_weights)
+    behaviors = evaluate(
+        np.concatenate([genomes, nudged]), task, robot, threads=threads, pose_every=1
+    )
+    assert behaviors.poses is not None
+    torso = behaviors.poses[:, :, 0, :2]  # (2n, T + 1, 2): the torso's x, y each step
+    apart = np.linalg.norm(torso[:n] - torso[n:], axis=2) > DIVERGENCE_METRES
+    steps: list[int | None] = []
+    for row in apart:
+        hits = np.flatnonzero(row)
+        steps.append(int(hits[0]) if hits.size else None)
+    return steps
+
+
+def summary(results: Sequence[ControllerRobustness]) -> dict[str, Any]:
+    """Medians over controllers of each spread and share, and how many reach the
+    light robustly."""
+    if not results:
+        return {"controllers": 0}
+
+    def median(values: list[float]) -> float:
+        return float(np.median(values))
+
+    out: dict[str, Any] = {"controllers": len(results)}
+    for field in ("weight_spread", "start_spread", "light_share", "edge_share"):
+        keys = getattr(results[0], field).keys()
+        out[field] = {k: median([getattr(r, field)[k] for r in results]) for k in keys}
+    out["spread_share"] = {
+        k: median([r.start_spread[k] / r.displacement for r in results if r.displacement > 0])
+        if any(r.displacement > 0 for r in results)
+        else None
+        for k in results[0].start_spread
+    }
+    steps = [r.divergence_step for r in results]
+    out["diverged"] = sum(s is not None for s in steps)
+    out["reached_robustly"] = sum(r.robust for r in results)
+    return out

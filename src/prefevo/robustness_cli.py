@@ -1,0 +1,251 @@
+"""``prefevo robustness``: does a controller's behaviour belong to it?
+
+The instrument of :mod:`prefevo.robustness` on the shipped controllers, a sample of
+random ones, or a results store's final best robots, in a world; a table, or
+``--json``. With ``--other-python`` it also runs the shipped reference in another
+environment (another MuJoCo: ``make test-latest``'s ``.venv-latest/bin/python``) and
+reports the difference of its dEnd.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+from typing import Any
+
+from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.errors import UsageError
+from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
+
+HELP = (
+    "Perturb each controller's weights (relative 1e-9, 1e-6, 1e-3) and its start (hips "
+    "turned by up to 0.1, 0.5, 2 degrees) and report how far its end moves, how often it "
+    "still ends at the light (dEnd < 1 m) and at the edge at T/2, when two runs 1e-9 "
+    "apart part by 1 cm, and whether it reaches the light robustly (from 80% of 20 "
+    "starts at 0.5 degrees). Default controllers: the shipped ones and 8 random ones."
+)
+
+
+def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
+    """(label, genome, task, robot) of every controller asked for."""
+    import numpy as np
+
+    from prefevo.world import world_named
+
+    world = world_named(args.world)
+    chosen: list[tuple[str, Any, Any, Any]] = []
+    shipped = args.reference or (args.random is None and args.results is None)
+    if shipped:
+        from importlib import resources
+
+        from prefevo.robot.reference import reference_genome
+
+        chosen.append(("reference", reference_genome(), world.task, world.robot))
+        with resources.files("prefevo.data").joinpath("barrier_controller.npy").open("rb") as f:
+            chosen.append(("barrier", np.load(f), world.task, world.robot))
+    count = args.random if args.random is not None else (8 if shipped else 0)
+    if count:
+        from prefevo.robot.controller import random_genomes
+        from prefevo.robustness import ROBUSTNESS_SEED
+
+        for i, genome in enumerate(random_genomes(np.random.default_rng(ROBUSTNESS_SEED), count)):
+            chosen.append((f"random {i}", genome, world.task, world.robot))
+    if args.results is not None:
+        chosen += _stored_best(args.results, args.experiment)
+    return chosen
+
+
+def _stored_best(path: str, experiment: str | None) -> list[tuple[str, Any, Any, Any]]:
+    """The final best robot (least dEnd) of every finished trial, in its own world."""
+    import numpy as np
+
+    from prefevo.analysis.experiment_data import resolve_experiment
+    from prefevo.config import stored_trial_config
+    from prefevo.store import Store, StoreError
+
+    try:
+        store = Store(path, readonly=True)
+    except StoreError as error:
+        raise UsageError(str(error)) from None
+    with store:
+        try:
+            names = [resolve_experiment(store, experiment)] if experiment else store.experiments()
+        except StoreError as error:
+            raise UsageError(str(error)) from None
+        found = []
+        for name in names:
+            for row in store.trials(name):
+                if row.status != "done":
+                    continue
+                config = stored_trial_config(row.config_json)
+                result = store.result(row.id)
+                best = result["final_genomes"][int(np.argmin(result["final_d_end"]))]
+                oracle = " oracle" if row.user_model == "oracle" else ""
+                label = f"trial {row.id} {row.variant}{oracle}"
+                found.append((label, best, config.task, config.robot))
+    if not found:
+        raise UsageError(f"{path!r} has no finished trial to measure")
+    return found
+
+
+def _other_engine(python: str, world: str) -> dict[str, Any]:
+    """The shipped reference's dEnd under another environment's prefevo."""
+
+    def ask(*argv: str) -> Any:
+        try:
+            done = subprocess.run(
+                [python, "-m", "prefevo.cli", *argv],
+                capture_output=True,
+                text=True,
+                timeout=600,
+            )
+        except OSError as error:
+            raise UsageError(f"--other-python {python!r} cannot run: {error}") from None
+        if done.returncode != 0:
+            last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+            raise UsageError(f"--other-python {python!r} failed: {last}")
+        return json.loads(done.stdout)
+
+    engine = ask("engine", "--json")
+    simulated = ask("simulate", "--reference", "--world", world, "--json")
+    return {"engine": engine, "reference_d_end": simulated["d_end"]}
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from prefevo.engine import current_engine, engine_line
+    from prefevo.robustness import measure, summary
+
+    if args.experiment is not None and args.results is None:
+        raise UsageError("--experiment NAME needs --results RESULTS.db")
+    chosen = _controllers(args)
+    groups: dict[tuple[str, str], list[int]] = {}
+    for i, (_, _, task, robot) in enumerate(chosen):
+        key = (task.model_dump_json(), robot.model_dump_json())
+        groups.setdefault(key, []).append(i)
+    results: list[Any] = [None] * len(chosen)
+    for indices in groups.values():
+        import numpy as np
+
+        _, _, task, robot = chosen[indices[0]]
+        measured = measure(
+            np.stack([chosen[i][1] for i in indices]),
+            [chosen[i][0] for i in indices],
+            task,
+            robot,
+            draws=args.draws,
+            starts=args.starts,
+            threads=args.threads,
+        )
+        for i, result in zip(indices, measured, strict=True):
+            results[i] = result
+    out: dict[str, Any] = {
+        "world": args.world,
+        "engine": current_engine(),
+        "controllers": [r.as_dict() for r in results],
+        "summary": summary(results),
+    }
+    if args.other_python:
+        other = _other_engine(args.other_python, args.world)
+        from prefevo.robot.evaluate import evaluate
+        from prefevo.robot.reference import reference_genome
+        from prefevo.world import world_named
+
+        world = world_named(args.world)
+        here = float(evaluate(reference_genome(), world.task, world.robot).d_end[0])
+        out["other_engine"] = {
+            **other,
+            "here_reference_d_end": here,
+            "difference": abs(here - other["reference_d_end"]),
+        }
+    if args.json:
+        print(json.dumps(out, indent=1, sort_keys=True))
+        return 0
+    print(f"world {args.world}; {engine_line(current_engine())}")
+    print(format_table(results))
+    s = out["summary"]
+    print(
+        f"{s['reached_robustly']} of {s['controllers']} reach the light robustly; "
+        f"{s['diverged']} of {s['controllers']} part by 1 cm from a 1e-9 change"
+    )
+    if "other_engine" in out:
+        o = out["other_engine"]
+        print(
+            f"the reference's dEnd: {o['here_reference_d_end']:.3f} m here, "
+            f"{o['reference_d_end']:.3f} m under {engine_line(o['engine'])} "
+            f"(difference {o['difference']:.3f} m)"
+        )
+    return 0
+
+
+def format_table(results: list[Any]) -> str:
+    """Two tables: how far the end moves, and what the perturbed runs reach."""
+    from prefevo.robustness import START_DEGREES, WEIGHT_SCALES
+
+    def spread(metres: float, moved: float) -> str:
+        share = f" ({metres / moved:.2f})" if moved > 0 else ""
+        return f"{metres:.4f}{share}"
+
+    head = ["controller", "dEnd", "moved"]
+    head += [f"w {s:g}" for s in WEIGHT_SCALES] + [f"start {d:g} deg" for d in START_DEGREES]
+    rows = []
+    for r in results:
+        cells = [r.label, f"{r.d_end:.2f}", f"{r.displacement:.2f}"]
+        cells += [spread(r.weight_spread[f"{s:g}"], r.displacement) for s in WEIGHT_SCALES]
+        cells += [spread(r.start_spread[f"{d:g}"], r.displacement) for d in START_DEGREES]
+        rows.append(cells)
+    first = _lines(head, rows)
+    head = ["controller"] + [f"light {d:g}" for d in START_DEGREES]
+    head += [f"edge {d:g}" for d in START_DEGREES] + ["parts at step", "robust"]
+    rows = []
+    for r in results:
+        cells = [r.label] + [f"{r.light_share[f'{d:g}']:.2f}" for d in START_DEGREES]
+        cells += [f"{r.edge_share[f'{d:g}']:.2f}" for d in START_DEGREES]
+        cells += ["never" if r.divergence_step is None else str(r.divergence_step)]
+        cells += ["yes" if r.robust else "no"]
+        rows.append(cells)
+    note = "end-position spread, metres (share of the walk's displacement), median over draws"
+    shares = "share of perturbed starts ending at the light (dEnd < 1 m) and at the edge at T/2"
+    return f"{note}\n{first}\n\n{shares}\n{_lines(head, rows)}"
+
+
+def _lines(head: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(str(x)) for x in column) for column in zip(head, *rows, strict=True)]
+
+    def line(cells: list[str]) -> str:
+        return "  ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
+
+    return "\n".join([line(head), line(["-" * w for w in widths])] + [line(r) for r in rows])
+
+
+def register(commands: Any) -> None:
+    robustness = commands.add_parser(
+        "robustness",
+        help="does a controller's behaviour survive a start 0.5 degrees off? (the instrument)",
+        description=HELP,
+    )
+    robustness.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
+    robustness.add_argument(
+        "--reference", action="store_true", help="the shipped controllers (reference, barrier)"
+    )
+    robustness.add_argument(
+        "--random", type=non_negative_int, metavar="N", help="N random controllers"
+    )
+    robustness.add_argument(
+        "--results", metavar="RESULTS.db", help="the final best robot of each finished trial"
+    )
+    robustness.add_argument("--experiment", metavar="NAME", help="with --results: one experiment")
+    robustness.add_argument(
+        "--draws", type=positive_int, default=8, help="weight perturbations per scale (8)"
+    )
+    robustness.add_argument(
+        "--starts", type=positive_int, default=20, help="perturbed starts per angle (20)"
+    )
+    robustness.add_argument("--threads", type=positive_int, help="simulation threads")
+    robustness.add_argument(
+        "--other-python",
+        metavar="PYTHON",
+        help="also run the reference under this Python's prefevo (another MuJoCo)",
+    )
+    robustness.add_argument("--json", action="store_true", help="one JSON object")
+    robustness.set_defaults(handler=cmd_robustness)

@@ -1,0 +1,151 @@
+"""The robustness instrument: perturbed starts in evaluate, the measures, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from prefevo.cli import main
+from prefevo.robot.controller import N_WEIGHTS, motor_outputs, random_genomes
+from prefevo.robot.episodes import Episodes
+from prefevo.robot.evaluate import evaluate
+from prefevo.robot.reference import reference_genome
+from prefevo.robustness import (
+    REACHED_WITHIN,
+    ROBUST_STARTS,
+    measure,
+    reached_robustly,
+    robust_shares,
+    start_angles,
+    summary,
+    weight_factors,
+)
+from prefevo.vocabulary import DEFAULT_WORLD
+from prefevo.world import world_named
+
+V1 = world_named("v1")
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_a_perturbed_start_in_evaluate_is_the_episodes_start_bit_for_bit(short_task):
+    genomes = random_genomes(np.random.default_rng(3), 3)
+    hips = start_angles(3, 2.0)
+    behaviors = evaluate(genomes, short_task, threads=1, hip_angles=hips)
+    episodes = Episodes(short_task, n=3)
+    inputs = episodes.reset(hips)
+    weights = genomes.reshape(3, 4, -1)
+    while not episodes.done:
+        inputs = episodes.inputs
+        episodes.step(motor_outputs(weights, inputs))
+    assert episodes.d_end().tobytes() == behaviors.d_end.tobytes()
+    assert episodes.fitness().tobytes() == behaviors.fitness.tobytes()
+    # split over threads, the same bits; a zero turn is the rest pose's start
+    assert evaluate(genomes, short_task, threads=2, hip_angles=hips).d_end.tobytes() == (
+        behaviors.d_end.tobytes()
+    )
+    plain = evaluate(genomes, short_task, threads=1)
+    rest = evaluate(genomes, short_task, threads=1, hip_angles=np.zeros((3, 4)))
+    assert rest.d_end.tobytes() == plain.d_end.tobytes()
+    assert not np.array_equal(behaviors.d_end, plain.d_end)
+
+
+def test_bad_hip_angles_are_refused(short_task):
+    with pytest.raises(ValueError, match="hip_angles must be finite"):
+        evaluate(np.zeros((2, N_WEIGHTS)), short_task, hip_angles=np.zeros((3, 4)))
+
+
+def test_the_draws_are_fixed_bounded_and_common():
+    a, b = start_angles(20, 0.5), start_angles(20, 0.5)
+    assert np.array_equal(a, b) and np.abs(a).max() <= np.radians(0.5)
+    assert not np.array_equal(start_angles(20, 2.0) / 4, a)
+    factors = weight_factors(8, 1e-6, N_WEIGHTS)
+    assert np.array_equal(factors, weight_factors(8, 1e-6, N_WEIGHTS))
+    assert 0 < np.abs(factors - 1).max() < 1e-5
+
+
+def test_a_controller_that_stands_still_is_perfectly_robust(short_task):
+    (still,) = measure(np.zeros((1, N_WEIGHTS)), ["still"], short_task, V1.robot, draws=2, starts=3)
+    # zero weights times anything are zero weights: the same run, bit for bit
+    assert all(spread == 0.0 for spread in still.weight_spread.values())
+    assert still.divergence_step is None
+    # a turned hip settles back under its servo: the end moves by millimetres at most,
+    # and less for a smaller turn (the map from start to end is continuous)
+    spreads = [still.start_spread[k] for k in ("0.1", "0.5", "2")]
+    assert spreads == sorted(spreads) and spreads[-1] < 5e-3
+    assert still.displacement < 0.05 and not still.robust
+
+
+def test_the_v1_reference_is_chaotic(task):
+    """The world question's finding, as the instrument reports it: a 1e-9 change of
+    the v1 reference's weights moves its end by metres, and so does a start 0.5 deg
+    off; the two runs part by 1 cm within the walk."""
+    (reference,) = measure(reference_genome()[None], ["reference"], task, V1.robot, draws=3)
+    assert reference.weight_spread["1e-09"] > 1.0
+    assert reference.start_spread["0.5"] > 1.0
+    assert reference.divergence_step is not None and reference.divergence_step < task.steps
+    assert not reference.robust
+    assert summary([reference])["diverged"] == 1
+
+
+def test_robust_shares_count_starts_near_the_light(short_task):
+    genomes = random_genomes(np.random.default_rng(5), 2)
+    shares = robust_shares(genomes, short_task, V1.robot, starts=4)
+    repeated = np.repeat(genomes, 4, axis=0)
+    behaviors = evaluate(repeated, short_task, hip_angles=np.tile(start_angles(4, 0.5), (2, 1)))
+    expected = (behaviors.d_end.reshape(2, 4) < REACHED_WITHIN).mean(axis=1)
+    assert np.array_equal(shares, expected)
+    assert reached_robustly(0.8) and not reached_robustly(0.75)
+    assert ROBUST_STARTS == 20
+
+
+def test_robustness_command_json_and_table(capsys):
+    code, out, _ = run(capsys, "robustness", "--random", "1", "--draws", "1", "--starts", "2",
+                       "--json")  # fmt: skip
+    assert code == 0
+    found = json.loads(out)
+    assert found["world"] == DEFAULT_WORLD and found["engine"]["mujoco"]
+    (controller,) = found["controllers"]
+    assert controller["label"] == "random 0" and "reached_robustly" in controller
+    assert set(controller["light_share"]) == {"0.1", "0.5", "2"}
+    code, out, _ = run(capsys, "robustness", "--random", "1", "--draws", "1", "--starts", "2")
+    assert code == 0 and "parts at step" in out and "reach the light robustly" in out
+
+
+def test_robustness_reads_a_stores_final_best_robots(tmp_path, capsys):
+    from prefevo.store import Store
+    from stored_trials import make_stored_trial
+
+    db = tmp_path / "r.db"
+    with Store(db) as store:
+        trial_id = make_stored_trial(store, "fs", generations=2)
+    code, out, _ = run(capsys, "robustness", "--results", db, "--draws", "1", "--starts", "2",
+                       "--json")  # fmt: skip
+    assert code == 0
+    (controller,) = json.loads(out)["controllers"]
+    with Store(db, readonly=True) as store:
+        stored = store.result(trial_id)["final_d_end"].min()
+    assert controller["label"] == f"trial {trial_id} fs"
+    assert controller["d_end"] == stored  # the trial's own world, the same bits
+
+
+@pytest.mark.parametrize(
+    "argv, says",
+    [
+        (["--experiment", "x"], "--experiment NAME needs --results"),
+        (["--results", "missing.db"], "does not exist"),
+        (["--starts", "0"], "must be at least 1"),
+        (["--world", "v9"], "invalid choice"),
+    ],
+)
+def test_bad_robustness_input_is_one_line(capsys, tmp_path, monkeypatch, argv, says):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        code = main(["robustness", *argv])
+        raise SystemExit(code)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2 and says in err and len(err.strip().splitlines()) == 1
