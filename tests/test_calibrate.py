@@ -35,6 +35,12 @@ def test_calibration_table_matches_its_trials(tmp_path):
         finals = sorted(store.generations(r.id)[2]["best_d_end"] for r in fs)
         assert table["search"]["fs"]["3"]["median_d_end"] == pytest.approx(sum(finals) / 2)
         assert table["search"]["fs"]["5"]["n"] == 2
+        assert table["search"]["fs"]["3"]["final_d_end"] == [
+            store.generations(r.id)[2]["best_d_end"] for r in fs
+        ]
+        # the robust count at the last budget: 60-step walks reach no light robustly
+        assert table["search"]["fs"]["5"]["reached_robustly"] == 0.0
+        assert "reached_robustly" not in table["search"]["fs"]["3"]
         assert set(table["learnability"]) == {"policies", "mlp", "linear", "no-compass"}
         for value in table["learnability"]["mlp"].values():
             assert -1.0 <= value <= 1.0

@@ -84,7 +84,9 @@ def test_report_of_a_real_experiment(real_db, tmp_path):
     assert "| all |  | 0 | 0 | 14 | 0 | 14 |" in md  # trial counts by status
     assert '"generations": 4' in md  # the experiment's configuration
     assert "mujoco" in md and "| 14 |" in md  # versions and machine of the 14 trials
-    assert page.count("<table>") == md.count("\n|---|") == 8  # the same tables in both
+    # the same tables in both: three conditions' two each, statuses, engines, versions
+    assert page.count("<table>") == md.count("\n|---|") == 9
+    assert md.count("| reached robustly |") == 3 and "Every trial that ran was made under" in md
     for image in _images(md):  # every picture is where the report says, relative
         assert (out / image).is_file(), image
     if files.pictures_unavailable is None:  # prefevo.analysis.show is installed
@@ -99,10 +101,11 @@ def test_numbers_in_the_table_by_hand(hand_db, tmp_path, fake_show):
     with Store(hand_db, readonly=True) as store:
         files = report.write_report(store, tmp_path / "rep", reached_below=2.5)
     md = files.markdown.read_text()
-    # FS (3, 1), PPL (2, 6), FS-PPL (0.5, 0.25): means, s.e.m., shares below 2.5
-    assert "| FS | 2 | 2.000 ± 1.000 | 2.000 | 1.000 | 1/2 (50%) | 1 |" in md
-    assert "| PPL | 2 | 4.000 ± 2.000 | 4.000 | 2.000 | 1/2 (50%) | 1 |" in md
-    assert "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 0.250 | 2/2 (100%) | 1 |" in md
+    # FS (3, 1), PPL (2, 6), FS-PPL (0.5, 0.25): means, s.e.m., shares below 2.5; the
+    # hand-made robots have zero weights: they stand still and reach nothing robustly
+    assert "| FS | 2 | 2.000 ± 1.000 | 2.000 | 1.000 | 1/2 (50%) | 0/2 | 1 |" in md
+    assert "| PPL | 2 | 4.000 ± 2.000 | 4.000 | 2.000 | 1/2 (50%) | 0/2 | 1 |" in md
+    assert "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 0.250 | 2/2 (100%) | 0/2 | 1 |" in md
     assert "reached target (dEnd \\< 2.5)" in md
     assert "| FS vs PPL | 2 vs 2 | 1 | 0.667 | -0.50 (large) |" in md
     assert "| FS vs FS-PPL | 2 vs 2 | 4 | 0.333 | +1.00 (large) |" in md
@@ -123,8 +126,8 @@ def test_oracle_rows_and_tests_by_hand(oracle_db, tmp_path, fake_show):
     linear = linear.split("## Robot paths")[0]
     # each oracle row under its variant's, in both conditions: PPL (oracle) finals
     # (1.5, 0.5), FS-PPL (oracle) (0.2, 0.1, 0.3) and one pending; reached: below 1
-    ppl_oracle = "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0 |"
-    fs_ppl_oracle = "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 1 |"
+    ppl_oracle = "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0/2 | 0 |"
+    fs_ppl_oracle = "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 0/3 | 1 |"
     rows = [line for line in mlp.splitlines() if line.startswith("| FS") or "| PPL" in line]
     assert [r.split(" | ")[0] for r in rows[:5]] == [
         "| FS",
@@ -176,13 +179,19 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
     }
     for key, (n, mean, sem, reached) in by_hand.items():
         got = mlp["variants"][key]
-        assert set(got) == {"n", "mean", "sem", "reached"}
+        assert set(got) == {"n", "mean", "sem", "reached", "reached_robustly"}
         assert got["n"] == n
         assert got["mean"] == pytest.approx(mean)
         assert got["sem"] == pytest.approx(sem)
         assert got["reached"] == pytest.approx(reached)
     # one finished trial: its s.e.m. does not exist
-    assert linear["variants"]["ppl"] == {"n": 1, "mean": 5.0, "sem": None, "reached": 0.0}
+    assert linear["variants"]["ppl"] == {
+        "n": 1,
+        "mean": 5.0,
+        "sem": None,
+        "reached": 0.0,
+        "reached_robustly": 0.0,
+    }
     tests = {(t["a"], t["b"]): t for t in mlp["tests"]}
     assert list(tests) == [
         ("fs", "ppl"),
@@ -228,7 +237,9 @@ def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
     assert numbers["conditions"] == [
         {
             "condition": None,
-            "variants": {"fs": {"n": 1, "mean": 0.5, "sem": None, "reached": 1.0}},
+            "variants": {
+                "fs": {"n": 1, "mean": 0.5, "sem": None, "reached": 1.0, "reached_robustly": 0.0}
+            },
             "tests": [],
         }
     ]

@@ -39,6 +39,7 @@ from prefevo.driver import Progress, run_experiment
 from prefevo.experiment import ExperimentConfig, experiment_from_dict
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
+from prefevo.robustness import reached_robustly, trial_robust_shares
 from prefevo.store import Store, StoreError
 from prefevo.users.model import UserModel, UserModelConfig, features
 from prefevo.users.preferences import scores
@@ -144,9 +145,14 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
         if r.status == "done"
     ]
     arms: dict[str, list[list[dict[str, Any]]]] = {}
+    arm_rows: dict[str, list[Any]] = {}
     for row in rows:
         arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"
         arms.setdefault(arm, []).append(store.generations(row.id))
+        arm_rows.setdefault(arm, []).append(row)
+    # the robust count, at the last budget (the trials' end): the final best robots
+    # re-simulated from perturbed starts (prefevo.robustness)
+    robust = trial_robust_shares(store, rows)
     search = {}
     for arm, records in sorted(arms.items()):
         per_budget = {}
@@ -161,7 +167,12 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
                 # where the search got at T/2: near the edge means the user's teaching
                 # worked and the second half is what fails
                 "median_d_edge": float(np.median(edge)),
+                "final_d_end": [float(x) for x in final],
             }
+        shares = [robust[row.id] for row in arm_rows[arm]]
+        per_budget[str(max(plan.budgets))]["reached_robustly"] = float(
+            np.mean([reached_robustly(share) for share in shares])
+        )
         search[arm] = per_budget
     oracle_rows = [r for r in rows if r.variant == "fs-ppl" and r.user_model == "oracle"]
     return {
@@ -280,7 +291,8 @@ def format_table(table: dict[str, Any]) -> str:
     budgets = list(next(iter(table["search"].values())).keys()) if table["search"] else []
     lines = [
         f"world {table['world']['name']}: {table['world']['description']}",
-        f"{table['seeds']} seeds; reached = best dEnd < {table['reached_below']} m",
+        f"{table['seeds']} seeds; reached = best dEnd < {table['reached_below']} m; "
+        "robustly = the final best robot from 80% of 20 starts at 0.5 deg of hip noise",
         "",
         f"{'search':24s}" + "".join(f"  {'g' + b:>6s} reached  median" for b in budgets),
     ]
@@ -288,6 +300,9 @@ def format_table(table: dict[str, Any]) -> str:
         cells = "".join(
             f"  {'':6s} {v['reached']:7.0%}  {v['median_d_end']:6.2f}" for v in per_budget.values()
         )
+        last = per_budget[budgets[-1]]
+        if "reached_robustly" in last:
+            cells += f"  robustly {last['reached_robustly']:.0%}"
         lines.append(f"{arm:24s}{cells}")
     learn = table["learnability"]
     if learn:

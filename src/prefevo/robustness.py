@@ -254,3 +254,43 @@ def summary(results: Sequence[ControllerRobustness]) -> dict[str, Any]:
     out["diverged"] = sum(s is not None for s in steps)
     out["reached_robustly"] = sum(r.robust for r in results)
     return out
+
+
+def trial_robust_shares(
+    store: Any,
+    rows: Sequence[Any],
+    *,
+    threads: int | None = None,
+    on_progress: Any = None,
+    chunk: int = 16,
+) -> dict[int, float]:
+    """Trial id -> the share of :data:`ROBUST_STARTS` perturbed starts from which its
+    final best robot (the final population's least dEnd) ends at the light, for each
+    finished trial of ``rows``, each in its own world. ``on_progress(done, total)``
+    is called as chunks of trials finish. The robots are re-simulated under this
+    process's engine; the perturbed starts make the count independent of the last
+    bits (a robust controller's outcome does not depend on them)."""
+    from prefevo.config import stored_trial_config
+
+    done = [row for row in rows if row.status == "done"]
+    groups: dict[tuple[str, str], list[tuple[int, np.ndarray]]] = {}
+    worlds: dict[tuple[str, str], tuple[Any, Any]] = {}
+    for row in done:
+        config = stored_trial_config(row.config_json)
+        result = store.result(row.id)
+        best = result["final_genomes"][int(np.argmin(result["final_d_end"]))]
+        key = (config.task.model_dump_json(), config.robot.model_dump_json())
+        groups.setdefault(key, []).append((row.id, best))
+        worlds[key] = (config.task, config.robot)
+    shares: dict[int, float] = {}
+    for key, members in groups.items():
+        task, robot = worlds[key]
+        for start in range(0, len(members), chunk):
+            part = members[start : start + chunk]
+            found = robust_shares(np.stack([g for _, g in part]), task, robot, threads=threads)
+            shares.update(
+                {trial_id: float(s) for (trial_id, _), s in zip(part, found, strict=True)}
+            )
+            if on_progress is not None:
+                on_progress(len(shares), len(done))
+    return shares

@@ -27,6 +27,7 @@ import numpy as np
 
 from prefevo.analysis.stats import Comparison, Summary, compare, summarize
 from prefevo.engine import engine_line
+from prefevo.robustness import ROBUST_SHARE
 from prefevo.store import StoreError, TrialRow
 from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, PERSON_USER, VARIANTS
 
@@ -100,6 +101,10 @@ class Cell:
     done: list[TrialRow]
     finals: np.ndarray
     """(len(done),) final best dEnd of each done trial."""
+    robust: np.ndarray | None = None
+    """(len(done),) for each done trial, the share of perturbed starts from which its
+    final best robot ends at the light (:mod:`prefevo.robustness`); None where the
+    robust count was not computed (``load(..., robust=True)``)."""
 
     @property
     def oracle(self) -> bool:
@@ -203,9 +208,19 @@ def _order(values: set[Any], order: Sequence[Any]) -> list[Any]:
 
 
 def load(
-    store: Store, experiment: str | None = None, *, require_done: bool = True
+    store: Store,
+    experiment: str | None = None,
+    *,
+    require_done: bool = True,
+    robust: bool = False,
+    on_robust_progress: Any = None,
 ) -> ExperimentData:
     """Read an experiment's trials and the curves of its finished ones.
+
+    ``robust``: also re-simulate each finished trial's final best robot from the
+    perturbed starts of the robust count (:func:`prefevo.robustness.trial_robust_shares`,
+    ``on_robust_progress(done, total)``); this loads MuJoCo and takes about a second
+    per 20 trials on two cores.
 
     Raises StoreError if the experiment is absent or, with ``require_done``, has no
     finished trial yet (the message says how many are running or pending).
@@ -235,6 +250,12 @@ def load(
         cell.finals = np.array(
             [final_distance(r, c) for r, c in zip(cell.done, cell.curves, strict=True)]
         )
+    if robust:
+        from prefevo.robustness import trial_robust_shares
+
+        shares = trial_robust_shares(store, rows, on_progress=on_robust_progress)
+        for cell in data.cells.values():
+            cell.robust = np.array([shares[r.id] for r in cell.done], dtype=np.float64)
     if require_done and data.finished == 0:
         counts = data.counts()
         raise StoreError(
@@ -295,6 +316,9 @@ class VariantRow:
     final: Summary
     reached: int
     """Done trials whose final best dEnd is below the threshold."""
+    reached_robustly: int | None
+    """Done trials whose final best robot reaches the light robustly (from 80% of 20
+    starts at 0.5 degrees, :mod:`prefevo.robustness`); None where not computed."""
     unfinished: int
     """Trials of the cell not (yet) done: pending, running or failed."""
     key: str = ""
@@ -344,6 +368,7 @@ def condition_table(
                 cell.label,
                 summarize(cell.finals),
                 int(np.sum(cell.finals < reached_below)),
+                None if cell.robust is None else int(np.sum(cell.robust >= ROBUST_SHARE)),
                 len(cell.rows) - len(cell.done),
                 cell.key,
             )
@@ -398,6 +423,9 @@ def report_numbers(
                 "mean": _finite(row.final.mean),
                 "sem": _finite(row.final.sem),
                 "reached": _finite(row.reached_share),
+                "reached_robustly": None
+                if row.reached_robustly is None or not row.final.n
+                else row.reached_robustly / row.final.n,
             }
             for row in table.rows
         }

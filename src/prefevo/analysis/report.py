@@ -30,7 +30,7 @@ import platform
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -88,6 +88,7 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
         "median",
         "best",
         f"reached target (dEnd < {threshold})",
+        "reached robustly",
         "not finished",
     ]
     rows = []
@@ -95,6 +96,11 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
         share = (
             f"{row.reached}/{row.final.n} ({100 * row.reached_share:.0f}%)"
             if row.final.n
+            else "n/a"
+        )
+        robust = (
+            f"{row.reached_robustly}/{row.final.n}"
+            if row.final.n and row.reached_robustly is not None
             else "n/a"
         )
         rows.append(
@@ -105,6 +111,7 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
                 _num(row.final.median),
                 _num(row.final.minimum),
                 share,
+                robust,
                 str(row.unfinished),
             ]
         )
@@ -260,7 +267,11 @@ def build_document(
         "of final distances (the rank-biserial correlation of U): negative means the "
         "first variant got closer to the target. Magnitudes follow Romano et al. "
         "(2006). p-values are two-sided Mann-Whitney U (scipy.stats.mannwhitneyu), "
-        "not corrected for multiple comparisons."
+        'not corrected for multiple comparisons. "Reached robustly": the trial\'s final '
+        "best robot, re-simulated here from 20 starts with its hips turned by up to 0.5 "
+        "degrees (the same 20 for every trial), ends within 1 m of the light from at least "
+        "80% of them; a robot that reaches the light from the exact start only has found "
+        "a lucky bit pattern, not a way to the light (prefevo robustness)."
     )
     if data.has_oracle:
         doc.paragraph(
@@ -365,6 +376,7 @@ def write_report(
     *,
     reached_below: float = DEFAULT_REACHED_BELOW,
     pick: str = "median",
+    on_robust_progress: Any = None,
 ) -> ReportFiles:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``paths/`` under ``out_dir``.
 
@@ -375,7 +387,7 @@ def write_report(
         raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")
     if pick not in PICKS:
         raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
-    data = load(store, experiment)
+    data = load(store, experiment, robust=True, on_robust_progress=on_robust_progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = save_figures(data, out / "figures")

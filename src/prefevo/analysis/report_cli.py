@@ -13,7 +13,7 @@ import argparse
 import json
 import math
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
@@ -27,14 +27,19 @@ line imports none of the analysis modules (test_report checks that the two agree
 JSON_SHAPE = """\
 --json prints (null where a value does not exist, e.g. the s.e.m. of one trial):
   {"experiment": NAME, "reached_below": 1.0,
+   "engines": [{"engine": "MuJoCo 4.0.1, numpy 2.4.6, ...", "trials": ..}, ..],
    "conditions": [{"condition": "mlp",
-     "variants": {"fs": {"n": .., "mean": .., "sem": .., "reached": ..},
+     "variants": {"fs": {"n": .., "mean": .., "sem": .., "reached": ..,
+                         "reached_robustly": ..},
                   "ppl": {..}, "fs-ppl": {..}, "ppl-oracle": {..}, "fs-ppl-oracle": {..}},
      "tests": [{"a": "fs", "b": "ppl", "p": .., "delta": .., "cliffs_delta": ..}, ..]},
     ..]}
 n: finished trials; mean, sem: their final best dEnd; reached: the share of them
-below --reached-below. tests: two-sided Mann-Whitney U of a against b, with
-delta = mean(a) - mean(b). The oracle's keys appear only where it ran."""
+below --reached-below; reached_robustly: the share whose final best robot ends within
+1 m of the light from 80% of 20 starts at 0.5 degrees of hip noise (re-simulated
+here). engines: the engines that made the trials (prefevo engine). tests: two-sided
+Mann-Whitney U of a against b, with delta = mean(a) - mean(b). The oracle's keys
+appear only where it ran."""
 
 
 @contextmanager
@@ -91,13 +96,14 @@ def cmd_report(args: argparse.Namespace) -> int:
         return _report_json(args)
     from prefevo.analysis.report import write_report
 
-    with _open_store(args.database, args.out or "report") as store:
+    with _open_store(args.database, args.out or "report") as store, _robust_bar() as bar:
         files = write_report(
             store,
             args.out or "report",
             args.experiment,
             reached_below=args.reached_below,
             pick=args.paths_trial or "median",
+            on_robust_progress=bar,
         )
     print(f"wrote {files.markdown} and {files.html}")
     if files.pictures_unavailable:
@@ -105,12 +111,34 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+@contextmanager
+def _robust_bar() -> Iterator[Callable[[int, int], None]]:
+    """A progress bar on stderr for the robust count's re-simulation."""
+    from tqdm import tqdm
+
+    bar: Any = None
+
+    def update(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=total, unit="trial", desc="robust count", leave=False, disable=None)
+        bar.n = done
+        bar.refresh()
+
+    try:
+        yield update
+    finally:
+        if bar is not None:
+            bar.close()
+
+
 def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
     from prefevo.analysis.experiment_data import load, report_numbers
 
-    with _open_store(args.database) as store:
-        numbers = report_numbers(load(store, args.experiment), args.reached_below)
+    with _open_store(args.database) as store, _robust_bar() as bar:
+        data = load(store, args.experiment, robust=True, on_robust_progress=bar)
+        numbers = report_numbers(data, args.reached_below)
     print(json.dumps(numbers, indent=2, allow_nan=False))
     return 0
 
