@@ -149,3 +149,36 @@ def test_bad_robustness_input_is_one_line(capsys, tmp_path, monkeypatch, argv, s
         raise SystemExit(code)
     err = capsys.readouterr().err
     assert exit_.value.code == 2 and says in err and len(err.strip().splitlines()) == 1
+
+
+def test_noise_in_evaluation_is_the_mean_of_the_tasks_starts(short_task):
+    noisy = short_task.model_copy(update={"evaluation_starts": 3, "start_noise_deg": 0.5})
+    noisy = type(short_task).model_validate(noisy.model_dump())  # validated as a file is
+    angles = noisy.start_angles()
+    assert angles.shape == (3, 4) and np.abs(angles).max() <= np.radians(0.5)
+    assert np.array_equal(angles, noisy.start_angles())  # fixed by the task
+    genomes = random_genomes(np.random.default_rng(8), 2)
+    averaged = evaluate(genomes, noisy, threads=2)
+    runs = evaluate(np.repeat(genomes, 3, axis=0), noisy, hip_angles=np.tile(angles, (2, 1)))
+    assert averaged.d_end.tobytes() == runs.d_end.reshape(2, 3).mean(axis=1).tobytes()
+    assert averaged.fitness.tobytes() == runs.fitness.reshape(2, 3).mean(axis=1).tobytes()
+    assert averaged.sensors_half.shape == (2, 6)
+    # a noiseless task keeps its stored form; a noisy one round-trips through TOML
+    assert "start_noise_deg" not in short_task.model_dump()
+    assert noisy.model_dump()["evaluation_starts"] == 3
+    assert type(short_task).model_validate(noisy.model_dump()) == noisy
+
+
+def test_several_starts_need_noise(tmp_path):
+    from prefevo.errors import ConfigError
+    from prefevo.task import load_task, task_to_toml
+
+    file = tmp_path / "t.toml"
+    file.write_text("evaluation_starts = 3\n")
+    with pytest.raises(ConfigError, match="needs start_noise_deg > 0"):
+        load_task(file)
+    file.write_text("evaluation_starts = 3\nstart_noise_deg = 0.5\nstart_noise_seed = 4\n")
+    task = load_task(file)
+    again = tmp_path / "again.toml"
+    again.write_text(task_to_toml(task))
+    assert load_task(again) == task and task.noisy

@@ -218,8 +218,9 @@ def divergence_steps(
 
     n, n_weights = genomes.shape
     nudged = genomes * weight_factors(1, DIVERGENCE_SCALE, n_weights)
-    behaviors = evaluate(
-        np.concatenate([genomes, nudged]), task, robot, threads=threads, pose_every=1
+    both = np.concatenate([genomes, nudged])
+    behaviors = evaluate(  # from the rest pose: one run each, also in a noisy task
+        both, task, robot, threads=threads, pose_every=1, hip_angles=np.zeros((len(both), 4))
     )
     assert behaviors.poses is not None
     torso = behaviors.poses[:, :, 0, :2]  # (2n, T + 1, 2): the torso's x, y each step

@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from pydantic import (
     BaseModel,
     ConfigDict,
@@ -76,6 +77,18 @@ class Task(_Frozen):
     for worlds where eq. 1 over the whole walk prefers being near the light early to
     ending at it; docs/calibration.md)."""
 
+    evaluation_starts: Annotated[int, Field(ge=1, le=64)] = 1
+    """Noise in evaluation: each evaluation is the mean of this many runs, each from the
+    rest pose with the hips turned by the angles :func:`start_angles` gives (fixed for
+    the task, the same for every genome: every re-simulation of a stored robot gives
+    its stored behaviour). 1 with ``start_noise_deg = 0`` is the paper's single run
+    from the rest pose. A departure from the paper, after Jakobi's envelope of noise,
+    so that what evolves does not depend on the last bits of one start."""
+    start_noise_deg: Annotated[float, Field(ge=0, le=45, allow_inf_nan=False)] = 0.0
+    """The hips' start angles of those runs, uniform in +/- this many degrees."""
+    start_noise_seed: Annotated[int, Field(ge=0)] = 0
+    """The seed of those angles (a property of the world, not of a trial)."""
+
     @field_validator("steps")
     @classmethod
     def _even_steps(cls, value: int) -> int:
@@ -91,14 +104,42 @@ class Task(_Frozen):
             )
         return self
 
+    @model_validator(mode="after")
+    def _noise_for_several_starts(self) -> Task:
+        if self.evaluation_starts > 1 and self.start_noise_deg == 0:
+            raise ValueError(
+                f"evaluation_starts = {self.evaluation_starts} needs start_noise_deg > 0 "
+                "(runs from the same start are the same run)"
+            )
+        return self
+
     @model_serializer(mode="wrap")
     def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
-        # Every task stored before fitness_steps existed summed all T: leaving the
-        # default out keeps their stored form (and experiments' identities) as it was.
+        # Every task stored before fitness_steps (and the evaluation noise) existed
+        # summed all T from one start: leaving the defaults out keeps their stored form
+        # (and experiments' identities) as it was.
         data = handler(self)
-        if isinstance(data, dict) and data.get("fitness_steps", 0) is None:
-            del data["fitness_steps"]
+        if isinstance(data, dict):
+            if data.get("fitness_steps", 0) is None:
+                del data["fitness_steps"]
+            if not self.noisy:
+                for key in ("evaluation_starts", "start_noise_deg", "start_noise_seed"):
+                    data.pop(key, None)
         return data
+
+    @property
+    def noisy(self) -> bool:
+        """Whether an evaluation runs from perturbed starts (noise in evaluation)."""
+        return self.start_noise_deg > 0
+
+    def start_angles(self) -> np.ndarray:
+        """The hips' start angles of each evaluation's runs, ``(evaluation_starts, 4)``
+        radians, uniform in +/- ``start_noise_deg`` (all zero for a noiseless task)."""
+        if not self.noisy:
+            return np.zeros((1, 4))
+        bound = math.radians(self.start_noise_deg)
+        rng = np.random.default_rng(np.random.SeedSequence(self.start_noise_seed))
+        return rng.uniform(-bound, bound, size=(self.evaluation_starts, 4))
 
     @property
     def fitness_start(self) -> int:
@@ -153,6 +194,10 @@ def task_to_toml(task: Task) -> str:
     ]
     if task.fitness_steps is not None:
         lines.append(f"fitness_steps = {task.fitness_steps}")
+    if task.noisy:
+        lines.append(f"evaluation_starts = {task.evaluation_starts}")
+        lines.append(f"start_noise_deg = {task.start_noise_deg!r}")
+        lines.append(f"start_noise_seed = {task.start_noise_seed}")
     for box in task.obstacles:
         lines += [
             "",

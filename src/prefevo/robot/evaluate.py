@@ -75,6 +75,30 @@ class Behaviors:
     def __len__(self) -> int:
         return int(self.fitness.shape[0])
 
+    def mean_over(self, runs: int) -> Behaviors:
+        """The behaviours of ``len(self) / runs`` robots, each the mean of its ``runs``
+        consecutive rows (noise in evaluation: each robot run from several starts).
+        Fitness, distances, positions and sensor readings are means over the runs (a
+        distance is the mean of the runs' distances, not the distance of their mean
+        position); the replay poses are the first run's."""
+        n = len(self) // runs
+
+        def mean(values: np.ndarray) -> np.ndarray:
+            return np.asarray(values.reshape(n, runs, *values.shape[1:]).mean(axis=1))
+
+        return Behaviors(
+            fitness=mean(self.fitness),
+            position_half=mean(self.position_half),
+            position_end=mean(self.position_end),
+            d_edge=mean(self.d_edge),
+            d_end=mean(self.d_end),
+            max_y=mean(self.max_y),
+            sensors_half=mean(self.sensors_half),
+            sensors_end=mean(self.sensors_end),
+            poses=None if self.poses is None else self.poses[::runs].copy(),
+            pose_every=self.pose_every,
+        )
+
     def take(self, index: np.ndarray | list[int] | slice) -> Behaviors:
         """The behaviours of a subset of the robots (rows ``index``)."""
         return Behaviors(
@@ -121,8 +145,11 @@ def evaluate(
         threads: simulation threads; default, the cores available.
         pose_every: record body poses every this many control steps, for replay.
         hip_angles: ``(n, 4)`` start angles of the hips in radians, one row per genome
-            (a perturbed start: :mod:`prefevo.robustness`); None starts every robot
-            from the rest pose, as the paper does. The same start as
+            (a perturbed start: :mod:`prefevo.robustness`), one run each; None starts
+            every robot from the rest pose, as the paper does, or, in a task with noise
+            in evaluation (``task.noisy``), from each of the task's start angles
+            (:meth:`Task.start_angles`), its behaviour the mean of those runs
+            (:meth:`Behaviors.mean_over`). The same start as
             :meth:`prefevo.robot.episodes.Episodes.reset`'s.
 
     Each control step reads the sensors (touch, photo, compass), sets the motor
@@ -150,6 +177,12 @@ def evaluate(
                 f"hip_angles must be finite, shape ({weights.shape[0]}, {N_MOTORS}), "
                 f"got shape {starts.shape}"
             )
+    runs = 1
+    if starts is None and task.noisy:  # noise in evaluation: the task's own starts
+        angles = task.start_angles()
+        runs = angles.shape[0]
+        weights = np.repeat(weights, runs, axis=0)
+        starts = np.tile(angles, (weights.shape[0] // runs, 1))
     kernel = _kernel()  # loaded (or compiled) once, before the threads start
     target_photo = end_state_photo(task, robot)
 
@@ -165,10 +198,11 @@ def evaluate(
         (g, h) for g, h in zip(np.array_split(weights, count), split_starts, strict=True) if len(g)
     ]
     if len(groups) == 1:
-        return simulate(groups[0])
-    with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-        parts = list(pool.map(simulate, groups))
-    return _concatenate(parts)
+        behaviors = simulate(groups[0])
+    else:
+        with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+            behaviors = _concatenate(list(pool.map(simulate, groups)))
+    return behaviors if runs == 1 else behaviors.mean_over(runs)
 
 
 def _recorded_controls(
