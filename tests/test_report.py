@@ -421,3 +421,10 @@ def test_report_of_a_missing_database(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "does not exist" in err
     assert not (tmp_path / "none.db").exists()  # read-only: nothing was created
+
+
+def test_report_json_without_the_robust_count(tmp_path, capsys):
+    fill_store(tmp_path / "r.db", "solo", [("fs", None, [3.0, 0.5])]).close()
+    assert main(["report", str(tmp_path / "r.db"), "--json", "--no-robust"]) == 0
+    (condition,) = json.loads(capsys.readouterr().out)["conditions"]
+    assert condition["variants"]["fs"]["reached_robustly"] is None

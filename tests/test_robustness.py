@@ -136,7 +136,8 @@ def test_robustness_reads_a_stores_final_best_robots(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, says",
     [
-        (["--experiment", "x"], "--experiment NAME needs --results"),
+        (["--experiment", "x"], "need --results RESULTS.db"),
+        (["--reached-below", "1"], "need --results RESULTS.db"),
         (["--results", "missing.db"], "does not exist"),
         (["--starts", "0"], "must be at least 1"),
         (["--world", "v9"], "invalid choice"),

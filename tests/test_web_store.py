@@ -361,12 +361,14 @@ def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, caps
         assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "1"
         trials = len(store.trials())
     before = file_state(folder)
-    cli(capsys, "report", db, "--json")
+    cli(capsys, "report", db, "--json", "--no-robust")  # 140 trials: the count costs a minute
     assert file_state(folder) == before
     session = Session(config(), db)  # a writer: the store gets the web tables
     session.close()
-    with Store(db, readonly=True) as store:
-        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "2"
+    with Store(db, readonly=True) as store:  # and the engine columns (version 3)
+        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "3"
+        columns = {r[1] for r in store.query("PRAGMA table_info(trials)")}
+        assert {"engine_json", "engine_changes_json"} <= columns
         assert len(store.trials()) == trials + 1
         assert store.trials(PERSON_EXPERIMENT)[0].user_model == PERSON_USER
 

@@ -14,7 +14,7 @@ import json
 import subprocess
 from typing import Any
 
-from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.argtypes import non_negative_int, positive_float, positive_int
 from prefevo.errors import UsageError
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
@@ -52,12 +52,15 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
         for i, genome in enumerate(random_genomes(np.random.default_rng(ROBUSTNESS_SEED), count)):
             chosen.append((f"random {i}", genome, world.task, world.robot))
     if args.results is not None:
-        chosen += _stored_best(args.results, args.experiment)
+        chosen += _stored_best(args.results, args.experiment, args.reached_below)
     return chosen
 
 
-def _stored_best(path: str, experiment: str | None) -> list[tuple[str, Any, Any, Any]]:
-    """The final best robot (least dEnd) of every finished trial, in its own world."""
+def _stored_best(
+    path: str, experiment: str | None, reached_below: float | None = None
+) -> list[tuple[str, Any, Any, Any]]:
+    """The final best robot (least dEnd) of every finished trial, in its own world;
+    with ``reached_below``, of the trials whose stored best dEnd is below it only."""
     import numpy as np
 
     from prefevo.analysis.experiment_data import resolve_experiment
@@ -77,6 +80,8 @@ def _stored_best(path: str, experiment: str | None) -> list[tuple[str, Any, Any,
         for name in names:
             for row in store.trials(name):
                 if row.status != "done":
+                    continue
+                if reached_below is not None and not (row.best_d_end or 0) < reached_below:
                     continue
                 config = stored_trial_config(row.config_json)
                 result = store.result(row.id)
@@ -116,8 +121,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     from prefevo.engine import current_engine, engine_line
     from prefevo.robustness import measure, summary
 
-    if args.experiment is not None and args.results is None:
-        raise UsageError("--experiment NAME needs --results RESULTS.db")
+    if args.results is None and (args.experiment is not None or args.reached_below is not None):
+        raise UsageError("--experiment and --reached-below need --results RESULTS.db")
     chosen = _controllers(args)
     groups: dict[tuple[str, str], list[int]] = {}
     for i, (_, _, task, robot) in enumerate(chosen):
@@ -235,6 +240,12 @@ def register(commands: Any) -> None:
         "--results", metavar="RESULTS.db", help="the final best robot of each finished trial"
     )
     robustness.add_argument("--experiment", metavar="NAME", help="with --results: one experiment")
+    robustness.add_argument(
+        "--reached-below",
+        type=positive_float,
+        metavar="METRES",
+        help="with --results: only the trials whose stored best dEnd is below this",
+    )
     robustness.add_argument(
         "--draws", type=positive_int, default=8, help="weight perturbations per scale (8)"
     )

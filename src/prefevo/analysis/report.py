@@ -376,6 +376,7 @@ def write_report(
     *,
     reached_below: float = DEFAULT_REACHED_BELOW,
     pick: str = "median",
+    robust: bool = True,
     on_robust_progress: Any = None,
 ) -> ReportFiles:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``paths/`` under ``out_dir``.
@@ -387,7 +388,7 @@ def write_report(
         raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")
     if pick not in PICKS:
         raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
-    data = load(store, experiment, robust=True, on_robust_progress=on_robust_progress)
+    data = load(store, experiment, robust=robust, on_robust_progress=on_robust_progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figures = save_figures(data, out / "figures")

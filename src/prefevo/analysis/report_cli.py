@@ -103,6 +103,7 @@ def cmd_report(args: argparse.Namespace) -> int:
             args.experiment,
             reached_below=args.reached_below,
             pick=args.paths_trial or "median",
+            robust=not args.no_robust,
             on_robust_progress=bar,
         )
     print(f"wrote {files.markdown} and {files.html}")
@@ -137,7 +138,7 @@ def _report_json(args: argparse.Namespace) -> int:
     from prefevo.analysis.experiment_data import load, report_numbers
 
     with _open_store(args.database) as store, _robust_bar() as bar:
-        data = load(store, args.experiment, robust=True, on_robust_progress=bar)
+        data = load(store, args.experiment, robust=not args.no_robust, on_robust_progress=bar)
         numbers = report_numbers(data, args.reached_below)
     print(json.dumps(numbers, indent=2, allow_nan=False))
     return 0
@@ -193,6 +194,12 @@ def register(commands: Any) -> None:
         "--paths-trial",
         choices=["median", "best"],
         help="which finished trial per variant to picture (default: median final dEnd)",
+    )
+    report.add_argument(
+        "--no-robust",
+        action="store_true",
+        help="leave out the robust count (it re-simulates each trial's final best robot "
+        "from 20 perturbed starts: about a second per 20 trials on two cores)",
     )
     report.add_argument(
         "--json",
