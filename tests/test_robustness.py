@@ -114,6 +114,10 @@ def test_robustness_command_json_and_table(capsys):
     assert set(controller["light_share"]) == {"0.1", "0.5", "2"}
     code, out, _ = run(capsys, "robustness", "--random", "1", "--draws", "1", "--starts", "2")
     assert code == 0 and "parts at step" in out and "reach the light robustly" in out
+    code, out, _ = run(capsys, "robustness", "--reference", "--draws", "1", "--starts", "1",
+                       "--json")  # fmt: skip
+    labels = [c["label"] for c in json.loads(out)["controllers"]]
+    assert labels == ["reference", "barrier"]  # the shipped ones only, as asked
 
 
 def test_robustness_reads_a_stores_final_best_robots(tmp_path, capsys):
@@ -183,3 +187,17 @@ def test_several_starts_need_noise(tmp_path):
     again = tmp_path / "again.toml"
     again.write_text(task_to_toml(task))
     assert load_task(again) == task and task.noisy
+
+
+def test_the_reference_under_another_python(capsys):
+    """--other-python runs the reference in another environment; this one's own Python
+    is the same engine, so the difference is zero."""
+    import sys
+
+    code, out, _ = run(capsys, "robustness", "--random", "0", "--reference", "--draws", "1",
+                       "--starts", "1", "--json", "--other-python", sys.executable)  # fmt: skip
+    assert code == 0
+    other = json.loads(out)["other_engine"]
+    assert other["difference"] == 0.0 and other["engine"]["mujoco"]
+    code, _, err = run(capsys, "robustness", "--reference", "--other-python", "/nonexistent/py")
+    assert code == 2 and "cannot run" in err and len(err.strip().splitlines()) == 1

@@ -35,7 +35,8 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
 
     world = world_named(args.world)
     chosen: list[tuple[str, Any, Any, Any]] = []
-    shipped = args.reference or (args.random is None and args.results is None)
+    nothing_chosen = not args.reference and args.random is None and args.results is None
+    shipped = args.reference or nothing_chosen
     if shipped:
         from importlib import resources
 
@@ -44,7 +45,7 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
         chosen.append(("reference", reference_genome(), world.task, world.robot))
         with resources.files("prefevo.data").joinpath("barrier_controller.npy").open("rb") as f:
             chosen.append(("barrier", np.load(f), world.task, world.robot))
-    count = args.random if args.random is not None else (8 if shipped else 0)
+    count = args.random if args.random is not None else (8 if nothing_chosen else 0)
     if count:
         from prefevo.robot.controller import random_genomes
         from prefevo.robustness import ROBUSTNESS_SEED
