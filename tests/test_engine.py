@@ -90,7 +90,6 @@ def test_a_resume_under_another_mujoco_is_refused_in_one_line(tmp_path, capsys):
     raw = dict(variant="fs", seed=4, generations=12, population=6)
     trial_id = interrupted_trial(db, raw)
     fake_recorded(db, trial_id, mujoco=OLD_MUJOCO)
-    before = db.read_bytes()
     argv = ["trial", "--variant", "fs", "--seed", "4", "--generations", "12"]
     argv += ["--population", "6", "--json", "--out", db]
     code, out, err = run(capsys, *argv)
@@ -101,7 +100,6 @@ def test_a_resume_under_another_mujoco_is_refused_in_one_line(tmp_path, capsys):
     with Store(db, readonly=True) as store:
         assert store.trial(trial_id).generations_done == 10  # nothing ran
         assert store.engine_changes_of(trial_id) == []
-    del before
 
     # asked for, it goes on, and the store says so
     code, out, _ = run(capsys, *argv, "--allow-engine-change")
