@@ -174,10 +174,10 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
     bodies = [model.body(name).id for name in PHOTO_BODIES]
     torso = model.body("torso").id
     touch_adr = [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
-    weights = genome.reshape(1, 4, 10)
+    weights = genome.reshape(1, 4, robot.n_inputs)
     target_photo = end_state_photo(task, robot)
 
-    def read() -> np.ndarray:
+    def read(step: int) -> np.ndarray:
         touch = sensors.touch(data.sensordata[touch_adr])
         light = sensors.photo(data.xpos[None, bodies, :2].copy(), task.target, task.light_falloff)
         if robot.photo_directional:
@@ -191,23 +191,24 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
             ]
             light = light * np.array(gains)
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
-        return np.concatenate([touch, light[0], heading])
+        clock = [] if robot.clock_hz == 0 else list(robot.clock(step))
+        return np.concatenate([touch, light[0], heading, clock])
 
     motor_range = np.radians(robot.motor_range_deg)
-    inputs, error, max_y, half = read(), np.zeros(1), data.xpos[torso, 1], {}
+    inputs, error, max_y, half = read(0), np.zeros(1), data.xpos[torso, 1], {}
     for step in range(1, task.steps + 1):
         data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * motor_range
         mujoco.mj_step(model, data)
-        inputs = read()
+        inputs = read(step)
         if step > task.fitness_start:  # eq. 1's window (all T unless fitness_steps)
             error = error + np.abs(inputs[4:9] - target_photo).sum()
         max_y = max(max_y, data.xpos[torso, 1])
         if step == task.half_step:
-            half = {"position_half": data.xpos[torso, :2].copy(), "sensors_half": inputs[4:]}
+            half = {"position_half": data.xpos[torso, :2].copy(), "sensors_half": inputs[4:10]}
     return {
         **half,
         "position_end": data.xpos[torso, :2].copy(),
-        "sensors_end": inputs[4:],
+        "sensors_end": inputs[4:10],
         "max_y": np.array(max_y),
         "fitness": fitness_from_photo_error(error, task.fitness_count)[0],
     }
@@ -245,6 +246,31 @@ def test_directional_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task
         expected = _evaluate_plainly(genome, task, DIRECTIONAL)
         for field, value in expected.items():
             assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+
+
+CLOCKED = RobotParameters(photo_directional=True, clock_hz=1.0)
+
+
+def test_a_clock_on_both_engine_paths_is_the_plain_loop_bit_for_bit(short_task, engine_path):
+    """A robot with a clock: two more inputs after the compass, 48 weights; both step
+    loops give the plain loop's bits."""
+    task = short_task.model_copy(update={"steps": 250})
+    genomes = random_genomes(np.random.default_rng(14), 3, CLOCKED.n_weights) * 2
+    behaviors = evaluate(genomes, task, CLOCKED, threads=2)
+    for i, genome in enumerate(genomes):
+        for field, value in _evaluate_plainly(genome, task, CLOCKED).items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+    plain = evaluate(genomes[:, :40], task, DIRECTIONAL, threads=2)
+    assert not np.array_equal(plain.d_end, behaviors.d_end)  # the clock drives the legs
+    with pytest.raises(ValueError, match=r"shape \(n, 48\)"):
+        evaluate(genomes[:, :40], task, CLOCKED)
+
+
+def test_a_robot_without_a_clock_keeps_its_stored_form():
+    assert "clock_hz" not in RobotParameters().model_dump()
+    assert RobotParameters().n_weights == 40 and CLOCKED.n_weights == 48
+    assert RobotParameters.model_validate(CLOCKED.model_dump()) == CLOCKED
+    assert CLOCKED.clock(0) == (0.0, 2.0)  # sin and cos at t = 0, times the amplitude
 
 
 def test_isotropic_plain_loop_on_both_engine_paths(short_task, engine_path):
@@ -326,3 +352,36 @@ def test_recorded_controls_replay_the_engine(short_task):
             data.ctrl[:] = ctrl
             mujoco.mj_step(model, data)
         assert data.xpos[torso, :2].tobytes() == behaviors.position_end[i].tobytes()
+
+
+def test_episodes_with_a_clock_are_evaluate_bit_for_bit(short_task):
+    from prefevo.robot.controller import motor_outputs
+    from prefevo.robot.episodes import Episodes
+
+    genomes = random_genomes(np.random.default_rng(15), 2, CLOCKED.n_weights)
+    behaviors = evaluate(genomes, short_task, CLOCKED)
+    episodes = Episodes(short_task, CLOCKED, n=2)
+    episodes.reset()
+    assert episodes.inputs.shape == (2, 12)
+    while not episodes.done:
+        episodes.step(motor_outputs(genomes.reshape(2, 4, 12), episodes.inputs))
+    assert episodes.d_end().tobytes() == behaviors.d_end.tobytes()
+
+
+def test_a_trial_of_a_robot_with_a_clock_evolves_48_weights():
+    from prefevo.config import trial_config
+    from prefevo.lockstep import run_trial
+
+    config = trial_config(
+        {
+            "variant": "fs",
+            "seed": 2,
+            "generations": 2,
+            "population": 4,
+            "robot": CLOCKED.model_dump(),
+            "task": {"steps": 40},
+        }  # fmt: skip
+    )
+    assert config.robot.clock_hz == 1.0
+    result = run_trial(config)
+    assert result.final_genomes.shape == (4, 48)

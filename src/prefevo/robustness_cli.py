@@ -31,12 +31,20 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
     """(label, genome, task, robot) of every controller asked for."""
     import numpy as np
 
+    from prefevo.robot.controller import N_WEIGHTS
     from prefevo.world import world_named
 
     world = world_named(args.world)
     chosen: list[tuple[str, Any, Any, Any]] = []
     nothing_chosen = not args.reference and args.random is None and args.results is None
     shipped = args.reference or nothing_chosen
+    if shipped and world.robot.n_weights != N_WEIGHTS:
+        if args.reference:
+            raise UsageError(
+                f"the shipped controllers are the paper's network of {N_WEIGHTS} weights; "
+                f"world {args.world}'s robot has {world.robot.n_weights}"
+            )
+        shipped = False
     if shipped:
         from importlib import resources
 
@@ -50,7 +58,8 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
         from prefevo.robot.controller import random_genomes
         from prefevo.robustness import ROBUSTNESS_SEED
 
-        for i, genome in enumerate(random_genomes(np.random.default_rng(ROBUSTNESS_SEED), count)):
+        rng = np.random.default_rng(ROBUSTNESS_SEED)
+        for i, genome in enumerate(random_genomes(rng, count, world.robot.n_weights)):
             chosen.append((f"random {i}", genome, world.task, world.robot))
     if args.results is not None:
         chosen += _stored_best(args.results, args.experiment, args.reached_below)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import copy
 import pickle
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -63,7 +64,7 @@ class Trial:
         self.search = AgeFitnessPareto(
             SearchConfig(config.population, config.mutation_rate, config.mutation_sigma),
             search_rng,
-            random_genomes,
+            partial(random_genomes, n_weights=config.robot.n_weights),
         )
         self._query_rng = query_rng
         self.population = PopulationBehaviors.empty(config.population)

@@ -41,6 +41,8 @@ from gymnasium import spaces
 from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.episodes import Episodes
+from prefevo.robot.parameters import DEFAULT_ROBOT, RobotParameters
+from prefevo.robot.readout import CLOCK_COLUMNS
 from prefevo.world import DEFAULT_WORLD, World, world_named
 
 RENDER_SIZE = 480
@@ -54,9 +56,12 @@ def resolve_world(world: str | World) -> World:
     return world_named(world)
 
 
-def observation_space() -> spaces.Box:
-    """The controller's 10 inputs: binary touch, photosensors in (0, 1], compass in [0, 1)."""
-    return spaces.Box(low=0.0, high=1.0, shape=(sensors.N_INPUTS,), dtype=np.float64)
+def observation_space(robot: RobotParameters = DEFAULT_ROBOT) -> spaces.Box:
+    """The controller's 10 inputs: binary touch, photosensors in (0, 1], compass in
+    [0, 1); and a clock's two, in +/- its amplitude, where the robot has one."""
+    low, high = np.zeros(robot.n_inputs), np.ones(robot.n_inputs)
+    low[CLOCK_COLUMNS], high[CLOCK_COLUMNS] = -robot.clock_amplitude, robot.clock_amplitude
+    return spaces.Box(low=low, high=high, dtype=np.float64)
 
 
 def action_space() -> spaces.Box:
@@ -176,7 +181,7 @@ class BarrierQuadrupedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         self.world = resolve_world(world)
         self.reset_noise_deg = validate_noise(reset_noise_deg)
         self.render_mode = render_mode
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(self.world.robot)
         self.action_space = action_space()
         self.episodes = Episodes(self.world.task, self.world.robot, n=1)
         control_step = self.world.robot.timestep * self.world.robot.substeps

@@ -80,7 +80,7 @@ class BarrierQuadrupedVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.world = resolve_world(world)
         self.reset_noise_deg = validate_noise(reset_noise_deg)
         self.render_mode = render_mode
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(self.world.robot)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)

@@ -6,7 +6,9 @@ compass) to motor ``m`` (legs in :data:`prefevo.robot.model.LEG_NAMES` order).
 
 Activation: ``tanh``. Each motor's output ``a`` in (-1, 1) sets its servo's target
 angle ``a * 45 deg`` (the paper's joint range). There is no bias and no hidden
-layer, as in the paper: rhythm comes from the tactile sensors' feedback.
+layer, as in the paper: rhythm comes from the tactile sensors' feedback. A robot
+with a clock (``RobotParameters.clock_hz``, a departure from the paper) has two more
+inputs after the compass, and 48 weights in a ``(4, 12)`` matrix.
 """
 
 from __future__ import annotations
@@ -21,14 +23,15 @@ WEIGHT_SCALE = 1.0
 """Random genomes draw each weight uniformly from [-WEIGHT_SCALE, WEIGHT_SCALE]."""
 
 
-def validate_genomes(genomes: object) -> np.ndarray:
-    """Return ``genomes`` as a float64 ``(n, 40)`` array, or raise ValueError saying why."""
+def validate_genomes(genomes: object, n_weights: int = N_WEIGHTS) -> np.ndarray:
+    """Return ``genomes`` as a float64 ``(n, n_weights)`` array (40 weights for the
+    paper's network), or raise ValueError saying why."""
     array = np.asarray(genomes, dtype=np.float64)
-    if array.ndim == 1 and array.shape[0] == N_WEIGHTS:
+    if array.ndim == 1 and array.shape[0] == n_weights:
         array = array[None, :]
-    if array.ndim != 2 or array.shape[1] != N_WEIGHTS:
+    if array.ndim != 2 or array.shape[1] != n_weights:
         raise ValueError(
-            f"genomes must have shape (n, {N_WEIGHTS}) (one row of {N_WEIGHTS} weights per "
+            f"genomes must have shape (n, {n_weights}) (one row of {n_weights} weights per "
             f"controller), got shape {array.shape}"
         )
     if array.shape[0] == 0:
@@ -41,9 +44,9 @@ def validate_genomes(genomes: object) -> np.ndarray:
     return np.ascontiguousarray(array)
 
 
-def random_genomes(rng: np.random.Generator, n: int) -> np.ndarray:
-    """``n`` random genomes, ``(n, 40)``, uniform in [-WEIGHT_SCALE, WEIGHT_SCALE]."""
-    return rng.uniform(-WEIGHT_SCALE, WEIGHT_SCALE, size=(n, N_WEIGHTS))
+def random_genomes(rng: np.random.Generator, n: int, n_weights: int = N_WEIGHTS) -> np.ndarray:
+    """``n`` random genomes, ``(n, n_weights)``, uniform in [-WEIGHT_SCALE, WEIGHT_SCALE]."""
+    return rng.uniform(-WEIGHT_SCALE, WEIGHT_SCALE, size=(n, n_weights))
 
 
 def motor_outputs(

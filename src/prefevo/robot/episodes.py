@@ -19,7 +19,6 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
-from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.evaluate import hip_addresses
 from prefevo.robot.measures import (
@@ -29,8 +28,12 @@ from prefevo.robot.measures import (
     photo_deviation,
 )
 from prefevo.robot.model import DEFAULT_ROBOT, RobotParameters, build_model
-from prefevo.robot.readout import InputRow, Readout
+from prefevo.robot.readout import CLOCK_COLUMNS, InputRow, Readout
 from prefevo.task import Task
+
+
+def robot_has_clock(robot: RobotParameters) -> bool:
+    return robot.clock_hz > 0
 
 
 class Episodes:
@@ -67,8 +70,9 @@ class Episodes:
         self._target_photo = end_state_photo(task, robot)
         self._motor_range = np.radians(robot.motor_range_deg)
         self._commands = np.empty((n, N_MOTORS))
-        self.inputs = np.empty((n, sensors.N_INPUTS))
-        """The controller's inputs after the last call, ``(n, 10)`` (overwritten by the next)."""
+        self.inputs = np.empty((n, robot.n_inputs))
+        """The controller's inputs after the last call, ``(n, 10)`` (``(n, 12)`` with a
+        clock; overwritten by the next)."""
         self._row = InputRow.of(self.inputs)
         self.steps_done = 0
         """Control steps taken since the last reset."""
@@ -104,6 +108,8 @@ class Episodes:
             self.qpos[:, self._hips] = hip_angles
             self.batch.forward()
         self._readout.read_into(self._row)
+        if robot_has_clock(self.robot):
+            self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(0)
         self.steps_done = 0
         self.photo_error = np.zeros(self.n)
         self.position_half = self.d_edge = None
@@ -124,6 +130,8 @@ class Episodes:
         np.multiply(self._commands, self._motor_range, out=self._ctrl)
         self.batch.step(nstep=self.robot.substeps)
         self._readout.read_into(self._row)
+        if robot_has_clock(self.robot):
+            self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(self.steps_done + 1)
         # eq. 1: adding each step's term in turn is the order evaluate's sum runs in
         deviation = photo_deviation(self._row.photo, self._target_photo)
         self.steps_done += 1

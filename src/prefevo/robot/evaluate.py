@@ -37,7 +37,14 @@ from prefevo.robot.parameters import (
     LEG_NAMES,
     RobotParameters,
 )
-from prefevo.robot.readout import LEG_FACINGS, PHOTO_COLUMNS, InputRow, Readout
+from prefevo.robot.readout import (
+    CLOCK_COLUMNS,
+    FEATURE_COLUMNS,
+    LEG_FACINGS,
+    PHOTO_COLUMNS,
+    InputRow,
+    Readout,
+)
 from prefevo.task import Task
 
 if TYPE_CHECKING:
@@ -162,7 +169,7 @@ def evaluate(
     MuJoCo releases the GIL while it steps, and so does the compiled step between
     its calls, so the groups' threads run side by side.
     """
-    weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
+    weights = validate_genomes(genomes, robot.n_weights).reshape(-1, N_MOTORS, robot.n_inputs)
     if threads is None:
         threads = default_threads()
     if not isinstance(threads, int) or threads < 1:
@@ -211,7 +218,7 @@ def _recorded_controls(
     """The robots' behaviours and the motor targets they were given at each control
     step, ``(n, T, nu)``, for replaying their motion open-loop (the benchmark's
     ceiling). One group on this thread: the motion does not depend on grouping."""
-    weights = validate_genomes(genomes).reshape(-1, N_MOTORS, sensors.N_INPUTS)
+    weights = validate_genomes(genomes, robot.n_weights).reshape(-1, N_MOTORS, robot.n_inputs)
     controls = np.empty((weights.shape[0], task.steps, build_model(task, robot).nu))
     target_photo = end_state_photo(task, robot)
     behaviors = _simulate(weights, task, robot, None, _kernel(), target_photo, controls)
@@ -341,8 +348,11 @@ def _kernel_loop(
     ids[k.I_DIRECTIONAL] = robot.photo_directional
     loops = kernel.new_loops()
     weights = np.ascontiguousarray(weights)
-    inputs = np.empty((n, sensors.N_INPUTS))
+    inputs = np.empty((n, robot.n_inputs))
     work = np.empty(k.work_size(n))
+    clocked = robot.clock_hz > 0
+    if clocked:
+        params[k.P_CLOCK_SIN], params[k.P_CLOCK_COS] = robot.clock(0)
     photo_error = np.zeros(n)
     max_y = readout.torso_y.copy()
     xpos, xmat, sensordata = readout.xpos, readout.xmat, readout.sensordata
@@ -358,16 +368,18 @@ def _kernel_loop(
         if record_ctrl is not None:
             record_ctrl[:, step - 1] = ctrl
         batch.step(nstep=substeps)
+        if clocked:
+            params[k.P_CLOCK_SIN], params[k.P_CLOCK_COS] = robot.clock(step)
         step_fn(xpos, xmat, sensordata, weights, params, ids, loops, inputs, work, photo_error,
                 max_y, ctrl, step >= first_summed)  # fmt: skip
         if step == half:
             position_half = readout.torso_xy.copy()
-            sensors_half = inputs[:, PHOTO_COLUMNS.start :].copy()
+            sensors_half = inputs[:, FEATURE_COLUMNS].copy()
         if pose_every is not None and step % pose_every == 0:
             poses.append(readout.pose())
     assert position_half is not None and sensors_half is not None  # steps >= 2
     return _Run(photo_error, max_y, position_half, sensors_half,
-                inputs[:, PHOTO_COLUMNS.start :].copy(), poses)  # fmt: skip
+                inputs[:, FEATURE_COLUMNS].copy(), poses)  # fmt: skip
 
 
 def _numpy_loop(
@@ -388,16 +400,19 @@ def _numpy_loop(
     # The sensors write straight into rows of controller inputs, one row per step
     # for the last _WINDOW steps, and every buffer exists before the loop: a step
     # then allocates nothing, and eq. 1's sum is folded in once per window.
-    history = np.empty((_WINDOW, n, sensors.N_INPUTS))
+    history = np.empty((_WINDOW, n, robot.n_inputs))
     rows = [InputRow.of(history[k]) for k in range(_WINDOW)]
     action = np.empty((n, N_MOTORS))
-    products = np.empty((n, N_MOTORS, sensors.N_INPUTS))
+    products = np.empty((n, N_MOTORS, robot.n_inputs))
+    clocked = robot.clock_hz > 0
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
     unsummed = 1  # first row not yet in photo_error; row 0 holds t = 0, not in eq. 1
     first_summed = task.fitness_start + 1  # eq. 1's sum runs over t = first_summed..T
     row = rows[0]
     readout.read_into(row)
+    if clocked:
+        row.inputs[:, CLOCK_COLUMNS] = robot.clock(0)
     max_y = readout.torso_y.copy()
     poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
@@ -410,6 +425,8 @@ def _numpy_loop(
         slot = step % _WINDOW
         row = rows[slot]
         readout.read_into(row)
+        if clocked:
+            row.inputs[:, CLOCK_COLUMNS] = robot.clock(step)
         np.maximum(max_y, readout.torso_y, out=max_y)
         if step == first_summed - 1:
             unsummed = slot + 1  # the steps so far are not in eq. 1 (Task.fitness_steps)

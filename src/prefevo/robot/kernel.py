@@ -49,7 +49,8 @@ except ImportError:  # pragma: no cover - numba is a dependency; the numpy path 
 P_LIGHT_X, P_LIGHT_Y, P_FALLOFF_SQ, P_TURN, P_MOTOR_RANGE, P_TOUCH_THRESHOLD = range(6)
 P_TARGET_PHOTO = 6  # s^(r) of eq. 1, five values
 P_CORNERS = 11  # the legs' photosensor facings (PHOTO_LEG_FACINGS), four (x, y) pairs
-N_PARAMS = P_CORNERS + 8
+P_CLOCK_SIN, P_CLOCK_COS = 19, 20  # a clock's inputs at this step (RobotParameters.clock)
+N_PARAMS = P_CLOCK_COS + 1
 I_PHOTO_BODY, I_TORSO, I_TOUCH, I_DIRECTIONAL = range(4)
 N_IDS = 4
 _LOOP_SLOTS = 11  # tanh's and arctan2's function and data pointers, then a call's arguments
@@ -209,7 +210,8 @@ if HAVE_NUMBA:
         xpos, xmat, sensordata, weights, params, ids, loops, inputs, work, error, max_y, ctrl,
         accumulate,
     ):  # fmt: skip
-        """Read every robot's sensors into ``inputs`` ``(n, 10)``, add eq. 1's step to
+        """Read every robot's sensors into ``inputs`` ``(n, 10)`` (``(n, 12)`` with a
+        clock, whose two values are this step's ``params[P_CLOCK_SIN:]``), add eq. 1's step to
         ``error`` if ``accumulate``, raise ``max_y``, and write the motor targets for
         the next step into ``ctrl``. ``work`` holds ``11 n`` doubles of scratch.
 
@@ -271,6 +273,8 @@ if HAVE_NUMBA:
             loops, 2, address + 8 * heading_y, address + 8 * heading_x, address + 8 * heading, n
         )
         turn = params[P_TURN]
+        clocked = weights.shape[2] > 10
+        clock_sin, clock_cos = params[P_CLOCK_SIN], params[P_CLOCK_COS]
         for i in range(n):
             value = work[heading + i] / turn  # sensors.compass: in [-0.5, 0.5]
             if value < 0.0:  # np.remainder(value, 1.0)
@@ -282,6 +286,12 @@ if HAVE_NUMBA:
             for m in range(4):  # ... and the compass, input 9, added last
                 total = work[weighted + 4 * i + m] + weights[i, m, 9] * value
                 work[weighted + 4 * i + m] = total
+            if clocked:  # a clock's two inputs, 10 and 11, after the compass
+                inputs[i, 10], inputs[i, 11] = clock_sin, clock_cos
+                for m in range(4):
+                    total = work[weighted + 4 * i + m] + weights[i, m, 10] * clock_sin
+                    total = total + weights[i, m, 11] * clock_cos
+                    work[weighted + 4 * i + m] = total
         _unary(loops, 0, address + 8 * weighted, address + 8 * action, 4 * n)  # np.tanh
         motor_range = params[P_MOTOR_RANGE]
         for i in range(n):

@@ -88,11 +88,10 @@ def replay_keyframes(
     The controller's outputs ``tanh(W x)`` command the motors as in
     :func:`prefevo.robot.evaluate.evaluate`, so the motion is the evaluated one.
     """
-    from prefevo.robot import sensors
     from prefevo.robot.controller import N_MOTORS, motor_outputs
     from prefevo.robot.episodes import Episodes
 
-    weights = np.asarray(genome, dtype=np.float64).reshape(1, N_MOTORS, sensors.N_INPUTS)
+    weights = np.asarray(genome, dtype=np.float64).reshape(1, N_MOTORS, robot.n_inputs)
     episodes = Episodes(task, robot, n=1)
     episodes.reset()
     time = episodes.batch.bind("time")

@@ -7,9 +7,10 @@ the simulator. :mod:`prefevo.robot.model` builds the MJCF from these.
 
 from __future__ import annotations
 
-from typing import Annotated
+import math
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
 
 #: Leg order used everywhere (touch sensors, photosensors 2-5, motors).
 LEG_NAMES = ("front_left", "front_right", "back_right", "back_left")
@@ -20,6 +21,11 @@ LEG_CORNERS = ((-1.0, 1.0), (1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 PHOTO_LEG_FACINGS = tuple((-cx, -cy) for cx, cy in LEG_CORNERS)
 #: Bodies carrying a photosensor, in sensor order s1..s5 (paper: one in each body).
 PHOTO_BODIES = ("torso", *LEG_NAMES)
+#: The paper's controller inputs: touch x4, photo x5, compass.
+PAPER_INPUTS = 10
+#: Inputs a clock adds (RobotParameters.clock_hz): sin and cos of its phase.
+CLOCK_INPUTS = 2
+MOTORS = 4
 
 
 _Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -70,6 +76,45 @@ class RobotParameters(BaseModel):
     from the light would match s^(r) better than one at the barrier (eq. 1 would
     reward fleeing the light); looking inward, every sensor over the light sees it,
     and eq. 1 keeps rewarding nearness (docs/calibration.md)."""
+    clock_hz: Annotated[float, Field(ge=0, le=25, allow_inf_nan=False)] = 0.0
+    """A clock, a departure from the paper's network: with ``clock_hz > 0`` the
+    controller has two more inputs, ``clock_amplitude`` times the sine and the cosine
+    of ``2 pi clock_hz t`` (t the simulated time of the step's readings), after the
+    compass: 12 inputs, 48 weights. A forcing rhythm that can entrain the gait, so that
+    the map from weights to behaviour need not be chaotic (docs/robustness.md). 0 is
+    the paper's network of 10 inputs."""
+    clock_amplitude: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
+    """The clock inputs' amplitude (with clock_hz > 0)."""
+
+    @model_serializer(mode="wrap")
+    def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
+        # every robot stored before the clock existed had none: leaving the clock out
+        # when there is none keeps their stored form (and experiments' identities)
+        data = handler(self)
+        if isinstance(data, dict) and self.clock_hz == 0:
+            data.pop("clock_hz", None)
+            data.pop("clock_amplitude", None)
+        return data
+
+    @property
+    def n_inputs(self) -> int:
+        """The controller's inputs: 10, the paper's, or 12 with a clock."""
+        return PAPER_INPUTS + (CLOCK_INPUTS if self.clock_hz > 0 else 0)
+
+    @property
+    def n_weights(self) -> int:
+        """A genome's length: 4 motors times :attr:`n_inputs`."""
+        return MOTORS * self.n_inputs
+
+    def clock(self, step: int) -> tuple[float, float]:
+        """The clock inputs at control step ``step`` (its readings), (sin, cos) times the
+        amplitude; computed once per step in Python's ``math`` for every robot and
+        both step loops, so that the two give the same bits."""
+        phase = 2.0 * math.pi * self.clock_hz * (step * self.timestep * self.substeps)
+        return (
+            self.clock_amplitude * math.sin(phase),
+            self.clock_amplitude * math.cos(phase),
+        )
 
 
 DEFAULT_ROBOT = RobotParameters()

@@ -151,7 +151,8 @@ def _consecutive(ids: list[int]) -> slice:
 
 
 class InputRow(NamedTuple):
-    """One step's controller inputs ``(n, 10)`` and views of their sensor columns."""
+    """One step's controller inputs ``(n, 10)`` (``(n, 12)`` with a clock, whose
+    columns the step loop writes) and views of their sensor columns."""
 
     inputs: np.ndarray
     touch: np.ndarray
@@ -161,12 +162,20 @@ class InputRow(NamedTuple):
     @classmethod
     def of(cls, inputs: np.ndarray) -> InputRow:
         return cls(
-            inputs, inputs[:, : PHOTO_COLUMNS.start], inputs[:, PHOTO_COLUMNS], inputs[:, -1]
+            inputs,
+            inputs[:, : PHOTO_COLUMNS.start],
+            inputs[:, PHOTO_COLUMNS],
+            inputs[:, COMPASS_COLUMN],
         )
 
 
 PHOTO_COLUMNS = slice(sensors.N_TOUCH, sensors.N_TOUCH + sensors.N_PHOTO)
 """The photosensors' columns among the controller's inputs (touch x4, photo x5, compass)."""
+COMPASS_COLUMN = PHOTO_COLUMNS.stop
+FEATURE_COLUMNS = slice(PHOTO_COLUMNS.start, COMPASS_COLUMN + 1)
+"""The photosensors and the compass: the user models' features (s1..s6)."""
+CLOCK_COLUMNS = slice(COMPASS_COLUMN + 1, COMPASS_COLUMN + 3)
+"""A clock's two inputs (RobotParameters.clock_hz), after the compass."""
 
 
 @dataclass(frozen=True)

@@ -28,9 +28,10 @@ def _world(args: argparse.Namespace) -> tuple[Any, Any]:
     return world.robot, load_task(args.task) if args.task else world.task
 
 
-def _load_weights(path: str) -> np.ndarray:
-    """One genome from a ``.npy`` array (never unpickled) or a text/CSV file of numbers."""
-    from prefevo.robot.controller import N_WEIGHTS, validate_genomes
+def _load_weights(path: str, n_weights: int) -> np.ndarray:
+    """One genome of ``n_weights`` from a ``.npy`` array (never unpickled) or a text/CSV
+    file of numbers."""
+    from prefevo.robot.controller import validate_genomes
 
     source = Path(path)
     if source.is_dir():
@@ -42,7 +43,7 @@ def _load_weights(path: str) -> np.ndarray:
         raise UsageError(f"weights file {path!r} does not exist") from None
     except OSError as error:
         raise UsageError(f"weights file {path!r} cannot be read: {error.strerror}") from None
-    expected = f"expected {N_WEIGHTS} numbers (a .npy array, or text with commas or spaces)"
+    expected = f"expected {n_weights} numbers (a .npy array, or text with commas or spaces)"
     try:
         if is_npy:
             try:
@@ -61,13 +62,13 @@ def _load_weights(path: str) -> np.ndarray:
         ) from None
     except ValueError as error:
         raise UsageError(f"weights file {path!r}: {error}; {expected}") from None
-    if weights.dtype.kind not in "fiu" or weights.size != N_WEIGHTS:
+    if weights.dtype.kind not in "fiu" or weights.size != n_weights:
         raise UsageError(
             f"weights file {path!r} holds an array of shape {weights.shape} and type "
             f"{weights.dtype}; {expected}"
         )
     try:
-        genomes = validate_genomes(weights.astype(np.float64).reshape(1, N_WEIGHTS))
+        genomes = validate_genomes(weights.astype(np.float64).reshape(1, n_weights), n_weights)
     except ValueError as error:
         raise UsageError(f"weights file {path!r}: {error}") from None
     return genomes[0]
@@ -81,10 +82,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     robot, task = _world(args)
     if args.reference:
         genome = reference_genome()
+        if robot.n_weights != genome.size:
+            raise UsageError(
+                f"the shipped reference has {genome.size} weights, the paper's network; "
+                f"this world's robot has {robot.n_weights} (a clock): give --weights"
+            )
     elif args.weights is not None:
-        genome = _load_weights(args.weights)
+        genome = _load_weights(args.weights, robot.n_weights)
     else:
-        genome = random_genomes(np.random.default_rng(args.random), 1)[0]
+        genome = random_genomes(np.random.default_rng(args.random), 1, robot.n_weights)[0]
     behavior = evaluate(genome[None, :], task, robot)
     result = {
         "fitness": float(behavior.fitness[0]),
