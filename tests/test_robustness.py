@@ -201,3 +201,21 @@ def test_the_reference_under_another_python(capsys):
     assert other["difference"] == 0.0 and other["engine"]["mujoco"]
     code, _, err = run(capsys, "robustness", "--reference", "--other-python", "/nonexistent/py")
     assert code == 2 and "cannot run" in err and len(err.strip().splitlines()) == 1
+
+
+def test_robustness_of_a_candidate_world_with_a_clock(tmp_path, capsys):
+    """A world file with a clock: its random controllers have 48 weights, and a 1e-9
+    change of them moves the end by far less than a millimetre (the clock entrains
+    the gait); the shipped controllers, of the paper's network, are refused."""
+    world = tmp_path / "w.toml"
+    world.write_text(
+        'name = "clocked"\nbase = "v2"\n[robot]\nclock_hz = 1.0\n[task]\nsteps = 300\n'
+    )
+    code, out, _ = run(capsys, "robustness", "--world-file", world, "--random", "2",
+                       "--draws", "2", "--starts", "2", "--json")  # fmt: skip
+    assert code == 0
+    found = json.loads(out)
+    assert found["world"] == "clocked"
+    assert all(c["weight_spread"]["1e-09"] < 1e-4 for c in found["controllers"])
+    code, _, err = run(capsys, "robustness", "--world-file", world, "--reference")
+    assert code == 2 and "48" in err and len(err.strip().splitlines()) == 1

@@ -32,9 +32,8 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
     import numpy as np
 
     from prefevo.robot.controller import N_WEIGHTS
-    from prefevo.world import world_named
 
-    world = world_named(args.world)
+    world = _world(args)
     chosen: list[tuple[str, Any, Any, Any]] = []
     nothing_chosen = not args.reference and args.random is None and args.results is None
     shipped = args.reference or nothing_chosen
@@ -64,6 +63,12 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
     if args.results is not None:
         chosen += _stored_best(args.results, args.experiment, args.reached_below)
     return chosen
+
+
+def _world(args: argparse.Namespace) -> Any:
+    from prefevo.world import load_world, world_named
+
+    return load_world(args.world_file) if args.world_file else world_named(args.world)
 
 
 def _stored_best(
@@ -154,19 +159,21 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         )
         for i, result in zip(indices, measured, strict=True):
             results[i] = result
+    world_name = _world(args).name
     out: dict[str, Any] = {
-        "world": args.world,
+        "world": world_name,
         "engine": current_engine(),
         "controllers": [r.as_dict() for r in results],
         "summary": summary(results),
     }
     if args.other_python:
+        if args.world_file:
+            raise UsageError("--other-python runs a registered --world, not a --world-file")
         other = _other_engine(args.other_python, args.world)
         from prefevo.robot.evaluate import evaluate
         from prefevo.robot.reference import reference_genome
-        from prefevo.world import world_named
 
-        world = world_named(args.world)
+        world = _world(args)
         here = float(evaluate(reference_genome(), world.task, world.robot).d_end[0])
         out["other_engine"] = {
             **other,
@@ -176,7 +183,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=1, sort_keys=True))
         return 0
-    print(f"world {args.world}; {engine_line(current_engine())}")
+    print(f"world {world_name}; {engine_line(current_engine())}")
     print(format_table(results))
     s = out["summary"]
     print(
@@ -239,7 +246,9 @@ def register(commands: Any) -> None:
         help="does a controller's behaviour survive a start 0.5 degrees off? (the instrument)",
         description=HELP,
     )
-    robustness.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
+    where = robustness.add_mutually_exclusive_group()
+    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
+    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
     robustness.add_argument(
         "--reference", action="store_true", help="the shipped controllers (reference, barrier)"
     )
