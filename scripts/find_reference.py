@@ -9,6 +9,12 @@ calibrated robot can solve the task; the search variants never see it.
 barrier: the deceptive local optimum (``barrier_controller.npy``).
 
     python scripts/find_reference.py --objective around --seed 3 --generations 400
+
+``--world NAME`` or ``--world-file FILE.toml`` searches in that world's robot and task
+(a robot with a clock has 48 weights; a task with noise in evaluation scores each
+candidate as the mean of its starts, Task.evaluation_starts). At the end the script
+prints from how many of the robust count's 20 starts at 0.5 degrees the controller
+ends within 1 m of the light (prefevo.robustness).
 """
 
 from __future__ import annotations
@@ -18,9 +24,11 @@ import time
 
 import numpy as np
 
-from prefevo.robot.controller import N_WEIGHTS
 from prefevo.robot.evaluate import evaluate
+from prefevo.robot.parameters import DEFAULT_ROBOT
+from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
 from prefevo.task import load_task, paper_task
+from prefevo.world import load_world, world_named
 
 
 def main() -> None:
@@ -36,7 +44,10 @@ def main() -> None:
         help="around: dEdge + dEnd; end: dEnd (polish a controller that goes around); "
         "fitness: eq. 1",
     )
-    parser.add_argument("--task", help="task TOML file (default: the paper's task)")
+    parser.add_argument("--task", help="task TOML file (default: the world's, or the paper's)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--world", help="a registered world (default: v1's robot and task)")
+    where.add_argument("--world-file", help="a candidate world's TOML file")
     parser.add_argument("--x0", help="start from these weights (.npy), e.g. to polish")
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--out", default="reference.npy")
@@ -47,16 +58,21 @@ def main() -> None:
         message = "this script needs the 'cma' package: pip install 'prefevo[search]'"
         raise SystemExit(message) from None
 
-    task = load_task(args.task) if args.task else paper_task()
-    x0 = np.load(args.x0) if args.x0 else np.zeros(N_WEIGHTS)
+    robot, task = DEFAULT_ROBOT, paper_task()
+    if args.world or args.world_file:
+        world = load_world(args.world_file) if args.world_file else world_named(args.world)
+        robot, task = world.robot, world.task
+    if args.task:
+        task = load_task(args.task)
+    x0 = np.load(args.x0) if args.x0 else np.zeros(robot.n_weights)
     strategy = cma.CMAEvolutionStrategy(
         x0, args.sigma, {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
     )
-    best_loss, best = np.inf, np.zeros(N_WEIGHTS)
+    best_loss, best = np.inf, np.zeros(robot.n_weights)
     start = time.time()
     for generation in range(args.generations):
         candidates = np.array(strategy.ask())
-        behaviors = evaluate(candidates, task, threads=args.threads)
+        behaviors = evaluate(candidates, task, robot, threads=args.threads)
         if args.objective == "around":
             loss = behaviors.d_edge + behaviors.d_end
         elif args.objective == "end":
@@ -75,8 +91,13 @@ def main() -> None:
                 flush=True,
             )
     np.save(args.out, best)
-    check = evaluate(best, task)
-    print(f"saved {args.out}: d_end {check.d_end[0]:.3f} fitness {check.fitness[0]:.4f}")
+    check = evaluate(best, task, robot)
+    (share,) = robust_shares(best[None], task, robot, threads=args.threads)
+    print(
+        f"saved {args.out}: d_end {check.d_end[0]:.3f} fitness {check.fitness[0]:.4f}; "
+        f"at the light from {round(share * ROBUST_STARTS)} of {ROBUST_STARTS} starts "
+        f"at {ROBUST_DEGREES} deg"
+    )
 
 
 if __name__ == "__main__":

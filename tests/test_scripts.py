@@ -131,3 +131,35 @@ def test_model_agreement_simulates_each_trial_in_its_own_world(tmp_path):
     assert set(rows) == {"mlp", "oracle"}
     for model, row in rows.items():
         assert float(row[-1]) == pytest.approx(stored[model], abs=0.006)
+
+
+def test_find_reference_searches_a_candidate_worlds_robot(tmp_path):
+    """--world-file: a clock robot's 48 weights, and the robust count at the end."""
+    import numpy as np
+
+    world = tmp_path / "w.toml"
+    world.write_text('name = "c"\nbase = "v2"\n[robot]\nclock_hz = 1.0\n[task]\nsteps = 40\n')
+    out = tmp_path / "found.npy"
+    done = run("find_reference.py", "--world-file", world, "--generations", "2",
+               "--popsize", "4", "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert np.load(out).shape == (48,)
+    assert "of 20 starts at 0.5 deg" in done.stdout
+
+
+def test_compare_calibrations_tests_each_arm(tmp_path):
+    import json
+
+    def table(finals):
+        cell = {"reached": 0.5, "final_d_end": finals, "reached_robustly": 0.0}
+        return {"search": {"fs": {"300": cell}}}
+
+    first, second = tmp_path / "a.json", tmp_path / "b.json"
+    first.write_text(json.dumps(table([0.5, 2.0, 0.7, 3.0])))
+    second.write_text(json.dumps(table([2.5, 3.0, 2.7, 3.5])))
+    done = run("compare_calibrations.py", first, second, "--labels", "A", "B")
+    assert done.returncode == 0, done.stderr
+    (line,) = [line for line in done.stdout.splitlines() if line.startswith("fs ")]
+    assert "2/4, 0 robustly" in line and line.split()[-1] == "0.146"  # scipy, exact U
+    (tmp_path / "bad.json").write_text("{")
+    assert run("compare_calibrations.py", first, tmp_path / "bad.json").returncode == 2
