@@ -69,7 +69,7 @@ def test_one_step_equals_the_numpy_formulas_bit_for_bit(directional):
     params = np.zeros(kernel.N_PARAMS)
     params[: kernel.P_TARGET_PHOTO] = [0.0, 6.0, 4.0, 2.0 * np.pi, np.radians(45.0), 1e-6]
     params[kernel.P_TARGET_PHOTO : kernel.P_CORNERS] = target
-    params[kernel.P_CORNERS :] = np.ravel(PHOTO_LEG_FACINGS)
+    params[kernel.P_CORNERS : kernel.P_CORNERS + 8] = np.ravel(PHOTO_LEG_FACINGS)
     ids = np.array([1, 1, 2, int(directional)], dtype=np.int64)
     fused = kernel.fused_kernel()
     inputs, work = np.empty((n, 10)), np.empty(kernel.work_size(n))
