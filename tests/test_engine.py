@@ -113,6 +113,10 @@ def test_a_resume_under_another_mujoco_is_refused_in_one_line(tmp_path, capsys):
     engines = {e["engine"]: e["trials"] for e in json.loads(out)["engines"]}
     assert any(line.startswith("changed: MuJoCo 3.0.0 -> ") for line in engines)
     assert any(line.startswith(f"MuJoCo {OLD_MUJOCO}, ") for line in engines)
+    # once changed by request, the trial goes on under its new engine without the flag
+    with Store(db) as store:
+        store.mark_running(trial_id)
+        assert len(store.engine_changes_of(trial_id)) == 1
 
 
 def test_extending_an_experiment_under_another_engine_is_refused(tmp_path):

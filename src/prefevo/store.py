@@ -172,13 +172,14 @@ class Store(StoreReader):
         engine = current_engine()
         with self.transaction() as db:
             recorded = self.engine_of(trial_id)
+            latest = self.latest_engine_of(trial_id)  # after a forced change, the new one
             (done,) = db.execute(
                 "SELECT generations_done FROM trials WHERE id = ?", (trial_id,)
             ).fetchone()
             started = done > 0 or self.checkpoint(trial_id) is not None
-            changes = engine_differences(recorded, engine) if started else []
+            changes = engine_differences(latest, engine) if started else []
             if changes and not self.allow_engine_change:
-                raise EngineMismatch(mismatch_message(f"trial {trial_id}", recorded, engine))
+                raise EngineMismatch(mismatch_message(f"trial {trial_id}", latest, engine))
             if changes:
                 history = self.engine_changes_of(trial_id)
                 history.append({"at": time.time(), "changes": changes, "engine": engine})
@@ -202,18 +203,18 @@ class Store(StoreReader):
 
     def engine_problem(self, experiment: str) -> str | None:
         """Why the experiment cannot go on (resumed, or extended with more trials) in
-        this process without ``allow_engine_change``: the first of its trials that ran
-        under another engine; None where all that ran, ran under this one."""
+        this process without ``allow_engine_change``: the first of its trials whose
+        latest engine is another; None where all that ran went on under this one."""
         if self.allow_engine_change:
             return None
         engine = current_engine()
         for row in self.trials(experiment):
             if row.generations_done == 0 and row.status != "done":
                 continue
-            recorded = self.engine_of(row.id)
-            if engine_differences(recorded, engine):
+            latest = self.latest_engine_of(row.id)
+            if engine_differences(latest, engine):
                 return mismatch_message(
-                    f"experiment {experiment!r} (its trial {row.id})", recorded, engine
+                    f"experiment {experiment!r} (its trial {row.id})", latest, engine
                 )
         return None
 

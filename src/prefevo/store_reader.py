@@ -189,6 +189,12 @@ class StoreReader:
         }
         return {key: value for key, value in legacy.items() if value}
 
+    def latest_engine_of(self, trial_id: int) -> dict[str, str | None]:
+        """The engine the trial last went on under: its first (:meth:`engine_of`), or
+        the one of its latest forced change."""
+        changes = self.engine_changes_of(trial_id)
+        return dict(changes[-1]["engine"]) if changes else self.engine_of(trial_id)
+
     def engine_changes_of(self, trial_id: int) -> list[dict[str, Any]]:
         """Each time the trial was resumed under another engine by request
         (``--allow-engine-change``): when, and the engine it went on under."""
