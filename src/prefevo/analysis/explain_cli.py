@@ -107,9 +107,11 @@ def _say_engine(store: Any, trial_id: int) -> None:
     one is another (the paths then need not be the ones the search saw)."""
     from prefevo.engine import current_engine, engine_differences, engine_line
 
-    recorded = store.engine_of(trial_id)
+    recorded, latest = store.engine_of(trial_id), store.latest_engine_of(trial_id)
     print(f"trial {trial_id} was made under {engine_line(recorded)}")
-    changes = engine_differences(recorded, current_engine())
+    if latest != recorded:
+        print(f"and went on, by request, under {engine_line(latest)}")
+    changes = engine_differences(latest, current_engine())
     if changes:
         sys.stderr.write(
             f"prefevo show: warning: re-simulated under another engine ({'; '.join(changes)}):"
