@@ -188,3 +188,10 @@ def test_held_out_spearman_learns_from_eq4_scores_or_from_the_distances():
     assert abs(held_out_spearman(blind, "mlp", 40, repeats=2, iterations=400)) < 0.4
     with pytest.raises(ValueError, match="target"):
         held_out_spearman(behaviors, "mlp", 40, target="ranks")  # type: ignore[arg-type]
+
+
+def test_a_world_with_a_clock_has_no_shipped_controllers_to_measure():
+    from prefevo.calibrate import controller_fitness
+
+    clocked = world_from_dict({"name": "c", "base": "v2", "robot": {"clock_hz": 1.0}})
+    assert controller_fitness(clocked) == {}

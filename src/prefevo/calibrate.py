@@ -273,8 +273,11 @@ def held_out_spearman(
 
 
 def controller_fitness(world: World) -> dict[str, dict[str, float]]:
-    """Eq. 1, dEnd and the highest y of the shipped reference and barrier controllers."""
+    """Eq. 1, dEnd and the highest y of the shipped reference and barrier controllers;
+    none in a world whose robot is not the paper's network (a clock's 48 weights)."""
     genomes = [reference_genome(), barrier_genome()]
+    if world.robot.n_weights != genomes[0].size:
+        return {}
     b = evaluate(np.stack(genomes), world.task, world.robot)
     return {
         label: {
