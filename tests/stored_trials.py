@@ -2,7 +2,7 @@
 
 from prefevo.config import trial_config
 from prefevo.driver import register_single_trial
-from prefevo.workers import run_chunk
+from prefevo.workers import run_chunk, run_group
 
 
 def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8, steps=100):
@@ -32,6 +32,18 @@ def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8
         if out["result"] is not None:
             store.finish(trial_id, out["result"])
             return trial_id
+
+
+def interrupted_trial(store, config):
+    """A `prefevo trial --out` whose first chunk (10 generations) is stored, as a killed
+    run leaves it; returns its id."""
+    trial_id = register_single_trial(store, config)
+    store.mark_running(trial_id)
+    (part,) = run_group([(config.model_dump_json(), None)], 10)
+    store.save_chunk(
+        trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
+    )
+    return trial_id
 
 
 def small_experiment(name, trials=1, generations=4, chunk=2, steps=60, **more):

@@ -172,10 +172,10 @@ def test_demo_runs_an_experiment_and_writes_its_report(tmp_path, monkeypatch, ca
 
 def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):
     from prefevo.config import trial_config
-    from prefevo.driver import register_single_trial
     from prefevo.lockstep import run_trial
     from prefevo.store import Store
-    from prefevo.workers import SNAPSHOT_EVERY, run_group
+    from prefevo.workers import SNAPSHOT_EVERY
+    from stored_trials import interrupted_trial
 
     argv = ["trial", "--variant", "ppl", "--seed", "9", "--generations", "12"]
     argv += ["--population", "6", "--latency", "5", "--query-interval", "3", "--json"]
@@ -185,12 +185,7 @@ def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, c
     # an interrupted `trial --out`: its first chunk (checkpoint_every = 10) is stored
     db = tmp_path / "r.db"
     with Store(db) as store:
-        trial_id = register_single_trial(store, config)
-        store.mark_running(trial_id)
-        (part,) = run_group([(config.model_dump_json(), None)], 10)
-        store.save_chunk(
-            trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
-        )
+        trial_id = interrupted_trial(store, config)
     code, out, _ = run(capsys, *argv, "--out", str(db))
     assert code == 0 and json.loads(out)["trial_id"] == trial_id  # resumed, not begun anew
     with Store(db) as store:

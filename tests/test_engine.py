@@ -9,12 +9,12 @@ import pytest
 
 from engine_fixtures import FIXTURE_ENGINE, engine_failure
 from prefevo.cli import main
+from prefevo.config import trial_config
 from prefevo.driver import run_experiment
 from prefevo.engine import DECIDING, NOT_RECORDED, current_engine, engine_differences, engine_line
 from prefevo.experiment import experiment_from_dict
 from prefevo.store import EngineMismatch, Store
-from prefevo.workers import run_group
-from stored_trials import make_stored_trial, small_experiment
+from stored_trials import interrupted_trial, make_stored_trial, small_experiment
 
 OLD_MUJOCO = "3.0.0"
 
@@ -69,26 +69,11 @@ def test_a_stored_trial_records_its_engine(tmp_path):
         assert store.engine_changes_of(trial_id) == []
 
 
-def interrupted_trial(db, argv_config):
-    """A `prefevo trial --out` whose first chunk is stored, as a killed run leaves it."""
-    from prefevo.config import trial_config
-    from prefevo.driver import register_single_trial
-
-    config = trial_config(argv_config)
-    with Store(db) as store:
-        trial_id = register_single_trial(store, config)
-        store.mark_running(trial_id)
-        (part,) = run_group([(config.model_dump_json(), None)], 10)
-        store.save_chunk(
-            trial_id, part["records"], part["preferences"], part["checkpoint"], part["snapshots"]
-        )
-    return trial_id
-
-
 def test_a_resume_under_another_mujoco_is_refused_in_one_line(tmp_path, capsys):
     db = tmp_path / "r.db"
     raw = dict(variant="fs", seed=4, generations=12, population=6)
-    trial_id = interrupted_trial(db, raw)
+    with Store(db) as store:
+        trial_id = interrupted_trial(store, trial_config(raw))
     fake_recorded(db, trial_id, mujoco=OLD_MUJOCO)
     argv = ["trial", "--variant", "fs", "--seed", "4", "--generations", "12"]
     argv += ["--population", "6", "--json", "--out", db]

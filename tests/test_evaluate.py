@@ -191,7 +191,7 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
             ]
             light = light * np.array(gains)
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
-        clock = [] if robot.clock_hz == 0 else list(robot.clock(step))
+        clock = list(robot.clock(step)) if robot.has_clock else []
         return np.concatenate([touch, light[0], heading, clock])
 
     motor_range = np.radians(robot.motor_range_deg)

@@ -14,9 +14,14 @@ import json
 import subprocess
 from typing import Any
 
-from prefevo.argtypes import non_negative_int, positive_float, positive_int
+from prefevo.argtypes import (
+    add_world_options,
+    chosen_world,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from prefevo.errors import UsageError
-from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 HELP = (
     "Perturb each controller's weights (relative 1e-9, 1e-6, 1e-3) and its start (hips "
@@ -27,13 +32,13 @@ HELP = (
 )
 
 
-def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
-    """(label, genome, task, robot) of every controller asked for."""
+def _controllers(args: argparse.Namespace, world: Any) -> list[tuple[str, Any, Any, Any]]:
+    """(label, genome, task, robot) of every controller asked for, in ``world`` (a
+    store's robots each in its trial's own)."""
     import numpy as np
 
     from prefevo.robot.controller import N_WEIGHTS
 
-    world = _world(args)
     chosen: list[tuple[str, Any, Any, Any]] = []
     nothing_chosen = not args.reference and args.random is None and args.results is None
     shipped = args.reference or nothing_chosen
@@ -41,7 +46,7 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
         if args.reference:
             raise UsageError(
                 f"the shipped controllers are the paper's network of {N_WEIGHTS} weights; "
-                f"world {args.world}'s robot has {world.robot.n_weights}"
+                f"world {world.name}'s robot has {world.robot.n_weights}"
             )
         shipped = False
     if shipped:
@@ -63,12 +68,6 @@ def _controllers(args: argparse.Namespace) -> list[tuple[str, Any, Any, Any]]:
     if args.results is not None:
         chosen += _stored_best(args.results, args.experiment, args.reached_below)
     return chosen
-
-
-def _world(args: argparse.Namespace) -> Any:
-    from prefevo.world import load_world, world_named
-
-    return load_world(args.world_file) if args.world_file else world_named(args.world)
 
 
 def _stored_best(
@@ -138,7 +137,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
     if args.results is None and (args.experiment is not None or args.reached_below is not None):
         raise UsageError("--experiment and --reached-below need --results RESULTS.db")
-    chosen = _controllers(args)
+    world = chosen_world(args)
+    chosen = _controllers(args, world)
     groups: dict[tuple[str, str], list[int]] = {}
     for i, (_, _, task, robot) in enumerate(chosen):
         key = (task.model_dump_json(), robot.model_dump_json())
@@ -159,9 +159,8 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         )
         for i, result in zip(indices, measured, strict=True):
             results[i] = result
-    world_name = _world(args).name
     out: dict[str, Any] = {
-        "world": world_name,
+        "world": world.name,
         "engine": current_engine(),
         "controllers": [r.as_dict() for r in results],
         "summary": summary(results),
@@ -173,7 +172,6 @@ def cmd_robustness(args: argparse.Namespace) -> int:
         from prefevo.robot.evaluate import evaluate
         from prefevo.robot.reference import reference_genome
 
-        world = _world(args)
         here = float(evaluate(reference_genome(), world.task, world.robot).d_end[0])
         out["other_engine"] = {
             **other,
@@ -183,7 +181,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(out, indent=1, sort_keys=True))
         return 0
-    print(f"world {world_name}; {engine_line(current_engine())}")
+    print(f"world {world.name}; {engine_line(current_engine())}")
     print(format_table(results))
     s = out["summary"]
     print(
@@ -246,9 +244,7 @@ def register(commands: Any) -> None:
         help="does a controller's behaviour survive a start 0.5 degrees off? (the instrument)",
         description=HELP,
     )
-    where = robustness.add_mutually_exclusive_group()
-    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
-    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
+    add_world_options(robustness)
     robustness.add_argument(
         "--reference", action="store_true", help="the shipped controllers (reference, barrier)"
     )

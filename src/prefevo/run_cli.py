@@ -15,7 +15,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.argtypes import add_engine_change_flag, non_negative_int, positive_int
+from prefevo.argtypes import (
+    add_engine_change_flag,
+    add_world_options,
+    chosen_world,
+    non_negative_int,
+    positive_int,
+)
 from prefevo.cli import main
 from prefevo.errors import UsageError
 from prefevo.files import require_output_file, require_output_folder
@@ -205,9 +211,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from prefevo.calibrate import CalibrationPlan, format_table, run_calibration
-    from prefevo.world import load_world, world_named
 
-    world = load_world(args.world_file) if args.world_file else world_named(args.world)
+    world = chosen_world(args)
     plan = CalibrationPlan(
         world=world,
         seeds=args.seeds,
@@ -361,9 +366,7 @@ def register(commands: Any) -> None:
         help="does a world hold the paper's premise? FS and oracle FS-PPL over seeds",
         description=_CALIBRATE_HELP,
     )
-    where = calibrate.add_mutually_exclusive_group()
-    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
-    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
+    add_world_options(calibrate)
     calibrate.add_argument("--seeds", type=positive_int, default=10, help="trials per arm")
     calibrate.add_argument(
         "--budgets", type=_budgets, default=[150, 300], help="generations, e.g. 150,300,1000"

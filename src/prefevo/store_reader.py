@@ -8,6 +8,7 @@ trial of them.
 
 from __future__ import annotations
 
+import functools
 import json
 import sqlite3
 import threading
@@ -169,7 +170,10 @@ class StoreReader:
         ).fetchone()
         return dict(row) if row else {}
 
+    @functools.cached_property
     def _has_engine_columns(self) -> bool:
+        """Whether the trials table has schema 3's engine columns; read once (a writer
+        migrates the store when it opens it, before any query)."""
         columns = {row[1] for row in self.query("PRAGMA table_info(trials)")}
         return "engine_json" in columns
 
@@ -177,7 +181,7 @@ class StoreReader:
         """The engine the trial first ran under (:mod:`prefevo.engine`). A trial of a
         store from before the record gives what its version columns kept (MuJoCo's and
         numpy's versions, where it ran), and a trial that never ran gives ``{}``."""
-        if self._has_engine_columns():
+        if self._has_engine_columns:
             (text,) = self.query("SELECT engine_json FROM trials WHERE id = ?", (trial_id,))[0]
             if text:
                 return dict(json.loads(text))
@@ -198,7 +202,7 @@ class StoreReader:
     def engine_changes_of(self, trial_id: int) -> list[dict[str, Any]]:
         """Each time the trial was resumed under another engine by request
         (``--allow-engine-change``): when, and the engine it went on under."""
-        if not self._has_engine_columns():
+        if not self._has_engine_columns:
             return []
         (text,) = self.query("SELECT engine_changes_json FROM trials WHERE id = ?", (trial_id,))[0]
         return list(json.loads(text)) if text else []

@@ -32,10 +32,6 @@ from prefevo.robot.readout import CLOCK_COLUMNS, InputRow, Readout
 from prefevo.task import Task
 
 
-def robot_has_clock(robot: RobotParameters) -> bool:
-    return robot.clock_hz > 0
-
-
 class Episodes:
     """``n`` simulations of one task and robot, advanced one control step per call.
 
@@ -108,7 +104,7 @@ class Episodes:
             self.qpos[:, self._hips] = hip_angles
             self.batch.forward()
         self._readout.read_into(self._row)
-        if robot_has_clock(self.robot):
+        if self.robot.has_clock:
             self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(0)
         self.steps_done = 0
         self.photo_error = np.zeros(self.n)
@@ -130,7 +126,7 @@ class Episodes:
         np.multiply(self._commands, self._motor_range, out=self._ctrl)
         self.batch.step(nstep=self.robot.substeps)
         self._readout.read_into(self._row)
-        if robot_has_clock(self.robot):
+        if self.robot.has_clock:
             self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(self.steps_done + 1)
         # eq. 1: adding each step's term in turn is the order evaluate's sum runs in
         deviation = photo_deviation(self._row.photo, self._target_photo)

@@ -350,7 +350,7 @@ def _kernel_loop(
     weights = np.ascontiguousarray(weights)
     inputs = np.empty((n, robot.n_inputs))
     work = np.empty(k.work_size(n))
-    clocked = robot.clock_hz > 0
+    clocked = robot.has_clock
     if clocked:
         params[k.P_CLOCK_SIN], params[k.P_CLOCK_COS] = robot.clock(0)
     photo_error = np.zeros(n)
@@ -404,7 +404,7 @@ def _numpy_loop(
     rows = [InputRow.of(history[k]) for k in range(_WINDOW)]
     action = np.empty((n, N_MOTORS))
     products = np.empty((n, N_MOTORS, robot.n_inputs))
-    clocked = robot.clock_hz > 0
+    clocked = robot.has_clock
     steps, half = task.steps, task.half_step
     photo_error = np.zeros(n)
     unsummed = 1  # first row not yet in photo_error; row 0 holds t = 0, not in eq. 1

@@ -91,15 +91,20 @@ class RobotParameters(BaseModel):
         # every robot stored before the clock existed had none: leaving the clock out
         # when there is none keeps their stored form (and experiments' identities)
         data = handler(self)
-        if isinstance(data, dict) and self.clock_hz == 0:
+        if isinstance(data, dict) and not self.has_clock:
             data.pop("clock_hz", None)
             data.pop("clock_amplitude", None)
         return data
 
     @property
+    def has_clock(self) -> bool:
+        """Whether the controller has the clock's two inputs (``clock_hz > 0``)."""
+        return self.clock_hz > 0
+
+    @property
     def n_inputs(self) -> int:
         """The controller's inputs: 10, the paper's, or 12 with a clock."""
-        return PAPER_INPUTS + (CLOCK_INPUTS if self.clock_hz > 0 else 0)
+        return PAPER_INPUTS + (CLOCK_INPUTS if self.has_clock else 0)
 
     @property
     def n_weights(self) -> int:
