@@ -24,11 +24,10 @@ import time
 
 import numpy as np
 
+from prefevo.argtypes import add_world_options, chosen_world
 from prefevo.robot.evaluate import evaluate
-from prefevo.robot.parameters import DEFAULT_ROBOT
 from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
-from prefevo.task import load_task, paper_task
-from prefevo.world import load_world, world_named
+from prefevo.task import load_task
 
 
 def main() -> None:
@@ -45,9 +44,7 @@ def main() -> None:
         "fitness: eq. 1",
     )
     parser.add_argument("--task", help="task TOML file (default: the world's, or the paper's)")
-    where = parser.add_mutually_exclusive_group()
-    where.add_argument("--world", help="a registered world (default: v1's robot and task)")
-    where.add_argument("--world-file", help="a candidate world's TOML file")
+    add_world_options(parser)  # default v1: the paper's task and v1's robot
     parser.add_argument("--x0", help="start from these weights (.npy), e.g. to polish")
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--out", default="reference.npy")
@@ -58,10 +55,8 @@ def main() -> None:
         message = "this script needs the 'cma' package: pip install 'prefevo[search]'"
         raise SystemExit(message) from None
 
-    robot, task = DEFAULT_ROBOT, paper_task()
-    if args.world or args.world_file:
-        world = load_world(args.world_file) if args.world_file else world_named(args.world)
-        robot, task = world.robot, world.task
+    world = chosen_world(args)
+    robot, task = world.robot, world.task
     if args.task:
         task = load_task(args.task)
     x0 = np.load(args.x0) if args.x0 else np.zeros(robot.n_weights)
