@@ -15,6 +15,16 @@ barrier: the deceptive local optimum (``barrier_controller.npy``).
 candidate as the mean of its starts, Task.evaluation_starts). At the end the script
 prints from how many of the robust count's 20 starts at 0.5 degrees the controller
 ends within 1 m of the light (prefevo.robustness).
+
+``--resample-starts K --start-degrees D`` is the upper bound on a world's robustness:
+each generation scores every candidate as the mean of K runs from fresh starts, the
+hips turned by up to D degrees (seeds 10000 + generation, never the robust count's),
+so that the search cannot fit a few fixed starts. Every ``--check-every`` generations
+it prints the robust count of CMA-ES's mean and saves it to ``--out``: the weights to
+resume from (``--x0``) when the search is stopped.
+
+    python scripts/find_reference.py --world-file experiments/worlds/v2-clock1.toml \
+        --resample-starts 4 --start-degrees 0.5 --generations 2000 --out clock1.npy
 """
 
 from __future__ import annotations
@@ -24,7 +34,7 @@ import time
 
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world
+from prefevo.argtypes import add_world_options, chosen_world, positive_float, positive_int
 from prefevo.robot.evaluate import evaluate
 from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
 from prefevo.task import load_task
@@ -48,6 +58,13 @@ def main() -> None:
     parser.add_argument("--x0", help="start from these weights (.npy), e.g. to polish")
     parser.add_argument("--sigma", type=float, default=1.0)
     parser.add_argument("--out", default="reference.npy")
+    parser.add_argument(
+        "--resample-starts",
+        type=positive_int,
+        help="score each candidate as the mean of this many fresh perturbed starts",
+    )
+    parser.add_argument("--start-degrees", type=positive_float, default=ROBUST_DEGREES)
+    parser.add_argument("--check-every", type=positive_int, default=100)
     args = parser.parse_args()
     try:
         import cma
@@ -67,6 +84,14 @@ def main() -> None:
     start = time.time()
     for generation in range(args.generations):
         candidates = np.array(strategy.ask())
+        if args.resample_starts:
+            task = task.model_copy(
+                update={
+                    "evaluation_starts": args.resample_starts,
+                    "start_noise_deg": args.start_degrees,
+                    "start_noise_seed": 10_000 + generation,
+                }
+            )
         behaviors = evaluate(candidates, task, robot, threads=args.threads)
         if args.objective == "around":
             loss = behaviors.d_edge + behaviors.d_end
@@ -85,6 +110,18 @@ def main() -> None:
                 f"fitness {behaviors.fitness[i]:.4f} max_y {behaviors.max_y[i]:.2f}",
                 flush=True,
             )
+        if args.resample_starts and (generation + 1) % args.check_every == 0:
+            mean = np.asarray(strategy.mean)
+            np.save(args.out, mean)
+            (share,) = robust_shares(mean[None], task, robot, threads=args.threads)
+            print(
+                f"gen {generation:4d} {time.time() - start:6.0f}s mean at the light from "
+                f"{round(share * ROBUST_STARTS)} of {ROBUST_STARTS} starts; sigma "
+                f"{strategy.sigma:.3f}; saved {args.out}",
+                flush=True,
+            )
+    if args.resample_starts:  # the best of one generation's fresh starts is luck
+        best = np.asarray(strategy.mean)
     np.save(args.out, best)
     check = evaluate(best, task, robot)
     (share,) = robust_shares(best[None], task, robot, threads=args.threads)
