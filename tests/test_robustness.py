@@ -219,3 +219,27 @@ def test_robustness_of_a_candidate_world_with_a_clock(tmp_path, capsys):
     assert all(c["weight_spread"]["1e-09"] < 1e-4 for c in found["controllers"])
     code, _, err = run(capsys, "robustness", "--world-file", world, "--reference")
     assert code == 2 and "48" in err and len(err.strip().splitlines()) == 1
+
+
+def test_robustness_of_saved_weights(tmp_path, capsys):
+    """--weights measures the controllers a search saved: a zero controller stands
+    still (perfectly robust to weight noise), and a file of the wrong shape, or not a
+    .npy file, is one line and exit code 2."""
+    still = tmp_path / "still.npy"
+    np.save(still, np.zeros(40))
+    pair = tmp_path / "pair.npy"
+    np.save(pair, np.zeros((2, 40)))
+    code, out, _ = run(capsys, "robustness", "--weights", still, "--weights", pair,
+                       "--draws", "1", "--starts", "2", "--json")  # fmt: skip
+    assert code == 0
+    controllers = json.loads(out)["controllers"]
+    assert [c["label"] for c in controllers] == ["still", "pair 0", "pair 1"]
+    assert all(c["weight_spread"]["1e-09"] == 0.0 for c in controllers)
+    wrong = tmp_path / "wrong.npy"
+    np.save(wrong, np.zeros(48))
+    text = tmp_path / "text.npy"
+    text.write_text("not numpy")
+    for path, says in [(wrong, "(48,)"), (text, "not a readable .npy"), (tmp_path / "no.npy",
+                       "not a readable")]:  # fmt: skip
+        code, _, err = run(capsys, "robustness", "--weights", path)
+        assert code == 2 and says in err and len(err.strip().splitlines()) == 1

@@ -40,7 +40,9 @@ def _controllers(args: argparse.Namespace, world: Any) -> list[tuple[str, Any, A
     from prefevo.robot.controller import N_WEIGHTS
 
     chosen: list[tuple[str, Any, Any, Any]] = []
-    nothing_chosen = not args.reference and args.random is None and args.results is None
+    nothing_chosen = (
+        not args.reference and args.random is None and args.results is None and not args.weights
+    )
     shipped = args.reference or nothing_chosen
     if shipped and world.robot.n_weights != N_WEIGHTS:
         if args.reference:
@@ -65,9 +67,39 @@ def _controllers(args: argparse.Namespace, world: Any) -> list[tuple[str, Any, A
         rng = np.random.default_rng(ROBUSTNESS_SEED)
         for i, genome in enumerate(random_genomes(rng, count, world.robot.n_weights)):
             chosen.append((f"random {i}", genome, world.task, world.robot))
+    for path in args.weights or ():
+        chosen += [
+            (label, genome, world.task, world.robot)
+            for label, genome in _weights_file(path, world.robot.n_weights)
+        ]
     if args.results is not None:
         chosen += _stored_best(args.results, args.experiment, args.reached_below)
     return chosen
+
+
+def _weights_file(path: str, n_weights: int) -> list[tuple[str, Any]]:
+    """The controllers of a ``.npy`` file of ``(n_weights,)`` or ``(k, n_weights)``
+    weights (what ``scripts/find_reference.py`` saves), labelled by the file's name."""
+    from pathlib import Path
+
+    import numpy as np
+
+    try:
+        weights = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise UsageError(f"--weights {path!r}: not a readable .npy file ({error})") from None
+    if weights.ndim not in (1, 2) or weights.shape[-1] != n_weights:
+        raise UsageError(
+            f"--weights {path!r}: shape {weights.shape}; this world's robot has "
+            f"{n_weights} weights, so ({n_weights},) or (k, {n_weights})"
+        )
+    if not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)):
+        raise UsageError(f"--weights {path!r}: the weights must be finite numbers")
+    rows = np.atleast_2d(weights.astype(np.float64))
+    name = Path(path).stem
+    if len(rows) == 1:
+        return [(name, rows[0])]
+    return [(f"{name} {i}", row) for i, row in enumerate(rows)]
 
 
 def _stored_best(
@@ -250,6 +282,12 @@ def register(commands: Any) -> None:
     )
     robustness.add_argument(
         "--random", type=non_negative_int, metavar="N", help="N random controllers"
+    )
+    robustness.add_argument(
+        "--weights",
+        action="append",
+        metavar="FILE.npy",
+        help="controllers saved as weights, (n_weights,) or (k, n_weights); repeatable",
     )
     robustness.add_argument(
         "--results", metavar="RESULTS.db", help="the final best robot of each finished trial"
