@@ -47,6 +47,16 @@ class Document:
     def code(self, text: str, language: str = "") -> None:
         self.blocks.append(("code", (text, language)))
 
+    def include(self, other: Document, heading: str) -> None:
+        """``other``'s blocks under a heading of level 1, its own headings one level
+        down (its title is replaced by ``heading``): one page holding several reports."""
+        self.heading(1, heading)
+        for kind, value in other.blocks:
+            if kind == "heading":
+                level, text = value
+                value = (level + 1, text)
+            self.blocks.append((kind, value))
+
     def markdown(self) -> str:
         out = [f"# {_md(self.title)}", ""]
         for kind, value in self.blocks:

@@ -241,8 +241,12 @@ def build_document(
     pictures_unavailable: str | None,
     reached_below: float,
     pick: str,
+    compare_variants: bool = True,
 ) -> Document:
-    """The report's content; see the module docstring."""
+    """The report's content; see the module docstring. ``out_dir`` is the folder of the
+    page (its figures' paths are relative to it). With ``compare_variants`` False the
+    tables keep their counts and leave out the Mann-Whitney tests, and say why: for a
+    run too small to compare variants (the demo's live run)."""
     counts = data.counts()
     doc = Document(f"prefevo experiment report: {data.name}")
     now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
@@ -273,6 +277,12 @@ def build_document(
         "80% of them; a robot that reaches the light from the exact start only has found "
         "a lucky bit pattern, not a way to the light (prefevo robustness)."
     )
+    if not compare_variants:
+        doc.paragraph(
+            "This run is too small to compare variants: its tables count what each "
+            "trial reached and leave out the tests. A difference between its rows is "
+            "not a finding."
+        )
     if data.has_oracle:
         doc.paragraph(
             "PPL (oracle) and FS-PPL (oracle) replace the learned user model by the "
@@ -297,9 +307,9 @@ def build_document(
             )
         table = condition_table(data, condition, reached_below)
         doc.table(*table_rows(table))
-        if table.comparisons:
+        if compare_variants and table.comparisons:
             doc.table(*comparison_rows(table))
-        else:
+        elif compare_variants:
             doc.paragraph("No pair of variants has finished trials to compare.")
 
     doc.heading(1, "Robot paths")
@@ -384,20 +394,70 @@ def write_report(
     Raises StoreError if the experiment is absent or has no finished trial, and
     ValueError for a bad threshold or pick.
     """
+    out = Path(out_dir)
+    rendered = render_report(
+        store,
+        out,
+        experiment,
+        reached_below=reached_below,
+        pick=pick,
+        robust=robust,
+        on_robust_progress=on_robust_progress,
+    )
+    markdown, page = write_document(rendered.document, out)
+    files = rendered.files
+    return ReportFiles(markdown, page, files.figures, files.pictures, files.pictures_unavailable)
+
+
+@dataclass(frozen=True)
+class RenderedReport:
+    """A report's content and the figure files it refers to, before any page is written
+    (:func:`render_report`)."""
+
+    document: Document
+    data: ExperimentData
+    files: ReportFiles
+    """The figures and pictures; ``markdown`` and ``html`` are where the page would go."""
+
+
+def render_report(
+    store: Store,
+    files_dir: Path,
+    experiment: str | None = None,
+    *,
+    page_dir: Path | None = None,
+    reached_below: float = DEFAULT_REACHED_BELOW,
+    pick: str = "median",
+    robust: bool = True,
+    on_robust_progress: Any = None,
+    compare_variants: bool = True,
+) -> RenderedReport:
+    """Write the figures under ``files_dir`` and return the report's document, with
+    image paths relative to ``page_dir`` (default ``files_dir``): so that one page can
+    hold several reports (``prefevo demo``). Raises as :func:`write_report`."""
     if not math.isfinite(reached_below) or reached_below <= 0:
         raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")
     if pick not in PICKS:
         raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
     data = load(store, experiment, robust=robust, on_robust_progress=on_robust_progress)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    figures = save_figures(data, out / "figures")
-    paths_dir = out / "paths"
+    files_dir.mkdir(parents=True, exist_ok=True)
+    page = files_dir if page_dir is None else page_dir
+    figures = save_figures(data, files_dir / "figures")
+    paths_dir = files_dir / "paths"
     paths_dir.mkdir(exist_ok=True)
     pictures, unavailable = path_pictures(store, data, paths_dir, pick)
-    doc = build_document(store, data, out, figures, pictures, unavailable, reached_below, pick)
-    markdown = out / "report.md"
+    doc = build_document(
+        store, data, page, figures, pictures, unavailable, reached_below, pick, compare_variants
+    )
+    files = ReportFiles(page / "report.md", page / "report.html", figures, pictures, unavailable)
+    return RenderedReport(doc, data, files)
+
+
+def write_document(doc: Document, out_dir: Path) -> tuple[Path, Path]:
+    """``report.md`` and ``report.html`` of ``doc`` in ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    markdown = out_dir / "report.md"
     markdown.write_text(doc.markdown(), encoding="utf-8")
-    page = out / "report.html"
+    page = out_dir / "report.html"
     page.write_text(doc.html(), encoding="utf-8")
-    return ReportFiles(markdown, page, figures, pictures, unavailable)
+    return markdown, page

@@ -43,7 +43,7 @@ appear only where it ran."""
 
 
 @contextmanager
-def _open_store(path: str, out: str | None = None) -> Iterator[Any]:
+def open_read_only(path: str, out: str | None = None) -> Iterator[Any]:
     """The store at ``path``, read-only, once the output folder ``out`` (if any) is
     known to be usable; every problem with either becomes a UsageError."""
     if out is not None:
@@ -70,7 +70,7 @@ def _open_store(path: str, out: str | None = None) -> Iterator[Any]:
 def cmd_plot(args: argparse.Namespace) -> int:
     from prefevo.analysis.plots import save_figures
 
-    with _open_store(args.database, args.out) as store:
+    with open_read_only(args.database, args.out) as store:
         written = save_figures(store, args.out, args.experiment)
     for files in written:
         counts = ", ".join(f"{k} n={v}" for k, v in files.counts.items())
@@ -96,7 +96,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         return _report_json(args)
     from prefevo.analysis.report import write_report
 
-    with _open_store(args.database, args.out or "report") as store, _robust_bar() as bar:
+    with open_read_only(args.database, args.out or "report") as store, robust_count_bar() as bar:
         files = write_report(
             store,
             args.out or "report",
@@ -113,7 +113,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 @contextmanager
-def _robust_bar() -> Iterator[Callable[[int, int], None]]:
+def robust_count_bar() -> Iterator[Callable[[int, int], None]]:
     """A progress bar on stderr for the robust count's re-simulation."""
     from tqdm import tqdm
 
@@ -137,7 +137,7 @@ def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
     from prefevo.analysis.experiment_data import load, report_numbers
 
-    with _open_store(args.database) as store, _robust_bar() as bar:
+    with open_read_only(args.database) as store, robust_count_bar() as bar:
         data = load(store, args.experiment, robust=not args.no_robust, on_robust_progress=bar)
         numbers = report_numbers(data, args.reached_below)
     print(json.dumps(numbers, indent=2, allow_nan=False))
@@ -148,7 +148,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     from prefevo.analysis.experiment_data import engine_counts, engines_sentence, resolve_experiment
     from prefevo.analysis.export import export_tables
 
-    with _open_store(args.database, args.out) as store:
+    with open_read_only(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)
         name = None if args.experiment is None else resolve_experiment(store, args.experiment)
         engines = engine_counts(store, store.trials(name))

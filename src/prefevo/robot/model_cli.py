@@ -163,11 +163,11 @@ def _best_of_trial(
     path: str, trial_id: int, generation: int | None
 ) -> tuple[Task, RobotParameters, np.ndarray, str]:
     """The trial's task and robot, and its population's genome of smallest dEnd."""
-    from prefevo.analysis.report_cli import _open_store
+    from prefevo.analysis.report_cli import open_read_only
     from prefevo.analysis.show import population_at
     from prefevo.robot.evaluate import evaluate
 
-    with _open_store(path) as store:
+    with open_read_only(path) as store:
         population = population_at(store, trial_id, generation)
     config = population.config
     behaviors = evaluate(population.genomes, config.task, config.robot)

@@ -1,0 +1,87 @@
+"""The demo's one page: the committed study first, then this machine's live run.
+
+``prefevo demo`` shows two different things and must not confuse them. The
+committed study (the Fig. 3 grid in ``results/``, 20 trials per cell) is the
+project's result; the live run (the demo preset, four trials per cell) shows the
+machinery at work: progress, a resumable store, a report. Four replicates cannot
+show an effect, so the live run's tables count what each trial reached and leave out
+the tests (:func:`prefevo.analysis.report.render_report`, ``compare_variants``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from prefevo.analysis.document import Document
+from prefevo.analysis.experiment_data import ExperimentData, report_numbers
+from prefevo.analysis.report import RenderedReport, write_document
+
+STUDY_ORDER = ("fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle")
+LABELS = {
+    "fs": "FS",
+    "ppl": "PPL",
+    "fs-ppl": "FS-PPL",
+    "ppl-oracle": "PPL (oracle)",
+    "fs-ppl-oracle": "FS-PPL (oracle)",
+}
+
+
+@dataclass(frozen=True)
+class DemoPart:
+    """One part of the page: its heading, what it is, and its rendered report."""
+
+    heading: str
+    introduction: str
+    report: RenderedReport
+
+
+def reached_line(data: ExperimentData) -> str:
+    """ "FS 5/20 (0 robustly), ..." for the report's first condition: each cell's
+    trials that reached the light from the exact start, and robustly."""
+    numbers = report_numbers(data)
+    if not numbers["conditions"]:
+        return "no finished trial"
+    variants = numbers["conditions"][0]["variants"]
+    cells = []
+    for key in STUDY_ORDER:
+        cell = variants.get(key)
+        if cell is None or not cell["n"]:
+            continue
+        reached = round(cell["reached"] * cell["n"])
+        robust = cell["reached_robustly"]
+        robustly = "" if robust is None else f" ({round(robust * cell['n'])} robustly)"
+        cells.append(f"{LABELS[key]} {reached}/{cell['n']}{robustly}")
+    return ", ".join(cells)
+
+
+def premise_test(data: ExperimentData) -> str | None:
+    """The p-value of FS-PPL (oracle) against FS in the first condition, as text."""
+    numbers = report_numbers(data)
+    for condition in numbers["conditions"][:1]:
+        for test in condition["tests"]:
+            if (test["a"], test["b"]) == ("fs-ppl-oracle", "fs") and test["p"] is not None:
+                return f"FS-PPL (oracle) vs FS: Mann-Whitney p = {test['p']:.2g}"
+    return None
+
+
+def write_demo_page(parts: list[DemoPart], out_dir: Path) -> tuple[Path, Path]:
+    """``report.md`` and ``report.html`` in ``out_dir``, holding every part in order."""
+    page = Document("prefevo demo: the committed study and a live run")
+    page.paragraph(
+        "Two parts, not to be confused. "
+        + " ".join(
+            f"Part {i}, {part.heading}: {part.introduction}"
+            for i, part in enumerate(parts, start=1)
+        )
+    )
+    for i, part in enumerate(parts, start=1):
+        page.include(part.report.document, f"Part {i}. {part.heading}")
+    return write_document(page, out_dir)
+
+
+def summary_lines(part: DemoPart, extra: str) -> list[str]:
+    """Two lines for the terminal: what the part counted, and what it means."""
+    data = part.report.data
+    done = data.counts()["done"]
+    return [f"{part.heading} ({done} trials): reached the light {reached_line(data)}", extra]
