@@ -163,3 +163,20 @@ def test_compare_calibrations_tests_each_arm(tmp_path):
     assert "2/4, 0 robustly" in line and line.split()[-1] == "0.146"  # scipy, exact U
     (tmp_path / "bad.json").write_text("{")
     assert run("compare_calibrations.py", first, tmp_path / "bad.json").returncode == 2
+
+
+def test_calibrate_script_measures_the_barrier_as_a_local_optimum():
+    """scripts/calibrate.py (is the barrier a real local optimum of eq. 1?) prints the
+    shipped controllers' numbers, as `prefevo simulate` gives them, and its tables."""
+    done = run("calibrate.py", "--samples", "3")
+    assert done.returncode == 0, done.stderr
+    from prefevo.robot.evaluate import evaluate
+    from prefevo.robot.reference import reference_genome
+    from prefevo.task import paper_task
+
+    reference = evaluate(reference_genome(), paper_task())
+    assert f"reference  fitness {reference.fitness[0]:.4f}  dEnd {reference.d_end[0]:.2f}" in (
+        done.stdout
+    )
+    assert done.stdout.count("\n 0.") + done.stdout.count("\n 1.") == 4  # four step sizes
+    assert "random controllers: past barrier" in done.stdout
