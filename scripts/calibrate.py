@@ -1,4 +1,4 @@
-"""Figures behind docs/calibration.md: is the barrier a real local optimum of eq. 1?
+"""Figures behind docs/worlds.md, "Why these numbers": is the barrier a real local optimum of eq. 1?
 
 Prints, for the paper's task:
   * fitness, dEnd and highest y of the shipped reference (around the barrier) and

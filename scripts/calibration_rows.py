@@ -1,4 +1,4 @@
-"""The rows of docs/calibration.md's premise table, from `prefevo calibrate --json` files.
+"""The rows of docs/measurements/premise.md's tables, from `prefevo calibrate --json` files.
 
 Usage: ``python scripts/calibration_rows.py docs/calibration/*.json [--budgets 150,300]``
 (the budgets every file has; the premise table shows 150 and 300).

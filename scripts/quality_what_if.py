@@ -1,7 +1,7 @@
 """What-if: would another quality keep the robots that reach the light?
 
 A calibration's populations find robots that end at the light and lose them
-(docs/calibration.md, "v1's budget curve"): eq. 1 ranks them just below a fittest
+(docs/measurements/budget.md): eq. 1 ranks them just below a fittest
 member that ends elsewhere. This script replays stored population snapshots of a
 `prefevo calibrate` database one control step at a time (prefevo.robot.episodes,
 bit-identical to the evaluation: the replayed eq. 1 is checked against it), keeps

@@ -117,7 +117,7 @@ def test_calibrate_combine_runs_fs_ppl_with_that_quality(tmp_path, capsys):
 
 
 def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
-    """docs/calibration.md quotes the numbers of three scripts: each runs on a real
+    """docs/measurements/ quote the numbers of three scripts: each runs on a real
     (tiny) calibration and gives what the page shows."""
     import subprocess
     import sys

@@ -1,4 +1,4 @@
-"""The scripts whose numbers docs/replication.md quotes run on a real store.
+"""The scripts whose numbers docs/measurements/v1-grid.md quotes run on a real store.
 
 They need a full store (population snapshots and pickled user models), and they
 refuse a compact one with one line.

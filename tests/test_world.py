@@ -63,7 +63,7 @@ def test_unknown_world_and_bad_robot_are_clear_errors():
 
 
 def test_v2_is_the_calibrated_candidate_world():
-    """v2 is exactly the candidate whose calibration docs/calibration.md reports."""
+    """v2 is exactly the candidate whose calibration docs/measurements/arena.md reports."""
     from prefevo.world import load_world
 
     root = Path(__file__).resolve().parents[1]

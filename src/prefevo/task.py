@@ -75,7 +75,7 @@ class Task(_Frozen):
     all T, as eq. 1 is written. K = 1 is eq. 1's form on the readings at T: how much the
     robot's end state looks like the end-state robot's (a departure from the paper,
     for worlds where eq. 1 over the whole walk prefers being near the light early to
-    ending at it; docs/calibration.md)."""
+    ending at it; docs/measurements/quality.md)."""
 
     evaluation_starts: Annotated[int, Field(ge=1, le=64)] = 1
     """Noise in evaluation: each evaluation is the mean of this many runs, each from the

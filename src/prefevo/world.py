@@ -4,7 +4,7 @@ A world is data, as Gymnasium versions its environments (v4, v5) instead of
 changing them in place: a stored trial names its world and carries its parameters,
 so that every result keeps reproducing bit for bit after a later world changes
 the defaults. ``v1`` is the first calibration; ``v2`` the first world found where
-the paper's premise holds at 300 generations (docs/calibration.md, "A smaller arena":
+the paper's premise holds at 300 generations (docs/measurements/arena.md:
 experiments/worlds/directional-falloff6-end-arena08.toml), on the AVX-512 machine
 that registered it; not robustly (docs/robustness.md).
 """

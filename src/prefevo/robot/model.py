@@ -4,7 +4,7 @@ Section 2.1.1 of the paper: a torso and four legs, each on a one-degree-of-freed
 hinge whose axis makes the leg sweep through the vertical plane along the torso's
 diagonal, so that the robot has a holonomic drive. Each motor moves its joint
 through [-45 deg, +45 deg]. The calibration of every number here is explained in
-docs/calibration.md.
+docs/worlds.md.
 """
 
 from __future__ import annotations

@@ -75,7 +75,7 @@ class RobotParameters(BaseModel):
     faces away from the light and reads 0, so that, with outward legs, a robot far
     from the light would match s^(r) better than one at the barrier (eq. 1 would
     reward fleeing the light); looking inward, every sensor over the light sees it,
-    and eq. 1 keeps rewarding nearness (docs/calibration.md)."""
+    and eq. 1 keeps rewarding nearness (docs/worlds.md)."""
     clock_hz: Annotated[float, Field(ge=0, le=25, allow_inf_nan=False)] = 0.0
     """A clock, a departure from the paper's network: with ``clock_hz > 0`` the
     controller has two more inputs, ``clock_amplitude`` times the sine and the cosine
