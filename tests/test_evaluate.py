@@ -273,6 +273,36 @@ def test_a_robot_without_a_clock_keeps_its_stored_form():
     assert CLOCKED.clock(0) == (0.0, 2.0)  # sin and cos at t = 0, times the amplitude
 
 
+LAGGED = RobotParameters(photo_directional=True, motor_timeconst=0.1)
+
+
+def test_a_motor_lag_on_both_engine_paths_is_the_plain_loop_bit_for_bit(short_task, engine_path):
+    """The motors' lag lives in the model (MuJoCo's filter on ctrl): both step loops
+    still give the plain loop's bits, and the lag changes the walk."""
+    task = short_task.model_copy(update={"steps": 250})
+    genomes = random_genomes(np.random.default_rng(16), 3) * 2
+    behaviors = evaluate(genomes, task, LAGGED, threads=2)
+    for i, genome in enumerate(genomes):
+        for field, value in _evaluate_plainly(genome, task, LAGGED).items():
+            assert getattr(behaviors, field)[i].tobytes() == value.tobytes(), (i, field)
+    assert not np.array_equal(evaluate(genomes, task, DIRECTIONAL).d_end, behaviors.d_end)
+
+
+def test_the_motor_lag_is_a_first_order_filter_with_its_time_constant(short_task):
+    """A command held from rest: the servo's target after t seconds is the command
+    times 1 - exp(-t / tau) (MuJoCo's exact filter), and a robot without a lag has no
+    filter state and keeps its stored form."""
+    model = build_model(short_task, LAGGED)
+    data = mujoco.MjData(model)
+    data.ctrl[:] = 0.5
+    mujoco.mj_step(model, data, nstep=5)
+    elapsed = 5 * LAGGED.timestep
+    assert np.allclose(data.act, 0.5 * (1 - math.exp(-elapsed / 0.1)), rtol=1e-12)
+    assert build_model(short_task, DIRECTIONAL).na == 0 and model.na == 4
+    assert "motor_timeconst" not in RobotParameters().model_dump()
+    assert RobotParameters.model_validate(LAGGED.model_dump()) == LAGGED
+
+
 def test_isotropic_plain_loop_on_both_engine_paths(short_task, engine_path):
     task = short_task.model_copy(update={"steps": 100})
     genomes = random_genomes(np.random.default_rng(13), 3) * 2

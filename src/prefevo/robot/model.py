@@ -66,9 +66,11 @@ def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
         f'rgba="0.55 0.55 0.6 1"/>'
         for i, b in enumerate(task.obstacles)
     )
+    # the motors' lag, where there is one: MuJoCo's exact first-order filter on ctrl
+    lag = f' timeconst="{robot.motor_timeconst!r}"' if robot.motor_timeconst > 0 else ""
     actuators = "\n".join(
         f'    <position name="{name}_motor" joint="{name}_hip" kp="{robot.motor_kp!r}" '
-        f'kv="0" ctrlrange="{-math.radians(rng)!r} {math.radians(rng)!r}" '
+        f'kv="0"{lag} ctrlrange="{-math.radians(rng)!r} {math.radians(rng)!r}" '
         f'forcerange="{-robot.motor_force!r} {robot.motor_force!r}"/>'
         for name in LEG_NAMES
     )

@@ -55,6 +55,14 @@ class RobotParameters(BaseModel):
     """Position servo gain, N m / rad."""
     motor_force: _Positive = 12.0
     """Servo torque limit, N m."""
+    motor_timeconst: Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)] = 0.0
+    """Seconds: a first-order lag between the controller's command and the servo's
+    target (MuJoCo's position actuator ``timeconst``, exact filter dynamics), a
+    departure from the paper's servos, which follow each command at once. 0 is the
+    paper's. With a lag, the binary touch sensors no longer switch the targets from
+    one 20 ms step to the next, and the walk's relay-like buzzing (the v1 reference's
+    feet switch contact 10-12 times a second) gives way to a smoother gait
+    (docs/robustness.md)."""
     joint_damping: _NonNegative = 0.5
     friction: _Positive = 1.0
     """Sliding friction of feet and floor."""
@@ -88,12 +96,15 @@ class RobotParameters(BaseModel):
 
     @model_serializer(mode="wrap")
     def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
-        # every robot stored before the clock existed had none: leaving the clock out
-        # when there is none keeps their stored form (and experiments' identities)
+        # every robot stored before the clock (and the motors' lag) existed had none:
+        # leaving them out when there is none keeps their stored form (and
+        # experiments' identities)
         data = handler(self)
         if isinstance(data, dict) and not self.has_clock:
             data.pop("clock_hz", None)
             data.pop("clock_amplitude", None)
+        if isinstance(data, dict) and self.motor_timeconst == 0:
+            data.pop("motor_timeconst", None)  # the same for the motors' lag
         return data
 
     @property
