@@ -52,8 +52,12 @@ def dated_by_session(text: str) -> bool:
 
 
 def doc_pages() -> list[Path]:
-    """README.md and every Markdown page under docs/."""
-    return [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
+    """README.md, scripts/README.md and every Markdown page under docs/."""
+    return [
+        ROOT / "README.md",
+        ROOT / "scripts" / "README.md",
+        *sorted((ROOT / "docs").rglob("*.md")),
+    ]
 
 
 def prose_lines(text: str) -> list[str]:
@@ -220,3 +224,12 @@ def test_the_checks_can_fail(tmp_path):
     ):
         assert dated_by_session(text) == bool(SESSION.search(text)), text
     assert dated_by_session("As measured in the Third" + " Session")
+
+
+def test_every_script_is_listed_with_what_it_reproduces():
+    """scripts/README.md has a row for every script under scripts/."""
+    listed = (ROOT / "scripts" / "README.md").read_text(encoding="utf-8")
+    missing = [
+        p.name for p in sorted((ROOT / "scripts").glob("*.py")) if f"`{p.name}`" not in listed
+    ]
+    assert not missing, f"scripts/README.md does not list {missing}"
