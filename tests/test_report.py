@@ -103,9 +103,10 @@ def test_numbers_in_the_table_by_hand(hand_db, tmp_path, fake_show):
     md = files.markdown.read_text()
     # FS (3, 1), PPL (2, 6), FS-PPL (0.5, 0.25): means, s.e.m., shares below 2.5; the
     # hand-made robots have zero weights: they stand still and reach nothing robustly
-    assert "| FS | 2 | 2.000 ± 1.000 | 2.000 | 1.000 | 1/2 (50%) | 0/2 | 1 |" in md
-    assert "| PPL | 2 | 4.000 ± 2.000 | 4.000 | 2.000 | 1/2 (50%) | 0/2 | 1 |" in md
-    assert "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 0.250 | 2/2 (100%) | 0/2 | 1 |" in md
+    # (FS asks no answers; each hand-made preference trial asked one, 3 s)
+    assert "| FS | 2 | 2.000 ± 1.000 | 2.000 | 1.000 | 1/2 (50%) | 0/2 | - | - | 1 |" in md
+    assert "| PPL | 2 | 4.000 ± 2.000 | 4.000 | 2.000 | 1/2 (50%) | 0/2 | 1 | 0.1 | 1 |" in md
+    assert "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 0.250 | 2/2 (100%) | 0/2 | 1 | 0.1 | 1 |" in md
     assert "reached target (dEnd \\< 2.5)" in md
     assert "| FS vs PPL | 2 vs 2 | 1 | 0.667 | -0.50 (large) |" in md
     assert "| FS vs FS-PPL | 2 vs 2 | 4 | 0.333 | +1.00 (large) |" in md
@@ -126,8 +127,12 @@ def test_oracle_rows_and_tests_by_hand(oracle_db, tmp_path, fake_show):
     linear = linear.split("## Robot paths")[0]
     # each oracle row under its variant's, in both conditions: PPL (oracle) finals
     # (1.5, 0.5), FS-PPL (oracle) (0.2, 0.1, 0.3) and one pending; reached: below 1
-    ppl_oracle = "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0/2 | 0 |"
-    fs_ppl_oracle = "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 0/3 | 1 |"
+    ppl_oracle = (
+        "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0/2 | 1 | 0.1 | 0 |"
+    )
+    fs_ppl_oracle = (
+        "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 0/3 | 1 | 0.1 | 1 |"
+    )
     rows = [line for line in mlp.splitlines() if line.startswith("| FS") or "| PPL" in line]
     assert [r.split(" | ")[0] for r in rows[:5]] == [
         "| FS",
@@ -179,7 +184,10 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
     }
     for key, (n, mean, sem, reached) in by_hand.items():
         got = mlp["variants"][key]
-        assert set(got) == {"n", "mean", "sem", "reached", "reached_robustly"}
+        assert set(got) == {
+            "n", "mean", "sem", "reached", "reached_robustly", "answers_median",
+            "person_minutes_median",
+        }  # fmt: skip
         assert got["n"] == n
         assert got["mean"] == pytest.approx(mean)
         assert got["sem"] == pytest.approx(sem)
@@ -191,6 +199,8 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
         "sem": None,
         "reached": 0.0,
         "reached_robustly": 0.0,
+        "answers_median": 1.0,  # each hand-made trial asked one answer: 3 s
+        "person_minutes_median": 0.05,
     }
     tests = {(t["a"], t["b"]): t for t in mlp["tests"]}
     assert list(tests) == [
@@ -238,7 +248,15 @@ def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
         {
             "condition": None,
             "variants": {
-                "fs": {"n": 1, "mean": 0.5, "sem": None, "reached": 1.0, "reached_robustly": 0.0}
+                "fs": {
+                    "n": 1,
+                    "mean": 0.5,
+                    "sem": None,
+                    "reached": 1.0,
+                    "reached_robustly": 0.0,
+                    "answers_median": None,
+                    "person_minutes_median": None,
+                }  # fmt: skip
             },
             "tests": [],
         }
@@ -428,3 +446,41 @@ def test_report_json_without_the_robust_count(tmp_path, capsys):
     assert main(["report", str(tmp_path / "r.db"), "--json", "--no-robust"]) == 0
     (condition,) = json.loads(capsys.readouterr().out)["conditions"]
     assert condition["variants"]["fs"]["reached_robustly"] is None
+
+
+def test_a_trials_answers_are_a_persons_minutes(real_db, tmp_path, capsys):
+    """Each cell's median answers are its trials' stored preferences, and a person's
+    minutes at 3 s an answer; once a person has answered on the web page in the store,
+    at their own median time."""
+    with Store(real_db, readonly=True) as store:
+        data = experiment_data.load(store)
+        counts = {row.id: len(store.preferences(row.id)) for row in data.rows}
+    numbers = _json_report(real_db, capsys)
+    assert numbers["seconds_per_answer"] == 3.0 and numbers["timed_answers"] == 0
+    mlp = numbers["conditions"][0]
+    for cell in data.cells_of(mlp["condition"]):
+        got = mlp["variants"][cell.key]
+        if cell.variant == "fs":
+            assert got["answers_median"] is None and got["person_minutes_median"] is None
+            continue
+        expected = float(np.median([counts[row.id] for row in cell.done]))
+        assert expected > 0 and got["answers_median"] == expected
+        assert got["person_minutes_median"] == pytest.approx(expected * 3 / 60)
+    timed = tmp_path / "timed.db"
+    timed.write_bytes(Path(real_db).read_bytes())
+    with Store(timed) as store:
+        trial = store.trials()[0].id
+        with store._db:  # a person's answers, 4 s to 6 s each, one of them undone
+            for i in range(25):
+                store._db.execute(
+                    "INSERT INTO web_answers (trial_id, request_id, question, generation, "
+                    "first_key, second_key, left_key, right_key, choice, answer, shown_at, "
+                    "answered_at, undone_at) VALUES (?, ?, ?, 0, 0, 1, 0, 1, 'left', 1, ?, ?, ?)",
+                    (trial, f"r{i}", i, 100.0 * i, 100.0 * i + 4 + (i % 3), None if i else 1.0),
+                )
+    numbers = _json_report(timed, capsys)
+    assert numbers["timed_answers"] == 24 and numbers["seconds_per_answer"] == 5.0
+    ppl = numbers["conditions"][0]["variants"]["ppl"]
+    assert ppl["person_minutes_median"] == pytest.approx(ppl["answers_median"] * 5 / 60)
+    text = (report.write_report(Store(timed, readonly=True), tmp_path / "rep").markdown).read_text()
+    assert "5.0 s an answer, the median of the 24 answers a person gave" in text

@@ -137,6 +137,25 @@ class StoreReader:
             for r in rows
         ]
 
+    def answer_counts(self, experiment: str) -> dict[int, int]:
+        """The answers (preferences) each of the experiment's trials has, by trial id
+        (a trial with none is left out)."""
+        rows = self.query(
+            "SELECT trial_id, COUNT(*) FROM preferences WHERE trial_id IN "
+            "(SELECT id FROM trials WHERE experiment = ?) GROUP BY trial_id",
+            (experiment,),
+        )
+        return {int(trial_id): int(n) for trial_id, n in rows}
+
+    def person_answer_seconds(self) -> list[float]:
+        """How long a person took over each answer that stands, from the pair being
+        shown to the answer (the web page's ``web_answers``), in seconds; empty where
+        no person has answered in this store."""
+        if "web_answers" not in self.tables():  # a store from before the web's tables
+            return []
+        rows = self.query("SELECT answered_at - shown_at FROM web_answers WHERE undone_at IS NULL")
+        return [float(seconds) for (seconds,) in rows if seconds is not None and seconds >= 0]
+
     def preferences(self, trial_id: int) -> list[dict[str, int]]:
         rows = self._db.execute(
             "SELECT first_id AS first, second_id AS second, answer, generation "

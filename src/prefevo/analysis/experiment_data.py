@@ -55,6 +55,12 @@ CONDITION_TITLES: dict[str | None, str] = {
 }
 #: "Reached the target": final best dEnd below this, about one body length.
 DEFAULT_REACHED_BELOW = 1.0
+#: What an answer costs a person, seconds, where the store has no person's own times:
+#: the web page's order of magnitude (a pair of 20 s replays watched at speed, then a
+#: click; docs/web.md).
+DEFAULT_SECONDS_PER_ANSWER = 3.0
+#: A person's own times replace the default once they have given this many answers.
+MIN_TIMED_ANSWERS = 20
 STATUSES = ("pending", "running", "done", "failed")
 
 
@@ -101,6 +107,8 @@ class Cell:
     done: list[TrialRow]
     finals: np.ndarray
     """(len(done),) final best dEnd of each done trial."""
+    answers: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(len(done),) the answers (preferences) each done trial asked of its user."""
     robust: np.ndarray | None = None
     """(len(done),) for each done trial, the share of perturbed starts from which its
     final best robot ends at the light (:mod:`prefevo.robustness`); None where the
@@ -142,6 +150,12 @@ class ExperimentData:
     them), else ["oracle"] if only the oracle ran, else [None] for an FS-only run."""
     variants: list[str]
     cells: dict[tuple[str, str | None], Cell] = field(default_factory=dict)
+    seconds_per_answer: float = DEFAULT_SECONDS_PER_ANSWER
+    """What an answer costs a person, in seconds: the median of the store's own web
+    answers where a person has given at least :data:`MIN_TIMED_ANSWERS`, else
+    :data:`DEFAULT_SECONDS_PER_ANSWER`."""
+    timed_answers: int = 0
+    """The person's timed answers that median is of (0: the default was used)."""
     engines: dict[str, int] = field(default_factory=dict)
     """The engines that made the trials that ran (:func:`prefevo.engine.engine_line`),
     with how many trials each made; trials resumed under another engine by request
@@ -236,6 +250,10 @@ def load(
     conditions: list[str | None] = list(learned or user_models) or [None]
     data = ExperimentData(name, rows, curves, conditions, variants)
     data.engines = engine_counts(store, rows)
+    answers = store.answer_counts(name)
+    timed = store.person_answer_seconds()
+    if len(timed) >= MIN_TIMED_ANSWERS:
+        data.seconds_per_answer, data.timed_answers = float(np.median(timed)), len(timed)
     for row in rows:
         key = (row.variant, None if row.variant == "fs" else row.user_model)
         cell = data.cells.get(key)
@@ -250,6 +268,7 @@ def load(
         cell.finals = np.array(
             [final_distance(r, c) for r, c in zip(cell.done, cell.curves, strict=True)]
         )
+        cell.answers = np.array([answers.get(r.id, 0) for r in cell.done], dtype=np.int64)
     if robust:
         from prefevo.robustness import trial_robust_shares
 
@@ -322,6 +341,10 @@ class VariantRow:
     unfinished: int
     """Trials of the cell not (yet) done: pending, running or failed."""
     key: str = ""
+    answers_median: float | None = None
+    """The median answers per done trial (None for FS, which asks none)."""
+    person_minutes_median: float | None = None
+    """Those answers as a person's minutes, at the data's seconds per answer."""
     """The cell's key (Cell.key): "fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle"."""
 
     @property
@@ -356,6 +379,14 @@ def comparison_pairs(data: ExperimentData, condition: str | None) -> list[tuple[
     return pairs
 
 
+def _person_budget(cell: Cell, seconds_per_answer: float) -> tuple[float | None, float | None]:
+    """The median answers of the cell's done trials, and them as a person's minutes."""
+    if cell.variant == "fs" or not cell.answers.size:
+        return None, None
+    median = float(np.median(cell.answers))
+    return median, median * seconds_per_answer / 60
+
+
 def condition_table(
     data: ExperimentData, condition: str | None, reached_below: float = DEFAULT_REACHED_BELOW
 ) -> ConditionTable:
@@ -371,6 +402,7 @@ def condition_table(
                 None if cell.robust is None else int(np.sum(cell.robust >= ROBUST_SHARE)),
                 len(cell.rows) - len(cell.done),
                 cell.key,
+                *_person_budget(cell, data.seconds_per_answer),
             )
         )
     comparisons = []
@@ -407,9 +439,15 @@ def report_numbers(
     trials (:func:`engine_counts`).
     per condition of the report (null for an FS-only experiment), ``variants`` maps
     each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
-    "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached"}``: finished trials, mean
+    "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached", "reached_robustly", "answers_median",
+    "person_minutes_median"}``: finished trials, mean
     and standard error of their final best dEnd, and the share of them whose final
-    best dEnd is below ``reached_below``. ``tests`` are the table's two-sided
+    best dEnd is below ``reached_below``, ``reached_robustly`` the share that reached
+    it robustly (null where not computed), ``answers_median`` the median answers per
+    trial and ``person_minutes_median`` them as a person's minutes at
+    ``seconds_per_answer`` (a person's own median over ``timed_answers`` web
+    answers, or the default 3 s where ``timed_answers`` is 0; both null for FS).
+    ``tests`` are the table's two-sided
     Mann-Whitney tests ``{"a", "b", "p", "delta", "cliffs_delta"}``: cell keys,
     the p-value, mean(a) - mean(b) and Cliff's delta of a against b. A value that
     does not exist (the s.e.m. of one trial, anything of none) is null.
@@ -426,6 +464,8 @@ def report_numbers(
                 "reached_robustly": None
                 if row.reached_robustly is None or not row.final.n
                 else row.reached_robustly / row.final.n,
+                "answers_median": row.answers_median,
+                "person_minutes_median": row.person_minutes_median,
             }
             for row in table.rows
         }
@@ -444,6 +484,8 @@ def report_numbers(
     return {
         "experiment": data.name,
         "reached_below": reached_below,
+        "seconds_per_answer": data.seconds_per_answer,
+        "timed_answers": data.timed_answers,
         "engines": engines,
         "conditions": conditions,
     }

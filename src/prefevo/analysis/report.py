@@ -78,6 +78,12 @@ def _mean_sem(mean: float, sem: float, n: int) -> str:
     return f"{_num(mean)} \u00b1 {_num(sem)}"
 
 
+def _minutes(minutes: float | None) -> str:
+    if minutes is None:
+        return "-"
+    return f"{minutes:.1f}" if minutes < 10 else f"{minutes:.0f}"
+
+
 def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
     """The per-variant table of one condition, as header and text rows."""
     threshold = f"{table.reached_below:g}"
@@ -89,6 +95,8 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
         "best",
         f"reached target (dEnd < {threshold})",
         "reached robustly",
+        "answers (median)",
+        "person-minutes",
         "not finished",
     ]
     rows = []
@@ -112,6 +120,8 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
                 _num(row.final.minimum),
                 share,
                 robust,
+                "-" if row.answers_median is None else f"{row.answers_median:g}",
+                _minutes(row.person_minutes_median),
                 str(row.unfinished),
             ]
         )
@@ -276,6 +286,17 @@ def build_document(
         "degrees (the same 20 for every trial), ends within 1 m of the light from at least "
         "80% of them; a robot that reaches the light from the exact start only has found "
         "a lucky bit pattern, not a way to the light (prefevo robustness)."
+    )
+    doc.paragraph(
+        "A person's budget: the answers a trial asked of its user (the median over a "
+        "cell's finished trials; the paper's schedule costs m - 1 answers for the m-th "
+        "policy shown), and them as a person's minutes at "
+        + (
+            f"{data.seconds_per_answer:.1f} s an answer, the median of the "
+            f"{data.timed_answers} answers a person gave on the web page in this store."
+            if data.timed_answers
+            else f"{data.seconds_per_answer:g} s an answer (no person's own times in this store)."
+        )
     )
     if not compare_variants:
         doc.paragraph(

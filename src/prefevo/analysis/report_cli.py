@@ -26,18 +26,22 @@ line imports none of the analysis modules (test_report checks that the two agree
 
 JSON_SHAPE = """\
 --json prints (null where a value does not exist, e.g. the s.e.m. of one trial):
-  {"experiment": NAME, "reached_below": 1.0,
+  {"experiment": NAME, "reached_below": 1.0, "seconds_per_answer": 3.0, "timed_answers": 0,
    "engines": [{"engine": "MuJoCo 4.0.1, numpy 2.4.6, ...", "trials": ..}, ..],
    "conditions": [{"condition": "mlp",
      "variants": {"fs": {"n": .., "mean": .., "sem": .., "reached": ..,
-                         "reached_robustly": ..},
+                         "reached_robustly": .., "answers_median": ..,
+                         "person_minutes_median": ..},
                   "ppl": {..}, "fs-ppl": {..}, "ppl-oracle": {..}, "fs-ppl-oracle": {..}},
      "tests": [{"a": "fs", "b": "ppl", "p": .., "delta": .., "cliffs_delta": ..}, ..]},
     ..]}
 n: finished trials; mean, sem: their final best dEnd; reached: the share of them
 below --reached-below; reached_robustly: the share whose final best robot ends within
 1 m of the light from 80% of 20 starts at 0.5 degrees of hip noise (re-simulated
-here). engines: the engines that made the trials (prefevo engine). tests: two-sided
+here). answers_median: the median answers a trial asked of its user (null for FS);
+person_minutes_median: them at seconds_per_answer, a person's own median over
+timed_answers web answers of the store, or 3 s where there are fewer than 20.
+engines: the engines that made the trials (prefevo engine). tests: two-sided
 Mann-Whitney U of a against b, with delta = mean(a) - mean(b). The oracle's keys
 appear only where it ran."""
 
