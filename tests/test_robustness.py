@@ -78,6 +78,7 @@ def test_a_controller_that_stands_still_is_perfectly_robust(short_task):
     spreads = [still.start_spread[k] for k in ("0.1", "0.5", "2")]
     assert spreads == sorted(spreads) and spreads[-1] < 5e-3
     assert still.displacement < 0.05 and not still.robust
+    assert still.contact_switches_per_s < 0.5  # the feet settle once, then stay down
 
 
 def test_the_v1_reference_is_chaotic(task):
@@ -90,6 +91,9 @@ def test_the_v1_reference_is_chaotic(task):
     assert reference.divergence_step is not None and reference.divergence_step < task.steps
     assert not reference.robust
     assert summary([reference])["diverged"] == 1
+    # its feet switch contact about ten times a second (10.65 under MuJoCo 4.0.1): a
+    # relay's buzz at the control rate, not a gait's rhythm
+    assert 5 < reference.contact_switches_per_s < 25
 
 
 def test_robust_shares_count_starts_near_the_light(short_task):

@@ -123,6 +123,9 @@ class ControllerRobustness:
     """Degrees -> share of perturbed starts within 1 m of the edge at T/2."""
     divergence_step: int | None
     """First step two runs 1e-9 apart are 1 cm apart; None if never."""
+    contact_switches_per_s: float = 0.0
+    """The gait's contact rate: how often a foot's touch sensor switches (on or off) per
+    simulated second in the unperturbed run, the median over the four feet."""
 
     @property
     def robust(self) -> bool:
@@ -172,6 +175,7 @@ def measure(
         np.concatenate(rows), task, robot, threads=threads, hip_angles=np.concatenate(hips)
     )
     divergence = divergence_steps(genomes, task, robot, threads=threads)
+    contacts = contact_rates(genomes, task, robot)
     start_xy = np.asarray(task.start, dtype=np.float64)
     out = []
     for i in range(n):
@@ -204,9 +208,32 @@ def measure(
                 light_share=light_share,
                 edge_share=edge_share,
                 divergence_step=divergence[i],
+                contact_switches_per_s=contacts[i],
             )
         )
     return out
+
+
+def contact_rates(genomes: np.ndarray, task: Task, robot: RobotParameters) -> list[float]:
+    """For each genome, from the rest pose: touch-sensor switches per simulated second,
+    the median over the feet. A walk whose feet switch contact at the control rate
+    (a relay's buzz, not a gait's rhythm) is where the chaos comes from."""
+    from prefevo.robot.controller import N_MOTORS
+    from prefevo.robot.episodes import Episodes
+
+    n = genomes.shape[0]
+    weights = genomes.reshape(n, N_MOTORS, robot.n_inputs)
+    episodes = Episodes(task, robot, n=n)
+    inputs = episodes.reset()
+    touch = inputs[:, :N_MOTORS].copy()
+    switches = np.zeros((n, N_MOTORS))
+    while not episodes.done:
+        inputs = episodes.step(np.tanh(np.einsum("nmi,ni->nm", weights, inputs)))
+        inputs = episodes.inputs
+        switches += inputs[:, :N_MOTORS] != touch
+        touch = inputs[:, :N_MOTORS].copy()
+    seconds = task.steps * robot.timestep * robot.substeps
+    return [float(v) for v in np.median(switches, axis=1) / seconds]
 
 
 def divergence_steps(
@@ -251,6 +278,7 @@ def summary(results: Sequence[ControllerRobustness]) -> dict[str, Any]:
         else None
         for k in results[0].start_spread
     }
+    out["contact_switches_per_s"] = median([r.contact_switches_per_s for r in results])
     steps = [r.divergence_step for r in results]
     out["diverged"] = sum(s is not None for s in steps)
     out["reached_robustly"] = sum(r.robust for r in results)

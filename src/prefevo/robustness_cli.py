@@ -248,16 +248,19 @@ def format_table(results: list[Any]) -> str:
         rows.append(cells)
     first = _lines(head, rows)
     head = ["controller"] + [f"light {d:g}" for d in START_DEGREES]
-    head += [f"edge {d:g}" for d in START_DEGREES] + ["parts at step", "robust"]
+    head += [f"edge {d:g}" for d in START_DEGREES] + ["parts at step", "contact/s", "robust"]
     rows = []
     for r in results:
         cells = [r.label] + [f"{r.light_share[f'{d:g}']:.2f}" for d in START_DEGREES]
         cells += [f"{r.edge_share[f'{d:g}']:.2f}" for d in START_DEGREES]
         cells += ["never" if r.divergence_step is None else str(r.divergence_step)]
-        cells += ["yes" if r.robust else "no"]
+        cells += [f"{r.contact_switches_per_s:.1f}", "yes" if r.robust else "no"]
         rows.append(cells)
     note = "end-position spread, metres (share of the walk's displacement), median over draws"
-    shares = "share of perturbed starts ending at the light (dEnd < 1 m) and at the edge at T/2"
+    shares = (
+        "share of perturbed starts ending at the light (dEnd < 1 m) and at the edge at T/2; "
+        "contact/s: a foot's touch switches per second (median over the feet)"
+    )
     return f"{note}\n{first}\n\n{shares}\n{_lines(head, rows)}"
 
 
