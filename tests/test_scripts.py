@@ -180,3 +180,26 @@ def test_calibrate_script_measures_the_barrier_as_a_local_optimum():
     )
     assert done.stdout.count("\n 0.") + done.stdout.count("\n 1.") == 4  # four step sizes
     assert "random controllers: past barrier" in done.stdout
+
+
+def test_fastest_gait_measures_the_fastest_controller_it_met(tmp_path):
+    """scripts/fastest_gait.py: CMA-ES on displacement, then the instrument on the
+    fastest; with --no-touch the touch inputs' weights are zero."""
+    import json
+
+    import numpy as np
+
+    world = tmp_path / "w.toml"
+    world.write_text('name = "short"\nbase = "v2"\n[task]\nsteps = 40\n')
+    out = tmp_path / "fast.json"
+    args = ["--world-file", world, "--generations", "2", "--popsize", "4", "--draws", "1",
+            "--starts", "2", "--json", out]  # fmt: skip
+    done = run("fastest_gait.py", *args, "--no-touch")
+    assert done.returncode == 0, done.stderr
+    assert "short without touch: the fastest of 2 generations walks" in done.stdout
+    found = json.loads(out.read_text())
+    genome = np.array(found["genome"]).reshape(4, 10)
+    assert (genome[:, :4] == 0).all() and (genome[:, 4:] != 0).any()
+    assert found["robustness"]["displacement"] == pytest.approx(found["distance"])
+    assert set(found["robustness"]["start_spread"]) == {"0.1", "0.5", "2"}
+    assert run("fastest_gait.py", "--world", "v9").returncode == 2
