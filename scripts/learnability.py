@@ -44,13 +44,13 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.calibrate import held_out_spearman
+from prefevo.calibrate import LEARNABILITY_CONDITIONS, held_out_spearman
 from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store
 from prefevo.task import Task
-from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.model import UserModelConfig, features, learned_model
 from prefevo.users.oracle import policy_noise
 
 
@@ -139,8 +139,8 @@ def main() -> None:
             f"trained on {trained_on}"
         )
         print("condition   hidden  " + "  ".join(f"m={m:<4d}" for m in args.shown))
-        for condition in ("mlp", "linear", "no-compass"):
-            for hidden in [1] if condition == "linear" else args.hidden:
+        for condition in LEARNABILITY_CONDITIONS:
+            for hidden in [1] if condition in ("linear", "gp") else args.hidden:
                 rhos = [
                     held_out_spearman(
                         behaviors,
@@ -153,7 +153,7 @@ def main() -> None:
                     )
                     for m in args.shown
                 ]
-                shown = "-" if condition == "linear" else hidden
+                shown = "-" if condition in ("linear", "gp") else hidden
                 print(f"{condition:11s} {shown:>6}  " + "  ".join(f"{r:6.2f}" for r in rhos))
         return
     order = rng.permutation(len(chosen))
@@ -166,15 +166,16 @@ def main() -> None:
     )
     print("condition   hidden  held-out spearman(prediction, -dEdge)")
     scaled = (target - target.min()) / (target.max() - target.min())
-    for condition in ("mlp", "linear", "no-compass"):
+    for condition in LEARNABILITY_CONDITIONS:
         x = features(behaviors, "half", condition)
-        for hidden in [1] if condition == "linear" else args.hidden:
+        for hidden in [1] if condition in ("linear", "gp") else args.hidden:
             config = UserModelConfig(condition=condition, hidden=hidden)
-            model = UserModel(config, seed=args.seed)
+            model = learned_model(config, seed=args.seed)
             model.fit_scaling(x)
             model.train(x[train], scaled[train], args.iterations)
             rho = spearmanr(model.predict(x[test]), target[test]).statistic
-            print(f"{condition:11s} {'-' if condition == 'linear' else hidden:>6}  {rho:.2f}")
+            shown = "-" if condition in ("linear", "gp") else hidden
+            print(f"{condition:11s} {shown:>6}  {rho:.2f}")
 
 
 if __name__ == "__main__":

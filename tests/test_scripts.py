@@ -38,7 +38,7 @@ def test_learnability_reports_each_model(full_store):
     )
     assert done.returncode == 0, done.stderr
     assert "60 distinct policies from t" in done.stdout
-    for condition in ("mlp", "linear", "no-compass"):
+    for condition in ("mlp", "linear", "no-compass", "gp"):
         assert any(line.split()[:1] == [condition] for line in done.stdout.splitlines())
 
 
@@ -52,7 +52,8 @@ def test_learnability_measures_what_m_shown_policies_teach(full_store):
     assert lines[1].split() == ["condition", "hidden", "m=10", "m=20"]
     rows = [line.split() for line in lines[2:]]
     assert [row[:2] for row in rows] == [
-        ["mlp", "3"], ["mlp", "8"], ["linear", "-"], ["no-compass", "3"], ["no-compass", "8"]
+        ["mlp", "3"], ["mlp", "8"], ["linear", "-"], ["no-compass", "3"], ["no-compass", "8"],
+        ["gp", "-"],
     ]  # fmt: skip
     assert all(-1.0 <= float(value) <= 1.0 for row in rows for value in row[2:])
 

@@ -142,7 +142,10 @@ def test_orders_mirror_the_package():
     from prefevo.vocabulary import PERSON_USER
 
     assert experiment_data.VARIANT_ORDER == VARIANTS
-    assert experiment_data.CONDITION_ORDER == CONDITIONS
+    # every condition, the learned ones first and the oracle last (CONDITIONS itself
+    # keeps the order the grids' seeds are drawn in)
+    assert set(experiment_data.CONDITION_ORDER) == set(CONDITIONS)
+    assert experiment_data.CONDITION_ORDER[: len(PAPER_CONDITIONS)] == PAPER_CONDITIONS
     assert experiment_data.PAPER_CONDITION_ORDER == PAPER_CONDITIONS
     assert experiment_data.ORACLE == ORACLE == experiment_data.CONDITION_ORDER[-1]
     # every condition has a title, and so does a person's trial (prefevo serve)

@@ -41,13 +41,13 @@ from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
 from prefevo.robustness import reached_robustly, trial_robust_shares
 from prefevo.store import Store, StoreError
-from prefevo.users.model import UserModel, UserModelConfig, features
+from prefevo.users.model import UserModelConfig, features, learned_model
 from prefevo.users.preferences import scores
 from prefevo.world import World
 
 LEARNABILITY_SHOWN = (16, 32, 64)
 """Shown policies the learnability check trains on (a trial shows one per round)."""
-LEARNABILITY_CONDITIONS = ("mlp", "linear", "no-compass")
+LEARNABILITY_CONDITIONS = ("mlp", "linear", "no-compass", "gp")
 
 
 @dataclass(frozen=True)
@@ -264,7 +264,7 @@ def held_out_spearman(
         else:
             nearness = -d_edge[train]
             y = (nearness - nearness.min()) / (np.ptp(nearness) or 1.0)  # all equal: all 0
-        model = UserModel(config, seed=repeat)
+        model = learned_model(config, seed=repeat)
         model.fit_scaling(x)
         model.train(x[train], y, iterations)
         rho = spearmanr(model.predict(x[test]), -d_edge[test]).statistic

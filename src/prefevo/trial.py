@@ -33,7 +33,15 @@ from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.trial_result import TrialResult
 from prefevo.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
 from prefevo.users.base import User
-from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
+from prefevo.users.gp import GaussianProcessUserModel
+from prefevo.users.model import (
+    ORACLE,
+    LearnedModel,
+    UserModel,
+    UserModelConfig,
+    features,
+    learned_model,
+)
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
 from prefevo.users.preferences import scores as preference_scores
@@ -77,7 +85,7 @@ class Trial:
         self.simulation_seconds = 0.0
         """Wall time of this trial's share of the simulations."""
         self.wall_seconds = 0.0
-        self.model: UserModel | OracleModel | None = None
+        self.model: LearnedModel | OracleModel | None = None
         self.committee: QueryByCommittee | None = None
         self.user: User | None = None
         self._asked: int | None = None
@@ -96,10 +104,11 @@ class Trial:
                 learning_rate=config.learning_rate,
                 standardize=config.standardize_inputs,
             )
-            self.model = UserModel(model_config, model_seed)
+            learner = learned_model(model_config, model_seed)
+            self.model = learner
             if config.query_strategy == "committee":
-                members = [UserModel(model_config, int(s)) for s in committee_seeds[1:]]
-                self.committee = QueryByCommittee(self.model, members)
+                members = [learned_model(model_config, int(s)) for s in committee_seeds[1:]]
+                self.committee = QueryByCommittee(learner, members)
         if user is None:
             assert self.variant.surrogate_rule is not None
             user = SurrogateUser(
@@ -331,8 +340,8 @@ class Trial:
         for model in [self._model(), *(self.committee.members if self.committee else [])]:
             model.fit_scaling(inputs)
 
-    def _model(self) -> UserModel:
-        assert isinstance(self.model, UserModel)
+    def _model(self) -> LearnedModel:
+        assert isinstance(self.model, (UserModel, GaussianProcessUserModel))
         return self.model
 
     # --- results and checkpoints ------------------------------------------------------

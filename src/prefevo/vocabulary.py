@@ -13,14 +13,20 @@ VariantName = Literal["fs", "ppl", "fs-ppl"]
 VARIANTS: tuple[VariantName, ...] = ("fs", "ppl", "fs-ppl")
 """The paper's three search variants (section 2), in its order."""
 
-Condition = Literal["mlp", "linear", "no-compass", "oracle"]
+Condition = Literal["mlp", "linear", "no-compass", "oracle", "gp"]
 PAPER_CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
 """The learned user models of Fig. 3 (a), (b) and (c)."""
 ORACLE: Condition = "oracle"
 """A user model that knows the surrogate's rule exactly (prefevo.users.oracle): the
 upper bound of what learning can give, shown beside the learned models."""
-CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE)
-"""Every user-model condition; a grid trial's seed depends on its index here."""
+GP: Condition = "gp"
+"""A Gaussian process user model (prefevo.users.gp), beyond the paper: a learner made
+for few examples, with its own uncertainty."""
+LEARNED_CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, GP)
+"""Every user model that learns from the user's answers."""
+CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE, GP)
+"""Every user-model condition; a grid trial's seed depends on its index here, so a
+new condition goes at the end (the stored grids' seeds stay theirs)."""
 
 WORLD_NAMES: tuple[str, ...] = ("v1", "v2")
 """The named worlds of prefevo.world (a test checks that the two agree)."""

@@ -29,7 +29,13 @@ from prefevo.analysis.stats import Comparison, Summary, compare, summarize
 from prefevo.engine import engine_line
 from prefevo.robustness import ROBUST_SHARE
 from prefevo.store import StoreError, TrialRow
-from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, PERSON_USER, VARIANTS
+from prefevo.vocabulary import (
+    LEARNED_CONDITIONS,
+    ORACLE,
+    PAPER_CONDITIONS,
+    PERSON_USER,
+    VARIANTS,
+)
 
 if TYPE_CHECKING:
     from prefevo.store import Store
@@ -44,10 +50,11 @@ VARIANT_LABELS = {"fs": "FS", "ppl": "PPL", "fs-ppl": "FS-PPL"}
 #: The learned user models of Fig. 3a, 3b and 3c.
 PAPER_CONDITION_ORDER: tuple[str, ...] = PAPER_CONDITIONS
 #: Every user-model condition, the oracle last, in this order in figures, tables and JSON.
-CONDITION_ORDER: tuple[str, ...] = CONDITIONS
+CONDITION_ORDER: tuple[str, ...] = (*LEARNED_CONDITIONS, ORACLE)
 CONDITION_TITLES: dict[str | None, str] = {
     "mlp": "user model with one hidden layer of three neurons (Fig. 3a)",
     "linear": "user model with no hidden layer (Fig. 3b)",
+    "gp": "Gaussian process user model (ARD RBF kernel and noise), beyond the paper",
     "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
     ORACLE: "oracle user model, the surrogate's own rule (the upper bound of learning)",
     PERSON_USER: "a person's preferences instead of the surrogate's (prefevo serve)",

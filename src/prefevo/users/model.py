@@ -16,18 +16,37 @@ from __future__ import annotations
 import threading
 import warnings
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Union
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
 from sklearn.neural_network import MLPRegressor
 
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
-from prefevo.vocabulary import CONDITIONS, ORACLE, PAPER_CONDITIONS, Condition, Inputs
+from prefevo.vocabulary import (
+    CONDITIONS,
+    GP,
+    LEARNED_CONDITIONS,
+    ORACLE,
+    PAPER_CONDITIONS,
+    Condition,
+    Inputs,
+)
 
-__all__ = ["CONDITIONS", "ORACLE", "PAPER_CONDITIONS", "Condition", "UserModel", "features"]
+if TYPE_CHECKING:
+    from prefevo.users.gp import GaussianProcessUserModel
 
-_QUIET_FIT = threading.Lock()
+__all__ = [
+    "CONDITIONS",
+    "ORACLE",
+    "PAPER_CONDITIONS",
+    "Condition",
+    "UserModel",
+    "features",
+    "learned_model",
+]
+
+QUIET_FIT = threading.Lock()
 """Held while a model trains with its ConvergenceWarning silenced (see train)."""
 
 COMPASS_COLUMN = N_FEATURES - 1
@@ -51,8 +70,10 @@ class UserModelConfig:
     order one. False feeds the raw values, as the paper's text does."""
 
     def __post_init__(self) -> None:
-        if self.condition not in PAPER_CONDITIONS:
-            raise ValueError(f"condition must be one of {PAPER_CONDITIONS}, got {self.condition!r}")
+        if self.condition not in LEARNED_CONDITIONS:
+            raise ValueError(
+                f"condition must be one of {LEARNED_CONDITIONS}, got {self.condition!r}"
+            )
         if not isinstance(self.hidden, int) or self.hidden < 1:
             raise ValueError(f"hidden must be a positive integer, got {self.hidden!r}")
         if not (self.learning_rate > 0 and np.isfinite(self.learning_rate)):
@@ -127,7 +148,7 @@ class UserModel:
         # list, so two threads training at once (the web session's look-ahead runs)
         # could restore each other's filters and let the warning out: the lock keeps
         # one swap at a time.
-        with _QUIET_FIT, warnings.catch_warnings():
+        with QUIET_FIT, warnings.catch_warnings():
             warnings.simplefilter("ignore", ConvergenceWarning)
             self._net.fit(x, y)
         # scikit-learn appends every epoch's loss to loss_curve_ and, training in
@@ -148,3 +169,18 @@ class UserModel:
     def network(self) -> MLPRegressor:
         """The underlying scikit-learn estimator (for saving and explaining)."""
         return self._net
+
+
+LearnedModel = Union[UserModel, "GaussianProcessUserModel"]
+"""A user model that learns from the answers, of either kind."""
+
+
+def learned_model(config: UserModelConfig, seed: int) -> LearnedModel:
+    """The user model of ``config.condition``: the paper's networks (:class:`UserModel`)
+    or the Gaussian process (:class:`prefevo.users.gp.GaussianProcessUserModel`), both
+    with the same interface."""
+    if config.condition == GP:
+        from prefevo.users.gp import GaussianProcessUserModel
+
+        return GaussianProcessUserModel(config, seed)
+    return UserModel(config, seed)

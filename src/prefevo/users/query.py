@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from prefevo.users.model import UserModel
+from prefevo.users.model import LearnedModel
 
 
 class QueryStrategy(Protocol):
@@ -28,7 +28,7 @@ class QueryStrategy(Protocol):
 class HighestPredictedScore:
     """The paper's query: the best-scored policy not shown before."""
 
-    def __init__(self, model: UserModel) -> None:
+    def __init__(self, model: LearnedModel) -> None:
         self.model = model
 
     def choose(self, features: np.ndarray, unseen: np.ndarray) -> int:
@@ -45,7 +45,7 @@ class HighestPredictedScore:
 class QueryByCommittee:
     """Disagreement of a committee: the main model plus ``members`` trained alongside."""
 
-    def __init__(self, model: UserModel, members: list[UserModel]) -> None:
+    def __init__(self, model: LearnedModel, members: list[LearnedModel]) -> None:
         self.model = model
         self.members = members
 
