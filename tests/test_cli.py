@@ -176,7 +176,7 @@ def test_demo_shows_the_committed_study_then_a_live_run(tmp_path, monkeypatch, c
     assert (tmp_path / "demo" / "demo.db").exists()
     page = (tmp_path / "demo" / "report.md").read_text()
     # one page: the committed study first, the live run after it, labelled
-    study_at, live_at = page.index("Part 1. the committed study"), page.index("Part 2. a live")
+    study_at, live_at = page.index("Part 1. The committed study"), page.index("Part 2. A live")
     assert study_at < live_at
     assert "p (two-sided)" in page[study_at:live_at]  # the study keeps its tests
     assert "p (two-sided)" not in page[live_at:] and "not a finding" in page[live_at:]
@@ -190,7 +190,7 @@ def test_demo_shows_the_committed_study_then_a_live_run(tmp_path, monkeypatch, c
     # without the committed study the page holds the live run, and says so
     code = main(["demo", "--out", str(tmp_path / "alone"), "--study", str(tmp_path / "no.db")])
     assert code == 0 and "no committed study" in capsys.readouterr().out
-    assert "Part 1. a live run" in (tmp_path / "alone" / "report.md").read_text()
+    assert "Part 1. A live run" in (tmp_path / "alone" / "report.md").read_text()
 
 
 def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):

@@ -76,7 +76,8 @@ def write_demo_page(parts: list[DemoPart], out_dir: Path) -> tuple[Path, Path]:
         )
     )
     for i, part in enumerate(parts, start=1):
-        page.include(part.report.document, f"Part {i}. {part.heading}")
+        title = part.heading[:1].upper() + part.heading[1:]
+        page.include(part.report.document, f"Part {i}. {title}")
     return write_document(page, out_dir)
 
 
