@@ -48,10 +48,11 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
         "--objective",
-        choices=["around", "end", "fitness"],
+        choices=["around", "staged", "end", "fitness"],
         default="around",
-        help="around: dEdge + dEnd; end: dEnd (polish a controller that goes around); "
-        "fitness: eq. 1",
+        help="around: dEdge + dEnd; staged: dEdge, and dEnd once the edge is within 1 m at "
+        "T/2 (for a slow robot that dEdge + dEnd stops in front of the barrier); end: dEnd "
+        "(polish a controller that goes around); fitness: eq. 1",
     )
     parser.add_argument("--task", help="task TOML file (default: the world's, or the paper's)")
     add_world_options(parser)  # default v1: the paper's task and v1's robot
@@ -95,6 +96,8 @@ def main() -> None:
         behaviors = evaluate(candidates, task, robot, threads=args.threads)
         if args.objective == "around":
             loss = behaviors.d_edge + behaviors.d_end
+        elif args.objective == "staged":  # the light counts once the edge is reached
+            loss = behaviors.d_edge + np.where(behaviors.d_edge < 1.0, behaviors.d_end, 10.0)
         elif args.objective == "end":
             # stay on the way around: keep passing near the edge at T/2
             loss = behaviors.d_end + np.maximum(behaviors.d_edge - 1.0, 0.0)
