@@ -148,6 +148,22 @@ def test_find_reference_searches_a_candidate_worlds_robot(tmp_path):
     assert "of 20 starts at 0.5 deg" in done.stdout
 
 
+def test_find_reference_with_fresh_starts_saves_the_mean_as_it_goes(tmp_path):
+    """--resample-starts (the upper bound): each check prints the robust count of
+    CMA-ES's mean and saves it; the staged objective runs too."""
+    import numpy as np
+
+    world = tmp_path / "w.toml"
+    world.write_text('name = "s"\nbase = "v2"\n[task]\nsteps = 40\n')
+    out = tmp_path / "mean.npy"
+    done = run("find_reference.py", "--world-file", world, "--generations", "2",
+               "--popsize", "4", "--resample-starts", "2", "--check-every", "1",
+               "--objective", "staged", "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.count("mean at the light from") == 2
+    assert np.load(out).shape == (40,)
+
+
 def test_compare_calibrations_tests_each_arm(tmp_path):
     import json
 
