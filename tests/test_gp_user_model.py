@@ -96,3 +96,36 @@ def test_a_trial_with_the_gp_user_model_runs_and_resumes_bit_for_bit(variant):
     resumed = run_trial(config, resume_from=blob)
     assert resumed.final_genomes.tobytes() == whole.final_genomes.tobytes()
     assert [r.best_d_end for r in resumed.records] == [r.best_d_end for r in whole.records]
+
+
+def test_the_uncertain_query_takes_the_least_sure_of_the_best_scored():
+    from prefevo.users.query import UncertainAmongBest
+
+    predicted = np.array([0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.95])
+    std = np.array([0.1, 0.3, 0.2, 0.1, 0.1, 0.9, 0.05])
+    unseen = np.array([True] * 6 + [False])
+    # the best five unseen are 0..4; of them 1 is the least sure (5 is surer of
+    # nothing but not among the best, and 6 was shown already)
+    assert UncertainAmongBest.pick(predicted, std, unseen) == 1
+    assert UncertainAmongBest.pick(predicted, std, unseen, pool=1) == 0
+    with pytest.raises(ValueError, match="shown already"):
+        UncertainAmongBest.pick(predicted, std, np.zeros(7, dtype=bool))
+
+
+def test_a_trial_queries_by_the_gps_uncertainty_and_only_with_a_gp():
+    from prefevo.errors import ConfigError
+
+    base = dict(
+        variant="fs-ppl", seed=6, generations=6, population=6, latency=5,
+        train_after_round=5, query_interval=2, task={"steps": 60},
+    )  # fmt: skip
+    uncertain = run_trial(
+        trial_config({**base, "user_model": "gp", "query_strategy": "uncertain-best"})
+    )
+    paper = run_trial(trial_config({**base, "user_model": "gp"}))
+    assert uncertain.preferences and paper.preferences
+    # the first two policies are drawn at random and the same; later ones differ
+    assert uncertain.preferences[:3] == paper.preferences[:3]
+    assert uncertain.preferences != paper.preferences
+    with pytest.raises((ConfigError, ValueError), match="uncertain-best needs"):
+        trial_config({**base, "user_model": "mlp", "query_strategy": "uncertain-best"})

@@ -125,6 +125,11 @@ class TrialConfig(BaseModel):
             raise ValueError("preference variants need a population of at least 2")
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
+        if self.query_strategy == "uncertain-best" and self.user_model != "gp":
+            raise ValueError(
+                "query_strategy = uncertain-best needs a model that knows its uncertainty: "
+                'user_model = "gp"'
+            )
         return self
 
     @model_serializer(mode="wrap")

@@ -45,7 +45,12 @@ from prefevo.users.model import (
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
 from prefevo.users.preferences import scores as preference_scores
-from prefevo.users.query import HighestPredictedScore, QueryByCommittee, RandomUnseen
+from prefevo.users.query import (
+    HighestPredictedScore,
+    QueryByCommittee,
+    RandomUnseen,
+    UncertainAmongBest,
+)
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant, variant
 
@@ -325,6 +330,11 @@ class Trial:
                 new_row = self._show(self.committee.choose(inputs, unseen))
             elif self.config.query_strategy == "random":
                 new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
+            elif self.config.query_strategy == "uncertain-best":
+                assert isinstance(self.model, GaussianProcessUserModel)  # (the config's)
+                inputs = self._features(self.population.as_behaviors())
+                predicted, std = self.model.predict(inputs), self.model.predict_std(inputs)
+                new_row = self._show(UncertainAmongBest.pick(predicted, std, unseen))
             else:
                 predicted = self._predict(self.population.as_behaviors())
                 new_row = self._show(HighestPredictedScore.pick(predicted, unseen))

@@ -40,10 +40,11 @@ Rule = Literal["edge_and_end", "edge"]
 """The surrogate user's criterion: eq. 5 (dEdge at T/2 and dEnd at T, PPL) or
 eq. 8 (dEdge only, FS-PPL)."""
 
-Strategy = Literal["highest-score", "committee", "random"]
-STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee", "random")
+Strategy = Literal["highest-score", "committee", "random", "uncertain-best"]
+STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee", "random", "uncertain-best")
 """How the next policy to show is chosen: the model's highest score (the paper),
-a committee's disagreement, or a draw among the members not shown (an instrument)."""
+a committee's disagreement, a draw among the members not shown (an instrument), or
+the most uncertain of the best-scored (a Gaussian process's standard deviation)."""
 
 Combine = Literal["product", "mean", "handover"]
 COMBINES: tuple[Combine, ...] = ("product", "mean", "handover")

@@ -8,6 +8,10 @@
 * :class:`RandomUnseen`: a member drawn at random among those not shown before. Not
   the paper's: the instrument that tells whether the paper's choice, which shows
   what the model already rates highest, starves the model of contrast.
+* :class:`UncertainAmongBest`: among the :data:`UNCERTAIN_POOL` best-scored members
+  not shown before, the one the model is least sure of (a Gaussian process's standard
+  deviation). Not the paper's: a query meant to teach the model where the search is
+  going, rather than to confirm what it already rates highest.
 """
 
 from __future__ import annotations
@@ -78,3 +82,24 @@ class RandomUnseen:
         if candidates.size == 0:
             raise ValueError("every policy of the population has been shown already")
         return int(rng.choice(candidates))
+
+
+UNCERTAIN_POOL = 5
+"""How many of the best-scored unseen members :class:`UncertainAmongBest` weighs."""
+
+
+class UncertainAmongBest:
+    """The most uncertain of the best-scored unseen members (needs ``predict_std``)."""
+
+    @staticmethod
+    def pick(
+        predicted: np.ndarray, std: np.ndarray, unseen: np.ndarray, pool: int = UNCERTAIN_POOL
+    ) -> int:
+        """Index of the largest ``std`` among the ``pool`` highest ``predicted``
+        scores of the ``unseen`` policies (ties: the better-scored, then the lower
+        index)."""
+        candidates = np.flatnonzero(unseen)
+        if candidates.size == 0:
+            raise ValueError("every policy of the population has been shown already")
+        best = candidates[np.argsort(-predicted[candidates], kind="stable")[:pool]]
+        return int(best[int(np.argmax(std[best]))])
