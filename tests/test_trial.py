@@ -262,3 +262,30 @@ def test_config_is_frozen():
     config = TrialConfig()
     with pytest.raises(ValidationError):
         config.seed = 3  # type: ignore[misc]
+
+
+def test_k_comparisons_per_policy_ask_fewer_answers_and_resume_bit_for_bit():
+    """comparisons_per_policy = 2: each new policy meets two of those shown before
+    (the first pair still meets once); the trial resumes from a checkpoint to the
+    same bits, and a config without the option keeps its stored form."""
+    from prefevo.config import trial_config
+    from prefevo.lockstep import run_trial
+
+    base = dict(
+        variant="fs-ppl", seed=8, generations=12, population=8, latency=5,
+        train_after_round=5, query_interval=2, checkpoint_every=6, task={"steps": 60},
+    )  # fmt: skip
+    config = trial_config({**base, "comparisons_per_policy": 2})
+    checkpoints = []
+    few = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.append((g, blob)))
+    full = run_trial(trial_config(base))
+    per_generation: dict[int, int] = {}
+    for p in few.preferences:
+        per_generation[p["generation"]] = per_generation.get(p["generation"], 0) + 1
+    assert per_generation[0] == 1 and all(n <= 2 for n in per_generation.values())
+    assert len(few.preferences) < len(full.preferences)
+    resumed = run_trial(config, resume_from=dict(checkpoints)[6])
+    assert resumed.final_genomes.tobytes() == few.final_genomes.tobytes()
+    assert resumed.preferences == few.preferences
+    assert "comparisons_per_policy" not in trial_config(base).model_dump()
+    assert config.model_dump()["comparisons_per_policy"] == 2

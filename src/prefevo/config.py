@@ -65,6 +65,11 @@ class TrialConfig(BaseModel):
     fitness alone decides, as section 2.3 says it does after the stop ("among
     policies that get the robot beyond the barrier, the fitness function will favor
     those that get closer to the target object")."""
+    comparisons_per_policy: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    """Beyond the paper: each new policy is compared with this many of the policies
+    shown before it (drawn from the trial's query stream) instead of all of them, and
+    eq. 4 is generalised to the incomplete matrix (prefevo.users.preferences.scores).
+    None: the paper's full tournament, m - 1 answers for the m-th policy shown."""
     oracle_noise: Annotated[float, Field(ge=0.0, le=1000.0, allow_inf_nan=False)] = 0.0
     """The oracle user model's error, in metres: the standard deviation of what it
     adds to each policy's criterion, the same for a policy every time (an
@@ -139,6 +144,8 @@ class TrialConfig(BaseModel):
         data = handler(self)
         if isinstance(data, dict) and data.get("oracle_noise", 1.0) == 0.0:
             del data["oracle_noise"]
+        if isinstance(data, dict) and data.get("comparisons_per_policy", 0) is None:
+            del data["comparisons_per_policy"]  # the same for the full tournament
         return data
 
 

@@ -44,7 +44,6 @@ from prefevo.users.model import (
 )
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
-from prefevo.users.preferences import scores as preference_scores
 from prefevo.users.query import (
     HighestPredictedScore,
     QueryByCommittee,
@@ -288,7 +287,7 @@ class Trial:
             return  # one policy has no rank yet
         # eq. 4 over the first rows alone: while the user considers a pair, the policy
         # just shown has no answer yet and no rank
-        c = preference_scores(self.preferences.matrix[:rows, :rows])
+        c = self.preferences.scores(rows)
         if isinstance(self.model, OracleModel):  # a perfect fit at once, however long
             shown = self.shown.policies[:rows]
             self.model.fit(
@@ -338,7 +337,10 @@ class Trial:
             else:
                 predicted = self._predict(self.population.as_behaviors())
                 new_row = self._show(HighestPredictedScore.pick(predicted, unseen))
-            for earlier, new in pairs_for_new_policy(new_row):
+            pairs = pairs_for_new_policy(
+                new_row, self.config.comparisons_per_policy, self._query_rng
+            )
+            for earlier, new in pairs:
                 self._ask(earlier, new, generation, trained_rows=new_row)
         # c is recomputed now that P is complete; train on it before evolving on.
         self._train(self.config.train_after_round, len(self.preferences))

@@ -19,23 +19,43 @@ CANT_TELL = 0
 ANSWERS = (PREFER_FIRST, PREFER_SECOND, CANT_TELL)
 
 
-def scores(matrix: np.ndarray) -> np.ndarray:
+def scores(matrix: np.ndarray, answered: np.ndarray | None = None) -> np.ndarray:
     """Eq. 4: ``c_i = (rowsum_i - min rowsum) / (max rowsum - min rowsum)``.
 
     The lowest-ranked policy scores 0 and the highest 1. When every row sum is
     equal (no preference yet, or answers that cancel out) the preferences rank no
     policy above another, and every score is 0.5, the middle of the scale.
+
+    ``answered`` (a boolean matrix like P) marks the pairs the user was asked, for a
+    matrix that is not a full tournament (``comparisons_per_policy``). Eq. 4 is then
+    generalised to each policy's mean answer over the pairs it was in, min-max
+    scaled as eq. 4 scales the sums: on a full tournament every mean is its row sum
+    over m - 1, so the generalisation gives eq. 4's scores, and the formula as
+    written is used there (its bits). A policy in no pair yet scores the mean
+    answer's neutral 0 before scaling. Chosen over a Bradley-Terry fit because it is
+    eq. 4 where eq. 4 is defined and needs no model of its own; a noisy user over few
+    comparisons would be the case for Bradley-Terry.
     """
     p = np.asarray(matrix, dtype=np.float64)
     if p.ndim != 2 or p.shape[0] != p.shape[1]:
         raise ValueError(f"P must be square, got shape {p.shape}")
     if p.shape[0] == 0:
         return np.zeros(0)
-    rowsum = p.sum(axis=1)
+    if answered is None or _complete(answered):
+        rowsum = p.sum(axis=1)
+    else:
+        counts = np.asarray(answered, dtype=bool).sum(axis=1)
+        rowsum = np.divide(p.sum(axis=1), counts, out=np.zeros(p.shape[0]), where=counts > 0)
     low, high = rowsum.min(), rowsum.max()
     if high == low:
         return np.full(p.shape[0], 0.5)
     return (rowsum - low) / (high - low)
+
+
+def _complete(answered: np.ndarray) -> bool:
+    """Whether every pair of distinct policies was asked (a full tournament)."""
+    mask = np.asarray(answered, dtype=bool)
+    return bool(mask.sum() == mask.shape[0] * (mask.shape[0] - 1))
 
 
 @dataclass(frozen=True)
@@ -56,7 +76,19 @@ class PreferenceMatrix:
         self._keys: list[Hashable] = []
         self._index: dict[Hashable, int] = {}
         self._matrix = np.zeros((0, 0))
+        self._answered = np.zeros((0, 0), dtype=bool)
+        """Which pairs the user was asked (a "can't tell" is an answer: 0 in P)."""
         self.history: list[Preference] = []
+
+    def __setstate__(self, state: dict) -> None:
+        # a matrix pickled (in a checkpoint) before the asked pairs were kept: every
+        # pair it holds was asked by its history
+        self.__dict__.update(state)
+        if "_answered" not in state:
+            n = len(self._keys)
+            self._answered = np.zeros((n, n), dtype=bool)
+            for p in self.history:
+                self._answered[p.first, p.second] = self._answered[p.second, p.first] = True
 
     def __len__(self) -> int:
         return len(self._keys)
@@ -84,6 +116,9 @@ class PreferenceMatrix:
         grown = np.zeros((n + 1, n + 1))
         grown[:n, :n] = self._matrix
         self._matrix = grown
+        asked = np.zeros((n + 1, n + 1), dtype=bool)
+        asked[:n, :n] = self._answered
+        self._answered = asked
         self._keys.append(key)
         self._index[key] = n
         return n
@@ -97,11 +132,14 @@ class PreferenceMatrix:
             raise ValueError(f"answer must be +1, -1 or 0, got {answer!r}")
         self._matrix[first, second] = answer
         self._matrix[second, first] = -answer
+        self._answered[first, second] = self._answered[second, first] = True
         self.history.append(Preference(first, second, int(answer), generation))
 
-    def scores(self) -> np.ndarray:
-        """c of eq. 4, one score per shown policy."""
-        return scores(self._matrix)
+    def scores(self, rows: int | None = None) -> np.ndarray:
+        """c of eq. 4, one score per shown policy (of the first ``rows`` alone: while
+        the user considers a pair, the policy just shown has no rank yet)."""
+        n = len(self._keys) if rows is None else rows
+        return scores(self._matrix[:n, :n], self._answered[:n, :n])
 
     def state(self) -> dict:
         return {
@@ -119,13 +157,24 @@ class PreferenceMatrix:
         return matrix
 
 
-def pairs_for_new_policy(new_row: int) -> list[tuple[int, int]]:
+def pairs_for_new_policy(
+    new_row: int, comparisons: int | None = None, rng: np.random.Generator | None = None
+) -> list[tuple[int, int]]:
     """The m comparisons of the m-th new policy: against every policy shown before it.
 
     Section 2.2.1: "whenever a new policy is drawn from the population, the user must
     supply m new preferences, where m is the number of policies already shown".
+
+    With ``comparisons = k`` (beyond the paper: a person's answers are the budget),
+    against k of them only, drawn without replacement from ``rng``, in row order; all
+    of them while there are no more than k.
     """
-    return [(earlier, new_row) for earlier in range(new_row)]
+    if comparisons is None or comparisons >= new_row:
+        return [(earlier, new_row) for earlier in range(new_row)]
+    if rng is None:
+        raise ValueError("comparisons per policy are drawn: give the trial's query rng")
+    chosen = np.sort(rng.choice(new_row, size=comparisons, replace=False))
+    return [(int(earlier), new_row) for earlier in chosen]
 
 
 @dataclass(frozen=True)
