@@ -314,3 +314,21 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
             scheduler="tcp://127.0.0.1:9",
             scheduler_timeout=2.0,
         )
+
+
+def test_every_committed_experiment_and_world_file_loads():
+    """Each experiment file under experiments/ and each candidate world under
+    experiments/worlds/ is valid: a file the docs cite always runs."""
+    from pathlib import Path
+
+    from prefevo.experiment import load_experiment
+    from prefevo.world import load_world
+
+    root = Path(__file__).resolve().parents[1] / "experiments"
+    experiments = sorted(root.glob("*.toml"))
+    worlds = sorted((root / "worlds").glob("*.toml"))
+    assert experiments and worlds
+    for path in experiments:
+        assert load_experiment(path).name, path
+    for path in worlds:
+        assert load_world(path).name == path.stem, path
