@@ -14,17 +14,21 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_data import ExperimentData, report_numbers
+from prefevo.analysis.experiment_data import (
+    ORACLE,
+    VARIANT_LABELS,
+    ExperimentData,
+    report_numbers,
+)
 from prefevo.analysis.report import RenderedReport, write_document
 
 STUDY_ORDER = ("fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle")
-LABELS = {
-    "fs": "FS",
-    "ppl": "PPL",
-    "fs-ppl": "FS-PPL",
-    "ppl-oracle": "PPL (oracle)",
-    "fs-ppl-oracle": "FS-PPL (oracle)",
-}
+
+
+def _label(key: str) -> str:
+    """A cell key's label, as the report's tables write it ("FS-PPL (oracle)")."""
+    variant, oracle = key.removesuffix(f"-{ORACLE}"), key.endswith(f"-{ORACLE}")
+    return VARIANT_LABELS[variant] + (f" ({ORACLE})" if oracle else "")
 
 
 @dataclass(frozen=True)
@@ -51,7 +55,7 @@ def reached_line(data: ExperimentData) -> str:
         reached = round(cell["reached"] * cell["n"])
         robust = cell["reached_robustly"]
         robustly = "" if robust is None else f" ({round(robust * cell['n'])} robustly)"
-        cells.append(f"{LABELS[key]} {reached}/{cell['n']}{robustly}")
+        cells.append(f"{_label(key)} {reached}/{cell['n']}{robustly}")
     return ", ".join(cells)
 
 

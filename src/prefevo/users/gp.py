@@ -30,7 +30,7 @@ from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
-from prefevo.users.model import QUIET_FIT, UserModelConfig
+from prefevo.users.model import QUIET_FIT, StandardizedInputs, UserModelConfig
 
 #: Length scales and the noise level are searched within these bounds (on inputs in
 #: z-scores and scores in [0, 1], normalised by the regressor).
@@ -40,7 +40,7 @@ RESTARTS = 2
 """Restarts of the marginal-likelihood search from random hyperparameters."""
 
 
-class GaussianProcessUserModel:
+class GaussianProcessUserModel(StandardizedInputs):
     """The :class:`prefevo.users.model.UserModel` interface on a Gaussian process."""
 
     def __init__(self, config: UserModelConfig, seed: int) -> None:
@@ -50,23 +50,7 @@ class GaussianProcessUserModel:
         self.trained = False
         self._gp: GaussianProcessRegressor | None = None
         self._fitted_on: tuple[bytes, bytes] | None = None
-        self._mean: np.ndarray | None = None
-        self._scale: np.ndarray | None = None
-
-    def fit_scaling(self, reference_inputs: np.ndarray) -> None:
-        """Fix the z-score of each input from ``reference_inputs`` (first generation)."""
-        x = np.asarray(reference_inputs, dtype=np.float64)
-        self._mean = x.mean(axis=0)
-        spread = x.std(axis=0)
-        self._scale = np.where(spread > 1e-9, spread, 1.0)
-
-    def _prepare(self, inputs: np.ndarray) -> np.ndarray:
-        x = np.asarray(inputs, dtype=np.float64)
-        if not self.config.standardize:
-            return x
-        if self._mean is None or self._scale is None:
-            raise RuntimeError("fit_scaling() must be called before a standardising model is used")
-        return (x - self._mean) / self._scale
+        self._mean = self._scale = None  # StandardizedInputs: set by fit_scaling
 
     def _kernel(self, n_inputs: int) -> object:
         return ConstantKernel(1.0, (1e-3, 1e3)) * RBF(

@@ -93,7 +93,32 @@ def features(behaviors: Behaviors, inputs: Inputs, condition: Condition) -> np.n
     return x
 
 
-class UserModel:
+class StandardizedInputs:
+    """The input standardisation every learned user model shares (``config.standardize``):
+    z-scores against the first generation's sensor values, fixed for the trial."""
+
+    config: UserModelConfig
+    _mean: np.ndarray | None
+    _scale: np.ndarray | None
+
+    def fit_scaling(self, reference_inputs: np.ndarray) -> None:
+        """Fix the z-score of each input from ``reference_inputs`` (first generation)."""
+        x = np.asarray(reference_inputs, dtype=np.float64)
+        self._mean = x.mean(axis=0)
+        spread = x.std(axis=0)
+        # constant inputs (no-compass's 1s) keep unit scale: nothing to standardise
+        self._scale = np.where(spread > 1e-9, spread, 1.0)
+
+    def _prepare(self, inputs: np.ndarray) -> np.ndarray:
+        x = np.asarray(inputs, dtype=np.float64)
+        if not self.config.standardize:
+            return x
+        if self._mean is None or self._scale is None:
+            raise RuntimeError("fit_scaling() must be called before a standardising model is used")
+        return (x - self._mean) / self._scale
+
+
+class UserModel(StandardizedInputs):
     """A trained-as-you-go regressor from sensor features to the user's score."""
 
     def __init__(self, config: UserModelConfig, seed: int) -> None:
@@ -113,24 +138,7 @@ class UserModel:
         )
         self.iterations = 0
         self.trained = False
-        self._mean: np.ndarray | None = None
-        self._scale: np.ndarray | None = None
-
-    def fit_scaling(self, reference_inputs: np.ndarray) -> None:
-        """Fix the z-score of each input from ``reference_inputs`` (first generation)."""
-        x = np.asarray(reference_inputs, dtype=np.float64)
-        self._mean = x.mean(axis=0)
-        spread = x.std(axis=0)
-        # constant inputs (no-compass's 1s) keep unit scale: nothing to standardise
-        self._scale = np.where(spread > 1e-9, spread, 1.0)
-
-    def _prepare(self, inputs: np.ndarray) -> np.ndarray:
-        x = np.asarray(inputs, dtype=np.float64)
-        if not self.config.standardize:
-            return x
-        if self._mean is None or self._scale is None:
-            raise RuntimeError("fit_scaling() must be called before a standardising model is used")
-        return (x - self._mean) / self._scale
+        self._mean = self._scale = None  # StandardizedInputs: set by fit_scaling
 
     def train(self, inputs: np.ndarray, scores: np.ndarray, iterations: int) -> None:
         """Run ``iterations`` epochs of backpropagation on ``(inputs, scores)``."""
