@@ -19,7 +19,9 @@ ends within 1 m of the light (prefevo.robustness).
 ``--resample-starts K --start-degrees D`` is the upper bound on a world's robustness:
 each generation scores every candidate as the mean of K runs from fresh starts, the
 hips turned by up to D degrees (seeds 10000 + generation, never the robust count's),
-so that the search cannot fit a few fixed starts. Every ``--check-every`` generations
+so that the search cannot fit a few fixed starts; ``--statistic worst`` scores it by its
+worst run instead of the runs' mean, so that only a walk that gets there from every
+start scores well (a selection that rewards recovery directly). Every ``--check-every`` generations
 it prints the robust count of CMA-ES's mean and saves it to ``--out``: the weights to
 resume from (``--x0``) when the search is stopped.
 
@@ -35,9 +37,33 @@ import time
 import numpy as np
 
 from prefevo.argtypes import add_world_options, chosen_world, positive_float, positive_int
-from prefevo.robot.evaluate import evaluate
+from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.robot.parameters import RobotParameters
 from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
-from prefevo.task import load_task
+from prefevo.task import Task, load_task
+
+
+def objective_loss(objective: str, behaviors: Behaviors) -> np.ndarray:
+    """Each row's loss under ``objective`` (lower is better)."""
+    if objective == "around":
+        return behaviors.d_edge + behaviors.d_end
+    if objective == "staged":  # the light counts once the edge is reached
+        return behaviors.d_edge + np.where(behaviors.d_edge < 1.0, behaviors.d_end, 10.0)
+    if objective == "end":  # stay on the way around: keep passing near the edge at T/2
+        return behaviors.d_end + np.maximum(behaviors.d_edge - 1.0, 0.0)
+    return -behaviors.fitness
+
+
+def evaluate_runs(
+    candidates: np.ndarray, task: Task, robot: RobotParameters, threads: int
+) -> Behaviors:
+    """Every candidate's run from each of the noisy task's starts, one row per run
+    (candidate-major), instead of :func:`evaluate`'s mean over them."""
+    angles = task.start_angles()
+    runs = np.repeat(candidates, len(angles), axis=0)
+    hips = np.tile(angles, (len(candidates), 1))
+    plain = task.model_copy(update={"evaluation_starts": 1, "start_noise_deg": 0.0})
+    return evaluate(runs, plain, robot, threads=threads, hip_angles=hips)
 
 
 def main() -> None:
@@ -65,6 +91,13 @@ def main() -> None:
         help="score each candidate as the mean of this many fresh perturbed starts",
     )
     parser.add_argument("--start-degrees", type=positive_float, default=ROBUST_DEGREES)
+    parser.add_argument(
+        "--statistic",
+        choices=["mean", "worst"],
+        default="mean",
+        help="with --resample-starts: a candidate's loss is the loss of its runs' mean "
+        "behaviour (mean) or its worst run's loss (worst: every start must get there)",
+    )
     parser.add_argument("--check-every", type=positive_int, default=100)
     args = parser.parse_args()
     try:
@@ -93,22 +126,20 @@ def main() -> None:
                     "start_noise_seed": 10_000 + generation,
                 }
             )
-        behaviors = evaluate(candidates, task, robot, threads=args.threads)
-        if args.objective == "around":
-            loss = behaviors.d_edge + behaviors.d_end
-        elif args.objective == "staged":  # the light counts once the edge is reached
-            loss = behaviors.d_edge + np.where(behaviors.d_edge < 1.0, behaviors.d_end, 10.0)
-        elif args.objective == "end":
-            # stay on the way around: keep passing near the edge at T/2
-            loss = behaviors.d_end + np.maximum(behaviors.d_edge - 1.0, 0.0)
+        if args.resample_starts and args.statistic == "worst":
+            runs = evaluate_runs(candidates, task, robot, args.threads)
+            losses = objective_loss(args.objective, runs).reshape(len(candidates), -1)
+            loss = losses.max(axis=1)
+            behaviors = runs.take(np.arange(len(candidates)) * args.resample_starts)
         else:
-            loss = -behaviors.fitness
+            behaviors = evaluate(candidates, task, robot, threads=args.threads)
+            loss = objective_loss(args.objective, behaviors)
         strategy.tell(list(candidates), list(loss))
         i = int(np.argmin(loss))
         if loss[i] < best_loss:
             best_loss, best = float(loss[i]), candidates[i].copy()
             print(
-                f"gen {generation:4d} {time.time() - start:6.0f}s d_edge "
+                f"gen {generation:4d} {time.time() - start:6.0f}s loss {loss[i]:.2f} d_edge "
                 f"{behaviors.d_edge[i]:.2f} d_end {behaviors.d_end[i]:.2f} "
                 f"fitness {behaviors.fitness[i]:.4f} max_y {behaviors.max_y[i]:.2f}",
                 flush=True,

@@ -44,7 +44,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.calibrate import LEARNABILITY_CONDITIONS, held_out_spearman
+from prefevo.calibrate import FIXED_SIZE, LEARNABILITY_CONDITIONS, held_out_spearman
 from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
@@ -140,7 +140,7 @@ def main() -> None:
         )
         print("condition   hidden  " + "  ".join(f"m={m:<4d}" for m in args.shown))
         for condition in LEARNABILITY_CONDITIONS:
-            for hidden in [1] if condition in ("linear", "gp") else args.hidden:
+            for hidden in [1] if condition in FIXED_SIZE else args.hidden:
                 rhos = [
                     held_out_spearman(
                         behaviors,
@@ -153,7 +153,7 @@ def main() -> None:
                     )
                     for m in args.shown
                 ]
-                shown = "-" if condition in ("linear", "gp") else hidden
+                shown = "-" if condition in FIXED_SIZE else hidden
                 print(f"{condition:11s} {shown:>6}  " + "  ".join(f"{r:6.2f}" for r in rhos))
         return
     order = rng.permutation(len(chosen))
@@ -168,13 +168,13 @@ def main() -> None:
     scaled = (target - target.min()) / (target.max() - target.min())
     for condition in LEARNABILITY_CONDITIONS:
         x = features(behaviors, "half", condition)
-        for hidden in [1] if condition in ("linear", "gp") else args.hidden:
+        for hidden in [1] if condition in FIXED_SIZE else args.hidden:
             config = UserModelConfig(condition=condition, hidden=hidden)
             model = learned_model(config, seed=args.seed)
             model.fit_scaling(x)
             model.train(x[train], scaled[train], args.iterations)
             rho = spearmanr(model.predict(x[test]), target[test]).statistic
-            shown = "-" if condition in ("linear", "gp") else hidden
+            shown = "-" if condition in FIXED_SIZE else hidden
             print(f"{condition:11s} {shown:>6}  {rho:.2f}")
 
 

@@ -27,7 +27,7 @@ def test_the_factory_gives_the_gp_and_the_grid_seeds_stay_theirs():
     assert isinstance(learned_model(GP_CONFIG, 1), GaussianProcessUserModel)
     assert GP in LEARNED_CONDITIONS and ORACLE not in LEARNED_CONDITIONS
     # a grid trial's seed depends on its condition's index: the new one goes last
-    assert CONDITIONS[:4] == ("mlp", "linear", "no-compass", "oracle") and CONDITIONS[-1] == GP
+    assert CONDITIONS[:5] == ("mlp", "linear", "no-compass", "oracle", GP)
 
 
 def test_it_learns_a_smooth_score_from_thirty_two_policies():

@@ -164,6 +164,23 @@ def test_find_reference_with_fresh_starts_saves_the_mean_as_it_goes(tmp_path):
     assert np.load(out).shape == (40,)
 
 
+def test_find_reference_worst_of_the_starts_scores_no_better_than_their_mean(tmp_path):
+    """--statistic worst: the same first generation, from the same starts, scored by
+    each candidate's worst run, can only score worse than by the runs' mean."""
+    world = tmp_path / "w.toml"
+    world.write_text('name = "s"\nbase = "v2"\n[task]\nsteps = 40\n')
+
+    def first_loss(statistic: str) -> float:
+        done = run("find_reference.py", "--world-file", world, "--generations", "1",
+                   "--popsize", "4", "--resample-starts", "3", "--start-degrees", "5",
+                   "--statistic", statistic, "--out", tmp_path / f"{statistic}.npy")  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        (line,) = [line for line in done.stdout.splitlines() if line.startswith("gen    0")][:1]
+        return float(line.split("loss ")[1].split()[0])
+
+    assert first_loss("worst") > first_loss("mean")
+
+
 def test_compare_calibrations_tests_each_arm(tmp_path):
     import json
 

@@ -47,7 +47,9 @@ from prefevo.world import World
 
 LEARNABILITY_SHOWN = (16, 32, 64)
 """Shown policies the learnability check trains on (a trial shows one per round)."""
-LEARNABILITY_CONDITIONS = ("mlp", "linear", "no-compass", "gp")
+LEARNABILITY_CONDITIONS = ("mlp", "linear", "no-compass", "gp", "ensemble")
+FIXED_SIZE = ("linear", "gp", "ensemble")
+"""The learned models whose size the ``hidden`` setting does not change."""
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,14 @@ from pydantic import (
 from prefevo.errors import ConfigError, format_validation_error
 from prefevo.robot.parameters import RobotParameters
 from prefevo.task import Task
-from prefevo.vocabulary import Combine, Condition, StopRule, Strategy, VariantName
+from prefevo.vocabulary import (
+    UNCERTAIN_CONDITIONS,
+    Combine,
+    Condition,
+    StopRule,
+    Strategy,
+    VariantName,
+)
 from prefevo.world import DEFAULT_WORLD, LEGACY_WORLD, WORLDS, world_named
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
@@ -130,10 +137,10 @@ class TrialConfig(BaseModel):
             raise ValueError("preference variants need a population of at least 2")
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
-        if self.query_strategy == "uncertain-best" and self.user_model != "gp":
+        if self.query_strategy == "uncertain-best" and self.user_model not in UNCERTAIN_CONDITIONS:
             raise ValueError(
                 "query_strategy = uncertain-best needs a model that knows its uncertainty: "
-                'user_model = "gp"'
+                + " or ".join(f'user_model = "{name}"' for name in UNCERTAIN_CONDITIONS)
             )
         return self
 

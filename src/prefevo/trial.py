@@ -33,6 +33,7 @@ from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.trial_result import TrialResult
 from prefevo.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
 from prefevo.users.base import User
+from prefevo.users.ensemble import EnsembleUserModel
 from prefevo.users.gp import GaussianProcessUserModel
 from prefevo.users.model import (
     ORACLE,
@@ -330,7 +331,8 @@ class Trial:
             elif self.config.query_strategy == "random":
                 new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
             elif self.config.query_strategy == "uncertain-best":
-                assert isinstance(self.model, GaussianProcessUserModel)  # (the config's)
+                # (the config's: a model that knows its uncertainty)
+                assert isinstance(self.model, (GaussianProcessUserModel, EnsembleUserModel))
                 inputs = self._features(self.population.as_behaviors())
                 predicted, std = self.model.predict(inputs), self.model.predict_std(inputs)
                 new_row = self._show(UncertainAmongBest.pick(predicted, std, unseen))
@@ -353,7 +355,7 @@ class Trial:
             model.fit_scaling(inputs)
 
     def _model(self) -> LearnedModel:
-        assert isinstance(self.model, (UserModel, GaussianProcessUserModel))
+        assert isinstance(self.model, (UserModel, GaussianProcessUserModel, EnsembleUserModel))
         return self.model
 
     # --- results and checkpoints ------------------------------------------------------

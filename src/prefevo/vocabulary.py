@@ -13,7 +13,7 @@ VariantName = Literal["fs", "ppl", "fs-ppl"]
 VARIANTS: tuple[VariantName, ...] = ("fs", "ppl", "fs-ppl")
 """The paper's three search variants (section 2), in its order."""
 
-Condition = Literal["mlp", "linear", "no-compass", "oracle", "gp"]
+Condition = Literal["mlp", "linear", "no-compass", "oracle", "gp", "ensemble"]
 PAPER_CONDITIONS: tuple[Condition, ...] = ("mlp", "linear", "no-compass")
 """The learned user models of Fig. 3 (a), (b) and (c)."""
 ORACLE: Condition = "oracle"
@@ -22,9 +22,15 @@ upper bound of what learning can give, shown beside the learned models."""
 GP: Condition = "gp"
 """A Gaussian process user model (prefevo.users.gp), beyond the paper: a learner made
 for few examples, with its own uncertainty."""
-LEARNED_CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, GP)
+ENSEMBLE: Condition = "ensemble"
+"""An ensemble of five 6-16-1 networks (prefevo.users.ensemble), beyond the paper: its
+members' mean predicts, their disagreement is its uncertainty."""
+LEARNED_CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, GP, ENSEMBLE)
 """Every user model that learns from the user's answers."""
-CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE, GP)
+UNCERTAIN_CONDITIONS: tuple[Condition, ...] = (GP, ENSEMBLE)
+"""The user models that know their uncertainty (``predict_std``), for the query
+strategy ``uncertain-best``."""
+CONDITIONS: tuple[Condition, ...] = (*PAPER_CONDITIONS, ORACLE, GP, ENSEMBLE)
 """Every user-model condition; a grid trial's seed depends on its index here, so a
 new condition goes at the end (the stored grids' seeds stay theirs)."""
 

@@ -55,6 +55,7 @@ CONDITION_TITLES: dict[str | None, str] = {
     "mlp": "user model with one hidden layer of three neurons (Fig. 3a)",
     "linear": "user model with no hidden layer (Fig. 3b)",
     "gp": "Gaussian process user model (ARD RBF kernel and noise), beyond the paper",
+    "ensemble": "ensemble of five 6-16-1 user models (mean and spread), beyond the paper",
     "no-compass": "user model with a hidden layer, denied the compass input (Fig. 3c)",
     ORACLE: "oracle user model, the surrogate's own rule (the upper bound of learning)",
     PERSON_USER: "a person's preferences instead of the surrogate's (prefevo serve)",

@@ -25,6 +25,7 @@ from sklearn.neural_network import MLPRegressor
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
 from prefevo.vocabulary import (
     CONDITIONS,
+    ENSEMBLE,
     GP,
     LEARNED_CONDITIONS,
     ORACLE,
@@ -34,6 +35,7 @@ from prefevo.vocabulary import (
 )
 
 if TYPE_CHECKING:
+    from prefevo.users.ensemble import EnsembleUserModel
     from prefevo.users.gp import GaussianProcessUserModel
 
 __all__ = [
@@ -179,16 +181,21 @@ class UserModel(StandardizedInputs):
         return self._net
 
 
-LearnedModel = Union[UserModel, "GaussianProcessUserModel"]
-"""A user model that learns from the answers, of either kind."""
+LearnedModel = Union[UserModel, "GaussianProcessUserModel", "EnsembleUserModel"]
+"""A user model that learns from the answers, of any kind."""
 
 
 def learned_model(config: UserModelConfig, seed: int) -> LearnedModel:
     """The user model of ``config.condition``: the paper's networks (:class:`UserModel`)
-    or the Gaussian process (:class:`prefevo.users.gp.GaussianProcessUserModel`), both
-    with the same interface."""
+    the Gaussian process (:class:`prefevo.users.gp.GaussianProcessUserModel`) or the
+    ensemble (:class:`prefevo.users.ensemble.EnsembleUserModel`), all with the same
+    interface."""
     if config.condition == GP:
         from prefevo.users.gp import GaussianProcessUserModel
 
         return GaussianProcessUserModel(config, seed)
+    if config.condition == ENSEMBLE:
+        from prefevo.users.ensemble import EnsembleUserModel
+
+        return EnsembleUserModel(config, seed)
     return UserModel(config, seed)
