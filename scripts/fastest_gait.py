@@ -12,7 +12,9 @@ its walk), when two runs 1e-9 apart part by 1 cm, and its feet's contact rate.
 ``--no-touch`` holds the weights of the four touch inputs at zero, so that the
 controller has no contact feedback (an open-loop gait, with a clock where the world
 has one): is the sensitivity in the controller's touch loop, or in the body and the
-floor?
+floor? ``--open-loop`` (a world with a clock) holds every sensor's weights at zero:
+the clock alone drives the legs, a periodic target trajectory with no feedback at all,
+so that what the instrument then measures belongs to the body and the floor.
 
     python scripts/fastest_gait.py --world v2 --json docs/robustness/fastest-v2.json
     python scripts/fastest_gait.py --world-file experiments/worlds/v2-clock1.toml --no-touch
@@ -29,12 +31,13 @@ import numpy as np
 from prefevo.argtypes import add_world_options, chosen_world, positive_int
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.evaluate import evaluate
+from prefevo.robot.parameters import PAPER_INPUTS
 from prefevo.robustness import measure
 
 TOUCH_INPUTS = 4
 
 
-def fastest(world, generations: int, popsize: int, seed: int, no_touch: bool):
+def fastest(world, generations: int, popsize: int, seed: int, no_touch: bool, open_loop: bool):
     """The fastest controller CMA-ES meets on displacement alone, and its distance."""
     import cma
 
@@ -42,6 +45,8 @@ def fastest(world, generations: int, popsize: int, seed: int, no_touch: bool):
     mask = np.ones((N_MOTORS, world.robot.n_inputs))
     if no_touch:
         mask[:, :TOUCH_INPUTS] = 0.0
+    if open_loop:  # only the clock's two inputs, after the paper's ten, keep weights
+        mask[:, :PAPER_INPUTS] = 0.0
     mask = mask.ravel()
     strategy = cma.CMAEvolutionStrategy(
         np.zeros(world.robot.n_weights), 1.0, {"popsize": popsize, "seed": seed, "verbose": -9}
@@ -68,6 +73,9 @@ def main() -> int:
     parser.add_argument("--draws", type=positive_int, default=4)
     parser.add_argument("--starts", type=positive_int, default=10)
     parser.add_argument("--no-touch", action="store_true", help="no contact feedback")
+    parser.add_argument(
+        "--open-loop", action="store_true", help="no sensor feedback: the clock alone (needs one)"
+    )
     parser.add_argument("--json", metavar="FILE", help="also write every number here")
     args = parser.parse_args()
     try:
@@ -76,8 +84,11 @@ def main() -> int:
         print("this script needs the 'cma' package: pip install 'prefevo[search]'", file=sys.stderr)
         return 2
     world = chosen_world(args)
+    if args.open_loop and not world.robot.has_clock:
+        print(f"--open-loop needs a world with a clock; {world.name} has none", file=sys.stderr)
+        return 2
     task, distance, genome = fastest(
-        world, args.generations, args.popsize, args.seed, args.no_touch
+        world, args.generations, args.popsize, args.seed, args.no_touch, args.open_loop
     )
     (found,) = measure(
         genome[None], ["fastest"], task, world.robot, draws=args.draws, starts=args.starts
@@ -86,7 +97,7 @@ def main() -> int:
     def share(metres: float) -> str:
         return f"{metres / found.displacement:.3f}" if found.displacement > 0 else "n/a"
 
-    touch = " without touch" if args.no_touch else ""
+    touch = " open-loop" if args.open_loop else " without touch" if args.no_touch else ""
     print(
         f"{world.name}{touch}: the fastest of {args.generations} generations walks "
         f"{distance:.2f} m in {task.steps} steps; its end moves (share of the walk) "
@@ -100,6 +111,7 @@ def main() -> int:
         out = {
             "world": world.name,
             "no_touch": args.no_touch,
+            "open_loop": args.open_loop,
             "generations": args.generations,
             "popsize": args.popsize,
             "seed": args.seed,

@@ -237,3 +237,14 @@ def test_fastest_gait_measures_the_fastest_controller_it_met(tmp_path):
     assert found["robustness"]["displacement"] == pytest.approx(found["distance"])
     assert set(found["robustness"]["start_spread"]) == {"0.1", "0.5", "2"}
     assert run("fastest_gait.py", "--world", "v9").returncode == 2
+    # --open-loop: only a clock's weights evolve, and a world without one is refused
+    clocked = tmp_path / "c.toml"
+    clocked.write_text('name = "c"\nbase = "v2"\n[robot]\nclock_hz = 1.0\n[task]\nsteps = 40\n')
+    args[1] = clocked
+    done = run("fastest_gait.py", *args, "--open-loop")
+    assert done.returncode == 0, done.stderr
+    assert "c open-loop: the fastest" in done.stdout
+    genome = np.array(json.loads(out.read_text())["genome"]).reshape(4, 12)
+    assert (genome[:, :10] == 0).all() and (genome[:, 10:] != 0).all()
+    refused = run("fastest_gait.py", "--world", "v2", "--open-loop")
+    assert refused.returncode == 2 and "needs a world with a clock" in refused.stderr
