@@ -181,6 +181,35 @@ def test_find_reference_worst_of_the_starts_scores_no_better_than_their_mean(tmp
     assert first_loss("worst") > first_loss("mean")
 
 
+def test_open_loop_body_drives_a_knee_body_by_its_clock(tmp_path):
+    """scripts/open_loop_body.py: the knee body has eight motors, the clock alone drives
+    them, and the instrument's shares come out; a bad --solref is refused in one line."""
+    import importlib.util
+
+    import numpy as np
+
+    spec = importlib.util.spec_from_file_location("open_loop_body", SCRIPTS / "open_loop_body.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    from prefevo.world import world_named
+
+    world = world_named("v2")
+    task = world.task.model_copy(update={"obstacles": (), "steps": 60})
+    knee = module.OpenLoopBody(task, world.robot, "knee", None)
+    paper = module.OpenLoopBody(task, world.robot, "paper", "0.1 3")
+    assert knee.model.nu == 8 and knee.n_weights == 16 and paper.model.nu == 4
+    assert (paper.end(np.zeros(8)) == paper.end(np.zeros(8))).all()  # deterministic
+    # with zero weights every target is 0: the robot stands, wherever its hips started
+    turned = paper.end(np.zeros(8), np.radians([0.5, -0.5, 0.5, -0.5]))
+    assert np.linalg.norm(turned - paper.start) < 0.05
+    done = run("open_loop_body.py", "--body", "knee", "--generations", "1", "--popsize", "4")
+    assert done.returncode == 0, done.stderr
+    assert "v2, knee body, solref default, seed 1, farthest: walks" in done.stdout
+    assert "start 0.5 deg" in done.stdout and "w 1e-9" in done.stdout
+    refused = run("open_loop_body.py", "--solref", "soft")
+    assert refused.returncode == 2 and "--solref must be two numbers" in refused.stderr
+
+
 def test_compare_calibrations_tests_each_arm(tmp_path):
     import json
 
