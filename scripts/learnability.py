@@ -17,7 +17,9 @@ scale of the models' held-out Spearman.
 4's scores of a full tournament among M of the policies (as ``prefevo calibrate``'s
 learnability, :func:`prefevo.calibrate.held_out_spearman`), scored on the others.
 With ``--target d-edge`` the models are trained on the M policies' -dEdge instead:
-what any rescaling of eq. 4's scores (Bradley-Terry's) could give at most.
+what any rescaling of eq. 4's scores (Bradley-Terry's) could give at most. With
+``--comparisons K`` each shown policy meets K earlier ones only, as a trial with
+``comparisons_per_policy = K`` asks: about K answers a policy instead of M.
 
 The robots are simulated in their trials' own world (robot and task). With
 ``--photosensors directional`` the same robots, in the same poses at T/2, are
@@ -44,6 +46,7 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
+from prefevo.argtypes import positive_int
 from prefevo.calibrate import FIXED_SIZE, LEARNABILITY_CONDITIONS, held_out_spearman
 from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
@@ -100,6 +103,13 @@ def main() -> None:
         help="with --shown: train on eq. 4's scores (the loop's) or on -dEdge itself (what-if)",
     )
     parser.add_argument(
+        "--comparisons",
+        type=positive_int,
+        metavar="K",
+        help="with --shown: each shown policy compared with K earlier ones only "
+        "(comparisons_per_policy), scores from the incomplete matrix",
+    )
+    parser.add_argument(
         "--oracle-noise", type=float, nargs="+", metavar="S", help="the noisy oracle's accuracy"
     )
     args = parser.parse_args()
@@ -134,6 +144,8 @@ def main() -> None:
         print(f"oracle_noise {sigma:g}: Spearman with -dEdge {np.mean(rhos):.2f}")
     if args.shown:
         trained_on = "eq. 4's scores" if args.target == "eq4" else "-dEdge itself (what-if)"
+        if args.comparisons and args.target == "eq4":
+            trained_on += f", {args.comparisons} comparisons a policy"
         print(
             f"{len(chosen)} distinct policies from {args.experiment}; {kind} photosensors; "
             f"trained on {trained_on}"
@@ -150,6 +162,7 @@ def main() -> None:
                         seed=args.seed,
                         iterations=args.iterations,
                         target=args.target,
+                        comparisons=args.comparisons,
                     )
                     for m in args.shown
                 ]

@@ -190,6 +190,17 @@ def test_held_out_spearman_learns_from_eq4_scores_or_from_the_distances():
         held_out_spearman(behaviors, "mlp", 40, target="ranks")  # type: ignore[arg-type]
 
 
+def test_held_out_spearman_learns_from_a_few_comparisons_a_policy():
+    """comparisons = k: eq. 4 on the incomplete matrix still teaches the model; with k
+    at least every earlier policy the tournament is full, and the answer eq. 4's."""
+    behaviors = synthetic_behaviors(120, seed=1)
+    full = held_out_spearman(behaviors, "mlp", 40, repeats=2, iterations=400)
+    few = held_out_spearman(behaviors, "mlp", 40, repeats=2, iterations=400, comparisons=3)
+    assert few > 0.6 and few != full
+    every = held_out_spearman(behaviors, "mlp", 40, repeats=2, iterations=400, comparisons=40)
+    assert every == full
+
+
 def test_a_world_with_a_clock_has_no_shipped_controllers_to_measure():
     from prefevo.calibrate import controller_fitness
 

@@ -38,7 +38,7 @@ def test_learnability_reports_each_model(full_store):
     )
     assert done.returncode == 0, done.stderr
     assert "60 distinct policies from t" in done.stdout
-    for condition in ("mlp", "linear", "no-compass", "gp"):
+    for condition in ("mlp", "linear", "no-compass", "gp", "ensemble"):
         assert any(line.split()[:1] == [condition] for line in done.stdout.splitlines())
 
 
@@ -53,9 +53,20 @@ def test_learnability_measures_what_m_shown_policies_teach(full_store):
     rows = [line.split() for line in lines[2:]]
     assert [row[:2] for row in rows] == [
         ["mlp", "3"], ["mlp", "8"], ["linear", "-"], ["no-compass", "3"], ["no-compass", "8"],
-        ["gp", "-"],
+        ["gp", "-"], ["ensemble", "-"],
     ]  # fmt: skip
     assert all(-1.0 <= float(value) <= 1.0 for row in rows for value in row[2:])
+    # --comparisons: each shown policy meets two earlier ones, and the table says so
+    fewer = run(
+        "learnability.py", full_store, "--experiment", "t", "--policies", "60",
+        "--iterations", "50", "--shown", "10", "--hidden", "3", "--comparisons", "2",
+    )  # fmt: skip
+    assert fewer.returncode == 0, fewer.stderr
+    assert "2 comparisons a policy" in fewer.stdout.splitlines()[0]
+    full_m10 = {tuple(row[:2]): row[2] for row in rows}
+    few_m10 = {tuple(row.split()[:2]): row.split()[2] for row in fewer.stdout.splitlines()[2:]}
+    assert set(few_m10) <= set(full_m10)
+    assert any(few_m10[key] != full_m10[key] for key in few_m10)  # other answers, other fits
 
 
 def test_model_agreement_reports_each_learned_cell(full_store):

@@ -42,7 +42,7 @@ from prefevo.robot.reference import barrier_genome, reference_genome
 from prefevo.robustness import reached_robustly, trial_robust_shares
 from prefevo.store import Store, StoreError
 from prefevo.users.model import UserModelConfig, features, learned_model
-from prefevo.users.preferences import scores
+from prefevo.users.preferences import pairs_for_new_policy, scores
 from prefevo.world import World
 
 LEARNABILITY_SHOWN = (16, 32, 64)
@@ -238,11 +238,18 @@ def held_out_spearman(
     repeats: int = 5,
     iterations: int = 2000,
     target: Literal["eq4", "d-edge"] = "eq4",
+    comparisons: int | None = None,
 ) -> float:
     """How well a user model learns dEdge from ``shown`` policies of ``behaviors``:
     trained on eq. 4's scores of a full tournament among them under eq. 8, the mean
     over ``repeats`` draws of the Spearman correlation of its predictions with
     -dEdge on the other policies.
+
+    ``comparisons = k`` (``comparisons_per_policy``): each shown policy, in turn, is
+    compared with k of those before it only (drawn as a trial draws them,
+    :func:`prefevo.users.preferences.pairs_for_new_policy`), and the scores are eq. 4
+    generalised to that incomplete matrix: what the model learns from about k answers
+    a policy instead of m.
 
     ``target = "d-edge"`` trains on -dEdge itself, scaled to [0, 1] over the shown
     policies, instead of eq. 4's scores: a what-if with the distances the answers
@@ -262,7 +269,14 @@ def held_out_spearman(
         # eq. 4 on a full tournament under eq. 8: P[i, j] = +1 if i is nearer the edge
         if target == "eq4":
             tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
-            y = scores(tournament)
+            if comparisons is None:
+                y = scores(tournament)
+            else:
+                answered = np.zeros(tournament.shape, dtype=bool)
+                for new_row in range(1, shown):
+                    for earlier, new in pairs_for_new_policy(new_row, comparisons, rng):
+                        answered[earlier, new] = answered[new, earlier] = True
+                y = scores(np.where(answered, tournament, 0.0), answered)
         else:
             nearness = -d_edge[train]
             y = (nearness - nearness.min()) / (np.ptp(nearness) or 1.0)  # all equal: all 0
