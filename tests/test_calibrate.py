@@ -41,7 +41,8 @@ def test_calibration_table_matches_its_trials(tmp_path):
         # the robust count at the last budget: 60-step walks reach no light robustly
         assert table["search"]["fs"]["5"]["reached_robustly"] == 0.0
         assert "reached_robustly" not in table["search"]["fs"]["3"]
-        assert set(table["learnability"]) == {"policies", "mlp", "linear", "no-compass", "gp"}
+        learned = {"mlp", "linear", "no-compass", "gp", "ensemble"}
+        assert set(table["learnability"]) == {"policies", *learned}
         for value in table["learnability"]["mlp"].values():
             assert -1.0 <= value <= 1.0
         assert table["controllers"]["reference"]["fitness"] > 0
