@@ -96,6 +96,22 @@ def test_bad_experiment_files(tmp_path):
         load_experiment(path)
 
 
+def test_trial_options_are_checked_for_each_cells_user_model(tmp_path):
+    """uncertain-best holds for the models that know their uncertainty: an experiment
+    of those loads (FS asks no queries), one with the paper's model is refused in a
+    line that names its cell."""
+    path = tmp_path / "uncertain.toml"
+    head = 'name = "u"\nvariants = ["fs", "fs-ppl"]\n'
+    trial = '[trial]\nquery_strategy = "uncertain-best"\n'
+    path.write_text(head + 'user_models = ["gp", "ensemble"]\n' + trial)
+    assert {t.config.query_strategy for t in grid(load_experiment(path))} == {"uncertain-best"}
+    path.write_text(head + 'user_models = ["gp", "mlp"]\n' + trial)
+    with pytest.raises(ConfigError) as info:
+        load_experiment(path)
+    (problem,) = info.value.problems
+    assert "(fs-ppl, mlp)" in problem and "uncertain-best needs" in problem
+
+
 def test_presets_are_valid():
     paper = preset("paper")
     assert paper.trials == 100 and len(grid(paper)) == 100 * 7

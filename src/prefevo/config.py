@@ -137,7 +137,11 @@ class TrialConfig(BaseModel):
             raise ValueError("preference variants need a population of at least 2")
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
-        if self.query_strategy == "uncertain-best" and self.user_model not in UNCERTAIN_CONDITIONS:
+        if (
+            self.variant != "fs"  # FS asks no queries
+            and self.query_strategy == "uncertain-best"
+            and self.user_model not in UNCERTAIN_CONDITIONS
+        ):
             raise ValueError(
                 "query_strategy = uncertain-best needs a model that knows its uncertainty: "
                 + " or ".join(f'user_model = "{name}"' for name in UNCERTAIN_CONDITIONS)

@@ -168,10 +168,22 @@ def experiment_from_dict(raw: Any, source: str = "experiment") -> ExperimentConf
         config = ExperimentConfig.model_validate(raw)
     except ValidationError as error:
         raise ConfigError(format_validation_error(error, prefix=source)) from None
-    try:  # the per-trial options must be valid TrialConfig fields
-        trial_config({**config.trial}, source=f"{source}: [trial]")
-    except ConfigError as error:
-        raise ConfigError(error.problems) from None
+    # the per-trial options must be valid TrialConfig fields, for every cell's variant
+    # and user model (an option may hold for some models only: uncertain-best)
+    cells = {
+        (variant, condition)
+        for variant in config.variants
+        for condition in ([None] if variant == "fs" else config.user_models)
+    }
+    for variant, condition in sorted(cells, key=str):
+        cell = variant if condition is None else f"{variant}, {condition}"
+        try:
+            trial_config(
+                {**config.trial, "variant": variant, "user_model": condition or "mlp"},
+                source=f"{source}: [trial] ({cell})",
+            )
+        except ConfigError as error:
+            raise ConfigError(error.problems) from None
     return config
 
 
