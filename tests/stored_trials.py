@@ -2,6 +2,7 @@
 
 from prefevo.config import trial_config
 from prefevo.driver import register_single_trial
+from prefevo.lockstep import run_trial
 from prefevo.workers import run_chunk, run_group
 
 
@@ -59,3 +60,11 @@ def small_experiment(name, trials=1, generations=4, chunk=2, steps=60, **more):
         "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
         **more,
     }
+
+
+def run_and_resume(config, at):
+    """The trial of ``config`` run whole, and run again from its checkpoint at
+    generation ``at``: the two results."""
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    return whole, run_trial(config, resume_from=checkpoints[at])

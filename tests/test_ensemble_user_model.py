@@ -6,10 +6,10 @@ import pytest
 from scipy.stats import spearmanr
 
 from prefevo.config import trial_config
-from prefevo.lockstep import run_trial
 from prefevo.users.ensemble import HIDDEN, MEMBERS, EnsembleUserModel
 from prefevo.users.model import UserModelConfig, learned_model
 from prefevo.vocabulary import CONDITIONS, ENSEMBLE, LEARNED_CONDITIONS, UNCERTAIN_CONDITIONS
+from stored_trials import run_and_resume
 
 CONFIG = UserModelConfig(condition="ensemble")
 
@@ -85,10 +85,7 @@ def test_a_trial_with_the_ensemble_runs_and_resumes_bit_for_bit(strategy):
             task={"steps": 60},
         )  # fmt: skip
     )
-    checkpoints = []
-    whole = run_trial(config, on_checkpoint=lambda gen, blob: checkpoints.append((gen, blob)))
+    whole, resumed = run_and_resume(config, at=4)
     assert whole.preferences, "the surrogate answered"
-    blob = next(b for g, b in checkpoints if g == 4)
-    resumed = run_trial(config, resume_from=blob)
     assert resumed.final_genomes.tobytes() == whole.final_genomes.tobytes()
     assert [r.best_d_end for r in resumed.records] == [r.best_d_end for r in whole.records]

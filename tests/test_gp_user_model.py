@@ -10,6 +10,7 @@ from prefevo.lockstep import run_trial
 from prefevo.users.gp import GaussianProcessUserModel
 from prefevo.users.model import UserModelConfig, learned_model
 from prefevo.vocabulary import CONDITIONS, GP, LEARNED_CONDITIONS, ORACLE
+from stored_trials import run_and_resume
 
 GP_CONFIG = UserModelConfig(condition="gp")
 
@@ -89,11 +90,8 @@ def test_a_trial_with_the_gp_user_model_runs_and_resumes_bit_for_bit(variant):
             task={"steps": 60},
         )
     )
-    checkpoints = []
-    whole = run_trial(config, on_checkpoint=lambda gen, blob: checkpoints.append((gen, blob)))
+    whole, resumed = run_and_resume(config, at=4)
     assert whole.preferences, "the surrogate answered"
-    generation, blob = next((g, b) for g, b in checkpoints if g == 4)
-    resumed = run_trial(config, resume_from=blob)
     assert resumed.final_genomes.tobytes() == whole.final_genomes.tobytes()
     assert [r.best_d_end for r in resumed.records] == [r.best_d_end for r in whole.records]
 

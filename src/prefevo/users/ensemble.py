@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from prefevo.users.model import StandardizedInputs, UserModel, UserModelConfig
+from prefevo.users.model import UserModel, UserModelConfig
 
 MEMBERS = 5
 """Networks in the ensemble."""
@@ -28,8 +28,9 @@ HIDDEN = 16
 """Hidden units of each member (the paper's network has 3)."""
 
 
-class EnsembleUserModel(StandardizedInputs):
-    """The :class:`prefevo.users.model.UserModel` interface on :data:`MEMBERS` networks."""
+class EnsembleUserModel:
+    """The :class:`prefevo.users.model.UserModel` interface on :data:`MEMBERS` networks
+    (each member standardises its inputs itself, as the paper's network does)."""
 
     def __init__(self, config: UserModelConfig, seed: int) -> None:
         self.config = config
@@ -47,11 +48,9 @@ class EnsembleUserModel(StandardizedInputs):
         self.members = [UserModel(member_config, int(s)) for s in seeds]
         self.iterations = 0
         self.trained = False
-        self._mean = self._scale = None  # StandardizedInputs: set by fit_scaling
 
     def fit_scaling(self, reference_inputs: np.ndarray) -> None:
-        """Fix the z-scores of the ensemble and of every member (the same)."""
-        super().fit_scaling(reference_inputs)
+        """Fix every member's z-scores (the same for all) from the first generation."""
         for member in self.members:
             member.fit_scaling(reference_inputs)
 
