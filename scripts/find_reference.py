@@ -51,6 +51,8 @@ def objective_loss(objective: str, behaviors: Behaviors) -> np.ndarray:
         return behaviors.d_edge + np.where(behaviors.d_edge < 1.0, behaviors.d_end, 10.0)
     if objective == "end":  # stay on the way around: keep passing near the edge at T/2
         return behaviors.d_end + np.maximum(behaviors.d_edge - 1.0, 0.0)
+    if objective == "light":  # the light alone, wherever the robot is at T/2
+        return behaviors.d_end
     return -behaviors.fitness
 
 
@@ -74,11 +76,12 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
         "--objective",
-        choices=["around", "staged", "end", "fitness"],
+        choices=["around", "staged", "end", "light", "fitness"],
         default="around",
         help="around: dEdge + dEnd; staged: dEdge, and dEnd once the edge is within 1 m at "
         "T/2 (for a slow robot that dEdge + dEnd stops in front of the barrier); end: dEnd "
-        "(polish a controller that goes around); fitness: eq. 1",
+        "(polish a controller that goes around); light: dEnd alone (phototaxis, e.g. in "
+        "experiments/worlds/v2-open.toml); fitness: eq. 1",
     )
     parser.add_argument("--task", help="task TOML file (default: the world's, or the paper's)")
     add_world_options(parser)  # default v1: the paper's task and v1's robot

@@ -13,6 +13,7 @@ from prefevo.robot.reference import reference_genome
 from prefevo.robustness import (
     REACHED_WITHIN,
     ROBUST_STARTS,
+    closest_approach,
     measure,
     reached_robustly,
     robust_shares,
@@ -79,6 +80,28 @@ def test_a_controller_that_stands_still_is_perfectly_robust(short_task):
     assert spreads == sorted(spreads) and spreads[-1] < 5e-3
     assert still.displacement < 0.05 and not still.robust
     assert still.contact_switches_per_s < 0.5  # the feet settle once, then stay down
+    # it stays at the start, 2.9 m from the barrier's near side (y = 3 - 0.1)
+    assert still.barrier_clearance == pytest.approx(2.9, abs=0.02)
+    (open_field,) = measure(
+        np.zeros((1, N_WEIGHTS)),
+        ["still"],
+        short_task.model_copy(update={"obstacles": ()}),
+        V1.robot,
+        draws=1,
+        starts=2,
+    )
+    assert (
+        open_field.barrier_clearance is None and summary([open_field])["barrier_clearance"] is None
+    )
+
+
+def test_the_closest_approach_is_to_the_boxes_side_and_corner(short_task):
+    (barrier,) = short_task.obstacles  # centre (0, 3), half sizes (4.5, 0.1)
+    poses = np.zeros((3, 2, 5, 7))
+    poses[0, :, 0, :2] = [(0.0, 0.0), (0.0, 2.5)]  # below the barrier: 0.4 from its side
+    poses[1, :, 0, :2] = [(7.5, 7.2), (7.5, 7.1)]  # beyond its corner (4.5, 3.1): a 3-4-5
+    poses[2, :, 0, :2] = [(1.0, 3.0), (9.0, 9.0)]  # inside it
+    assert closest_approach(poses, [barrier]) == pytest.approx([0.4, 5.0, 0.0])
 
 
 def test_the_v1_reference_is_chaotic(task):

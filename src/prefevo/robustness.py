@@ -18,6 +18,11 @@ For each controller, against its own unperturbed run:
   within :data:`REACHED_WITHIN` of the light (dEnd, eq. 7) and within it of the
   barrier's edge at T/2 (dEdge, eq. 6): the two things the paper's user and fitness
   care about;
+* **clearance**: how close the torso's centre comes to an obstacle (the barrier) in
+  the walks from the :data:`ROBUST_DEGREES` starts, the median of their closest
+  approaches (horizontal, to the box's side; the torso's half-width, 0.35 m, is
+  touching it): a walk that scrapes past the barrier's end leaves to each start the
+  question whether a leg catches it;
 * **divergence**: the first control step at which two runs 1e-9 apart (weights)
   are :data:`DIVERGENCE_METRES` apart (the torso's x, y), or None if never.
 
@@ -55,6 +60,8 @@ ROBUST_DEGREES = 0.5
 ROBUST_SHARE = 0.8
 REACHED_WITHIN = 1.0
 """Metres: "at the light" (dEnd) and "at the edge" (dEdge)."""
+CLEARANCE_POSE_EVERY = 5
+"""Control steps between the poses from which the closest approach is measured."""
 DIVERGENCE_METRES = 0.01
 DIVERGENCE_SCALE = 1e-9
 ROBUSTNESS_SEED = 23
@@ -126,6 +133,9 @@ class ControllerRobustness:
     contact_switches_per_s: float = 0.0
     """The gait's contact rate: how often a foot's touch sensor switches (on or off) per
     simulated second in the unperturbed run, the median over the four feet."""
+    barrier_clearance: float | None = None
+    """Metres: the median over the :data:`ROBUST_DEGREES` starts of the torso centre's
+    closest approach to an obstacle; None in a task without one."""
 
     @property
     def robust(self) -> bool:
@@ -172,7 +182,15 @@ def measure(
             hips.append(angles[degrees])
     per_controller = 1 + draws * len(WEIGHT_SCALES) + starts * len(START_DEGREES)
     behaviors = evaluate(
-        np.concatenate(rows), task, robot, threads=threads, hip_angles=np.concatenate(hips)
+        np.concatenate(rows),
+        task,
+        robot,
+        threads=threads,
+        hip_angles=np.concatenate(hips),
+        pose_every=CLEARANCE_POSE_EVERY if task.obstacles else None,
+    )
+    clearances = (
+        None if behaviors.poses is None else closest_approach(behaviors.poses, task.obstacles)
     )
     divergence = divergence_steps(genomes, task, robot, threads=threads)
     contacts = contact_rates(genomes, task, robot)
@@ -190,12 +208,15 @@ def measure(
             weight_spread[_key(scale)] = float(np.median(np.linalg.norm(part - base_end, axis=1)))
             cursor += draws
         start_spread, light_share, edge_share = {}, {}, {}
+        clearance = None
         for degrees in START_DEGREES:
             chosen = slice(first + cursor, first + cursor + starts)
             part = ends[cursor : cursor + starts]
             start_spread[_key(degrees)] = float(np.median(np.linalg.norm(part - base_end, axis=1)))
             light_share[_key(degrees)] = float(np.mean(behaviors.d_end[chosen] < REACHED_WITHIN))
             edge_share[_key(degrees)] = float(np.mean(behaviors.d_edge[chosen] < REACHED_WITHIN))
+            if clearances is not None and degrees == ROBUST_DEGREES:
+                clearance = float(np.median(clearances[chosen]))
             cursor += starts
         out.append(
             ControllerRobustness(
@@ -209,9 +230,21 @@ def measure(
                 edge_share=edge_share,
                 divergence_step=divergence[i],
                 contact_switches_per_s=contacts[i],
+                barrier_clearance=clearance,
             )
         )
     return out
+
+
+def closest_approach(poses: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
+    """``(n,)``: for each run of ``poses`` ``(n, frames, 5, 7)``, the least horizontal
+    distance from the torso's centre to any of the boxes ``obstacles`` (0 inside one)."""
+    xy = poses[:, :, 0, :2]
+    nearest = np.full(xy.shape[:2], np.inf)
+    for box in obstacles:
+        outside = np.maximum(np.abs(xy - np.asarray(box.center)) - np.asarray(box.half_size[:2]), 0)
+        nearest = np.minimum(nearest, np.hypot(outside[..., 0], outside[..., 1]))
+    return np.asarray(nearest.min(axis=1))
 
 
 def contact_rates(genomes: np.ndarray, task: Task, robot: RobotParameters) -> list[float]:
@@ -279,6 +312,8 @@ def summary(results: Sequence[ControllerRobustness]) -> dict[str, Any]:
         for k in results[0].start_spread
     }
     out["contact_switches_per_s"] = median([r.contact_switches_per_s for r in results])
+    clearances = [r.barrier_clearance for r in results if r.barrier_clearance is not None]
+    out["barrier_clearance"] = median(clearances) if clearances else None
     steps = [r.divergence_step for r in results]
     out["diverged"] = sum(s is not None for s in steps)
     out["reached_robustly"] = sum(r.robust for r in results)

@@ -232,7 +232,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 def format_table(results: list[Any]) -> str:
     """Two tables: how far the end moves, and what the perturbed runs reach."""
-    from prefevo.robustness import START_DEGREES, WEIGHT_SCALES
+    from prefevo.robustness import ROBUST_DEGREES, START_DEGREES, WEIGHT_SCALES
 
     def spread(metres: float, moved: float) -> str:
         share = f" ({metres / moved:.2f})" if moved > 0 else ""
@@ -248,18 +248,22 @@ def format_table(results: list[Any]) -> str:
         rows.append(cells)
     first = _lines(head, rows)
     head = ["controller"] + [f"light {d:g}" for d in START_DEGREES]
-    head += [f"edge {d:g}" for d in START_DEGREES] + ["parts at step", "contact/s", "robust"]
+    head += [f"edge {d:g}" for d in START_DEGREES]
+    head += ["parts at step", "contact/s", "clearance", "robust"]
     rows = []
     for r in results:
         cells = [r.label] + [f"{r.light_share[f'{d:g}']:.2f}" for d in START_DEGREES]
         cells += [f"{r.edge_share[f'{d:g}']:.2f}" for d in START_DEGREES]
         cells += ["never" if r.divergence_step is None else str(r.divergence_step)]
-        cells += [f"{r.contact_switches_per_s:.1f}", "yes" if r.robust else "no"]
+        clearance = "-" if r.barrier_clearance is None else f"{r.barrier_clearance:.2f}"
+        cells += [f"{r.contact_switches_per_s:.1f}", clearance, "yes" if r.robust else "no"]
         rows.append(cells)
     note = "end-position spread, metres (share of the walk's displacement), median over draws"
     shares = (
         "share of perturbed starts ending at the light (dEnd < 1 m) and at the edge at T/2; "
-        "contact/s: a foot's touch switches per second (median over the feet)"
+        "contact/s: a foot's touch switches per second (median over the feet); clearance: "
+        f"the torso centre's closest approach to the barrier, metres, median over the "
+        f"{ROBUST_DEGREES:g} deg starts (its half-width, 0.35 m, is touching)"
     )
     return f"{note}\n{first}\n\n{shares}\n{_lines(head, rows)}"
 
