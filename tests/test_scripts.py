@@ -221,6 +221,43 @@ def test_open_loop_body_drives_a_knee_body_by_its_clock(tmp_path):
     assert refused.returncode == 2 and "--solref must be two numbers" in refused.stderr
 
 
+def test_switch_controllers_is_the_plain_walk_when_both_are_the_same(tmp_path):
+    """scripts/switch_controllers.py: one controller twice walks evaluate's walk bit for
+    bit; after the switch the second controller walks on; bad input is refused."""
+    import importlib.util
+
+    import numpy as np
+
+    from prefevo.robot.evaluate import evaluate
+    from prefevo.robustness import start_angles
+    from prefevo.world import world_named
+
+    spec = importlib.util.spec_from_file_location("switch", SCRIPTS / "switch_controllers.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    world = world_named("v2")
+    task = world.task.model_copy(update={"steps": 60})
+    first, second = np.random.default_rng(4).uniform(-1, 1, size=(2, 40))
+    hips = start_angles(3, 0.5)
+    same = module.switched_walk(first, first, 30, task, world.robot, hips, {30, 60})
+    switched = module.switched_walk(first, second, 30, task, world.robot, hips, {30, 60})
+    plain = evaluate(np.repeat(first[None], 3, axis=0), task, world.robot, hip_angles=hips)
+    assert same[60].tobytes() == plain.position_end.tobytes()
+    assert switched[30].tobytes() == same[30].tobytes()
+    assert not np.array_equal(switched[60], same[60])
+    np.save(tmp_path / "a.npy", first)
+    weights = tmp_path / "a.npy"
+    done = run("switch_controllers.py", weights, weights, "--world", "v2",
+               "--switch", "20", "--steps", "40", "--report-every", "10")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "at the switch (step 20)" in done.stdout and done.stdout.count("of the light from") == 2
+    refused = run("switch_controllers.py", weights, tmp_path / "none.npy",
+                  "--switch", "50", "--steps", "40")  # fmt: skip
+    assert refused.returncode == 2
+    assert "--switch 50 must be below --steps 40" in refused.stderr
+    assert "none.npy" in refused.stderr and "Traceback" not in refused.stderr
+
+
 def test_compare_calibrations_tests_each_arm(tmp_path):
     import json
 
