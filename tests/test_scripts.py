@@ -258,6 +258,41 @@ def test_switch_controllers_is_the_plain_walk_when_both_are_the_same(tmp_path):
     assert "none.npy" in refused.stderr and "Traceback" not in refused.stderr
 
 
+def test_hidden_layer_bound_lays_out_its_weights_and_searches(tmp_path):
+    """scripts/hidden_layer_bound.py: the weights' layout (a recurrent network's
+    matrices in order), a network of zero weights stands still from a turned start, a
+    tiny search prints its robust count and saves the mean."""
+    import importlib.util
+
+    import numpy as np
+
+    from prefevo.world import world_named
+
+    spec = importlib.util.spec_from_file_location("bound", SCRIPTS / "hidden_layer_bound.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    network = module.HiddenLayerNetwork(10, 3, recurrent=True)
+    assert network.n_weights == 3 * 10 + 3 * 3 + 4 * 3
+    first, recurrence, second = network.matrices(np.arange(51.0)[None])
+    assert first[0, 0, 1] == 1 and recurrence[0, 0, 0] == 30 and second[0, 3, 2] == 50
+    world = world_named("v2")
+    task = world.task.model_copy(update={"steps": 40})
+    still = module.HiddenLayerNetwork(10, 3, recurrent=False)
+    hips = np.radians([[0.5, -0.5, 0.5, -0.5]])
+    d_edge, d_end = still.walk(np.zeros((1, still.n_weights)), task, world.robot, hips)
+    assert abs(d_end[0] - np.hypot(*task.target)) < 0.05  # it stays at the start
+    out = tmp_path / "mean.npy"
+    done = run("hidden_layer_bound.py", "--world-file", tmp_path / "w.toml")
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    (tmp_path / "w.toml").write_text('name = "s"\nbase = "v2"\n[task]\nsteps = 40\n')
+    done = run("hidden_layer_bound.py", "--world-file", tmp_path / "w.toml", "--hidden", "2",
+               "--recurrent", "--generations", "1", "--popsize", "4", "--starts", "2",
+               "--check-every", "1", "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "recurrent, 2 hidden units, 32 weights" in done.stdout
+    assert "mean at the light from" in done.stdout and np.load(out).shape == (32,)
+
+
 def test_compare_calibrations_tests_each_arm(tmp_path):
     import json
 
