@@ -95,6 +95,18 @@ def test_a_controller_that_stands_still_is_perfectly_robust(short_task):
     )
 
 
+def test_measuring_in_chunks_changes_nothing(short_task, monkeypatch):
+    import prefevo.robustness as robustness
+
+    genomes = random_genomes(np.random.default_rng(8), 3)
+    labels = ["a", "b", "c"]
+    whole = measure(genomes, labels, short_task, V1.robot, draws=1, starts=2)
+    monkeypatch.setattr(robustness, "MEASURE_CHUNK", 2)
+    chunked = measure(genomes, labels, short_task, V1.robot, draws=1, starts=2)
+    assert [r.as_dict() for r in chunked] == [r.as_dict() for r in whole]
+    assert [r.label for r in chunked] == labels
+
+
 def test_the_closest_approach_is_to_the_boxes_side_and_corner(short_task):
     (barrier,) = short_task.obstacles  # centre (0, 3), half sizes (4.5, 0.1)
     poses = np.zeros((3, 2, 5, 7))

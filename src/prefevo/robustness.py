@@ -62,6 +62,8 @@ REACHED_WITHIN = 1.0
 """Metres: "at the light" (dEnd) and "at the edge" (dEdge)."""
 CLEARANCE_POSE_EVERY = 5
 """Control steps between the poses from which the closest approach is measured."""
+MEASURE_CHUNK = 8
+"""Controllers simulated together by :func:`measure`."""
 DIVERGENCE_METRES = 0.01
 DIVERGENCE_SCALE = 1e-9
 ROBUSTNESS_SEED = 23
@@ -159,13 +161,34 @@ def measure(
     starts: int = ROBUST_STARTS,
     threads: int | None = None,
 ) -> list[ControllerRobustness]:
-    """The instrument on each genome of ``(n, 40)``; see the module."""
+    """The instrument on each genome of ``(n, 40)``; see the module. The genomes are
+    measured :data:`MEASURE_CHUNK` at a time (each robot's run does not depend on its
+    batch), so that the poses kept for the clearance stay small for a store's robots."""
+    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
+    if len(labels) != genomes.shape[0]:
+        raise ValueError(f"{len(labels)} labels for {genomes.shape[0]} controllers")
+    out: list[ControllerRobustness] = []
+    for first in range(0, genomes.shape[0], MEASURE_CHUNK):
+        chunk = slice(first, first + MEASURE_CHUNK)
+        out += _measure_chunk(
+            genomes[chunk], labels[chunk], task, robot, draws=draws, starts=starts, threads=threads
+        )
+    return out
+
+
+def _measure_chunk(
+    genomes: np.ndarray,
+    labels: Sequence[str],
+    task: Task,
+    robot: RobotParameters,
+    *,
+    draws: int,
+    starts: int,
+    threads: int | None,
+) -> list[ControllerRobustness]:
     from prefevo.robot.evaluate import evaluate
 
-    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
     n, n_weights = genomes.shape
-    if len(labels) != n:
-        raise ValueError(f"{len(labels)} labels for {n} controllers")
     rows: list[np.ndarray] = []  # every run of every controller, one batch
     hips: list[np.ndarray] = []
     rest = np.zeros((1, 4))
