@@ -20,8 +20,8 @@ For each controller, against its own unperturbed run:
   care about;
 * **clearance**: how close the torso's centre comes to an obstacle (the barrier) in
   the walks from the :data:`ROBUST_DEGREES` starts, the median of their closest
-  approaches (horizontal, to the box's side; the torso's half-width, 0.35 m, is
-  touching it): a walk that scrapes past the barrier's end leaves to each start the
+  approaches (horizontal, to the box's side; at v1's and v2's torso half-width,
+  0.35 m, the torso touches it): a walk that scrapes past the barrier's end leaves to each start the
   question whether a leg catches it;
 * **divergence**: the first control step at which two runs 1e-9 apart (weights)
   are :data:`DIVERGENCE_METRES` apart (the torso's x, y), or None if never.

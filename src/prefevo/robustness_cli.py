@@ -263,7 +263,7 @@ def format_table(results: list[Any]) -> str:
         "share of perturbed starts ending at the light (dEnd < 1 m) and at the edge at T/2; "
         "contact/s: a foot's touch switches per second (median over the feet); clearance: "
         f"the torso centre's closest approach to the barrier, metres, median over the "
-        f"{ROBUST_DEGREES:g} deg starts (its half-width, 0.35 m, is touching)"
+        f"{ROBUST_DEGREES:g} deg starts (at 0.35 v1's and v2's torso touches it)"
     )
     return f"{note}\n{first}\n\n{shares}\n{_lines(head, rows)}"
 
