@@ -133,15 +133,21 @@ def trial_seed(experiment_seed: int, variant: str, user_model: str | None, repli
     return int(sequence.generate_state(1, np.uint64)[0] >> np.uint64(1))
 
 
-def grid(config: ExperimentConfig) -> list[GridTrial]:
-    """Every trial of the experiment, in a fixed order."""
+def grid_cells(config: ExperimentConfig) -> list[tuple[str, str | None]]:
+    """The experiment's cells, (variant, user model), in grid order; FS has one cell,
+    with no user model."""
     cells: list[tuple[str, str | None]] = []
-    name: str
     for name in config.variants:
         if name == "fs":
             cells.append((name, None))
         else:
             cells.extend((name, condition) for condition in config.user_models)
+    return cells
+
+
+def grid(config: ExperimentConfig) -> list[GridTrial]:
+    """Every trial of the experiment, in a fixed order."""
+    cells = grid_cells(config)
     out: list[GridTrial] = []
     for replicate in range(config.trials):  # replicates outermost: partial grids are balanced
         for name, condition in cells:
@@ -170,12 +176,7 @@ def experiment_from_dict(raw: Any, source: str = "experiment") -> ExperimentConf
         raise ConfigError(format_validation_error(error, prefix=source)) from None
     # the per-trial options must be valid TrialConfig fields, for every cell's variant
     # and user model (an option may hold for some models only: uncertain-best)
-    cells = {
-        (variant, condition)
-        for variant in config.variants
-        for condition in ([None] if variant == "fs" else config.user_models)
-    }
-    for variant, condition in sorted(cells, key=str):
+    for variant, condition in sorted(set(grid_cells(config)), key=str):
         cell = variant if condition is None else f"{variant}, {condition}"
         try:
             trial_config(
