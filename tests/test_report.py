@@ -484,3 +484,34 @@ def test_a_trials_answers_are_a_persons_minutes(real_db, tmp_path, capsys):
     assert ppl["person_minutes_median"] == pytest.approx(ppl["answers_median"] * 5 / 60)
     text = (report.write_report(Store(timed, readonly=True), tmp_path / "rep").markdown).read_text()
     assert "5.0 s an answer, the median of the 24 answers a person gave" in text
+
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: The committed reports' numbers and the compact stores they were written from.
+COMMITTED_REPORTS = [
+    ("docs/replication/v2/report.json", "results/replication.db", "replication-v2"),
+    ("docs/replication/v2-learned/report.json", "results/replication-learned.db",
+     "replication-v2-learned"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("numbers", "db", "experiment"), COMMITTED_REPORTS)
+def test_the_committed_reports_are_the_committed_stores(numbers, db, experiment):
+    """The docs quote these JSON files; a store re-run or extended without its report
+    rewritten would leave them stale. Everything but the robust count is read from
+    the store alone (the robust count re-simulates, and its bits depend on the
+    processor), so it must agree exactly."""
+    with Store(ROOT / db, readonly=True) as store:
+        data = experiment_data.load(store, experiment)
+    fresh = experiment_data.report_numbers(data)
+    committed = json.loads((ROOT / numbers).read_text())
+
+    def without_robust(report_json):
+        report_json = json.loads(json.dumps(report_json))  # a deep copy, as JSON
+        for condition in report_json["conditions"]:
+            for cell in condition["variants"].values():
+                cell.pop("reached_robustly")
+        return report_json
+
+    assert without_robust(fresh) == without_robust(committed)
