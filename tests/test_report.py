@@ -367,6 +367,23 @@ def test_pictures_of_the_median_or_best_trial(hand_db, tmp_path, fake_show):
     assert "FS-PPL (mlp): trial" in md and "(median of 2)" in md
 
 
+def test_a_rewritten_report_keeps_only_the_pictures_it_shows(hand_db, tmp_path, fake_show):
+    """A report written over an earlier one whose median trials were others (the store
+    since extended) drops the earlier pictures, and leaves files it did not write alone."""
+    paths = tmp_path / "rep" / "paths"
+    paths.mkdir(parents=True)
+    earlier = paths / "paths-fs-all-trial999.png"
+    earlier.write_bytes(b"\x89PNG\r\n\x1a\nan earlier report's")
+    mine = paths / "notes.png"
+    mine.write_bytes(b"a person's own file")
+    with Store(hand_db, readonly=True) as store:
+        written = report.write_report(store, tmp_path / "rep")
+    shown = {p.split("/")[-1] for p in _images(written.markdown.read_text()) if "paths/" in p}
+    assert len(shown) == 4
+    assert {p.name for p in paths.glob("paths-*.png")} == shown
+    assert not earlier.exists() and mine.exists()
+
+
 def test_pick_trial_median_of_three():
     finals = [5.0, 1.0, 3.0]
     rows = [

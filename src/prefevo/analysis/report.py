@@ -193,6 +193,10 @@ def path_pictures(
         except Exception as error:  # another module's failure must not lose the report
             path, problem = None, f"{type(error).__name__}: {error}"
         pictures.append(Picture(cell, row, final, path, problem))
+    drawn = {picture.path.name for picture in pictures if picture.path is not None}
+    for earlier in out_dir.glob("paths-*-trial*.png"):
+        if earlier.name not in drawn:  # an earlier report's median trial: the page shows it no more
+            earlier.unlink()
     return pictures, None
 
 
