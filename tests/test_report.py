@@ -521,14 +521,10 @@ def test_the_committed_reports_are_the_committed_stores(numbers, db, experiment)
     processor), so it must agree exactly."""
     with Store(ROOT / db, readonly=True) as store:
         data = experiment_data.load(store, experiment)
-    fresh = experiment_data.report_numbers(data)
+    fresh = json.loads(json.dumps(experiment_data.report_numbers(data)))  # as --json prints it
     committed = json.loads((ROOT / numbers).read_text())
-
-    def without_robust(report_json):
-        report_json = json.loads(json.dumps(report_json))  # a deep copy, as JSON
+    for report_json in (fresh, committed):
         for condition in report_json["conditions"]:
             for cell in condition["variants"].values():
                 cell.pop("reached_robustly")
-        return report_json
-
-    assert without_robust(fresh) == without_robust(committed)
+    assert fresh == committed
