@@ -14,7 +14,7 @@ LOCK_TOOLS := .lock-tools
 LATEST := .venv-latest
 ALL_EXTRAS := dev,plot,cluster,web,explain,export,video,gym,search
 
-.PHONY: demo test lint typecheck pytest bench lock test-latest clean
+.PHONY: demo test lint typecheck pytest bench lock test-latest test-engines record-engine clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -57,8 +57,8 @@ lock:
 
 # The suite against the newest versions pyproject.toml allows, MuJoCo included, in an
 # environment of its own: what a release of a dependency would change. Not part of
-# .ci/run. Tests whose fixtures hold for the pinned engine fail here with a sentence
-# that names both engines.
+# .ci/run. Engine-bound tests are skipped here with the sentence that names the
+# fixtures' engines (their fixtures hold for the pinned engine); the bit-exact ones run.
 test-latest:
 	rm -rf $(LATEST)
 	$(PYTHON) -m venv $(LATEST)
@@ -66,7 +66,19 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
 		-e ".[$(ALL_EXTRAS)]"
 	$(LATEST)/bin/prefevo engine
-	$(LATEST)/bin/pytest -q
+	PREFEVO_UNLOCKED=1 $(LATEST)/bin/pytest -q
+
+# The engine-bound and bit-exact tests under every numpy SIMD level x OpenBLAS kernel
+# this processor can emulate, and which trials the kernel decides: a table
+# (tests/engines.py). Not part of .ci/run, where the machine's environment decides.
+test-engines: $(STAMP)
+	$(BIN)/python tests/engines.py matrix
+
+# Add the running engine to the fixtures once its tests pass (tests/engines.py): run
+# it under the environment to add (OPENBLAS_CORETYPE, NPY_DISABLE_CPU_FEATURES), then
+# check `git diff tests/data`.
+record-engine: $(STAMP)
+	$(BIN)/python tests/engines.py record
 
 clean:
 	rm -rf $(VENV) $(LATEST) $(LOCK_TOOLS) .pytest_cache .mypy_cache .ruff_cache

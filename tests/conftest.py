@@ -20,5 +20,6 @@ def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
 
 
-# engine-bound tests fail with a sentence under another engine (tests/engine_fixtures.py)
-from engine_fixtures import pytest_configure, pytest_runtest_makereport  # noqa: E402, F401
+# engine-bound tests are skipped with a sentence under an engine their fixtures do not
+# hold for (tests/engine_fixtures.py)
+from engine_fixtures import pytest_configure, pytest_runtest_setup  # noqa: E402, F401

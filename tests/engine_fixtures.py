@@ -1,48 +1,141 @@
-"""Fixtures that explain themselves: a test that compares bits with a stored result is
-marked ``engine_bound``; when it fails under another engine than the one its fixtures
-were made with (tests/data/fixture_engine.json), its failure is one sentence naming
-both engines and the way to upgrade, instead of a bare digest mismatch. Under the
-fixtures' own engine a failure is reported as it is: a real regression."""
+"""Fixtures keyed by the engine that decides their bits.
+
+A test that compares bits or a walk with something stored is marked ``engine_bound``
+(``engine_bound(learning=True)`` where the bits come through a trained user model, so
+that the BLAS kernel decides them too: prefevo.engine). It runs under the engines its
+fixtures were checked under (tests/data/fixture_engine.json, ``checked``) and is skipped
+elsewhere with one sentence that names the fixtures' engines, the running one and how a
+maintainer adds it (``make record-engine``, tests/engines.py). Under a checked engine a
+failure is a real regression and is reported as it is. Digests are kept per engine
+(:func:`expected_digest`): a digest test with none for the running engine is skipped
+the same way.
+
+What can be checked without a stored digest (a run twice gives the same bits, a
+resumed trial equals the uninterrupted one, the compiled step equals the numpy loop)
+is marked ``bit_exact`` and runs on every engine.
+
+Under ``PREFEVO_RECORD_ENGINE`` (``make record-engine``) nothing is skipped, and a digest
+test with no digest for the running engine records the one it computes into that file.
+"""
 
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from prefevo.engine import current_engine, engine_differences, engine_line
+from prefevo.engine import current_engine, deciding_for, engine_differences, engine_line
 
-FIXTURE_ENGINE_FILE = Path(__file__).parent / "data" / "fixture_engine.json"
-FIXTURE_ENGINE: dict[str, str] = json.loads(FIXTURE_ENGINE_FILE.read_text())["engine"]
+DATA = Path(__file__).parent / "data"
+FIXTURE_ENGINE_FILE = DATA / "fixture_engine.json"
+LEGACY_TRIALS_FILE = DATA / "legacy_v1_trials.json"
+_FIXTURES = json.loads(FIXTURE_ENGINE_FILE.read_text())
+FIXTURE_ENGINE: dict[str, str] = _FIXTURES["engine"]
+"""The engine that made the shipped controllers and the committed results."""
+CHECKED_ENGINES: list[dict[str, str]] = _FIXTURES["checked"]
+"""The engines under which every engine-bound test has been run and passed."""
+RECORD_ENV = "PREFEVO_RECORD_ENGINE"
 
 
-def engine_failure(fixture_engine: dict[str, str], engine: dict[str, str]) -> str | None:
-    """The sentence for an engine-bound failure under ``engine``; None where the engine
-    is the fixtures' own (the failure is then a regression and is shown as it is)."""
-    changes = engine_differences(fixture_engine, engine)
-    if not changes:
-        return None
-    return (
-        f"This test compares bits with fixtures made under {engine_line(fixture_engine)} "
-        f"(tests/data/fixture_engine.json), and this run uses another engine "
-        f"({'; '.join(changes)}): the bits differ by design, not by a bug here; run "
-        "`make test` (it installs the lock), or move the project to the new engine as "
-        "docs/upgrading.md says (pin it, re-find the controllers, regenerate the fixtures)."
+def engine_key(engine: Mapping[str, str | None], learning: bool) -> dict[str, str | None]:
+    """The entries of ``engine`` that decide a result that learns (or does not)."""
+    return {key: engine.get(key) for key in deciding_for(learning)}
+
+
+def matching(
+    fixtures: list[dict[str, Any]], engine: Mapping[str, str | None], learning: bool
+) -> dict[str, Any] | None:
+    """The first fixture (``{"engine": ..., ...}``) made under ``engine``'s deciding entries."""
+    key = engine_key(engine, learning)
+    for fixture in fixtures:
+        if engine_key(fixture["engine"], learning) == key:
+            return fixture
+    return None
+
+
+def no_fixture_sentence(
+    fixture_engines: list[Mapping[str, str | None]],
+    engine: Mapping[str, str | None],
+    learning: bool,
+) -> str:
+    """The one sentence of a skip: the fixtures' engines, the running one, the way on."""
+    others = sorted(
+        {"; ".join(engine_differences(e, engine, learning=learning)) for e in fixture_engines}
     )
+    return (
+        f"no fixture for this engine ({engine_line(engine, deciding_for(learning))}): the "
+        f"{len(fixture_engines)} fixture engines differ from it in "
+        f"{' | '.join(others) or 'nothing recorded'}; a maintainer adds this one with "
+        "`make record-engine` after checking its results (docs/upgrading.md)"
+    )
+
+
+def recording() -> Path | None:
+    path = os.environ.get(RECORD_ENV)
+    return Path(path) if path else None
+
+
+def expected_digest(name: str, digests: list[dict[str, Any]], actual: str, learning: bool) -> str:
+    """The digest stored for the running engine; the test is skipped where there is
+    none, except under ``make record-engine``, which records ``actual`` for it."""
+    engine = current_engine()
+    fixture = matching(digests, engine, learning)
+    if fixture is not None:
+        return str(fixture["sha256"])
+    path = recording()
+    if path is None:
+        pytest.skip(no_fixture_sentence([d["engine"] for d in digests], engine, learning))
+    recorded = json.loads(path.read_text()) if path.exists() else {}
+    recorded[name] = {"engine": engine_key(engine, learning), "sha256": actual}
+    path.write_text(json.dumps(recorded, indent=2, sort_keys=True))
+    return actual
+
+
+def add_engine(engine: Mapping[str, str], digests: Mapping[str, dict[str, Any]]) -> str:
+    """Write ``engine`` into the checked engines and ``digests`` (named by the stored
+    legacy trials' variants) into their files; what was added, in words."""
+    fixtures = json.loads(FIXTURE_ENGINE_FILE.read_text())
+    key = engine_key(engine, learning=True)
+    added = []
+    if matching(fixtures["checked"], key, learning=True) is None:
+        fixtures["checked"].append({"engine": key})
+        FIXTURE_ENGINE_FILE.write_text(json.dumps(fixtures, indent=2) + "\n")
+        added.append("the engine")
+    legacy = json.loads(LEGACY_TRIALS_FILE.read_text())
+    for stored in legacy:
+        name = legacy_name(stored)
+        if name in digests:
+            stored["digests"].append(digests[name])
+            added.append(f"the {name} digest")
+    LEGACY_TRIALS_FILE.write_text(json.dumps(legacy, indent=2) + "\n")
+    return ", ".join(added) or "nothing new"
+
+
+def legacy_name(stored: Mapping[str, Any]) -> str:
+    return f"legacy-v1-{json.loads(stored['config_json'])['variant']}"
 
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
-        "markers", "engine_bound: compares bits with fixtures made under one engine"
+        "markers",
+        "engine_bound(learning=False): compares bits or a walk with fixtures made under "
+        "the checked engines; skipped with a sentence under another one",
+    )
+    config.addinivalue_line(
+        "markers", "bit_exact: checks bits without a stored digest; runs on every engine"
     )
 
 
-@pytest.hookimpl(hookwrapper=True)
-def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # type: ignore[no-untyped-def]
-    outcome = yield
-    report = outcome.get_result()
-    if report.when == "call" and report.failed and item.get_closest_marker("engine_bound"):
-        sentence = engine_failure(FIXTURE_ENGINE, current_engine())
-        if sentence is not None:
-            report.longrepr = sentence
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    marker = item.get_closest_marker("engine_bound")
+    if marker is None or recording() is not None:
+        return
+    learning = bool(marker.kwargs.get("learning", False))
+    engine = current_engine()
+    checked = [fixture["engine"] for fixture in CHECKED_ENGINES]
+    if matching(CHECKED_ENGINES, engine, learning) is None:
+        pytest.skip(no_fixture_sentence(checked, engine, learning))

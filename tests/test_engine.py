@@ -7,7 +7,14 @@ import sqlite3
 
 import pytest
 
-from engine_fixtures import FIXTURE_ENGINE, engine_failure
+from engine_fixtures import (
+    CHECKED_ENGINES,
+    FIXTURE_ENGINE,
+    engine_key,
+    expected_digest,
+    matching,
+    no_fixture_sentence,
+)
 from prefevo.cli import main
 from prefevo.config import trial_config
 from prefevo.driver import run_experiment
@@ -50,7 +57,7 @@ def test_the_engine_names_every_deciding_version():
     assert engine_line({}) == NOT_RECORDED
     partial = engine_line({"mujoco": "4.0.1", "numpy": "2.4.6"})
     assert partial == (
-        "MuJoCo 4.0.1, numpy 2.4.6 (numpy SIMD, numba, scikit-learn, Python not recorded)"
+        "MuJoCo 4.0.1, numpy 2.4.6 (numpy SIMD, numba, scikit-learn, Python, BLAS not recorded)"
     )
 
 
@@ -145,7 +152,7 @@ def test_a_store_from_before_the_record_says_so_and_is_migrated(tmp_path, capsys
     assert code == 0
     (engine,) = json.loads(out)["engines"]
     assert engine["engine"] == (
-        "MuJoCo 4.0.1 (numpy, numpy SIMD, numba, scikit-learn, Python not recorded)"
+        "MuJoCo 4.0.1 (numpy, numpy SIMD, numba, scikit-learn, Python, BLAS not recorded)"
     )
     with sqlite3.connect(db) as raw:
         raw.execute("UPDATE trials SET mujoco_version = NULL, prefevo_version = NULL")
@@ -176,39 +183,83 @@ def test_report_export_and_show_say_which_engine_made_the_results(tmp_path, caps
     assert code == 0 and "re-simulated under another engine (MuJoCo 3.0.0 -> " in err
 
 
-def test_a_fixture_names_its_engine_when_another_one_runs():
-    assert engine_failure(FIXTURE_ENGINE, dict(FIXTURE_ENGINE)) is None  # a real regression
-    sentence = engine_failure(FIXTURE_ENGINE, {**FIXTURE_ENGINE, "mujoco": "9.9.9"})
-    assert sentence is not None and sentence.count(". ") == 0
-    assert f"made under MuJoCo {FIXTURE_ENGINE['mujoco']}" in sentence
+def test_a_missing_fixture_is_one_sentence_naming_both_engines():
+    running = {**FIXTURE_ENGINE, "blas": "OpenBLAS 1 Zen (numpy)", "mujoco": "9.9.9"}
+    fixtures = [CHECKED_ENGINES[0]["engine"], {**CHECKED_ENGINES[0]["engine"], "simd": "X"}]
+    sentence = no_fixture_sentence(fixtures, running, learning=True)
+    assert sentence.count(". ") == 0 and sentence.startswith("no fixture for this engine (")
+    assert "MuJoCo 9.9.9" in sentence and "BLAS OpenBLAS 1 Zen (numpy)" in sentence
     assert f"MuJoCo {FIXTURE_ENGINE['mujoco']} -> 9.9.9" in sentence
-    assert "docs/upgrading.md" in sentence
+    assert "numpy SIMD X -> " in sentence and "make record-engine" in sentence
+    # a result that trains no model is keyed without the BLAS kernel
+    assert "BLAS" not in no_fixture_sentence(fixtures, running, learning=False)
 
 
-def test_engine_bound_failures_are_explained_by_the_hook(pytester, monkeypatch):
+def test_digests_are_keyed_by_the_deciding_engine():
+    engine = {**FIXTURE_ENGINE, "blas": "OpenBLAS 1 SkylakeX (numpy)"}
+    digests = [{"engine": {**engine, "blas": "OpenBLAS 1 Haswell (numpy)"}, "sha256": "a"}]
+    assert matching(digests, engine, learning=True) is None
+    assert matching(digests, engine, learning=False) == digests[0]
+    assert matching(digests, {**engine, "simd": "X86_V2"}, learning=False) is None
+
+
+def test_engine_bound_tests_run_where_checked_and_are_skipped_elsewhere(pytester, monkeypatch):
     import engine_fixtures
 
-    monkeypatch.setattr(engine_fixtures, "FIXTURE_ENGINE", {**FIXTURE_ENGINE, "mujoco": "0.1"})
-    pytester.makeconftest(
-        "from engine_fixtures import pytest_configure, pytest_runtest_makereport  # noqa"
-    )
+    pytester.makeconftest("from engine_fixtures import pytest_configure, pytest_runtest_setup")
     pytester.makepyfile(
         """
         import pytest
 
         @pytest.mark.engine_bound
-        def test_bits():
+        def test_walk():
             assert "digest-a" == "digest-b"
+
+        @pytest.mark.engine_bound(learning=True)
+        def test_learned_bits():
+            assert True
 
         def test_plain():
             assert "digest-a" == "digest-b"
         """
     )
-    result = pytester.runpytest_inprocess("-p", "no:cacheprovider")
-    result.assert_outcomes(failed=2)
-    text = result.stdout.str()
-    assert "fixtures made under MuJoCo 0.1" in text
-    assert text.count("digest-a") >= 1  # the plain test's failure is shown as it is
+    here = {"engine": engine_key(current_engine(), learning=True)}
+    monkeypatch.delenv(engine_fixtures.RECORD_ENV, raising=False)
+    # under a checked engine a failure is a regression, shown as it is
+    monkeypatch.setattr(engine_fixtures, "CHECKED_ENGINES", [here])
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", "-rs")
+    result.assert_outcomes(failed=2, passed=1)
+    assert result.stdout.str().count("digest-a") >= 2
+    # only the BLAS kernel differs: the walk still runs, the learned bits are skipped
+    other_kernel = {"engine": {**here["engine"], "blas": "OpenBLAS 0 Sandybridge (numpy)"}}
+    monkeypatch.setattr(engine_fixtures, "CHECKED_ENGINES", [other_kernel])
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", "-rs")
+    result.assert_outcomes(failed=2, skipped=1)
+    assert "no fixture for this engine" in result.stdout.str()
+    # no checked engine is this one: both skipped, each with the sentence, counted
+    elsewhere = {"engine": {**here["engine"], "mujoco": "0.1"}}
+    monkeypatch.setattr(engine_fixtures, "CHECKED_ENGINES", [elsewhere])
+    result = pytester.runpytest_inprocess("-p", "no:cacheprovider", "-rs")
+    result.assert_outcomes(failed=1, skipped=2)
+    assert f"MuJoCo 0.1 -> {current_engine()['mujoco']}" in result.stdout.str()
+
+
+def test_a_digest_is_recorded_only_under_make_record_engine(tmp_path, monkeypatch):
+    import engine_fixtures
+
+    monkeypatch.delenv(engine_fixtures.RECORD_ENV, raising=False)
+    elsewhere = [{"engine": {**current_engine(), "numba": "0.0"}, "sha256": "old"}]
+    with pytest.raises(pytest.skip.Exception, match="numba 0.0 -> "):
+        expected_digest("t", elsewhere, "new", learning=False)
+    here = [{"engine": current_engine(), "sha256": "stored"}]
+    assert expected_digest("t", here, "new", learning=True) == "stored"  # compared, not recorded
+    record = tmp_path / "digests.json"
+    monkeypatch.setenv(engine_fixtures.RECORD_ENV, str(record))
+    assert expected_digest("t", elsewhere, "new", learning=False) == "new"
+    assert json.loads(record.read_text())["t"] == {
+        "engine": engine_key(current_engine(), learning=False),
+        "sha256": "new",
+    }
 
 
 def test_the_fixtures_engine_is_the_locks_mujoco():
@@ -216,3 +267,38 @@ def test_the_fixtures_engine_is_the_locks_mujoco():
 
     pins = (Path(__file__).parents[1] / "lock" / "pins.txt").read_text()
     assert f"mujoco=={FIXTURE_ENGINE['mujoco']}" in pins.splitlines()
+
+
+@pytest.mark.parametrize(("variant", "refused"), [("fs-ppl", True), ("fs", False)])
+def test_a_resume_under_another_blas_kernel_is_refused_only_where_it_decides(
+    tmp_path, capsys, variant, refused
+):
+    """The kernel decides a trial that trains a user model (the 6-3-1 network here), not
+    one that learns nothing: FS's resume goes on, FS-PPL's is refused in one line."""
+    db = tmp_path / "r.db"
+    raw = dict(variant=variant, seed=4, generations=12, population=6, latency=5)
+    raw.update(train_after_round=5, query_interval=2, task={"steps": 60})
+    with Store(db) as store:
+        trial_id = interrupted_trial(store, trial_config(raw))
+    other = "OpenBLAS 0.3.30 Sandybridge (numpy) + OpenBLAS 0.3.30 Sandybridge (scipy)"
+    assert other != current_engine()["blas"]
+    fake_recorded(db, trial_id, blas=other)
+    if refused:
+        with Store(db) as store, pytest.raises(EngineMismatch) as refusal:
+            store.mark_running(trial_id)
+        message = str(refusal.value)
+        assert f"BLAS {other} -> {current_engine()['blas']}" in message
+        assert len(message.splitlines()) == 1 and "--allow-engine-change" in message
+        with Store(db, readonly=True) as store:
+            assert store.engine_changes_of(trial_id) == []
+    else:
+        with Store(db) as store:
+            store.mark_running(trial_id)
+            assert store.engine_changes_of(trial_id) == []
+            assert store.engine_of(trial_id)["blas"] == other  # the record stays its own
+        assert (
+            engine_differences(
+                {**current_engine(), "blas": other}, current_engine(), learning=False
+            )
+            == []
+        )

@@ -69,6 +69,7 @@ def test_it_is_deterministic_and_its_seed_matters():
 
 
 @pytest.mark.parametrize("strategy", ["highest-score", "uncertain-best"])
+@pytest.mark.bit_exact
 def test_a_trial_with_the_ensemble_runs_and_resumes_bit_for_bit(strategy):
     config = trial_config(
         dict(

@@ -97,6 +97,7 @@ def test_return_is_eq_1_affine_and_ranks_like_fitness():
     assert fitness[0] != fitness[1]
 
 
+@pytest.mark.bit_exact
 def test_vector_env_is_bit_identical_per_environment():
     n, seed, noise = 3, 7, 4.0
     task = paper_task().model_copy(update={"steps": 60})

@@ -70,6 +70,7 @@ def test_result_shapes(short_task):
     assert ((b.fitness > 0) & (b.fitness <= 1)).all()
 
 
+@pytest.mark.bit_exact
 def test_bit_identical_whatever_batch_and_threads(short_task):
     genomes = random_genomes(np.random.default_rng(7), 9)
     alone = evaluate(genomes[4:5], short_task, threads=1)
@@ -142,6 +143,7 @@ def test_walking_into_the_barrier_is_worse_than_going_around(task):
     assert b.fitness[0] > b.fitness[1]
 
 
+@pytest.mark.bit_exact
 def test_controller_sum_is_the_sequential_loop_bit_for_bit():
     from prefevo.robot.controller import motor_outputs_reference
 
@@ -214,6 +216,7 @@ def _evaluate_plainly(genome: np.ndarray, task, robot=DEFAULT_ROBOT) -> dict[str
     }
 
 
+@pytest.mark.bit_exact
 def test_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task):
     # T = 250 spans several of the engine's summing windows and ends inside one.
     task = short_task.model_copy(update={"steps": 250})
@@ -238,6 +241,7 @@ def engine_path(request, monkeypatch):
 DIRECTIONAL = RobotParameters(photo_directional=True)
 
 
+@pytest.mark.bit_exact
 def test_directional_engine_equals_a_plain_per_robot_loop_bit_for_bit(short_task, engine_path):
     task = short_task.model_copy(update={"steps": 250})
     genomes = np.vstack([random_genomes(np.random.default_rng(12), 3) * 2, reference_genome()])
@@ -348,6 +352,7 @@ def test_fitness_steps_is_checked_and_left_out_of_the_paper_form():
 
 
 @pytest.mark.parametrize("robot", [DEFAULT_ROBOT, DIRECTIONAL], ids=["isotropic", "directional"])
+@pytest.mark.bit_exact
 def test_compiled_and_numpy_paths_give_the_same_bits(short_task, robot, monkeypatch):
     if evaluate_module._kernel() is None:
         pytest.skip("the compiled step is not available here")

@@ -225,6 +225,7 @@ def test_chunks_continue_a_trial_exactly():
     assert rest["result"].final_genomes.tobytes() == whole["result"].final_genomes.tobytes()
 
 
+@pytest.mark.bit_exact
 def test_sigkill_and_resume_gives_identical_results(tmp_path):
     raw = {**SMALL, "generations": 40, "chunk": 2, "task": {"steps": 100}}
     config_file = tmp_path / "exp.toml"

@@ -75,6 +75,7 @@ def test_bad_training_data_is_refused():
 
 
 @pytest.mark.parametrize("variant", ["ppl", "fs-ppl"])
+@pytest.mark.bit_exact
 def test_a_trial_with_the_gp_user_model_runs_and_resumes_bit_for_bit(variant):
     config = trial_config(
         dict(

@@ -60,6 +60,7 @@ def _numpy_step(xpos, xmat, sensordata, weights, target, directional):
 
 @needs_kernel
 @pytest.mark.parametrize("directional", [False, True])
+@pytest.mark.bit_exact
 def test_one_step_equals_the_numpy_formulas_bit_for_bit(directional):
     rng = np.random.default_rng(9)
     n = 5000

@@ -2,6 +2,7 @@
 dependency of the core and of every extra is locked, at a version inside its range,
 with hashes; and the pins of lock/pins.txt are what the lock holds."""
 
+import os
 import re
 import tomllib
 from pathlib import Path
@@ -78,9 +79,13 @@ def test_the_pins_are_what_the_lock_holds():
         assert versions == {str(next(iter(pin.specifier)).version)}, pin
 
 
-@pytest.mark.engine_bound
+@pytest.mark.skipif(
+    bool(os.environ.get("PREFEVO_UNLOCKED")),
+    reason="make test-latest runs the newest versions on purpose, not the lock",
+)
 def test_this_environment_runs_the_locked_engine():
-    """What make test installed is the lock (a stale .venv would test other bits)."""
+    """What make test installed is the lock (a stale .venv would test other bits). Not
+    engine-bound: a stale environment must fail here, not be skipped."""
     import mujoco
 
     (version, _, _), *_ = locked()["mujoco"]

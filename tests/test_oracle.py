@@ -61,6 +61,7 @@ def test_oracle_trial_gives_each_shown_policy_its_eq_4_score(variant):
     assert trial.result().records[-1].best_model_score <= 1.0
 
 
+@pytest.mark.bit_exact
 def test_oracle_trial_is_reproducible():
     a, b = Trial(small("fs-ppl")), Trial(small("fs-ppl"))
     for trial in (a, b):

@@ -70,6 +70,7 @@ def _plain_photo(xy: np.ndarray, light: tuple[float, float], falloff: float) -> 
     return 1.0 / (1.0 + (dx * dx + dy * dy) / (falloff * falloff))
 
 
+@pytest.mark.bit_exact
 def test_sensors_with_buffers_are_the_plain_formulas_bit_for_bit():
     # The simulation loop calls the sensors with out= and scratch= buffers and
     # fewer numpy calls; stored results stay reproducible only if the values are

@@ -38,6 +38,7 @@ def digest(result):
 
 
 @pytest.mark.parametrize("variant", ["fs", "ppl", "fs-ppl"])
+@pytest.mark.bit_exact
 def test_same_seed_same_trial(variant):
     assert digest(run_trial(small(variant))) == digest(run_trial(small(variant)))
 
@@ -46,6 +47,7 @@ def test_different_seed_different_trial():
     assert digest(run_trial(small(seed=1))) != digest(run_trial(small(seed=2)))
 
 
+@pytest.mark.bit_exact
 def test_resume_from_checkpoint_is_bit_identical():
     config = small("ppl", generations=9, checkpoint_every=3)
     checkpoints = {}
@@ -55,6 +57,7 @@ def test_resume_from_checkpoint_is_bit_identical():
     assert digest(resumed) == digest(whole)
 
 
+@pytest.mark.bit_exact
 def test_checkpoints_that_name_the_former_classes_still_resume():
     """Checkpoints written before the population and shown-policy classes moved to
     prefevo.trial_state reference prefevo.trial._Population and _Shown: they resume
@@ -264,6 +267,7 @@ def test_config_is_frozen():
         config.seed = 3  # type: ignore[misc]
 
 
+@pytest.mark.bit_exact
 def test_k_comparisons_per_policy_ask_fewer_answers_and_resume_bit_for_bit():
     """comparisons_per_policy = 2: each new policy meets two of those shown before
     (the first pair still meets once); the trial resumes from a checkpoint to the

@@ -5,39 +5,41 @@ from pathlib import Path
 
 import pytest
 
-from engine_fixtures import FIXTURE_ENGINE
+from engine_fixtures import LEGACY_TRIALS_FILE, expected_digest, legacy_name
 from prefevo import vocabulary
 from prefevo.config import stored_trial_config, trial_config
-from prefevo.engine import current_engine
+from prefevo.engine import learns
 from prefevo.errors import ConfigError
 from prefevo.lockstep import run_trial
 from prefevo.world import LEGACY_WORLD, WORLDS, world_named
 from test_trial import digest  # the same digest as the golden trials
 
-LEGACY = json.loads((Path(__file__).parent / "data" / "legacy_v1_trials.json").read_text())
+LEGACY = json.loads(LEGACY_TRIALS_FILE.read_text())
 """Two trials stored by prefevo before worlds had names (config JSON without a world or
-a robot), with the digest of their results as that version computed them on the
-fixtures' processor (``sha256``: numpy SIMD level X86_V4, tests/data/fixture_engine.json)
-and, under ``sha256_by_simd``, as this code computes them under MuJoCo 4.0.1 on a
-processor of another level (numpy's tanh differs in the last bit by level:
-prefevo.engine)."""
+a robot), with the digest of their results under each engine that decides them
+(``digests``): the first as that version computed them on the machine that stored them
+(numpy SIMD level X86_V4, OpenBLAS's SkylakeX kernel), the others as this code computes
+them under the engines ``make record-engine`` added (tests/engine_fixtures.py). The FS
+trial trains no user model, so the BLAS kernel is not part of its key."""
 
 
-def expected_digest(stored):
-    simd = current_engine()["simd"]
-    if simd == FIXTURE_ENGINE["simd"]:
-        return stored["sha256"]
-    return stored.get("sha256_by_simd", {}).get(simd, f"no digest stored for {simd}")
+def _legacy_case(stored):
+    learning = json.loads(stored["config_json"])["variant"] != "fs"
+    return pytest.param(
+        stored, marks=pytest.mark.engine_bound(learning=learning), id=legacy_name(stored)
+    )
 
 
-@pytest.mark.engine_bound
-@pytest.mark.parametrize("stored", LEGACY, ids=lambda s: json.loads(s["config_json"])["variant"])
+@pytest.mark.parametrize("stored", [_legacy_case(s) for s in LEGACY])
 def test_a_trial_stored_before_worlds_reruns_bit_for_bit(stored):
     assert "world" not in json.loads(stored["config_json"])
     config = stored_trial_config(stored["config_json"])
     assert config.world == LEGACY_WORLD
     assert config.robot == world_named("v1").robot
-    assert digest(run_trial(config)) == expected_digest(stored)
+    actual = digest(run_trial(config))
+    learning = learns(config.variant, config.user_model)
+    assert learning == (config.variant != "fs")
+    assert actual == expected_digest(legacy_name(stored), stored["digests"], actual, learning)
 
 
 def test_the_light_vocabulary_names_every_world():

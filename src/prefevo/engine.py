@@ -11,7 +11,17 @@ the choices differ in the last bit. Measured: a stored 6-generation v1 trial
 best dEnd 3e-15 m from what the machine that made it computed (a level 4, AVX-512,
 machine: the level 2 and 3 paths both give other bits), and with level 3 switched
 off (``NPY_DISABLE_CPU_FEATURES=X86_V3``) 2e-12 m from it; the walk's chaos grows
-such differences to metres. So ``simd`` is part of the engine. So each stored trial keeps
+such differences to metres. So ``simd`` is part of the engine.
+
+The BLAS library is too, for a trial that learns: training a user model runs matrix
+products through OpenBLAS (numpy's and scipy's), and OpenBLAS picks its kernel for
+the processor at run time, or takes the one ``OPENBLAS_CORETYPE`` names. Measured
+(``make test-engines``): a v1 FS-PPL trial with the 6-3-1 network trained under the
+Haswell kernel ends with other bits than under SkylakeX, on the same processor and
+the same numpy SIMD level, while FS trials and trials with the oracle user model give
+the same bits under every kernel: they multiply no matrices through BLAS. So ``blas``
+decides only a trial whose user model learns (:func:`learns`), and a resume is
+refused on it only there. So each stored trial keeps
 :func:`current_engine` as it was when the trial first ran, and a trial, an experiment
 or a web session is resumed or extended under another engine only when asked to
 (:class:`EngineMismatch`; the flag ``--allow-engine-change`` records the change in
@@ -42,18 +52,23 @@ from typing import Any
 
 #: The entries that decide bits, in the order they are shown; a resume under another
 #: value of any of these is refused.
-DECIDING = ("mujoco", "numpy", "simd", "numba", "scikit_learn", "python")
+DECIDING = ("mujoco", "numpy", "simd", "numba", "scikit_learn", "python", "blas")
+
+#: The deciding entries that decide only a trial that learns a user model (see the
+#: module): a trial that learns nothing is compared on the others.
+LEARNING_ONLY = ("blas",)
 
 #: Recorded and shown, not compared (see the module).
 SHOWN_ONLY = ("control_step", "prefevo")
 
-_LABELS = {
+ENGINE_LABELS = {
     "mujoco": "MuJoCo",
     "numpy": "numpy",
     "simd": "numpy SIMD",
     "numba": "numba",
     "scikit_learn": "scikit-learn",
     "python": "Python",
+    "blas": "BLAS",
     "control_step": "control step",
     "prefevo": "prefevo",
 }
@@ -75,6 +90,7 @@ def current_engine() -> dict[str, str]:
         "scikit_learn": _version_of("sklearn"),
         # the minor version picks the wheels; a patch release changes no arithmetic
         "python": ".".join(platform.python_version_tuple()[:2]),
+        "blas": blas_kernels(),
         "control_step": "compiled" if fused_kernel() is not None else "numpy",
         "prefevo": code_version(),
     }
@@ -101,6 +117,49 @@ def numpy_simd() -> str:
     return " ".join(found) or "baseline"
 
 
+def blas_kernels() -> str:
+    """numpy's and scipy's BLAS as threadpoolctl finds them loaded: library, version
+    and the kernel it runs (``OpenBLAS 0.3.31 SkylakeX (numpy) + OpenBLAS 0.3.30
+    SkylakeX (scipy)``). scipy's is loaded here if it is not yet, so that the record does not
+    depend on what the process happened to import before."""
+    try:
+        import scipy.linalg  # noqa: F401  (loads scipy's BLAS)
+        from threadpoolctl import threadpool_info
+    except ImportError:
+        return "unknown"
+    parts = []
+    for owner in ("numpy", "scipy"):
+        for library in threadpool_info():
+            if library.get("user_api") != "blas":
+                continue
+            if f"{owner}.libs" not in library.get("filepath", "") and (
+                f"/{owner}/" not in library.get("filepath", "")
+            ):
+                continue
+            name = {"openblas": "OpenBLAS", "mkl": "MKL", "blis": "BLIS"}.get(
+                library.get("internal_api", ""), library.get("internal_api", "BLAS")
+            )
+            kernel = library.get("architecture") or "kernel unknown"
+            parts.append(f"{name} {library.get('version')} {kernel} ({owner})")
+            break
+    return " + ".join(parts) or "unknown"
+
+
+def learns(variant_name: str, user_model: str) -> bool:
+    """Whether a trial of this variant and user-model condition trains a model on its
+    user's answers, so that the BLAS kernel decides its bits (the module)."""
+    from prefevo.variants import variant
+    from prefevo.vocabulary import LEARNED_CONDITIONS
+
+    return variant(variant_name).uses_user and user_model in LEARNED_CONDITIONS
+
+
+def deciding_for(learning: bool) -> tuple[str, ...]:
+    """The entries that decide the bits of a trial that learns (all of
+    :data:`DECIDING`) or of one that does not (all but :data:`LEARNING_ONLY`)."""
+    return DECIDING if learning else tuple(k for k in DECIDING if k not in LEARNING_ONLY)
+
+
 def _version_of(module_name: str) -> str:
     try:
         module = importlib.import_module(module_name)
@@ -109,43 +168,54 @@ def _version_of(module_name: str) -> str:
     return str(getattr(module, "__version__", "unknown"))
 
 
-def engine_line(engine: Mapping[str, str | None] | None) -> str:
+def engine_line(engine: Mapping[str, str | None] | None, keys: tuple[str, ...] = DECIDING) -> str:
     """One line for people: ``MuJoCo 4.0.1, numpy 2.4.6, ...``; what a store from
-    before the record lacks is said so."""
-    if not engine or not any(engine.get(key) for key in DECIDING):
+    before the record lacks is said so. ``keys``: the deciding entries to name (those
+    of a result that trains no model leave out the BLAS library: :func:`deciding_for`)."""
+    if not engine or not any(engine.get(key) for key in keys):
         return NOT_RECORDED
     parts = []
-    for key in DECIDING:
+    for key in keys:
         value = engine.get(key)
         if value:
-            parts.append(f"{_LABELS[key]} {value}")
+            parts.append(f"{ENGINE_LABELS[key]} {value}")
     step = engine.get("control_step")
     if step:
         parts.append(f"{step} control step")
     line = ", ".join(parts)
-    missing = [_LABELS[key] for key in DECIDING if not engine.get(key)]
+    missing = [ENGINE_LABELS[key] for key in keys if not engine.get(key)]
     if missing:
         line += f" ({', '.join(missing)} not recorded)"
     return line
 
 
-def engine_differences(recorded: Mapping[str, str | None], current: Mapping[str, str]) -> list[str]:
+def engine_differences(
+    recorded: Mapping[str, str | None],
+    current: Mapping[str, str | None],
+    *,
+    learning: bool = True,
+) -> list[str]:
     """The deciding entries on which ``recorded`` and ``current`` differ, as
     ``MuJoCo 4.0.1 -> 4.1.0``; an entry the record lacks (an older store) is not
-    compared."""
+    compared, nor, where ``learning`` is false (a trial that trains no user model),
+    the BLAS library."""
     changes = []
-    for key in DECIDING:
+    for key in deciding_for(learning):
         then = recorded.get(key)
         if then and then != current.get(key):
-            changes.append(f"{_LABELS[key]} {then} -> {current.get(key)}")
+            changes.append(f"{ENGINE_LABELS[key]} {then} -> {current.get(key)}")
     return changes
 
 
 def mismatch_message(
-    what: str, recorded: Mapping[str, str | None], current: Mapping[str, str]
+    what: str,
+    recorded: Mapping[str, str | None],
+    current: Mapping[str, str],
+    *,
+    learning: bool = True,
 ) -> str:
     """The one line that refuses a resume: both engines, and the way on."""
-    changes = "; ".join(engine_differences(recorded, current))
+    changes = "; ".join(engine_differences(recorded, current, learning=learning))
     return (
         f"{what} was made under {engine_line(recorded)}, and this environment runs "
         f"another engine ({changes}): its bits would not continue the same search. "

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from prefevo import code_version
-from prefevo.engine import current_engine, engine_differences, mismatch_message
+from prefevo.engine import current_engine, engine_differences, learns, mismatch_message
 from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.records import GENERATION_FIELDS
 from prefevo.store_reader import StoreError, StoreReader, TrialRow
@@ -168,18 +168,22 @@ class Store(StoreReader):
         """The trial's work starts (or resumes) in this process: its engine is recorded
         when it first runs, and checked against this process's when it resumes
         (:class:`EngineMismatch`, unless the store allows the change, which is then
-        appended to the trial's record)."""
+        appended to the trial's record). The BLAS library is compared only for a
+        trial that learns a user model: it decides no other trial's bits."""
         engine = current_engine()
         with self.transaction() as db:
+            learning = self._learns(self.trial(trial_id).config_json)
             recorded = self.engine_of(trial_id)
             latest = self.latest_engine_of(trial_id)  # after a forced change, the new one
             (done,) = db.execute(
                 "SELECT generations_done FROM trials WHERE id = ?", (trial_id,)
             ).fetchone()
             started = done > 0 or self.checkpoint(trial_id) is not None
-            changes = engine_differences(latest, engine) if started else []
+            changes = engine_differences(latest, engine, learning=learning) if started else []
             if changes and not self.allow_engine_change:
-                raise EngineMismatch(mismatch_message(f"trial {trial_id}", latest, engine))
+                raise EngineMismatch(
+                    mismatch_message(f"trial {trial_id}", latest, engine, learning=learning)
+                )
             if changes:
                 history = self.engine_changes_of(trial_id)
                 history.append({"at": time.time(), "changes": changes, "engine": engine})
@@ -212,11 +216,21 @@ class Store(StoreReader):
             if row.generations_done == 0 and row.status != "done":
                 continue
             latest = self.latest_engine_of(row.id)
-            if engine_differences(latest, engine):
+            learning = self._learns(row.config_json)
+            if engine_differences(latest, engine, learning=learning):
                 return mismatch_message(
-                    f"experiment {experiment!r} (its trial {row.id})", latest, engine
+                    f"experiment {experiment!r} (its trial {row.id})",
+                    latest,
+                    engine,
+                    learning=learning,
                 )
         return None
+
+    @staticmethod
+    def _learns(config_json: str) -> bool:
+        """Whether the stored trial trains a user model (its bits then go through BLAS)."""
+        config = json.loads(config_json)
+        return learns(config.get("variant", "fs"), config.get("user_model", "mlp"))
 
     def save_chunk(
         self,
