@@ -11,6 +11,7 @@ have appeared (no ``-wal``/``-shm``, no half-written output).
 from __future__ import annotations
 
 import hashlib
+import json
 import os
 import shutil
 import sqlite3
@@ -257,13 +258,36 @@ def test_the_refusal_names_what_it_found(name, says, files, tmp_path, monkeypatc
 
 
 def test_readers_leave_no_side_files(files, tmp_path, monkeypatch, capsys):
-    """A store in WAL mode, read by report: no -wal or -shm appear beside it."""
+    """A store in WAL mode, read by report: no -wal or -shm appear beside it. The first
+    report stores the held-out outcomes it computed (once the reader has closed); a
+    report that finds them stored leaves the file byte for byte."""
     shutil.copytree(files, tmp_path / "case")
     monkeypatch.chdir(tmp_path / "case")
     before = _state(tmp_path / "case")
     assert _run(["report", "t.db", "--json"]) == 0
-    assert _state(tmp_path / "case") == before
+    stored = _state(tmp_path / "case")
+    assert set(stored) == set(before) and stored["t.db"] != before["t.db"]
+    assert _run(["report", "t.db", "--json"]) == 0
+    assert _state(tmp_path / "case") == stored
+    assert _run(["report", "t.db", "--json", "--no-robust"]) == 0
+    assert _state(tmp_path / "case") == stored
     capsys.readouterr()
+
+
+def test_a_read_only_store_is_reported_with_its_outcomes_unstored(
+    files, tmp_path, monkeypatch, capsys
+):
+    shutil.copytree(files, tmp_path / "case")
+    monkeypatch.chdir(tmp_path / "case")
+    before = _state(tmp_path / "case")
+    assert _run(["report", "readonly.db", "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["held_out"]["starts"] == 20
+    assert (
+        err.startswith("prefevo report: held-out outcomes not stored (")
+        and len(err.splitlines()) == 1
+    )
+    assert _state(tmp_path / "case") == before
 
 
 def test_a_blank_sqlite_file_becomes_a_store(tmp_path, monkeypatch, capsys):

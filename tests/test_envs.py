@@ -306,4 +306,7 @@ def test_docs_example_runs_as_written():
     lines = done.stdout.splitlines()
     assert lines[0].startswith("reference") and "fitness 0.5872" in lines[0]
     assert "prefers reference" in done.stdout
+    assert "reference from 20 held-out starts: mean dEnd 4.78, at the light from 2 of 20" in (
+        done.stdout
+    )
     assert re.search(r"8 robots, one mujoco.batch call a step", done.stdout)

@@ -77,15 +77,17 @@ def test_report_of_a_real_experiment(real_db, tmp_path):
         assert f"### {condition}: " in md
         assert f"figures/fig3-t-{condition}.png" in md
         assert f'src="figures/fig3-t-{condition}.png"' in page
-    assert md.count("| variant | finished trials | final dEnd, mean ± s.e.m. |") == 3
-    assert md.count("| FS vs PPL | 2 vs 2 |") == 3
-    assert md.count("| FS vs FS-PPL | 2 vs 2 |") == 3
+    assert md.count("| variant | finished trials | held-out dEnd, mean ± s.e.m. |") == 3
+    assert md.count("Tests on the held-out outcome (mean dEnd from the held-out starts):") == 3
+    assert md.count("The same tests from the exact start only") == 3
+    assert md.count("| FS vs PPL | 2 vs 2 |") == 6  # held-out, and from the exact start
+    assert md.count("| FS vs FS-PPL | 2 vs 2 |") == 6
     assert "small n (2 vs 2): the smallest p these sizes allow is 0.333" in md
     assert "| all |  | 0 | 0 | 14 | 0 | 14 |" in md  # trial counts by status
     assert '"generations": 4' in md  # the experiment's configuration
     assert "mujoco" in md and "| 14 |" in md  # versions and machine of the 14 trials
-    # the same tables in both: three conditions' two each, statuses, engines, versions
-    assert page.count("<table>") == md.count("\n|---|") == 9
+    # the same tables in both: three conditions' three each, statuses, engines, versions
+    assert page.count("<table>") == md.count("\n|---|") == 12
     assert md.count("| reached robustly |") == 3 and "Every trial that ran was made under" in md
     for image in _images(md):  # every picture is where the report says, relative
         assert (out / image).is_file(), image
@@ -97,21 +99,73 @@ def test_report_of_a_real_experiment(real_db, tmp_path):
         assert "Pictures of robot paths are unavailable" in md
 
 
+def fake_held_out(db, values):
+    """Store held-out outcomes by hand: ``values`` maps a cell (variant, user model) to
+    the held-out mean dEnd of its done trials, in their order (each start ends there)."""
+    from prefevo.engine import current_engine, deciding_for
+
+    engine = {k: current_engine()[k] for k in deciding_for(False)}
+    with Store(db) as store:
+        rows, seen = [], {}
+        for trial in store.trials():
+            key = (trial.variant, trial.user_model if trial.variant != "fs" else None)
+            if trial.status != "done" or key not in values:
+                continue
+            value = values[key][seen.setdefault(key, 0)]
+            seen[key] += 1
+            d_ends = np.full(20, value)
+            rows.append(
+                {
+                    "trial_id": trial.id, "generation": trial.generations_done, "starts": 20,
+                    "degrees": 0.5, "mean_d_end": value, "share": float(np.mean(d_ends < 1)),
+                    "d_ends": d_ends, "engine": engine, "computed": 0.0,
+                }
+            )  # fmt: skip
+        store.save_held_out(rows)
+
+
+HAND_HELD_OUT = {
+    ("fs", None): [4.0, 2.0],
+    ("ppl", "mlp"): [6.0, 5.0],
+    ("ppl", "linear"): [1.5],
+    ("fs-ppl", "mlp"): [0.5, 0.25],
+}
+
+
 def test_numbers_in_the_table_by_hand(hand_db, tmp_path, fake_show):
-    with Store(hand_db, readonly=True) as store:
+    db = tmp_path / "hand.db"
+    db.write_bytes(hand_db.read_bytes())
+    fake_held_out(db, HAND_HELD_OUT)
+    with Store(db, readonly=True) as store:
         files = report.write_report(store, tmp_path / "rep", reached_below=2.5)
     md = files.markdown.read_text()
-    # FS (3, 1), PPL (2, 6), FS-PPL (0.5, 0.25): means, s.e.m., shares below 2.5; the
-    # hand-made robots have zero weights: they stand still and reach nothing robustly
-    # (FS asks no answers; each hand-made preference trial asked one, 3 s)
-    assert "| FS | 2 | 2.000 ± 1.000 | 2.000 | 1.000 | 1/2 (50%) | 0/2 | - | - | 1 |" in md
-    assert "| PPL | 2 | 4.000 ± 2.000 | 4.000 | 2.000 | 1/2 (50%) | 0/2 | 1 | 0.1 | 1 |" in md
-    assert "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 0.250 | 2/2 (100%) | 0/2 | 1 | 0.1 | 1 |" in md
-    assert "reached target (dEnd \\< 2.5)" in md
-    assert "| FS vs PPL | 2 vs 2 | 1 | 0.667 | -0.50 (large) |" in md
-    assert "| FS vs FS-PPL | 2 vs 2 | 4 | 0.333 | +1.00 (large) |" in md
+    # held-out FS (4, 2), PPL (6, 5), FS-PPL (0.5, 0.25); from the exact start FS (3, 1),
+    # PPL (2, 6), FS-PPL (0.5, 0.25): means, s.e.m., shares below 2.5; (FS asks no
+    # answers; each hand-made preference trial asked one, 3 s)
+    assert (
+        "| FS | 2 | 3.000 ± 1.000 | 3.000 | 0% | 0/2 | 2.000 ± 1.000 | 2.000 | 1.000 "
+        "| 1/2 (50%) | - | - | 1 |"
+    ) in md
+    assert (
+        "| PPL | 2 | 5.500 ± 0.500 | 5.500 | 0% | 0/2 | 4.000 ± 2.000 | 4.000 | 2.000 "
+        "| 1/2 (50%) | 1 | 0.1 | 1 |"
+    ) in md
+    assert (
+        "| FS-PPL | 2 | 0.375 ± 0.125 | 0.375 | 100% | 2/2 | 0.375 ± 0.125 | 0.375 | 0.250 "
+        "| 2/2 (100%) | 1 | 0.1 | 1 |"
+    ) in md
+    assert "reached from the exact start (dEnd \\< 2.5)" in md
+    mlp = md.split("### mlp: ")[1].split("### linear: ")[0]
+    held_out, exact = mlp.split("Tests on the held-out outcome")[1].split(
+        "from the exact start only"
+    )
+    # on the held-out outcome FS ends nearer than PPL; from the exact start, farther
+    assert "| FS vs PPL | 2 vs 2 | 0 | 0.333 | -1.00 (large) |" in held_out
+    assert "| FS vs FS-PPL | 2 vs 2 | 4 | 0.333 | +1.00 (large) |" in held_out
+    assert "| FS vs PPL | 2 vs 2 | 1 | 0.667 | -0.50 (large) |" in exact
+    assert "| FS vs FS-PPL | 2 vs 2 | 4 | 0.333 | +1.00 (large) |" in exact
     # a single finished trial has no s.e.m.
-    assert "| PPL | 1 | 5.000 (s.e.m. n/a, n = 1) |" in md
+    assert "| PPL | 1 | 1.500 (s.e.m. n/a, n = 1) | 1.500 | 0% | 0/1 | 5.000 (s.e.m. n/a" in md
     assert "not complete (1 running, 1 pending)" in md
     assert "| FS-PPL | mlp | 0 | 0 | 2 | 1 | 3 |" in md
     assert "Failed trials (1)" in md and "RuntimeError: simulated | failure" in md
@@ -119,19 +173,34 @@ def test_numbers_in_the_table_by_hand(hand_db, tmp_path, fake_show):
     assert "oracle" not in md  # no oracle trials, no oracle rows, tests or words
 
 
+def test_without_the_held_out_outcome_the_tests_say_they_are_from_the_exact_start(
+    hand_db, tmp_path, fake_show
+):
+    with Store(hand_db, readonly=True) as store:
+        files = report.write_report(store, tmp_path / "rep", robust=False)
+    md = files.markdown.read_text()
+    assert "The held-out outcome was not computed (--no-robust)." in md
+    assert "Tests on the exact start's final dEnd" in md
+    assert "| FS | 2 | n/a | n/a | n/a | n/a | 2.000 ± 1.000 |" in md
+
+
 def test_oracle_rows_and_tests_by_hand(oracle_db, tmp_path, fake_show):
+    """The oracle's rows and pairs, tested on the exact start's numbers (the held-out
+    outcome left out: test_numbers_in_the_table_by_hand tests it by hand)."""
     with Store(oracle_db, readonly=True) as store:
-        files = report.write_report(store, tmp_path / "rep")
+        files = report.write_report(store, tmp_path / "rep", robust=False)
     md = files.markdown.read_text()
     mlp, linear = md.split("### mlp: ")[1].split("### linear: ")
     linear = linear.split("## Robot paths")[0]
     # each oracle row under its variant's, in both conditions: PPL (oracle) finals
     # (1.5, 0.5), FS-PPL (oracle) (0.2, 0.1, 0.3) and one pending; reached: below 1
     ppl_oracle = (
-        "| PPL (oracle) | 2 | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) | 0/2 | 1 | 0.1 | 0 |"
+        "| PPL (oracle) | 2 | n/a | n/a | n/a | n/a | 1.000 ± 0.500 | 1.000 | 0.500 | 1/2 (50%) "
+        "| 1 | 0.1 | 0 |"
     )
     fs_ppl_oracle = (
-        "| FS-PPL (oracle) | 3 | 0.200 ± 0.058 | 0.200 | 0.100 | 3/3 (100%) | 0/3 | 1 | 0.1 | 1 |"
+        "| FS-PPL (oracle) | 3 | n/a | n/a | n/a | n/a | 0.200 ± 0.058 | 0.200 | 0.100 "
+        "| 3/3 (100%) | 1 | 0.1 | 1 |"
     )
     rows = [line for line in mlp.splitlines() if line.startswith("| FS") or "| PPL" in line]
     assert [r.split(" | ")[0] for r in rows[:5]] == [
@@ -186,14 +255,25 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
         got = mlp["variants"][key]
         assert set(got) == {
             "n", "mean", "sem", "reached", "reached_robustly", "answers_median",
-            "person_minutes_median",
+            "person_minutes_median", "held_out_mean", "held_out_median", "held_out_sem",
+            "held_out_share",
         }  # fmt: skip
+        # the hand-made robots have zero weights: from every held-out start they stand
+        # 6 m from v1's light
+        assert got["held_out_median"] == pytest.approx(6.0, abs=1e-3)
+        assert got["held_out_share"] == 0.0 and got["reached_robustly"] == 0.0
         assert got["n"] == n
         assert got["mean"] == pytest.approx(mean)
         assert got["sem"] == pytest.approx(sem)
         assert got["reached"] == pytest.approx(reached)
     # one finished trial: its s.e.m. does not exist
-    assert linear["variants"]["ppl"] == {
+    single = linear["variants"]["ppl"]
+    assert single.pop("held_out_sem") is None
+    assert (
+        single.pop("held_out_mean") == single.pop("held_out_median") == pytest.approx(6, abs=1e-3)
+    )
+    assert single.pop("held_out_share") == 0.0
+    assert single == {
         "n": 1,
         "mean": 5.0,
         "sem": None,
@@ -202,7 +282,14 @@ def test_report_json_by_hand(oracle_db, capsys, tmp_path, monkeypatch):
         "answers_median": 1.0,  # each hand-made trial asked one answer: 3 s
         "person_minutes_median": 0.05,
     }
-    tests = {(t["a"], t["b"]): t for t in mlp["tests"]}
+    # the tests are on the held-out outcome (here all ties: every robot stands still);
+    # the exact start's are beside them
+    assert mlp["outcome"] == "held-out"
+    assert all(t["p"] == 1.0 for t in mlp["tests"])
+    assert [(t["a"], t["b"]) for t in mlp["tests"]] == [
+        (t["a"], t["b"]) for t in mlp["tests_exact_start"]
+    ]
+    tests = {(t["a"], t["b"]): t for t in mlp["tests_exact_start"]}
     assert list(tests) == [
         ("fs", "ppl"),
         ("fs", "fs-ppl"),
@@ -243,7 +330,7 @@ def test_report_json_without_the_oracle_has_no_oracle_keys(hand_db, capsys):
 
 def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
     fill_store(tmp_path / "r.db", "solo", [("fs", None, [3.0, 0.5])]).close()
-    numbers = _json_report(tmp_path / "r.db", capsys)
+    numbers = _json_report(tmp_path / "r.db", capsys, "--no-robust")
     assert numbers["conditions"] == [
         {
             "condition": None,
@@ -253,12 +340,18 @@ def test_report_json_of_an_fs_only_experiment(tmp_path, capsys):
                     "mean": 0.5,
                     "sem": None,
                     "reached": 1.0,
-                    "reached_robustly": 0.0,
+                    "reached_robustly": None,
                     "answers_median": None,
                     "person_minutes_median": None,
+                    "held_out_mean": None,
+                    "held_out_median": None,
+                    "held_out_sem": None,
+                    "held_out_share": None,
                 }  # fmt: skip
             },
+            "outcome": "exact start",
             "tests": [],
+            "tests_exact_start": [],
         }
     ]
 
@@ -341,9 +434,18 @@ def test_report_of_a_real_experiment_with_the_oracle(tmp_path, capsys, fake_show
     with Store(path, readonly=True) as store:
         finals = {(r.variant, r.user_model): r.best_d_end for r in store.trials("o")}
     assert mlp["variants"]["fs-ppl-oracle"]["mean"] == pytest.approx(finals[("fs-ppl", "oracle")])
-    premise = mlp["tests"][-1]
+    premise = mlp["tests_exact_start"][-1]
     assert (premise["a"], premise["b"]) == ("fs-ppl-oracle", "fs")
     assert premise["delta"] == pytest.approx(finals[("fs-ppl", "oracle")] - finals[("fs", None)])
+    # the report's own test is on the held-out outcomes, which the report stored
+    with Store(path, readonly=True) as store:
+        held = {(r["trial_id"]): r["mean_d_end"] for r in store.held_out_rows()}
+        ids = {(r.variant, r.user_model): r.id for r in store.trials("o")}
+    premise = mlp["tests"][-1]
+    assert mlp["outcome"] == "held-out" and (premise["a"], premise["b"]) == ("fs-ppl-oracle", "fs")
+    assert premise["delta"] == pytest.approx(
+        held[ids[("fs-ppl", "oracle")]] - held[ids[("fs", None)]]
+    )
 
 
 def test_pictures_of_the_median_or_best_trial(hand_db, tmp_path, fake_show):
@@ -516,15 +618,12 @@ COMMITTED_REPORTS = [
 @pytest.mark.parametrize(("numbers", "db", "experiment"), COMMITTED_REPORTS)
 def test_the_committed_reports_are_the_committed_stores(numbers, db, experiment):
     """The docs quote these JSON files; a store re-run or extended without its report
-    rewritten would leave them stale. Everything but the robust count is read from
-    the store alone (the robust count re-simulates, and its bits depend on the
-    processor), so it must agree exactly."""
+    rewritten would leave them stale. Everything is read from the store alone, the
+    held-out outcomes and the robust count included (stored in it when the report was
+    written, with the engine they were computed under), so it must agree exactly."""
     with Store(ROOT / db, readonly=True) as store:
-        data = experiment_data.load(store, experiment)
+        data = experiment_data.load(store, experiment, robust=True, compute=False)
+        assert all(cell.held_out_known.size == len(cell.done) for cell in data.cells.values())
     fresh = json.loads(json.dumps(experiment_data.report_numbers(data)))  # as --json prints it
     committed = json.loads((ROOT / numbers).read_text())
-    for report_json in (fresh, committed):
-        for condition in report_json["conditions"]:
-            for cell in condition["variants"].values():
-                cell.pop("reached_robustly")
     assert fresh == committed

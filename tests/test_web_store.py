@@ -155,6 +155,9 @@ def test_every_analysis_command_reads_the_file_the_server_wrote(finished_session
     out = tmp_path / "out"
 
     numbers = json.loads(cli(capsys, "report", db, "--json"))
+    # the first report stores the held-out outcome it computed; nothing else writes
+    stored = file_state(folder)
+    assert set(stored) == set(before)
     (condition,) = numbers["conditions"]
     assert condition["condition"] == PERSON_USER
     assert condition["variants"]["ppl"]["n"] == 1
@@ -190,8 +193,8 @@ def test_every_analysis_command_reads_the_file_the_server_wrote(finished_session
     payload = json.loads(explained)
     assert payload["user_model"] == PERSON_USER and payload["variant"] == "ppl"
     assert payload["front"]
-    # readers write nothing, leave no -wal or -shm behind
-    assert file_state(folder) == before
+    # readers write nothing more, leave no -wal or -shm behind
+    assert file_state(folder) == stored
 
 
 def test_a_person_and_surrogates_in_one_report(tmp_path, capsys):
@@ -365,8 +368,8 @@ def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, caps
     assert file_state(folder) == before
     session = Session(config(), db)  # a writer: the store gets the web tables
     session.close()
-    with Store(db, readonly=True) as store:  # and the engine columns (version 3)
-        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "3"
+    with Store(db, readonly=True) as store:  # the engine columns, the held-out table (v4)
+        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "4"
         columns = {r[1] for r in store.query("PRAGMA table_info(trials)")}
         assert {"engine_json", "engine_changes_json"} <= columns
         assert len(store.trials()) == trials + 1

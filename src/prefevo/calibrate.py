@@ -39,7 +39,7 @@ from prefevo.driver import Progress, run_experiment
 from prefevo.experiment import ExperimentConfig, experiment_from_dict
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
-from prefevo.robustness import reached_robustly, trial_robust_shares
+from prefevo.robustness import reached_robustly
 from prefevo.store import Store, StoreError
 from prefevo.users.model import UserModelConfig, features, learned_model
 from prefevo.users.preferences import pairs_for_new_policy, scores
@@ -152,9 +152,11 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
         arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"
         arms.setdefault(arm, []).append(store.generations(row.id))
         arm_rows.setdefault(arm, []).append(row)
-    # the robust count, at the last budget (the trials' end): the final best robots
-    # re-simulated from perturbed starts (prefevo.robustness)
-    robust = trial_robust_shares(store, rows)
+    # the held-out outcome and the robust count, at the last budget (the trials' end):
+    # the final best robots from the held-out starts, stored in the calibration's store
+    from prefevo.analysis.held_out import trial_outcomes
+
+    outcomes = trial_outcomes(store, rows, save=store.save_held_out)
     search = {}
     for arm, records in sorted(arms.items()):
         per_budget = {}
@@ -171,12 +173,17 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
                 "median_d_edge": float(np.median(edge)),
                 "final_d_end": [float(x) for x in final],
             }
-        shares = [robust[row.id] for row in arm_rows[arm]]
-        per_budget[str(max(plan.budgets))]["reached_robustly"] = float(
-            np.mean([reached_robustly(share) for share in shares])
-        )
+        finals = [outcomes[row.id].final for row in arm_rows[arm]]
+        last = per_budget[str(max(plan.budgets))]
+        last["reached_robustly"] = float(np.mean([reached_robustly(f.share) for f in finals]))
+        held_out = [f.mean_d_end for f in finals]
+        last["held_out_d_end"] = held_out
+        last["held_out_median_d_end"] = float(np.median(held_out))
+        last["held_out_share"] = float(np.mean([f.share for f in finals]))
         search[arm] = per_budget
     oracle_rows = [r for r in rows if r.variant == "fs-ppl" and r.user_model == "oracle"]
+    from prefevo.analysis.experiment_data import mixed_engines_line
+
     return {
         "world": plan.world.model_dump(mode="json"),
         "experiment": plan.name,
@@ -184,8 +191,34 @@ def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
         "seeds": plan.seeds,
         "reached_below": plan.reached_below,
         "search": search,
+        "premise": premise_verdict(search, plan.budgets),
+        "mixed_engines": mixed_engines_line(store, rows),
         "learnability": learnability(plan, store, oracle_rows),
         "controllers": controller_fitness(plan.world),
+    }
+
+
+def premise_verdict(search: dict[str, Any], budgets: tuple[int, ...]) -> dict[str, Any] | None:
+    """Whether the trials hold the paper's premise where selection never looked: oracle
+    FS-PPL's held-out outcomes against FS's at the last budget (two-sided Mann-Whitney;
+    "holds" where oracle FS-PPL ends nearer the light with p < 0.05, "reversed" where
+    FS does), or None where either arm is missing."""
+    from scipy.stats import mannwhitneyu
+
+    last = str(max(budgets))
+    fs, oracle = search.get("fs", {}).get(last), search.get("fs-ppl (oracle)", {}).get(last)
+    if not fs or not oracle:
+        return None
+    a, b = np.array(oracle["held_out_d_end"]), np.array(fs["held_out_d_end"])
+    p = float(mannwhitneyu(a, b, alternative="two-sided").pvalue) if a.size and b.size else 1.0
+    nearer = float(np.median(a)) < float(np.median(b))
+    verdict = "holds" if p < 0.05 and nearer else "reversed" if p < 0.05 else "not shown"
+    return {
+        "budget": int(last),
+        "fs_held_out_median": float(np.median(b)),
+        "oracle_held_out_median": float(np.median(a)),
+        "p": p,
+        "verdict": verdict,
     }
 
 
@@ -308,7 +341,8 @@ def controller_fitness(world: World) -> dict[str, dict[str, float]]:
 def format_table(table: dict[str, Any]) -> str:
     """The calibration as text: one block per measure."""
     budgets = list(next(iter(table["search"].values())).keys()) if table["search"] else []
-    lines = [
+    lines = [line for line in [table.get("mixed_engines")] if line]
+    lines += [
         f"world {table['world']['name']}: {table['world']['description']}",
         f"{table['seeds']} seeds; reached = best dEnd < {table['reached_below']} m; "
         "robustly = the final best robot from 80% of 20 starts at 0.5 deg of hip noise",
@@ -322,7 +356,16 @@ def format_table(table: dict[str, Any]) -> str:
         last = per_budget[budgets[-1]]
         if "reached_robustly" in last:
             cells += f"  robustly {last['reached_robustly']:.0%}"
+        if "held_out_median_d_end" in last:
+            cells += f"  held-out median {last['held_out_median_d_end']:.2f}"
         lines.append(f"{arm:24s}{cells}")
+    premise = table.get("premise")
+    if premise:
+        lines.append(
+            f"premise on held-out outcomes (g{premise['budget']}): oracle FS-PPL median "
+            f"{premise['oracle_held_out_median']:.2f} m vs FS {premise['fs_held_out_median']:.2f}"
+            f" m, Mann-Whitney p = {premise['p']:.2g}: {premise['verdict']}"
+        )
     learn = table["learnability"]
     if learn:
         shown = [k for k in learn["mlp"]]

@@ -86,6 +86,28 @@ def weight_factors(
     return 1.0 + scale * np.random.default_rng(sequence).standard_normal((count, n_weights))
 
 
+def held_out_d_ends(
+    genomes: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    *,
+    starts: int = ROBUST_STARTS,
+    degrees: float = ROBUST_DEGREES,
+    threads: int | None = None,
+) -> np.ndarray:
+    """``(n, starts)``: each genome's dEnd (eq. 7) from each of the ``starts`` perturbed
+    starts (:func:`start_angles`): the held-out starts, drawn from a seed no search
+    uses, so that no selection ever looked at them."""
+    from prefevo.robot.evaluate import evaluate
+
+    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
+    angles = start_angles(starts, degrees)
+    repeated = np.repeat(genomes, starts, axis=0)
+    hips = np.tile(angles, (genomes.shape[0], 1))
+    behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
+    return np.asarray(behaviors.d_end).reshape(genomes.shape[0], starts)
+
+
 def robust_shares(
     genomes: np.ndarray,
     task: Task,
@@ -98,15 +120,8 @@ def robust_shares(
     """For each genome of ``(n, 40)``: the share of ``starts`` perturbed starts
     (:func:`start_angles`) from which it ends within :data:`REACHED_WITHIN` of the
     light, ``(n,)``."""
-    from prefevo.robot.evaluate import evaluate
-
-    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
-    angles = start_angles(starts, degrees)
-    repeated = np.repeat(genomes, starts, axis=0)
-    hips = np.tile(angles, (genomes.shape[0], 1))
-    behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
-    reached = behaviors.d_end.reshape(genomes.shape[0], starts) < REACHED_WITHIN
-    return np.asarray(reached.mean(axis=1))
+    d_ends = held_out_d_ends(genomes, task, robot, starts=starts, degrees=degrees, threads=threads)
+    return np.asarray((d_ends < REACHED_WITHIN).mean(axis=1))
 
 
 def reached_robustly(share: float) -> bool:
@@ -341,43 +356,3 @@ def summary(results: Sequence[ControllerRobustness]) -> dict[str, Any]:
     out["diverged"] = sum(s is not None for s in steps)
     out["reached_robustly"] = sum(r.robust for r in results)
     return out
-
-
-def trial_robust_shares(
-    store: Any,
-    rows: Sequence[Any],
-    *,
-    threads: int | None = None,
-    on_progress: Any = None,
-    chunk: int = 16,
-) -> dict[int, float]:
-    """Trial id -> the share of :data:`ROBUST_STARTS` perturbed starts from which its
-    final best robot (the final population's least dEnd) ends at the light, for each
-    finished trial of ``rows``, each in its own world. ``on_progress(done, total)``
-    is called as chunks of trials finish. The robots are re-simulated under this
-    process's engine; the perturbed starts make the count independent of the last
-    bits (a robust controller's outcome does not depend on them)."""
-    from prefevo.config import stored_trial_config
-
-    done = [row for row in rows if row.status == "done"]
-    groups: dict[tuple[str, str], list[tuple[int, np.ndarray]]] = {}
-    worlds: dict[tuple[str, str], tuple[Any, Any]] = {}
-    for row in done:
-        config = stored_trial_config(row.config_json)
-        result = store.result(row.id)
-        best = result["final_genomes"][int(np.argmin(result["final_d_end"]))]
-        key = (config.task.model_dump_json(), config.robot.model_dump_json())
-        groups.setdefault(key, []).append((row.id, best))
-        worlds[key] = (config.task, config.robot)
-    shares: dict[int, float] = {}
-    for key, members in groups.items():
-        task, robot = worlds[key]
-        for start in range(0, len(members), chunk):
-            part = members[start : start + chunk]
-            found = robust_shares(np.stack([g for _, g in part]), task, robot, threads=threads)
-            shares.update(
-                {trial_id: float(s) for (trial_id, _), s in zip(part, found, strict=True)}
-            )
-            if on_progress is not None:
-                on_progress(len(shares), len(done))
-    return shares

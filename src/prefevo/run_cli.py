@@ -286,6 +286,10 @@ def _default_workers() -> int:
     return default_threads()
 
 
+DEMO_HELD_OUT_EVERY = 25
+"""Generations between the points of the live run's held-out curve."""
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     """The committed study's report (seconds), then the demo preset run live (resumable),
     on one page: the study first, the live run labelled as the machinery at work."""
@@ -328,9 +332,17 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if code not in (0, 1):  # 1: some trial failed; the report shows which
         return code
     minutes = (time.monotonic() - started) / 60
-    with open_read_only(str(db)) as store, robust_count_bar() as bar:
+    from prefevo.analysis.held_out import StoreSaver
+
+    # the live run keeps its snapshots: its held-out curve, every 25 generations, is drawn
+    with StoreSaver(db) as saver, open_read_only(str(db)) as store, robust_count_bar() as bar:
         live = render_report(
-            store, out / "live", page_dir=out, on_robust_progress=bar, compare_variants=False
+            store,
+            out / "live",
+            page_dir=out,
+            on_robust_progress=bar,
+            compare_variants=False,
+            held_out={"every": DEMO_HELD_OUT_EVERY, "save": saver},
         )
     part = DemoPart(
         "a live run on this machine",

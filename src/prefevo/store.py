@@ -50,6 +50,10 @@ def environment() -> dict[str, str]:
     }
 
 
+#: The held-out row's fields that are not kept as they are.
+_ARRAYS = ("d_ends", "engine")
+
+
 class EngineMismatch(StoreError):
     """A trial or an experiment made under one engine would go on under another
     (:mod:`prefevo.engine`); the store is left as it was."""
@@ -264,6 +268,27 @@ class Store(StoreReader):
                 db.execute(
                     "UPDATE trials SET generations_done = ? WHERE id = ?", (generation, trial_id)
                 )
+
+    def save_held_out(self, rows: Sequence[dict[str, Any]]) -> None:
+        """Store held-out runs (:meth:`~prefevo.store_reader.StoreReader.held_out_rows`'
+        fields, ``d_ends`` an array, ``engine`` a mapping), replacing those of the same
+        trial and generation."""
+        with self.transaction() as db:
+            db.executemany(
+                "INSERT OR REPLACE INTO held_out VALUES (:trial_id, :generation, :starts, "
+                ":degrees, :mean_d_end, :share, :d_ends, :engine_json, :computed)",
+                [
+                    {
+                        **{
+                            k: sql_value(v) for k, v in row.items() if k not in ("d_ends", "engine")
+                        },
+                        "d_ends": array_to_blob(np.asarray(row["d_ends"], dtype=np.float64)),
+                        "engine_json": json.dumps(dict(row["engine"]), sort_keys=True),
+                    }
+                    for row in rows
+                ],
+            )
+        self.__dict__.pop("_has_held_out", None)
 
     def finish(self, trial_id: int, result: Any) -> None:
         """Store a TrialResult and mark the trial done; its checkpoint is dropped."""

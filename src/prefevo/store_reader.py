@@ -174,6 +174,34 @@ class StoreReader:
         out["user_model"] = row["user_model"]
         return out
 
+    @functools.cached_property
+    def _has_held_out(self) -> bool:
+        """Whether the store has schema 4's ``held_out`` table (read once)."""
+        return "held_out" in self.tables()
+
+    def held_out_rows(self, trial_ids: Sequence[int] | None = None) -> list[dict[str, Any]]:
+        """The stored held-out runs (:mod:`prefevo.analysis.held_out`) of the trials
+        (every trial's where None): ``trial_id``, ``generation``, ``starts``,
+        ``degrees``, ``mean_d_end``, ``share``, ``d_ends`` (an array), ``engine``
+        (the engine it was computed under) and ``computed``; an older store has none."""
+        if not self._has_held_out:
+            return []
+        sql = "SELECT * FROM held_out"
+        params: tuple[Any, ...] = ()
+        if trial_ids is not None:
+            wanted = sorted({int(i) for i in trial_ids})
+            if not wanted:
+                return []
+            sql += f" WHERE trial_id IN ({', '.join('?' * len(wanted))})"
+            params = tuple(wanted)
+        out = []
+        for row in self.query(sql + " ORDER BY trial_id, generation", params):
+            item = dict(row)
+            item["d_ends"] = blob_to_array(item["d_ends"])
+            item["engine"] = json.loads(item.pop("engine_json"))
+            out.append(item)
+        return out
+
     @property
     def compact_of(self) -> str | None:
         """For a compact store (``prefevo export --format store``): the file it was

@@ -19,6 +19,13 @@ Schema version 3 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) adds two columns
 ran (:mod:`prefevo.engine`), and ``engine_changes_json``, each resume forced under
 another engine (``--allow-engine-change``).
 
+Schema version 4 adds the table ``held_out``: a trial's outcome where selection never
+looked (:mod:`prefevo.analysis.held_out`): the best robot of a generation (the trial's
+final population at ``generation = generations_done``, and every so many generations
+for the held-out Fig. 3 curve) run from the held-out starts, its mean dEnd, the share
+of those starts that end at the light, the dEnds themselves, and the engine it was
+computed under. Readers compute it once and store it; ``--recompute`` replaces it.
+
 An older store lacks these: readers read it as it is (its trials say "engine not
 recorded", or what the version 1 columns kept), and a writer adds them when it opens
 it (:func:`create_or_migrate`). This module imports nothing heavy.
@@ -96,6 +103,18 @@ CREATE TABLE IF NOT EXISTS snapshots (
     ages BLOB NOT NULL,
     PRIMARY KEY (trial_id, generation)
 );
+CREATE TABLE IF NOT EXISTS held_out (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    generation INTEGER NOT NULL,
+    starts INTEGER NOT NULL,
+    degrees REAL NOT NULL,
+    mean_d_end REAL NOT NULL,
+    share REAL NOT NULL,
+    d_ends BLOB NOT NULL,
+    engine_json TEXT NOT NULL,
+    computed REAL NOT NULL,
+    PRIMARY KEY (trial_id, generation)
+);
 CREATE TABLE IF NOT EXISTS results (
     trial_id INTEGER PRIMARY KEY REFERENCES trials(id),
     summary_json TEXT NOT NULL,
@@ -159,9 +178,9 @@ INSERT_GENERATION = (
 def create_or_migrate(db: sqlite3.Connection) -> None:
     """Create the tables a store lacks and record the schema version it now has.
 
-    A new store gets every table; an older store gets the ``web_*`` tables and the
-    engine columns (its own rows are left as they are, the new columns empty) and
-    becomes version 3. Commits.
+    A new store gets every table; an older store gets the ``web_*`` and ``held_out``
+    tables and the engine columns (its own rows are left as they are, the new columns
+    empty) and becomes the current version. Commits.
     """
     db.executescript(RESULTS_SCHEMA + WEB_SCHEMA)
     columns = {row[1] for row in db.execute("PRAGMA table_info(trials)")}

@@ -41,8 +41,9 @@ class DemoPart:
 
 
 def reached_line(data: ExperimentData) -> str:
-    """ "FS 5/20 (0 robustly), ..." for the report's first condition: each cell's
-    trials that reached the light from the exact start, and robustly."""
+    """ "FS 5/20 (0 robustly, held-out median 4.09 m), ..." for the report's first
+    condition: each cell's trials that reached the light from the exact start, those
+    that reached it robustly, and the median held-out outcome."""
     numbers = report_numbers(data)
     if not numbers["conditions"]:
         return "no finished trial"
@@ -54,18 +55,30 @@ def reached_line(data: ExperimentData) -> str:
             continue
         reached = round(cell["reached"] * cell["n"])
         robust = cell["reached_robustly"]
-        robustly = "" if robust is None else f" ({round(robust * cell['n'])} robustly)"
+        held = cell.get("held_out_median")
+        robustly = (
+            ""
+            if robust is None
+            else f" ({round(robust * cell['n'])} robustly"
+            + ("" if held is None else f", held-out median {held:.2f} m")
+            + ")"
+        )
         cells.append(f"{_label(key)} {reached}/{cell['n']}{robustly}")
     return ", ".join(cells)
 
 
 def premise_test(data: ExperimentData) -> str | None:
-    """The p-value of FS-PPL (oracle) against FS in the first condition, as text."""
+    """The p-value of FS-PPL (oracle) against FS in the first condition, on the trials'
+    outcome (held-out where computed), as text."""
     numbers = report_numbers(data)
     for condition in numbers["conditions"][:1]:
         for test in condition["tests"]:
             if (test["a"], test["b"]) == ("fs-ppl-oracle", "fs") and test["p"] is not None:
-                return f"FS-PPL (oracle) vs FS: Mann-Whitney p = {test['p']:.2g}"
+                nearer = "FS-PPL (oracle)" if test["delta"] < 0 else "FS"
+                return (
+                    f"FS-PPL (oracle) vs FS on {condition['outcome']} outcomes: "
+                    f"Mann-Whitney p = {test['p']:.2g}, {nearer} nearer the light"
+                )
     return None
 
 

@@ -18,6 +18,7 @@ condition at all has an ``oracle`` condition of its own.
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -26,8 +27,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from prefevo.analysis.stats import Comparison, Summary, compare, summarize
-from prefevo.engine import engine_line
-from prefevo.robustness import ROBUST_SHARE
+from prefevo.engine import DECIDING, ENGINE_LABELS, engine_line
+from prefevo.robustness import ROBUST_DEGREES, ROBUST_SHARE, ROBUST_STARTS
 from prefevo.store import StoreError, TrialRow
 from prefevo.vocabulary import (
     LEARNED_CONDITIONS,
@@ -118,9 +119,22 @@ class Cell:
     answers: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(len(done),) the answers (preferences) each done trial asked of its user."""
     robust: np.ndarray | None = None
-    """(len(done),) for each done trial, the share of perturbed starts from which its
-    final best robot ends at the light (:mod:`prefevo.robustness`); None where the
-    robust count was not computed (``load(..., robust=True)``)."""
+    """(len(done),) for each done trial, the share of the held-out starts from which
+    its final best robot ends at the light (:mod:`prefevo.analysis.held_out`); None
+    where the held-out outcome was not loaded (``load(..., robust=True)``)."""
+    held_out: np.ndarray | None = None
+    """(len(done),) each done trial's outcome: its final best robot's mean dEnd from
+    the held-out starts (NaN where not computed); None where not loaded."""
+    held_out_curves: list[list[Any]] = field(default_factory=list)
+    """Per done trial, its held-out curve (:class:`prefevo.analysis.held_out.HeldOut`
+    per ``every`` generations), where loaded with ``every``."""
+
+    @property
+    def held_out_known(self) -> np.ndarray:
+        """The finite held-out outcomes (the trials whose outcome is computed)."""
+        if self.held_out is None:
+            return np.zeros(0)
+        return self.held_out[np.isfinite(self.held_out)]
 
     @property
     def oracle(self) -> bool:
@@ -168,6 +182,11 @@ class ExperimentData:
     """The engines that made the trials that ran (:func:`prefevo.engine.engine_line`),
     with how many trials each made; trials resumed under another engine by request
     count under "changed"."""
+    held_out_engines: list[dict[str, str | None]] = field(default_factory=list)
+    """The engines the held-out outcomes were computed under (empty: not loaded)."""
+    mixed_engines: str | None = None
+    """One line where the trials were made under more than one engine
+    (:func:`mixed_engines_line`), else None."""
 
     def cell(self, variant: str, condition: str | None) -> Cell:
         """The variant's trials in a condition (FS ignores the condition)."""
@@ -236,13 +255,19 @@ def load(
     require_done: bool = True,
     robust: bool = False,
     on_robust_progress: Any = None,
+    compute: bool = True,
+    recompute: bool = False,
+    every: int | None = None,
+    save: Any = None,
 ) -> ExperimentData:
     """Read an experiment's trials and the curves of its finished ones.
 
-    ``robust``: also re-simulate each finished trial's final best robot from the
-    perturbed starts of the robust count (:func:`prefevo.robustness.trial_robust_shares`,
-    ``on_robust_progress(done, total)``); this loads MuJoCo and takes about a second
-    per 20 trials on two cores.
+    ``robust``: also each finished trial's held-out outcome and robust count
+    (:func:`prefevo.analysis.held_out.trial_outcomes`: what the store holds, the rest
+    computed unless ``compute`` is false, all of it anew with ``recompute``; the
+    held-out curve every ``every`` generations; ``save`` keeps what was computed;
+    ``on_robust_progress(done, total)``). Computing loads MuJoCo and takes about a
+    second per 20 robots on two cores.
 
     Raises StoreError if the experiment is absent or, with ``require_done``, has no
     finished trial yet (the message says how many are running or pending).
@@ -258,6 +283,7 @@ def load(
     conditions: list[str | None] = list(learned or user_models) or [None]
     data = ExperimentData(name, rows, curves, conditions, variants)
     data.engines = engine_counts(store, rows)
+    data.mixed_engines = mixed_engines_line(store, rows)
     answers = store.answer_counts(name)
     timed = store.person_answer_seconds()
     if len(timed) >= MIN_TIMED_ANSWERS:
@@ -278,11 +304,27 @@ def load(
         )
         cell.answers = np.array([answers.get(r.id, 0) for r in cell.done], dtype=np.int64)
     if robust:
-        from prefevo.robustness import trial_robust_shares
+        from prefevo.analysis.held_out import trial_outcomes
 
-        shares = trial_robust_shares(store, rows, on_progress=on_robust_progress)
+        outcomes = trial_outcomes(
+            store,
+            rows,
+            compute=compute,
+            recompute=recompute,
+            every=every,
+            save=save,
+            on_progress=on_robust_progress,
+        )
+        data.held_out_engines = engines_of_outcomes(outcomes)
         for cell in data.cells.values():
-            cell.robust = np.array([shares[r.id] for r in cell.done], dtype=np.float64)
+            known = [outcomes.get(r.id) for r in cell.done]
+            cell.robust = np.array(
+                [math.nan if o is None else o.final.share for o in known], dtype=np.float64
+            )
+            cell.held_out = np.array(
+                [math.nan if o is None else o.final.mean_d_end for o in known], dtype=np.float64
+            )
+            cell.held_out_curves = [[] if o is None else o.curve for o in known]
     if require_done and data.finished == 0:
         counts = data.counts()
         raise StoreError(
@@ -290,6 +332,15 @@ def load(
             f"{counts['pending']} pending, {counts['failed']} failed)"
         )
     return data
+
+
+def engines_of_outcomes(outcomes: dict[int, Any]) -> list[dict[str, str | None]]:
+    """The distinct engines held-out outcomes were computed under, in first-seen order."""
+    seen: list[dict[str, str | None]] = []
+    for outcome in outcomes.values():
+        if outcome.final.engine not in seen:
+            seen.append(outcome.final.engine)
+    return seen
 
 
 def engine_counts(store: Store, rows: Sequence[TrialRow]) -> dict[str, int]:
@@ -306,6 +357,40 @@ def engine_counts(store: Store, rows: Sequence[TrialRow]) -> dict[str, int]:
             key = "changed: " + "; ".join(change["changes"])
             counts[key] = counts.get(key, 0) + 1
     return dict(sorted(counts.items()))
+
+
+def mixed_engines_line(store: Store, rows: Sequence[TrialRow]) -> str | None:
+    """Where the trials that ran were made under more than one engine, the one line
+    that says so: how many engines, the entries they differ in, and the trials under
+    each value (``50 under numpy SIMD X86_V3, 50 under numpy SIMD X86_V4``); None
+    where one engine made them all. Each trial counts under the engine that made its
+    first generations."""
+    engines: dict[str, dict[str, str | None]] = {}
+    counts: dict[str, int] = {}
+    for row in rows:
+        if row.status == "pending" and row.generations_done == 0:
+            continue
+        recorded = store.engine_of(row.id)
+        deciding = {key: recorded.get(key) for key in DECIDING}
+        key = json.dumps(deciding, sort_keys=True)
+        engines[key] = deciding
+        counts[key] = counts.get(key, 0) + 1
+    if len(engines) < 2:
+        return None
+    differ = [k for k in DECIDING if len({str(e.get(k)) for e in engines.values()}) > 1]
+
+    def label(engine: dict[str, str | None]) -> str:
+        return ", ".join(f"{ENGINE_LABELS[k]} {engine.get(k) or 'not recorded'}" for k in differ)
+
+    per_engine = "; ".join(
+        f"{counts[key]} under {label(engine)}"
+        for key, engine in sorted(engines.items(), key=lambda item: label(item[1]))
+    )
+    return (
+        f"These trials ran on {len(engines)} engines, which differ in "
+        f"{', '.join(ENGINE_LABELS[k] for k in differ)}: {per_engine} (bits repeat only "
+        "within one engine; findings across them hold only statistically)."
+    )
 
 
 def engines_sentence(engines: dict[str, int]) -> str:
@@ -353,7 +438,12 @@ class VariantRow:
     """The median answers per done trial (None for FS, which asks none)."""
     person_minutes_median: float | None = None
     """Those answers as a person's minutes, at the data's seconds per answer."""
-    """The cell's key (Cell.key): "fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle"."""
+    held_out: Summary | None = None
+    """The done trials' held-out outcomes (mean dEnd from the held-out starts), where
+    computed; None where not loaded."""
+    held_out_share: float | None = None
+    """The mean, over the done trials, of the share of held-out starts that end at the
+    light."""
 
     @property
     def reached_share(self) -> float:
@@ -365,7 +455,13 @@ class ConditionTable:
     condition: str | None
     rows: list[VariantRow]
     comparisons: list[Comparison]
+    """The tests on the trials' outcome: held-out where it is known for every done
+    trial of both cells (``outcome``), else from the exact start."""
     reached_below: float
+    exact_comparisons: list[Comparison] = field(default_factory=list)
+    """The same tests on the final best dEnd from the exact start (what selection saw)."""
+    outcome: str = "exact start"
+    """What ``comparisons`` test: "held-out" or "exact start"."""
 
 
 def comparison_pairs(data: ExperimentData, condition: str | None) -> list[tuple[Cell, Cell]]:
@@ -401,6 +497,7 @@ def condition_table(
     """Final distances per variant and Mann-Whitney tests (comparison_pairs), for one condition."""
     rows = []
     for cell in data.cells_of(condition):
+        known = cell.held_out_known
         rows.append(
             VariantRow(
                 cell.variant,
@@ -411,22 +508,40 @@ def condition_table(
                 len(cell.rows) - len(cell.done),
                 cell.key,
                 *_person_budget(cell, data.seconds_per_answer),
+                held_out=None if cell.held_out is None else summarize(known),
+                held_out_share=None
+                if cell.robust is None or not known.size
+                else float(np.nanmean(cell.robust)),
             )
         )
-    comparisons = []
-    for first, second in comparison_pairs(data, condition):
-        if first.finals.size and second.finals.size:
-            comparisons.append(
-                compare(
-                    first.label,
-                    first.finals,
-                    second.label,
-                    second.finals,
-                    first_key=first.key,
-                    second_key=second.key,
-                )
+    pairs = comparison_pairs(data, condition)
+    exact = _tests(pairs, lambda cell: cell.finals)
+    complete = all(
+        cell.held_out is not None and cell.held_out_known.size == len(cell.done)
+        for cell in data.cells_of(condition)
+    )
+    if complete:
+        return ConditionTable(
+            condition,
+            rows,
+            _tests(pairs, lambda cell: cell.held_out_known),
+            reached_below,
+            exact,
+            "held-out",
+        )
+    return ConditionTable(condition, rows, exact, reached_below, exact, "exact start")
+
+
+def _tests(pairs: list[tuple[Cell, Cell]], values: Any) -> list[Comparison]:
+    """Two-sided Mann-Whitney tests of ``values(cell)`` for each pair with trials on both sides."""
+    out = []
+    for first, second in pairs:
+        a, b = values(first), values(second)
+        if a.size and b.size:
+            out.append(
+                compare(first.label, a, second.label, b, first_key=first.key, second_key=second.key)
             )
-    return ConditionTable(condition, rows, comparisons, reached_below)
+    return out
 
 
 # --- the numbers as JSON -----------------------------------------------------------------
@@ -437,6 +552,19 @@ def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
+def _test_numbers(comparisons: list[Comparison]) -> list[dict[str, Any]]:
+    return [
+        {
+            "a": c.first_key,
+            "b": c.second_key,
+            "p": _finite(c.p),
+            "delta": _finite(c.mean_difference),
+            "cliffs_delta": _finite(c.delta),
+        }
+        for c in comparisons
+    ]
+
+
 def report_numbers(
     data: ExperimentData, reached_below: float = DEFAULT_REACHED_BELOW
 ) -> dict[str, Any]:
@@ -444,7 +572,8 @@ def report_numbers(
 
     ``{"experiment", "reached_below", "engines", "conditions": [{"condition", "variants",
     "tests"}]}``: ``engines`` lists ``{"engine", "trials"}``, the engines that made the
-    trials (:func:`engine_counts`).
+    trials (:func:`engine_counts`); ``mixed_engines`` is the line that says they were
+    more than one (:func:`mixed_engines_line`), or null.
     per condition of the report (null for an FS-only experiment), ``variants`` maps
     each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
     "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached", "reached_robustly", "answers_median",
@@ -474,20 +603,22 @@ def report_numbers(
                 else row.reached_robustly / row.final.n,
                 "answers_median": row.answers_median,
                 "person_minutes_median": row.person_minutes_median,
+                "held_out_mean": None if row.held_out is None else _finite(row.held_out.mean),
+                "held_out_median": None if row.held_out is None else _finite(row.held_out.median),
+                "held_out_sem": None if row.held_out is None else _finite(row.held_out.sem),
+                "held_out_share": row.held_out_share,
             }
             for row in table.rows
         }
-        tests = [
+        conditions.append(
             {
-                "a": c.first_key,
-                "b": c.second_key,
-                "p": _finite(c.p),
-                "delta": _finite(c.mean_difference),
-                "cliffs_delta": _finite(c.delta),
+                "condition": condition,
+                "variants": variants,
+                "outcome": table.outcome,
+                "tests": _test_numbers(table.comparisons),
+                "tests_exact_start": _test_numbers(table.exact_comparisons),
             }
-            for c in table.comparisons
-        ]
-        conditions.append({"condition": condition, "variants": variants, "tests": tests})
+        )
     engines = [{"engine": line, "trials": n} for line, n in data.engines.items()]
     return {
         "experiment": data.name,
@@ -495,5 +626,13 @@ def report_numbers(
         "seconds_per_answer": data.seconds_per_answer,
         "timed_answers": data.timed_answers,
         "engines": engines,
+        "mixed_engines": data.mixed_engines,
+        "held_out": None
+        if not data.held_out_engines
+        else {
+            "starts": ROBUST_STARTS,
+            "degrees": ROBUST_DEGREES,
+            "computed_under": [engine_line(e) for e in data.held_out_engines],
+        },
         "conditions": conditions,
     }

@@ -111,12 +111,33 @@ def _say_engine(store: Any, trial_id: int) -> None:
     print(f"trial {trial_id} was made under {engine_line(recorded)}")
     if latest != recorded:
         print(f"and went on, by request, under {engine_line(latest)}")
-    changes = engine_differences(latest, current_engine())
+    # replaying stored genomes trains no model: the BLAS kernel does not enter
+    changes = engine_differences(latest, current_engine(), learning=False)
     if changes:
         sys.stderr.write(
             f"prefevo show: warning: re-simulated under another engine ({'; '.join(changes)}):"
             " the paths need not be the ones the search saw\n"
         )
+
+
+def _say_held_out(store: Any, trial_id: int) -> None:
+    """A finished trial's outcome where selection never looked, beside its exact start
+    (:mod:`prefevo.analysis.held_out`; the stored one, else computed here)."""
+    from prefevo.analysis.held_out import trial_outcomes
+    from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS
+
+    row = store.trial(trial_id)
+    outcome = trial_outcomes(store, [row]).get(trial_id)
+    if outcome is None:
+        return
+    final = outcome.final
+    reached = round(final.share * ROBUST_STARTS)
+    print(
+        f"trial {trial_id}'s final best robot from {ROBUST_STARTS} held-out starts (hips "
+        f"within {ROBUST_DEGREES:g} degrees): mean dEnd {final.mean_d_end:.3f} m, at the light "
+        f"from {reached} of {ROBUST_STARTS}{' (robustly)' if final.robust else ''}; from "
+        f"the exact start {row.best_d_end:.3f} m"
+    )
 
 
 def cmd_show(args: argparse.Namespace) -> int:
@@ -139,6 +160,7 @@ def cmd_show(args: argparse.Namespace) -> int:
         )
         print(f"wrote {figure}")
         _say_engine(store, args.trial)
+        _say_held_out(store, args.trial)
         if args.video:
             sys.stdout.flush()
             video_path = video.save_video(

@@ -225,8 +225,16 @@ def export_tables(
 
 
 #: Tables copied whole into a compact store (``results`` is copied without its
-#: pickled user models; ``checkpoints`` and ``snapshots`` stay empty).
-_COMPACT_TABLES = ("experiments", "trials", "generations", "preferences", "web_answers")
+#: pickled user models; ``checkpoints`` and ``snapshots`` stay empty). The held-out
+#: outcomes come along: a compact store has no snapshots to compute its curve from.
+_COMPACT_TABLES = (
+    "experiments",
+    "trials",
+    "generations",
+    "preferences",
+    "web_answers",
+    "held_out",
+)
 
 
 def _copy_compact(
@@ -237,7 +245,7 @@ def _copy_compact(
     person's answers come along (a session's secret stays home)."""
     marks = ", ".join("?" * len(trial_ids)) or "NULL"
     names = ", ".join("?" * len(experiments)) or "NULL"
-    present = source.tables()  # a store of version 1 has no web_answers
+    present = source.tables()  # a store of version 1 has no web_answers, < 4 no held_out
     copied = [("experiments", f"name IN ({names})", experiments)] + [
         (table, f"{'id' if table == 'trials' else 'trial_id'} IN ({marks})", trial_ids)
         for table in _COMPACT_TABLES[1:]

@@ -75,11 +75,19 @@ def _matplotlib_figure() -> Any:
     return Figure
 
 
+def _has_held_out(data: ExperimentData, condition: str | None) -> bool:
+    return any(cell.held_out_known.size for cell in data.cells_of(condition))
+
+
 def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, FigureFiles]:
-    """Draw one condition's Fig. 3 panel; returns the matplotlib Figure and its counts."""
+    """Draw one condition's Fig. 3 panel, and beside it, where the held-out outcome is
+    loaded, the same trials judged from the held-out starts (:func:`held_out_panel`);
+    returns the matplotlib Figure and its counts."""
     figure_class = _matplotlib_figure()
-    figure = figure_class(figsize=FIGSIZE, dpi=DPI, layout="constrained")
-    axes = figure.add_subplot()
+    beside = _has_held_out(data, condition)
+    size = (FIGSIZE[0] * 2, FIGSIZE[1]) if beside else FIGSIZE
+    figure = figure_class(figsize=size, dpi=DPI, layout="constrained")
+    axes = figure.add_subplot(1, 2, 1) if beside else figure.add_subplot()
     counts: dict[str, int] = {}
     unfinished = 0
     for cell in data.cells_of(condition):
@@ -115,6 +123,12 @@ def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, 
     )
     axes.legend(fontsize="small", frameon=False)
     axes.grid(True, linewidth=0.3, alpha=0.5)
+    if beside:
+        axes.set_title(
+            f"{data.name}, {condition or 'fs'}: from the exact start (what selection saw)",
+            fontsize="medium",
+        )
+        held_out_panel(figure.add_subplot(1, 2, 2, sharey=axes), data, condition)
     if unfinished:
         figure.text(
             0.01,
@@ -125,6 +139,65 @@ def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, 
         )
     files = FigureFiles(condition, {}, counts, unfinished)
     return figure, files
+
+
+def held_out_panel(axes: Any, data: ExperimentData, condition: str | None) -> None:
+    """The trials' best robots from the held-out starts. Where the held-out curve was
+    loaded (a full store's snapshots, ``every`` generations), its mean +/- 1 s.e.m.
+    per variant; else each trial's final outcome (filled) beside its exact-start
+    final dEnd (hollow), per variant, with the medians as bars."""
+    import numpy as np
+
+    cells = [cell for cell in data.cells_of(condition) if cell.held_out_known.size]
+    curves = any(len(curve) > 1 for cell in cells for curve in cell.held_out_curves)
+    for index, cell in enumerate(cells):
+        style = line_style(cell.variant, cell.oracle)
+        common = {"color": style["color"]}
+        if curves:
+            series = [
+                np.array([[h.generation, h.mean_d_end] for h in curve])
+                for curve in cell.held_out_curves
+                if curve
+            ]
+            band = curve_band([c[:, 1] for c in series])
+            generations = series[int(np.argmax([len(c) for c in series]))][: band.mean.size, 0]
+            axes.plot(
+                generations,
+                band.mean,
+                linewidth=2.0,
+                linestyle=style["linestyle"],
+                label=f"{cell.label} (n = {band.n})",
+                **common,
+            )
+            if band.n > 1:
+                for sign in (-1.0, 1.0):
+                    axes.plot(
+                        generations,
+                        band.mean + sign * band.sem,
+                        linewidth=0.7,
+                        linestyle=style["linestyle"],
+                        **common,
+                    )
+            continue
+        known = np.isfinite(cell.held_out) if cell.held_out is not None else []
+        held = cell.held_out_known
+        exact = cell.finals[known]
+        jitter = np.linspace(-0.15, 0.15, held.size) if held.size > 1 else np.zeros(1)
+        axes.scatter(index + jitter, held, s=14, label=f"{cell.label} (n = {held.size})", **common)
+        axes.scatter(index + jitter, exact, s=14, facecolors="none", edgecolors=style["color"])
+        axes.hlines(np.median(held), index - 0.3, index + 0.3, linewidth=2.0, **common)
+    if curves:
+        axes.set_xlabel("generation")
+        axes.set_title("the generations' best robots from 20 held-out starts", fontsize="medium")
+    else:
+        axes.set_xticks(range(len(cells)), [cell.label for cell in cells], fontsize="small")
+        axes.scatter([], [], s=14, facecolors="none", edgecolors="0.4", label="exact start")
+        axes.set_title(
+            "final best robot: mean dEnd from 20 held-out starts (filled)", fontsize="medium"
+        )
+    axes.set_ylabel("held-out mean dEnd (m)")
+    axes.legend(fontsize="small", frameon=False)
+    axes.grid(True, linewidth=0.3, alpha=0.5)
 
 
 def figure_stem(experiment: str, condition: str | None) -> str:

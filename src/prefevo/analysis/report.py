@@ -49,6 +49,7 @@ from prefevo.analysis.experiment_data import (
 )
 from prefevo.analysis.plots import FigureFiles, save_figures
 from prefevo.analysis.stats import delta_magnitude
+from prefevo.engine import engine_line
 from prefevo.store import TrialRow
 
 if TYPE_CHECKING:
@@ -90,11 +91,14 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
     header = [
         "variant",
         "finished trials",
-        "final dEnd, mean \u00b1 s.e.m.",
-        "median",
-        "best",
-        f"reached target (dEnd < {threshold})",
+        "held-out dEnd, mean \u00b1 s.e.m.",
+        "held-out median",
+        "held-out starts at the light (mean share)",
         "reached robustly",
+        "exact-start dEnd, mean \u00b1 s.e.m.",
+        "exact-start median",
+        "exact-start best",
+        f"reached from the exact start (dEnd < {threshold})",
         "answers (median)",
         "person-minutes",
         "not finished",
@@ -111,15 +115,19 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
             if row.final.n and row.reached_robustly is not None
             else "n/a"
         )
+        held = row.held_out
         rows.append(
             [
                 row.label,
                 str(row.final.n),
+                "n/a" if held is None else _mean_sem(held.mean, held.sem, held.n),
+                "n/a" if held is None else _num(held.median),
+                "n/a" if row.held_out_share is None else f"{100 * row.held_out_share:.0f}%",
+                robust,
                 _mean_sem(row.final.mean, row.final.sem, row.final.n),
                 _num(row.final.median),
                 _num(row.final.minimum),
                 share,
-                robust,
                 "-" if row.answers_median is None else f"{row.answers_median:g}",
                 _minutes(row.person_minutes_median),
                 str(row.unfinished),
@@ -128,11 +136,14 @@ def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
-def comparison_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
-    """The pairwise Mann-Whitney table of one condition, as header and text rows."""
+def comparison_rows(
+    table: ConditionTable, exact_start: bool = False
+) -> tuple[list[str], list[list[str]]]:
+    """The pairwise Mann-Whitney table of one condition (on its outcome, or with
+    ``exact_start`` on the exact start's final dEnd), as header and text rows."""
     header = ["pair", "n", "U", "p (two-sided)", "Cliff's delta", "note"]
     rows = []
-    for c in table.comparisons:
+    for c in table.exact_comparisons if exact_start else table.comparisons:
         rows.append(
             [
                 f"{c.first} vs {c.second}",
@@ -263,6 +274,8 @@ def build_document(
     run too small to compare variants (the demo's live run)."""
     counts = data.counts()
     doc = Document(f"prefevo experiment report: {data.name}")
+    if data.mixed_engines:
+        doc.paragraph(f"**{data.mixed_engines}**")
     now = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
     doc.paragraph(
         f"Results database {store.path} (read-only), experiment {data.name}. "
@@ -278,18 +291,27 @@ def build_document(
 
     doc.heading(1, "Results per user-model condition")
     doc.paragraph(
-        "The measure is the best (smallest) distance to the target, dEnd (eq. 7), in "
-        "the population at each generation; a trial's final distance is that value at "
-        "its last generation. FS uses no user model: the same FS trials appear in every "
-        "condition. Cliff's delta is P(first > second) - P(first < second) over pairs "
-        "of final distances (the rank-biserial correlation of U): negative means the "
-        "first variant got closer to the target. Magnitudes follow Romano et al. "
-        "(2006). p-values are two-sided Mann-Whitney U (scipy.stats.mannwhitneyu), "
-        'not corrected for multiple comparisons. "Reached robustly": the trial\'s final '
-        "best robot, re-simulated here from 20 starts with its hips turned by up to 0.5 "
-        "degrees (the same 20 for every trial), ends within 1 m of the light from at least "
-        "80% of them; a robot that reaches the light from the exact start only has found "
-        "a lucky bit pattern, not a way to the light (prefevo robustness)."
+        "A trial's outcome is measured where selection never looked: its final best "
+        "robot (the final population's least dEnd, eq. 7, from the exact start) run from "
+        "20 held-out starts, its hips turned uniformly by up to 0.5 degrees (the same 20 "
+        "for every trial, drawn from a seed no search uses). The held-out dEnd is its "
+        'mean dEnd over them; "reached robustly" means it ends within 1 m of the light '
+        "from at least 80% of them. A robot that reaches the light from the exact start "
+        "only has found a lucky bit pattern, not a way to the light (prefevo "
+        "robustness). The exact-start columns are the paper's measure (the best dEnd in "
+        "the population at the last generation), shown beside the outcome. FS uses no user "
+        "model: the same FS trials appear in every condition. Cliff's delta is "
+        "P(first > second) - P(first < second) over pairs of trials (the rank-biserial "
+        "correlation of U): negative means the first variant got closer to the target. "
+        "Magnitudes follow Romano et al. (2006). p-values are two-sided Mann-Whitney U "
+        "(scipy.stats.mannwhitneyu), not corrected for multiple comparisons."
+        + (
+            " The held-out outcomes were computed under "
+            + "; ".join(engine_line(e) for e in data.held_out_engines)
+            + " (stored with the trials; prefevo report --recompute computes them anew)."
+            if data.held_out_engines
+            else " The held-out outcome was not computed (--no-robust)."
+        )
     )
     doc.paragraph(
         "A person's budget: the answers a trial asked of its user (the median over a "
@@ -325,15 +347,46 @@ def build_document(
         if files is not None and "png" in files.paths:
             counts_text = ", ".join(f"{k} n = {v}" for k, v in files.counts.items())
             pdf = files.paths.get("pdf")
+            caption = f"Mean best dEnd per generation, thin lines \u00b1 1 s.e.m. ({counts_text})."
+            if any(cell.held_out_known.size for cell in data.cells_of(condition)):
+                caption = (
+                    "Left: mean best dEnd per generation from the exact start (what "
+                    f"selection saw), thin lines \u00b1 1 s.e.m. ({counts_text}). Right: "
+                    "the same trials where selection never looked: "
+                    + (
+                        "the generations' best robots from the 20 held-out starts."
+                        if any(
+                            len(curve) > 1
+                            for cell in data.cells_of(condition)
+                            for curve in cell.held_out_curves
+                        )
+                        else "each trial's final best robot, its mean dEnd from the 20 "
+                        "held-out starts (filled) beside its exact-start dEnd (hollow); "
+                        "bars are the medians (the store keeps no snapshots for a "
+                        "held-out curve: prefevo report --every N on a full store draws it)."
+                    )
+                )
             doc.figure(
                 _relative(files.paths["png"], out_dir),
-                f"Mean best dEnd per generation, thin lines \u00b1 1 s.e.m. ({counts_text}).",
+                caption,
                 None if pdf is None else _relative(pdf, out_dir),
             )
         table = condition_table(data, condition, reached_below)
         doc.table(*table_rows(table))
         if compare_variants and table.comparisons:
+            doc.paragraph(
+                "Tests on the held-out outcome (mean dEnd from the held-out starts):"
+                if table.outcome == "held-out"
+                else "Tests on the exact start's final dEnd (the held-out outcome is not "
+                "computed for every trial here):"
+            )
             doc.table(*comparison_rows(table))
+            if table.outcome == "held-out":
+                doc.paragraph(
+                    "The same tests from the exact start only (the start selection saw; "
+                    "not an outcome):"
+                )
+                doc.table(*comparison_rows(table, exact_start=True))
         elif compare_variants:
             doc.paragraph("No pair of variants has finished trials to compare.")
 
@@ -413,6 +466,7 @@ def write_report(
     pick: str = "median",
     robust: bool = True,
     on_robust_progress: Any = None,
+    held_out: dict[str, Any] | None = None,
 ) -> ReportFiles:
     """Write ``report.md``, ``report.html``, ``figures/`` and ``paths/`` under ``out_dir``.
 
@@ -428,6 +482,7 @@ def write_report(
         pick=pick,
         robust=robust,
         on_robust_progress=on_robust_progress,
+        held_out=held_out,
     )
     markdown, page = write_document(rendered.document, out)
     files = rendered.files
@@ -456,15 +511,20 @@ def render_report(
     robust: bool = True,
     on_robust_progress: Any = None,
     compare_variants: bool = True,
+    held_out: dict[str, Any] | None = None,
 ) -> RenderedReport:
     """Write the figures under ``files_dir`` and return the report's document, with
     image paths relative to ``page_dir`` (default ``files_dir``): so that one page can
-    hold several reports (``prefevo demo``). Raises as :func:`write_report`."""
+    hold several reports (``prefevo demo``). ``held_out``: the held-out outcome's
+    options of :func:`prefevo.analysis.experiment_data.load` (``recompute``, ``every``,
+    ``save``). Raises as :func:`write_report`."""
     if not math.isfinite(reached_below) or reached_below <= 0:
         raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")
     if pick not in PICKS:
         raise ValueError(f"pick must be one of {PICKS}, got {pick!r}")
-    data = load(store, experiment, robust=robust, on_robust_progress=on_robust_progress)
+    data = load(
+        store, experiment, robust=robust, on_robust_progress=on_robust_progress, **(held_out or {})
+    )
     files_dir.mkdir(parents=True, exist_ok=True)
     page = files_dir if page_dir is None else page_dir
     figures = save_figures(data, files_dir / "figures")

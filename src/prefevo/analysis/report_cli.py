@@ -13,10 +13,12 @@ import argparse
 import json
 import math
 import sqlite3
+import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from prefevo.argtypes import positive_int
 from prefevo.errors import UsageError
 from prefevo.files import require_output_folder
 
@@ -28,22 +30,30 @@ JSON_SHAPE = """\
 --json prints (null where a value does not exist, e.g. the s.e.m. of one trial):
   {"experiment": NAME, "reached_below": 1.0, "seconds_per_answer": 3.0, "timed_answers": 0,
    "engines": [{"engine": "MuJoCo 4.0.1, numpy 2.4.6, ...", "trials": ..}, ..],
+   "mixed_engines": null, "held_out": {"starts": 20, "degrees": 0.5, "computed_under": [..]},
    "conditions": [{"condition": "mlp",
      "variants": {"fs": {"n": .., "mean": .., "sem": .., "reached": ..,
                          "reached_robustly": .., "answers_median": ..,
-                         "person_minutes_median": ..},
+                         "person_minutes_median": .., "held_out_mean": ..,
+                         "held_out_median": .., "held_out_sem": .., "held_out_share": ..},
                   "ppl": {..}, "fs-ppl": {..}, "ppl-oracle": {..}, "fs-ppl-oracle": {..}},
-     "tests": [{"a": "fs", "b": "ppl", "p": .., "delta": .., "cliffs_delta": ..}, ..]},
+     "outcome": "held-out",
+     "tests": [{"a": "fs", "b": "ppl", "p": .., "delta": .., "cliffs_delta": ..}, ..],
+     "tests_exact_start": [..]},
     ..]}
-n: finished trials; mean, sem: their final best dEnd; reached: the share of them
-below --reached-below; reached_robustly: the share whose final best robot ends within
-1 m of the light from 80% of 20 starts at 0.5 degrees of hip noise (re-simulated
-here). answers_median: the median answers a trial asked of its user (null for FS);
-person_minutes_median: them at seconds_per_answer, a person's own median over
-timed_answers web answers of the store, or 3 s where there are fewer than 20.
-engines: the engines that made the trials (prefevo engine). tests: two-sided
-Mann-Whitney U of a against b, with delta = mean(a) - mean(b). The oracle's keys
-appear only where it ran."""
+n: finished trials; mean, sem: their final best dEnd from the exact start; reached: the
+share of them below --reached-below. The held-out outcome: each trial's final best robot
+from 20 held-out starts (hips within 0.5 degrees, a seed no search uses): held_out_mean,
+_median, _sem of its mean dEnd over them, held_out_share the mean share that ends within
+1 m; reached_robustly: the share of trials at the light from 80% of them. Computed once
+and stored in the database (--recompute: anew). answers_median: the median answers a
+trial asked of its user (null for FS); person_minutes_median: them at seconds_per_answer,
+a person's own median over timed_answers web answers of the store, or 3 s where there
+are fewer than 20. engines: the engines that made the trials (prefevo engine);
+mixed_engines: the line saying they were several, else null. tests: two-sided
+Mann-Whitney U of a against b on the held-out outcome (outcome says "exact start" where
+it is not computed), with delta = mean(a) - mean(b); tests_exact_start: the same from
+the exact start. The oracle's keys appear only where it ran."""
 
 
 @contextmanager
@@ -100,7 +110,12 @@ def cmd_report(args: argparse.Namespace) -> int:
         return _report_json(args)
     from prefevo.analysis.report import write_report
 
-    with open_read_only(args.database, args.out or "report") as store, robust_count_bar() as bar:
+    # the saver first: it writes what was computed once the reader has closed
+    with (
+        held_out_saver(args) as (options, saver),
+        open_read_only(args.database, args.out or "report") as store,
+        robust_count_bar() as bar,
+    ):
         files = write_report(
             store,
             args.out or "report",
@@ -109,16 +124,38 @@ def cmd_report(args: argparse.Namespace) -> int:
             pick=args.paths_trial or "median",
             robust=not args.no_robust,
             on_robust_progress=bar,
+            held_out=options,
         )
     print(f"wrote {files.markdown} and {files.html}")
+    _say_saved(saver)
     if files.pictures_unavailable:
         print(f"robot path pictures unavailable: {files.pictures_unavailable}")
     return 0
 
 
 @contextmanager
+def held_out_saver(args: argparse.Namespace) -> Iterator[tuple[dict[str, Any], Any]]:
+    """The held-out outcome's options for ``load`` from ``--recompute`` and ``--every``,
+    with a saver that keeps what is computed in the store (:class:`StoreSaver`)."""
+    from prefevo.analysis.held_out import StoreSaver
+
+    with StoreSaver(args.database) as saver:
+        yield {"recompute": args.recompute, "every": args.every, "save": saver}, saver
+
+
+def _say_saved(saver: Any) -> None:
+    if saver.problem is not None:
+        print(
+            f"held-out outcomes computed but not stored ({saver.problem}): the next "
+            "report computes them again"
+        )
+    elif saver.saved:
+        print(f"stored {saver.saved} held-out runs in {saver.path}")
+
+
+@contextmanager
 def robust_count_bar() -> Iterator[Callable[[int, int], None]]:
-    """A progress bar on stderr for the robust count's re-simulation."""
+    """A progress bar on stderr for the held-out outcome's re-simulation."""
     from tqdm import tqdm
 
     bar: Any = None
@@ -126,7 +163,7 @@ def robust_count_bar() -> Iterator[Callable[[int, int], None]]:
     def update(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(total=total, unit="trial", desc="robust count", leave=False, disable=None)
+            bar = tqdm(total=total, unit="robot", desc="held-out starts", leave=False, disable=None)
         bar.n = done
         bar.refresh()
 
@@ -141,10 +178,22 @@ def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
     from prefevo.analysis.experiment_data import load, report_numbers
 
-    with open_read_only(args.database) as store, robust_count_bar() as bar:
-        data = load(store, args.experiment, robust=not args.no_robust, on_robust_progress=bar)
+    with (
+        held_out_saver(args) as (options, saver),
+        open_read_only(args.database) as store,
+        robust_count_bar() as bar,
+    ):
+        data = load(
+            store,
+            args.experiment,
+            robust=not args.no_robust,
+            on_robust_progress=bar,
+            **options,
+        )
         numbers = report_numbers(data, args.reached_below)
     print(json.dumps(numbers, indent=2, allow_nan=False))
+    if saver.problem is not None:  # stdout is the JSON: the warning goes to stderr
+        sys.stderr.write(f"prefevo report: held-out outcomes not stored ({saver.problem})\n")
     return 0
 
 
@@ -202,8 +251,22 @@ def register(commands: Any) -> None:
     report.add_argument(
         "--no-robust",
         action="store_true",
-        help="leave out the robust count (it re-simulates each trial's final best robot "
-        "from 20 perturbed starts: about a second per 20 trials on two cores)",
+        help="leave out the held-out outcome and the robust count (computing them "
+        "re-simulates each trial's final best robot from 20 held-out starts, about a "
+        "second per 20 trials on two cores, once: they are stored in the database)",
+    )
+    report.add_argument(
+        "--recompute",
+        action="store_true",
+        help="compute the held-out outcomes anew under this engine, replacing the stored ones",
+    )
+    report.add_argument(
+        "--every",
+        type=positive_int,
+        metavar="N",
+        help="also the held-out Fig. 3 curve: the best robot of every N-th generation "
+        "from the held-out starts (needs the population snapshots of a full store, "
+        "every 5 generations; a compact store keeps the curve computed before)",
     )
     report.add_argument(
         "--json",
