@@ -26,9 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from prefevo.driver import run_experiment
-from prefevo.experiment import experiment_from_dict
 from prefevo.robot.evaluate import default_threads
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import Store
 
 

@@ -5,7 +5,7 @@ evolution rewards walking far, and in this robot the fast gaits may be the ones 
 feet switch contact at the control rate. This script runs CMA-ES (the ``cma``
 package) on one objective only, the distance from the start to the end of the walk,
 in the world's arena without its barrier, and then runs the robustness instrument
-(:func:`prefevo.robustness.measure`) on the fastest controller it met: how far its end
+(:func:`prefevo.run.robustness.measure`) on the fastest controller it met: how far its end
 moves under 1e-9 - 1e-3 weight and 0.1 - 2 degree start perturbations (as shares of
 its walk), when two runs 1e-9 apart part by 1 cm, and its feet's contact rate.
 
@@ -28,11 +28,11 @@ import sys
 
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, positive_int
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.parameters import PAPER_INPUTS
-from prefevo.robustness import measure
+from prefevo.run.robustness import measure
 
 TOUCH_INPUTS = 4
 

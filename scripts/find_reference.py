@@ -14,7 +14,7 @@ barrier: the deceptive local optimum (``barrier_controller.npy``).
 (a robot with a clock has 48 weights; a task with noise in evaluation scores each
 candidate as the mean of its starts, Task.evaluation_starts). At the end the script
 prints from how many of the robust count's 20 starts at 0.5 degrees the controller
-ends within 1 m of the light (prefevo.robustness).
+ends within 1 m of the light (prefevo.run.robustness).
 
 ``--resample-starts K --start-degrees D`` is the upper bound on a world's robustness:
 each generation scores every candidate as the mean of K runs from fresh starts, the
@@ -36,10 +36,10 @@ import time
 
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world, positive_float, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, positive_float, positive_int
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.parameters import RobotParameters
-from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
+from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
 from prefevo.task import Task, load_task
 
 

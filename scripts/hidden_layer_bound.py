@@ -28,12 +28,12 @@ import time
 
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world, positive_float, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, positive_float, positive_int
 from prefevo.errors import ConfigError
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.episodes import Episodes
 from prefevo.robot.parameters import RobotParameters
-from prefevo.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, start_angles
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, start_angles
 from prefevo.task import Task
 
 

@@ -15,7 +15,7 @@ scale of the models' held-out Spearman.
 
 ``--shown M ...`` measures instead what the loop can give: each model trained on eq.
 4's scores of a full tournament among M of the policies (as ``prefevo calibrate``'s
-learnability, :func:`prefevo.calibrate.held_out_spearman`), scored on the others.
+learnability, :func:`prefevo.run.calibrate.held_out_spearman`), scored on the others.
 With ``--target d-edge`` the models are trained on the M policies' -dEdge instead:
 what any rescaling of eq. 4's scores (Bradley-Terry's) could give at most. With
 ``--comparisons K`` each shown policy meets K earlier ones only, as a trial with
@@ -46,15 +46,16 @@ import dataclasses
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.argtypes import positive_int
-from prefevo.calibrate import FIXED_SIZE, LEARNABILITY_CONDITIONS, held_out_spearman
+from prefevo.cli.argtypes import positive_int
 from prefevo.config import stored_trial_config
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.run.calibrate import FIXED_SIZE, LEARNABILITY_CONDITIONS, held_out_spearman
 from prefevo.store import Store
 from prefevo.task import Task
-from prefevo.users.model import UserModelConfig, features, learned_model
+from prefevo.users.model import UserModelConfig, features
 from prefevo.users.oracle import policy_noise
+from prefevo.users.registry import learned_model
 
 
 def directional_photo(poses: np.ndarray, task: Task) -> np.ndarray:

@@ -32,7 +32,7 @@ import sys
 import mujoco
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, positive_int
 from prefevo.robot.model import build_mjcf, leg_axis
 from prefevo.robot.parameters import LEG_CORNERS, LEG_NAMES, RobotParameters
 from prefevo.task import Task

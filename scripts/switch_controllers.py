@@ -1,6 +1,6 @@
 """What-if: one controller walks the first S steps, another the rest. Is the second half phototaxis?
 
-The robust count's 20 starts at 0.5 degrees (prefevo.robustness) are walked by the
+The robust count's 20 starts at 0.5 degrees (prefevo.run.robustness) are walked by the
 FIRST controller's weights for ``--switch`` control steps, then by the SECOND's until
 ``--steps``, in the world's robot and arena. It prints where the robots are at the
 switch (how many are past the barrier's line, y above the edge point's) and, every
@@ -20,12 +20,12 @@ import sys
 
 import numpy as np
 
-from prefevo.argtypes import add_world_options, chosen_world, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, positive_int
 from prefevo.errors import ConfigError
 from prefevo.robot.controller import N_MOTORS, motor_outputs, validate_genomes
 from prefevo.robot.episodes import Episodes
 from prefevo.robot.parameters import RobotParameters
-from prefevo.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, start_angles
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, start_angles
 from prefevo.task import Task
 
 

@@ -77,7 +77,7 @@ def probe_configs() -> dict[str, dict]:
 def cmd_probe(_: argparse.Namespace) -> int:
     from prefevo.config import trial_config
     from prefevo.engine import current_engine, learns
-    from prefevo.lockstep import run_trial
+    from prefevo.run.lockstep import run_trial
 
     sys.path.insert(0, str(ROOT / "tests"))
     from test_trial import digest

@@ -1,9 +1,9 @@
 """Small experiments and stored trials shared by the tests."""
 
 from prefevo.config import trial_config
-from prefevo.driver import register_single_trial
-from prefevo.lockstep import run_trial
-from prefevo.workers import run_chunk, run_group
+from prefevo.run.driver import register_single_trial
+from prefevo.run.lockstep import run_trial
+from prefevo.run.workers import run_chunk, run_group
 
 
 def make_stored_trial(store, variant, generations, chunk=2, seed=3, population=8, steps=100):

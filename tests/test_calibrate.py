@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pytest
 
-from prefevo.calibrate import CalibrationPlan, held_out_spearman, measure, run_calibration
 from prefevo.cli import main
 from prefevo.errors import ConfigError
-from prefevo.experiment import experiment_from_dict, grid
 from prefevo.robot.evaluate import Behaviors
+from prefevo.run.calibrate import CalibrationPlan, held_out_spearman, measure, run_calibration
+from prefevo.run.experiment import experiment_from_dict, grid
 from prefevo.store import Store
 from prefevo.world import load_world, world_from_dict, world_named
 
@@ -203,7 +203,7 @@ def test_held_out_spearman_learns_from_a_few_comparisons_a_policy():
 
 
 def test_a_world_with_a_clock_has_no_shipped_controllers_to_measure():
-    from prefevo.calibrate import controller_fitness
+    from prefevo.run.calibrate import controller_fitness
 
     clocked = world_from_dict({"name": "c", "base": "v2", "robot": {"clock_hz": 1.0}})
     assert controller_fitness(clocked) == {}

@@ -152,7 +152,7 @@ def test_bench_json_keys(capsys):
 
 
 def test_demo_shows_the_committed_study_then_a_live_run(tmp_path, monkeypatch, capsys):
-    import prefevo.experiment as experiment
+    import prefevo.run.experiment as experiment
     from prefevo.store import Store
     from stored_trials import make_stored_trial
 
@@ -195,9 +195,9 @@ def test_demo_shows_the_committed_study_then_a_live_run(tmp_path, monkeypatch, c
 
 def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):
     from prefevo.config import trial_config
-    from prefevo.lockstep import run_trial
+    from prefevo.run.lockstep import run_trial
+    from prefevo.run.workers import SNAPSHOT_EVERY
     from prefevo.store import Store
-    from prefevo.workers import SNAPSHOT_EVERY
     from stored_trials import interrupted_trial
 
     argv = ["trial", "--variant", "ppl", "--seed", "9", "--generations", "12"]

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from prefevo.driver import run_experiment
-from prefevo.experiment import experiment_from_dict
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import Store
 from stored_trials import small_experiment
 from test_experiment import snapshot, toml_of

@@ -233,3 +233,18 @@ def test_every_script_is_listed_with_what_it_reproduces():
         p.name for p in sorted((ROOT / "scripts").glob("*.py")) if f"`{p.name}`" not in listed
     ]
     assert not missing, f"scripts/README.md does not list {missing}"
+
+
+_SOURCE_PATH = re.compile(r"src/prefevo/[\w/.-]*[\w]")
+
+
+def test_every_source_path_the_docs_name_exists():
+    """A path under src/prefevo/ named in README.md, scripts/README.md, docs/ or the
+    changelog names a file or folder that exists (the layout moves; the docs must move
+    with it)."""
+    missing = []
+    for page in [*doc_pages(), ROOT / "CHANGELOG.md"]:
+        for found in _SOURCE_PATH.findall(page.read_text(encoding="utf-8")):
+            if not (ROOT / found).exists():
+                missing.append(f"{page.relative_to(ROOT)}: {found}")
+    assert missing == []

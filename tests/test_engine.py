@@ -17,9 +17,9 @@ from engine_fixtures import (
 )
 from prefevo.cli import main
 from prefevo.config import trial_config
-from prefevo.driver import run_experiment
 from prefevo.engine import DECIDING, NOT_RECORDED, current_engine, engine_differences, engine_line
-from prefevo.experiment import experiment_from_dict
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import EngineMismatch, Store
 from stored_trials import interrupted_trial, make_stored_trial, small_experiment
 

@@ -7,7 +7,8 @@ from scipy.stats import spearmanr
 
 from prefevo.config import trial_config
 from prefevo.users.ensemble import HIDDEN, MEMBERS, EnsembleUserModel
-from prefevo.users.model import UserModelConfig, learned_model
+from prefevo.users.model import UserModelConfig
+from prefevo.users.registry import learned_model
 from prefevo.vocabulary import CONDITIONS, ENSEMBLE, LEARNED_CONDITIONS, UNCERTAIN_CONDITIONS
 from stored_trials import run_and_resume
 

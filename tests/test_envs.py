@@ -306,7 +306,12 @@ def test_docs_example_runs_as_written():
     lines = done.stdout.splitlines()
     assert lines[0].startswith("reference") and "fitness 0.5872" in lines[0]
     assert "prefers reference" in done.stdout
-    assert "reference from 20 held-out starts: mean dEnd 4.78, at the light from 2 of 20" in (
-        done.stdout
+    # from the held-out starts the walk is chaos: its digits are the engine's (4.78 m, 2 of
+    # 20 on the fixtures' own; 4.75 m, 2 of 20 at numpy SIMD X86_V3), the finding is not
+    held_out = re.search(
+        r"reference from 20 held-out starts: mean dEnd (\d+\.\d\d), at the light from (\d+) of 20",
+        done.stdout,
     )
+    assert held_out is not None, done.stdout
+    assert float(held_out.group(1)) > 3.0 and int(held_out.group(2)) <= 5  # not robust
     assert re.search(r"8 robots, one mujoco.batch call a step", done.stdout)

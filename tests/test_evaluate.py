@@ -405,7 +405,7 @@ def test_episodes_with_a_clock_are_evaluate_bit_for_bit(short_task):
 
 def test_a_trial_of_a_robot_with_a_clock_evolves_48_weights():
     from prefevo.config import trial_config
-    from prefevo.lockstep import run_trial
+    from prefevo.run.lockstep import run_trial
 
     config = trial_config(
         {

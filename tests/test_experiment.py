@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from prefevo.driver import Progress, run_experiment
 from prefevo.errors import ConfigError
-from prefevo.experiment import experiment_from_dict, grid, load_experiment, preset, trial_seed
+from prefevo.run.driver import Progress, run_experiment
+from prefevo.run.experiment import experiment_from_dict, grid, load_experiment, preset, trial_seed
+from prefevo.run.workers import run_chunk
 from prefevo.store import Store, StoreError
-from prefevo.workers import run_chunk
 from stored_trials import small_experiment
 
 SMALL = small_experiment(
@@ -144,8 +144,8 @@ def test_experiment_runs_and_refuses_another_config(tmp_path):
 
 
 def test_a_failing_trial_is_recorded_and_others_finish(tmp_path, monkeypatch):
-    import prefevo.driver as driver
-    from prefevo.trial import Trial
+    import prefevo.run.driver as driver
+    from prefevo.run.trial import Trial
 
     monkeypatch.setattr(driver, "executor", _inline_executor)
     with Store(tmp_path / "clean.db") as store:
@@ -172,7 +172,7 @@ def _inline_executor(workers, scheduler, timeout=30.0):
     import concurrent.futures as cf
     from contextlib import contextmanager
 
-    from prefevo.workers import Pool
+    from prefevo.run.workers import Pool
 
     @contextmanager
     def pool():
@@ -187,7 +187,7 @@ def test_progress_moves_between_chunks_and_a_resumed_run_counts_only_its_work(tm
     before it is stored; a resumed run's head start is not counted as its speed."""
     from tqdm import tqdm
 
-    from prefevo.run_cli import show_progress
+    from prefevo.cli.run import show_progress
 
     slow = small_experiment(
         "slow", variants=["fs"], generations=8, chunk=8, steps=800, trial={"population": 24}
@@ -338,7 +338,7 @@ def test_every_committed_experiment_and_world_file_loads():
     experiments/worlds/ is valid: a file the docs cite always runs."""
     from pathlib import Path
 
-    from prefevo.experiment import load_experiment
+    from prefevo.run.experiment import load_experiment
     from prefevo.world import load_world
 
     root = Path(__file__).resolve().parents[1] / "experiments"

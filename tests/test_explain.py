@@ -29,7 +29,7 @@ from prefevo.analysis.regression import (
 from prefevo.analysis.stored import read_trial
 from prefevo.cli import main
 from prefevo.config import trial_config
-from prefevo.driver import register_single_trial
+from prefevo.run.driver import register_single_trial
 from prefevo.store import Store, StoreError
 from stored_trials import make_stored_trial
 

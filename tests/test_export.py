@@ -7,8 +7,8 @@ import pytest
 
 from prefevo.analysis import export
 from prefevo.cli import main
-from prefevo.driver import run_experiment
-from prefevo.experiment import experiment_from_dict
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import GENERATION_FIELDS, Store
 from stored_trials import small_experiment
 from test_stats import fill_store  # the hand-made store shared by the analysis tests

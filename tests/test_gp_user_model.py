@@ -6,9 +6,10 @@ import pytest
 from scipy.stats import spearmanr
 
 from prefevo.config import trial_config
-from prefevo.lockstep import run_trial
+from prefevo.run.lockstep import run_trial
 from prefevo.users.gp import GaussianProcessUserModel
-from prefevo.users.model import UserModelConfig, learned_model
+from prefevo.users.model import UserModelConfig
+from prefevo.users.registry import learned_model
 from prefevo.vocabulary import CONDITIONS, GP, LEARNED_CONDITIONS, ORACLE
 from stored_trials import run_and_resume
 

@@ -12,7 +12,7 @@ from prefevo.analysis.held_out import StoreSaver, trial_outcomes
 from prefevo.cli import main
 from prefevo.config import stored_trial_config
 from prefevo.engine import current_engine, deciding_for
-from prefevo.robustness import REACHED_WITHIN, ROBUST_STARTS, held_out_d_ends, start_angles
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_STARTS, held_out_d_ends, start_angles
 from prefevo.store import Store
 from prefevo.world import load_world, world_named
 from stored_trials import make_stored_trial

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 from prefevo.config import trial_config
-from prefevo.lockstep import run_in_lockstep, run_trial, step_in_lockstep
 from prefevo.robot.evaluate import evaluate
-from prefevo.trial import Trial
-from prefevo.workers import run_group
+from prefevo.run.lockstep import run_in_lockstep, run_trial, step_in_lockstep
+from prefevo.run.trial import Trial
+from prefevo.run.workers import run_group
 
 
 def config(variant, seed, user_model="mlp", steps=100, **overrides):
@@ -71,7 +71,7 @@ def test_lockstep_groups_and_checkpoints_can_change_between_chunks(alone):
 
 
 def test_one_batch_per_world(monkeypatch):
-    import prefevo.lockstep as lockstep_module
+    import prefevo.run.lockstep as lockstep_module
 
     calls = []
 

@@ -6,12 +6,12 @@ import pytest
 
 from prefevo.analysis.show import population_at
 from prefevo.cli import main
+from prefevo.cli.model import keyframe_interval
 from prefevo.config import trial_config
-from prefevo.driver import register_single_trial
 from prefevo.robot.evaluate import _recorded_controls, evaluate
 from prefevo.robot.model import build_model
-from prefevo.robot.model_cli import keyframe_interval
 from prefevo.robot.reference import reference_genome
+from prefevo.run.driver import register_single_trial
 from prefevo.store import Store
 from prefevo.task import load_task, paper_task
 from prefevo.world import world_named

@@ -7,7 +7,7 @@ import pytest
 
 from prefevo.config import trial_config
 from prefevo.errors import ConfigError
-from prefevo.trial import Trial
+from prefevo.run.trial import Trial
 from prefevo.users.oracle import OracleModel
 
 
@@ -77,7 +77,7 @@ def test_oracle_has_no_committee():
 
 def test_explain_refuses_an_oracle_trial(tmp_path):
     from prefevo.analysis.explain import load_user_model
-    from prefevo.driver import register_single_trial, run_stored_trial
+    from prefevo.run.driver import register_single_trial, run_stored_trial
     from prefevo.store import Store, StoreError
 
     config = small("fs-ppl", generations=3, task={"steps": 60})

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from prefevo.trial import Trial
+from prefevo.run.trial import Trial
 from prefevo.users.query import HighestPredictedScore, QueryByCommittee, RandomUnseen
 from test_trial import small  # the same small trial
 

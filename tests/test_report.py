@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import document, experiment_data, report, report_cli
+from prefevo.analysis import document, experiment_data, report
 from prefevo.analysis.experiment_data import Cell
 from prefevo.cli import main
-from prefevo.driver import run_experiment
-from prefevo.experiment import experiment_from_dict
+from prefevo.cli import report as report_cli
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import Store, TrialRow
 from stored_trials import small_experiment
 from test_stats import HAND_ORACLE, fill_store  # the hand-made stores of the analysis tests

@@ -10,7 +10,7 @@ from prefevo.robot.controller import N_WEIGHTS, motor_outputs, random_genomes
 from prefevo.robot.episodes import Episodes
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.reference import reference_genome
-from prefevo.robustness import (
+from prefevo.run.robustness import (
     REACHED_WITHIN,
     ROBUST_STARTS,
     closest_approach,
@@ -96,7 +96,7 @@ def test_a_controller_that_stands_still_is_perfectly_robust(short_task):
 
 
 def test_measuring_in_chunks_changes_nothing(short_task, monkeypatch):
-    import prefevo.robustness as robustness
+    import prefevo.run.robustness as robustness
 
     genomes = random_genomes(np.random.default_rng(8), 3)
     labels = ["a", "b", "c"]

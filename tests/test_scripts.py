@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from prefevo.driver import run_experiment
-from prefevo.experiment import experiment_from_dict
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import Store
 from stored_trials import small_experiment
 
@@ -229,7 +229,7 @@ def test_switch_controllers_is_the_plain_walk_when_both_are_the_same(tmp_path):
     import numpy as np
 
     from prefevo.robot.evaluate import evaluate
-    from prefevo.robustness import start_angles
+    from prefevo.run.robustness import start_angles
     from prefevo.world import world_named
 
     spec = importlib.util.spec_from_file_location("switch", SCRIPTS / "switch_controllers.py")

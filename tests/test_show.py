@@ -12,11 +12,11 @@ from prefevo.analysis.stored import read_trial
 from prefevo.analysis.video_render import NO_GL
 from prefevo.cli import main
 from prefevo.config import stored_trial_config, trial_config
-from prefevo.driver import register_single_trial
 from prefevo.errors import UsageError
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.model import build_mjcf, build_model, leg_axis
 from prefevo.robot.parameters import DEFAULT_ROBOT, LEG_CORNERS, PHOTO_BODIES
+from prefevo.run.driver import register_single_trial
 from prefevo.store import Store, StoreError
 from stored_trials import make_stored_trial
 

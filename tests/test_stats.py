@@ -16,9 +16,9 @@ import scipy.stats
 
 from prefevo.analysis import experiment_data, stats
 from prefevo.config import trial_config
-from prefevo.records import GenerationRecord
+from prefevo.run.trial_result import TrialResult
 from prefevo.store import Store, StoreError
-from prefevo.trial_result import TrialResult
+from prefevo.store.records import GenerationRecord
 
 # (variant, user model, curve of best dEnd per generation, or a status with no result)
 HAND = [

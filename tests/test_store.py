@@ -32,7 +32,7 @@ def test_the_generations_table_is_the_record_and_unchanged(tmp_path):
     import sqlite3
     from dataclasses import fields
 
-    from prefevo.records import GenerationRecord
+    from prefevo.store.records import GenerationRecord
 
     def definition(path):
         db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
@@ -56,7 +56,7 @@ def test_configs_and_the_store_load_without_the_engines():
 
     code = (
         "import sys, prefevo.config, prefevo.world, prefevo.store, prefevo.vocabulary, "
-        "prefevo.files, prefevo.records; "
+        "prefevo.store.files, prefevo.store.records; "
         "print(sorted(m for m in ('mujoco', 'sklearn', 'scipy', 'numba') if m in sys.modules))"
     )
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

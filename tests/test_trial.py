@@ -7,8 +7,8 @@ from pydantic import ValidationError
 
 from prefevo.config import TrialConfig, trial_config
 from prefevo.errors import ConfigError
-from prefevo.lockstep import run_trial
-from prefevo.trial import Trial
+from prefevo.run.lockstep import run_trial
+from prefevo.run.trial import Trial
 from prefevo.users.base import ShownPolicy
 
 
@@ -58,12 +58,17 @@ def test_resume_from_checkpoint_is_bit_identical():
 
 
 @pytest.mark.bit_exact
-def test_checkpoints_that_name_the_former_classes_still_resume():
+def test_checkpoints_that_name_the_former_classes_still_resume(monkeypatch):
     """Checkpoints written before the population and shown-policy classes moved to
-    prefevo.trial_state reference prefevo.trial._Population and _Shown: they resume
-    bit for bit. Such a checkpoint is written here by giving the classes their former
-    module and names while pickling, which is what pickle wrote for them then."""
-    from prefevo import trial_state
+    prefevo.trial_state (now prefevo.run.trial_state) reference prefevo.trial._Population
+    and _Shown (prefevo.trial is now prefevo.run.trial): they resume bit for bit. Such a
+    checkpoint is written here by giving the classes their former module and names while
+    pickling, which is what pickle wrote for them then (the module is lent its former
+    name for the pickling only: the unpickler must find it by prefevo.run.checkpoints)."""
+    import sys
+
+    from prefevo.run import trial as trial_module
+    from prefevo.run import trial_state
 
     config = small("fs-ppl", generations=9)
     whole = run_trial(config)
@@ -72,12 +77,17 @@ def test_checkpoints_that_name_the_former_classes_still_resume():
         trial.step()
     classes = {trial_state.PopulationBehaviors: "_Population", trial_state.ShownPolicies: "_Shown"}
     try:
+        monkeypatch.setitem(sys.modules, "prefevo.trial", trial_module)
         for cls, former in classes.items():
             cls.__module__, cls.__qualname__ = "prefevo.trial", former
         blob = trial.checkpoint()
     finally:
         for cls in classes:
-            cls.__module__, cls.__qualname__ = "prefevo.trial_state", cls.__name__
+            cls.__module__, cls.__qualname__ = "prefevo.run.trial_state", cls.__name__
+        monkeypatch.delitem(sys.modules, "prefevo.trial")
+    assert (
+        b"prefevo.trial\x94" in blob or b"prefevo.trial\n" in blob or b"\x8c\rprefevo.trial" in blob
+    )
     assert b"_Population" in blob and b"_Shown" in blob and b"trial_state" not in blob
     resumed = run_trial(config, resume_from=blob)
     assert type(Trial.restore(blob, config).population) is trial_state.PopulationBehaviors
@@ -154,7 +164,7 @@ def test_fs_ppl_user_never_asked_after_stopping():
 
 
 def test_surrogate_stops_when_a_robot_gets_past(monkeypatch):
-    import prefevo.trial as trial_module
+    import prefevo.run.trial as trial_module
 
     real = trial_module.evaluate
 
@@ -182,7 +192,7 @@ def test_retrained_model_rescores_the_population():
 
 
 def test_fs_ppl_combination(monkeypatch):
-    from prefevo.trial_state import fs_ppl_quality
+    from prefevo.run.trial_state import fs_ppl_quality
 
     f, s = np.array([0.6, 0.5]), np.array([1.4, 0.5])
     np.testing.assert_allclose(fs_ppl_quality(f, s, "product"), [0.6, 0.25])
@@ -196,7 +206,7 @@ def test_fs_ppl_combination(monkeypatch):
 
 @pytest.mark.parametrize("user_model", ["oracle", "mlp"])
 def test_handover_ranks_by_fitness_what_the_model_rates_as_a_clearing_policy(user_model):
-    import prefevo.trial as trial_module
+    import prefevo.run.trial as trial_module
 
     config = small("fs-ppl", generations=12, combine="handover", query_interval=2,
                    user_model=user_model)  # fmt: skip
@@ -273,7 +283,7 @@ def test_k_comparisons_per_policy_ask_fewer_answers_and_resume_bit_for_bit():
     (the first pair still meets once); the trial resumes from a checkpoint to the
     same bits, and a config without the option keeps its stored form."""
     from prefevo.config import trial_config
-    from prefevo.lockstep import run_trial
+    from prefevo.run.lockstep import run_trial
 
     base = dict(
         variant="fs-ppl", seed=8, generations=12, population=8, latency=5,

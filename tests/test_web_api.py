@@ -427,7 +427,7 @@ def run_server(session: Session):
     """A real uvicorn server on a free port, in a thread; returns (base_url, stop)."""
     import uvicorn
 
-    from prefevo.web.cli import bind
+    from prefevo.cli.serve import bind
 
     sock = bind("127.0.0.1", 0)
     port = sock.getsockname()[1]
@@ -751,8 +751,8 @@ def test_serve_names_the_extra_when_it_is_missing(monkeypatch, capsys, tmp_path)
 
 
 def test_serve_refuses_options_that_disagree_with_the_stored_session(tmp_path):
+    from prefevo.cli.serve import session_config
     from prefevo.errors import UsageError
-    from prefevo.web.cli import session_config
 
     db = tmp_path / "s.db"
     Session(web_config("ppl"), db).close()
@@ -769,8 +769,8 @@ def test_serve_refuses_options_that_disagree_with_the_stored_session(tmp_path):
 
 
 def test_serve_reports_a_taken_port(tmp_path):
+    from prefevo.cli.serve import bind
     from prefevo.errors import UsageError
-    from prefevo.web.cli import bind
 
     taken = bind("127.0.0.1", 0)
     try:

@@ -19,7 +19,7 @@ pytest.importorskip("httpx")
 from fastapi.testclient import TestClient  # noqa: E402
 
 from prefevo.cli import main  # noqa: E402
-from prefevo.driver import register_single_trial  # noqa: E402
+from prefevo.run.driver import register_single_trial  # noqa: E402
 from prefevo.store import Store  # noqa: E402
 from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER  # noqa: E402
 from prefevo.web import views  # noqa: E402

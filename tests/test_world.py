@@ -10,7 +10,7 @@ from prefevo import vocabulary
 from prefevo.config import stored_trial_config, trial_config
 from prefevo.engine import learns
 from prefevo.errors import ConfigError
-from prefevo.lockstep import run_trial
+from prefevo.run.lockstep import run_trial
 from prefevo.world import LEGACY_WORLD, WORLDS, world_named
 from test_trial import digest  # the same digest as the golden trials
 

@@ -42,13 +42,10 @@ This module imports no engine at import time.
 
 from __future__ import annotations
 
-import argparse
 import functools
 import importlib
-import json
 import platform
 from collections.abc import Mapping
-from typing import Any
 
 #: The entries that decide bits, in the order they are shown; a resume under another
 #: value of any of these is refused.
@@ -222,23 +219,3 @@ def mismatch_message(
         "Run it in the environment that made it (make test installs the lock), or pass "
         "--allow-engine-change to go on anyway (the change is recorded in the store)"
     )
-
-
-def cmd_engine(args: argparse.Namespace) -> int:
-    """``prefevo engine``: the engine this environment runs."""
-    engine = current_engine()
-    if args.json:
-        print(json.dumps(engine, indent=2, sort_keys=True))
-    else:
-        print(engine_line(engine))
-        print(f"prefevo {engine['prefevo']}")
-    return 0
-
-
-def register(commands: Any) -> None:
-    engine = commands.add_parser(
-        "engine",
-        help="the versions that decide a trial's bits here (MuJoCo, numpy, numba, ...)",
-    )
-    engine.add_argument("--json", action="store_true", help="one JSON object")
-    engine.set_defaults(handler=cmd_engine)

@@ -28,7 +28,7 @@ import numpy as np
 
 from prefevo.analysis.stats import Comparison, Summary, compare, summarize
 from prefevo.engine import DECIDING, ENGINE_LABELS, engine_line
-from prefevo.robustness import ROBUST_DEGREES, ROBUST_SHARE, ROBUST_STARTS
+from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_SHARE, ROBUST_STARTS
 from prefevo.store import StoreError, TrialRow
 from prefevo.vocabulary import (
     LEARNED_CONDITIONS,
@@ -430,7 +430,7 @@ class VariantRow:
     """Done trials whose final best dEnd is below the threshold."""
     reached_robustly: int | None
     """Done trials whose final best robot reaches the light robustly (from 80% of 20
-    starts at 0.5 degrees, :mod:`prefevo.robustness`); None where not computed."""
+    starts at 0.5 degrees, :mod:`prefevo.run.robustness`); None where not computed."""
     unfinished: int
     """Trials of the cell not (yet) done: pending, running or failed."""
     key: str = ""

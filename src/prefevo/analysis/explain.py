@@ -17,7 +17,6 @@ T, named s7..s12 in the same order.
 
 from __future__ import annotations
 
-import pickle
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +32,7 @@ from prefevo.analysis.regression import (
     symbolic_regression,
 )
 from prefevo.analysis.stored import StoredTrial, read_trial
+from prefevo.run import checkpoints
 from prefevo.store import Store, StoreError
 from prefevo.users.model import features
 from prefevo.variants import variant
@@ -134,7 +134,7 @@ def trained_user_model(trial: StoredTrial) -> Any:
         )
     if blob is None:
         raise StoreError(f"trial {trial.id} has no stored user model")
-    return pickle.loads(blob)
+    return checkpoints.loads(blob)  # a model pickled before a module moved, too
 
 
 def explain_trial(

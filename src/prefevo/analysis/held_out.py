@@ -4,9 +4,9 @@ Selection sees one start: the paper's exact one (or, with start noise, the start
 drew). A robot that ends at the light from it may have found a lucky bit pattern of
 that start, not a way to the light (docs/robustness.md). So a trial's **outcome** is
 its final best robot (the final population's least dEnd from the exact start) run
-from the :data:`~prefevo.robustness.ROBUST_STARTS` held-out starts, its hips turned
-uniformly within :data:`~prefevo.robustness.ROBUST_DEGREES` degrees by draws of a
-seed no search uses (:func:`prefevo.robustness.start_angles`): the **held-out mean
+from the :data:`~prefevo.run.robustness.ROBUST_STARTS` held-out starts, its hips turned
+uniformly within :data:`~prefevo.run.robustness.ROBUST_DEGREES` degrees by draws of a
+seed no search uses (:func:`prefevo.run.robustness.start_angles`): the **held-out mean
 dEnd**, and the share of those starts that end within 1 m of the light, whose
 reaching 80 % is the robust count. Every command that judges a trial (``report``,
 ``report --json``, ``calibrate``, ``show``) takes it from :func:`trial_outcomes`.
@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.engine import current_engine, deciding_for
-from prefevo.robustness import (
+from prefevo.run.robustness import (
     REACHED_WITHIN,
     ROBUST_DEGREES,
     ROBUST_SHARE,

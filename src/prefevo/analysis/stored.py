@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig, stored_trial_config
-from prefevo.records import GENERATION_FIELDS, GenerationRecord
 from prefevo.store import Store, StoreError, TrialRow
+from prefevo.store.records import GENERATION_FIELDS, GenerationRecord
 
 
 @dataclass(frozen=True)

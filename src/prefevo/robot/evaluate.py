@@ -152,7 +152,7 @@ def evaluate(
         threads: simulation threads; default, the cores available.
         pose_every: record body poses every this many control steps, for replay.
         hip_angles: ``(n, 4)`` start angles of the hips in radians, one row per genome
-            (a perturbed start: :mod:`prefevo.robustness`), one run each; None starts
+            (a perturbed start: :mod:`prefevo.run.robustness`), one run each; None starts
             every robot from the rest pose, as the paper does, or, in a task with noise
             in evaluation (``task.noisy``), from each of the task's start angles
             (:meth:`Task.start_angles`), its behaviour the mean of those runs

@@ -16,7 +16,7 @@ from __future__ import annotations
 import threading
 import warnings
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, Union
+from typing import Literal
 
 import numpy as np
 from sklearn.exceptions import ConvergenceWarning
@@ -25,18 +25,12 @@ from sklearn.neural_network import MLPRegressor
 from prefevo.robot.evaluate import N_FEATURES, Behaviors
 from prefevo.vocabulary import (
     CONDITIONS,
-    ENSEMBLE,
-    GP,
     LEARNED_CONDITIONS,
     ORACLE,
     PAPER_CONDITIONS,
     Condition,
     Inputs,
 )
-
-if TYPE_CHECKING:
-    from prefevo.users.ensemble import EnsembleUserModel
-    from prefevo.users.gp import GaussianProcessUserModel
 
 __all__ = [
     "CONDITIONS",
@@ -45,7 +39,6 @@ __all__ = [
     "Condition",
     "UserModel",
     "features",
-    "learned_model",
 ]
 
 QUIET_FIT = threading.Lock()
@@ -179,23 +172,3 @@ class UserModel(StandardizedInputs):
     def network(self) -> MLPRegressor:
         """The underlying scikit-learn estimator (for saving and explaining)."""
         return self._net
-
-
-LearnedModel = Union[UserModel, "GaussianProcessUserModel", "EnsembleUserModel"]
-"""A user model that learns from the answers, of any kind."""
-
-
-def learned_model(config: UserModelConfig, seed: int) -> LearnedModel:
-    """The user model of ``config.condition``: the paper's networks (:class:`UserModel`)
-    the Gaussian process (:class:`prefevo.users.gp.GaussianProcessUserModel`) or the
-    ensemble (:class:`prefevo.users.ensemble.EnsembleUserModel`), all with the same
-    interface."""
-    if config.condition == GP:
-        from prefevo.users.gp import GaussianProcessUserModel
-
-        return GaussianProcessUserModel(config, seed)
-    if config.condition == ENSEMBLE:
-        from prefevo.users.ensemble import EnsembleUserModel
-
-        return EnsembleUserModel(config, seed)
-    return UserModel(config, seed)

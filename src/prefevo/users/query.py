@@ -20,7 +20,7 @@ from typing import Protocol
 
 import numpy as np
 
-from prefevo.users.model import LearnedModel
+from prefevo.users.registry import LearnedModel
 
 
 class QueryStrategy(Protocol):

@@ -19,7 +19,7 @@ only queues pairs and records answers (DESIGN.md: "the web app is only an adapte
 * :mod:`prefevo.web.views`: what the HTTP endpoints read of a session.
 * :mod:`prefevo.web.replay`: body poses of a policy for the browser's 3D replay.
 * :mod:`prefevo.web.app`: the HTTP API and the page (FastAPI), with its guards.
-* :mod:`prefevo.web.cli`: the ``serve`` command.
+* :mod:`prefevo.cli.serve`: the ``serve`` command.
 
 FastAPI and uvicorn are the ``web`` extra; only :mod:`app` and :mod:`cli`'s handler
 import them.

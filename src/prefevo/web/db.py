@@ -2,15 +2,15 @@
 
 ``prefevo serve --db FILE`` keeps the session in a results store (:mod:`prefevo.store`):
 an experiment row, and a trial row whose variant is ppl or fs-ppl and whose user is a
-person (``user_model`` :data:`~prefevo.store_schema.PERSON_USER`, grid index -1,
+person (``user_model`` :data:`~prefevo.store.schema.PERSON_USER`, grid index -1,
 -2, ...: never one of an experiment's grid). Like every trial, it has its
 generation records in ``generations``, its preferences in ``preferences`` (the
 answers that stand, in order), population snapshots every
-:data:`~prefevo.workers.SNAPSHOT_EVERY` generations in ``snapshots``, and a
+:data:`~prefevo.run.workers.SNAPSHOT_EVERY` generations in ``snapshots``, and a
 ``results`` row once the search has run to its end, so that ``report``, ``show``,
 ``explain``, ``export`` and ``plot`` read it as they read any other trial. What
 only the web needs is kept beside it in the store's ``web_*`` tables
-(:mod:`prefevo.store_schema`): the session's salt and secret, every answer with its
+(:mod:`prefevo.store.schema`): the session's salt and secret, every answer with its
 request id and its times (undone ones too), and a checkpoint per generation
 boundary (pruned to the query rounds' and the latest) for Undo and restarts.
 
@@ -37,9 +37,9 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
-from prefevo.records import GENERATION_FIELDS
+from prefevo.run.trial_result import TrialResult
 from prefevo.store import Store, StoreError
-from prefevo.trial_result import TrialResult
+from prefevo.store.records import GENERATION_FIELDS
 from prefevo.vocabulary import PERSON_EXPERIMENT, PERSON_USER
 from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 

@@ -10,7 +10,7 @@ session), with everything the web keeps (the salt and secret, so the same link
 still opens it; every answer with its times, undone ones too; the checkpoints) and
 everything the analysis reads: the generation records, the standing answers as
 preferences, population snapshots taken from the checkpoints (every
-:data:`~prefevo.workers.SNAPSHOT_EVERY` generations that has one) and, for a
+:data:`~prefevo.run.workers.SNAPSHOT_EVERY` generations that has one) and, for a
 session whose search ran to its end, the result.
 """
 
@@ -24,14 +24,14 @@ from typing import Any
 
 from prefevo.config import TrialConfig, trial_config
 from prefevo.errors import ConfigError
-from prefevo.files import connect_readonly, database_problem
-from prefevo.records import GENERATION_FIELDS
-from prefevo.trial import Trial
-from prefevo.trial_result import TrialResult
+from prefevo.run.trial import Trial
+from prefevo.run.trial_result import TrialResult
+from prefevo.run.workers import SNAPSHOT_EVERY
+from prefevo.store.files import connect_readonly, database_problem
+from prefevo.store.records import GENERATION_FIELDS
 from prefevo.web.db import DEFAULT_SESSION, SessionDB, SessionDBError
 from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 from prefevo.web.session_file import owner_only
-from prefevo.workers import SNAPSHOT_EVERY
 
 #: The tables of an earlier session file, as ``prefevo serve`` created them.
 LEGACY_SCHEMA = """

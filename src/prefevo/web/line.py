@@ -2,10 +2,11 @@
 or a look-ahead that has assumed an answer (see :mod:`prefevo.web.session`).
 
 A line gives its trial a :class:`~prefevo.web.human.HumanUser` and is that user's
-:class:`~prefevo.web.human.LineHandle`: the pairs the search asks go to the session
-(:meth:`Session.on_question <prefevo.web.session.Session.on_question>`), and so does
-each generation's end. A look-ahead stops ``ahead_limit`` generations on and waits to
-be chosen; a cancelled line unwinds at its next check.
+:class:`~prefevo.web.human.LineHandle`: the pairs the search asks go to the line's
+owner (:class:`LineOwner`, which the session is: its ``on_question`` callback), and so
+does each generation's end. The owner is passed in, so that this module does not
+import the session back. A look-ahead stops ``ahead_limit`` generations on and waits
+to be chosen; a cancelled line unwinds at its next check.
 """
 
 from __future__ import annotations
@@ -14,20 +15,40 @@ import logging
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
-from prefevo.trial import Trial
+from prefevo.config import TrialConfig
+from prefevo.run.trial import Trial
+from prefevo.store.records import GenerationRecord
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
 from prefevo.web.db import Checkpoint, Snapshot
 from prefevo.web.human import AnswerSlot, GivenAnswer, HumanPending, HumanUser, LineCancelled
 
-if TYPE_CHECKING:
-    from prefevo.web.session import Session
-
 log = logging.getLogger(__name__)
+
+
+class LineOwner(Protocol):
+    """What a line needs of the session that runs it: its settings, its condition
+    variable, and the callbacks a line calls as its search goes on."""
+
+    config: TrialConfig
+    threads: int
+    cond: threading.Condition
+
+    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+        """The search asks the person to compare a pair."""
+
+    def on_generation(self, line: Line, record: GenerationRecord) -> None:
+        """A generation ended."""
+
+    def on_finished(self, line: Line) -> None:
+        """The trial ran its last generation."""
+
+    def on_failed(self, line: Line, error: Exception) -> None:
+        """The trial raised."""
 
 
 @dataclass
@@ -58,7 +79,7 @@ class Line(threading.Thread):
 
     def __init__(
         self,
-        session: Session,
+        session: LineOwner,
         trial: Trial,
         replay: list[GivenAnswer],
         *,

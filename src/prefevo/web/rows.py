@@ -1,5 +1,5 @@
 """The rows a person's session keeps in its store's ``web_*`` tables, as dataclasses
-(the tables: :mod:`prefevo.store_schema`; who writes them: :mod:`prefevo.web.db`)."""
+(the tables: :mod:`prefevo.store.schema`; who writes them: :mod:`prefevo.web.db`)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """A person's session: the search running in the background, answers in, pairs out.
 
-The search is :class:`prefevo.trial.Trial`, unchanged, run generation by generation
+The search is :class:`prefevo.run.trial.Trial`, unchanged, run generation by generation
 in a background thread: a *line* (:mod:`prefevo.web.line`). Its
 :class:`~prefevo.web.human.HumanUser` puts each pair the search asks before the
 person (:func:`prefevo.web.views.pair`) and hands the answer back once it is stored
@@ -50,9 +50,10 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.config import TrialConfig
-from prefevo.records import GenerationRecord
 from prefevo.robot.evaluate import default_threads
-from prefevo.trial import Trial
+from prefevo.run.trial import Trial
+from prefevo.run.workers import SNAPSHOT_EVERY
+from prefevo.store.records import GenerationRecord
 from prefevo.users.base import ShownPolicy
 from prefevo.variants import variant
 from prefevo.web.db import DEFAULT_SESSION, Checkpoint, SessionDB, SessionDBError, StoredAnswer
@@ -61,7 +62,6 @@ from prefevo.web.line import Asked, Best, Line, best_of
 from prefevo.web.pending import Choice, Conflict, InvalidAnswer, Pending, answer_row, check_viewed
 from prefevo.web.replay import ReplayCache, scene
 from prefevo.web.session_file import open_session_file
-from prefevo.workers import SNAPSHOT_EVERY
 
 __all__ = ["ANSWER_VALUES", "Choice", "Conflict", "InvalidAnswer", "Pending", "Session"]
 

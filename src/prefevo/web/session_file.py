@@ -17,7 +17,7 @@ import time
 from typing import Any
 
 from prefevo.config import TrialConfig
-from prefevo.trial import Trial
+from prefevo.run.trial import Trial
 from prefevo.web.db import Checkpoint, SessionDB, SessionDBError
 from prefevo.web.human import HumanUser
 

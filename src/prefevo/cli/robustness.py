@@ -1,6 +1,6 @@
 """``prefevo robustness``: does a controller's behaviour belong to it?
 
-The instrument of :mod:`prefevo.robustness` on the shipped controllers, a sample of
+The instrument of :mod:`prefevo.run.robustness` on the shipped controllers, a sample of
 random ones, or a results store's final best robots, in a world; a table, or
 ``--json``. With ``--other-python`` it also runs the shipped reference in another
 environment (another MuJoCo: ``make test-latest``'s ``.venv-latest/bin/python``) and
@@ -14,7 +14,7 @@ import json
 import subprocess
 from typing import Any
 
-from prefevo.argtypes import (
+from prefevo.cli.argtypes import (
     add_world_options,
     chosen_world,
     non_negative_int,
@@ -62,7 +62,7 @@ def _controllers(args: argparse.Namespace, world: Any) -> list[tuple[str, Any, A
     count = args.random if args.random is not None else (8 if nothing_chosen else 0)
     if count:
         from prefevo.robot.controller import random_genomes
-        from prefevo.robustness import ROBUSTNESS_SEED
+        from prefevo.run.robustness import ROBUSTNESS_SEED
 
         rng = np.random.default_rng(ROBUSTNESS_SEED)
         for i, genome in enumerate(random_genomes(rng, count, world.robot.n_weights)):
@@ -165,7 +165,7 @@ def _other_engine(python: str, world: str) -> dict[str, Any]:
 
 def cmd_robustness(args: argparse.Namespace) -> int:
     from prefevo.engine import current_engine, engine_line
-    from prefevo.robustness import measure, summary
+    from prefevo.run.robustness import measure, summary
 
     if args.results is None and (args.experiment is not None or args.reached_below is not None):
         raise UsageError("--experiment and --reached-below need --results RESULTS.db")
@@ -232,7 +232,7 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 def format_table(results: list[Any]) -> str:
     """Two tables: how far the end moves, and what the perturbed runs reach."""
-    from prefevo.robustness import ROBUST_DEGREES, START_DEGREES, WEIGHT_SCALES
+    from prefevo.run.robustness import ROBUST_DEGREES, START_DEGREES, WEIGHT_SCALES
 
     def spread(metres: float, moved: float) -> str:
         share = f" ({metres / moved:.2f})" if moved > 0 else ""

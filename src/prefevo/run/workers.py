@@ -2,7 +2,7 @@
 
 :func:`run_group` restores each trial of a group from its checkpoint, steps them
 together (one simulation call takes every trial's new robots,
-:func:`prefevo.lockstep.run_in_lockstep`) and returns each trial's new records,
+:func:`prefevo.run.lockstep.run_in_lockstep`) and returns each trial's new records,
 checkpoint and snapshots for the driver to store. :func:`executor` gives the driver
 its workers: local processes (spawned clean, ending with the driver, reporting
 their progress between chunks) or a Dask distributed cluster.
@@ -50,8 +50,8 @@ def run_group(
     number every :data:`LIVE_EVERY` seconds (they are stored only with the chunk).
     """
     # the engine (MuJoCo, scikit-learn) loads in the workers only, not in the driver
-    from prefevo.lockstep import run_in_lockstep
-    from prefevo.trial import Trial
+    from prefevo.run.lockstep import run_in_lockstep
+    from prefevo.run.trial import Trial
 
     trials = []
     for config_json, checkpoint in items:

@@ -6,8 +6,8 @@ A grid is variants x user-model conditions x replicates, with a budget, a world
 model, so it runs once per replicate and its curves serve every condition's
 figure, as in the paper's Fig. 3. Each trial's seed derives from the experiment's
 seed and the trial's place in the grid (:func:`trial_seed`), so a trial is the same
-whatever else the grid holds. :mod:`prefevo.driver` runs a grid into a results
-store; :mod:`prefevo.workers` is what runs on its workers.
+whatever else the grid holds. :mod:`prefevo.run.driver` runs a grid into a results
+store; :mod:`prefevo.run.workers` is what runs on its workers.
 """
 
 from __future__ import annotations

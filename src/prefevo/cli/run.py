@@ -1,8 +1,8 @@
 """The commands that run trials: ``trial``, ``experiment``, ``calibrate`` and ``demo``
 (registered by :mod:`prefevo.cli`).
 
-One trial alone (:func:`prefevo.lockstep.run_trial`) or stored in a results database
-(:mod:`prefevo.driver`), a grid of them on local workers or Dask, a calibration of a
+One trial alone (:func:`prefevo.run.lockstep.run_trial`) or stored in a results database
+(:mod:`prefevo.run.driver`), a grid of them on local workers or Dask, a calibration of a
 world, and the demo preset end to end. The engines are imported inside the
 handlers, so that ``prefevo --help`` stays fast.
 """
@@ -15,16 +15,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.argtypes import (
+from prefevo.cli import main
+from prefevo.cli.argtypes import (
     add_engine_change_flag,
     add_world_options,
     chosen_world,
     non_negative_int,
     positive_int,
 )
-from prefevo.cli import main
 from prefevo.errors import UsageError
-from prefevo.files import require_output_file, require_output_folder
+from prefevo.store.files import require_output_file, require_output_folder
 from prefevo.vocabulary import (
     COMBINES,
     CONDITIONS,
@@ -100,7 +100,7 @@ def cmd_trial(args: argparse.Namespace) -> int:
             with store:
                 summary = _stored_trial(store, args, config, on_generation, progress)
         else:
-            from prefevo.lockstep import run_trial
+            from prefevo.run.lockstep import run_trial
 
             summary = run_trial(config, threads=args.threads, on_generation=on_generation).summary()
     finally:
@@ -135,7 +135,7 @@ def _stored_trial(
 ) -> Any:
     """``trial --out``: the experiments' driver on one trial, chunk by chunk, with its
     snapshots; the same command resumes an interrupted one from its checkpoint."""
-    from prefevo.driver import register_single_trial, run_stored_trial
+    from prefevo.run.driver import register_single_trial, run_stored_trial
 
     trial_id = register_single_trial(store, config, resume=True)
     saved = store.checkpoint(trial_id)
@@ -150,7 +150,7 @@ def _stored_trial(
 
 
 def _experiment_config(args: argparse.Namespace) -> Any:
-    from prefevo.experiment import load_experiment, override, preset
+    from prefevo.run.experiment import load_experiment, override, preset
 
     if (args.file is None) == (args.preset is None):
         raise UsageError("give an experiment file or --preset NAME (one of them)")
@@ -159,8 +159,8 @@ def _experiment_config(args: argparse.Namespace) -> Any:
 
 
 def cmd_experiment(args: argparse.Namespace) -> int:
-    from prefevo.driver import ExperimentInterrupted, run_experiment
-    from prefevo.experiment import grid
+    from prefevo.run.driver import ExperimentInterrupted, run_experiment
+    from prefevo.run.experiment import grid
     from prefevo.store import StoreError
 
     config = _experiment_config(args)
@@ -210,7 +210,7 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from prefevo.calibrate import CalibrationPlan, format_table, run_calibration
+    from prefevo.run.calibrate import CalibrationPlan, format_table, run_calibration
 
     world = chosen_world(args)
     plan = CalibrationPlan(
@@ -297,7 +297,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     from prefevo.analysis.demo_page import DemoPart, premise_test, summary_lines, write_demo_page
     from prefevo.analysis.report import render_report
-    from prefevo.analysis.report_cli import open_read_only, robust_count_bar
+    from prefevo.cli.report import open_read_only, robust_count_bar
 
     out = Path(args.out)
     require_output_folder(out)

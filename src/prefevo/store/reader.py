@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.store_schema import blob_to_array
+from prefevo.store.schema import blob_to_array
 
 __all__ = ["StoreError", "StoreReader", "TrialRow"]
 

@@ -18,9 +18,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from prefevo.argtypes import positive_int
+from prefevo.cli.argtypes import positive_int
 from prefevo.errors import UsageError
-from prefevo.files import require_output_folder
+from prefevo.store.files import require_output_folder
 
 DEFAULT_REACHED_BELOW = 1.0
 """prefevo.analysis.experiment_data.DEFAULT_REACHED_BELOW, repeated so that building the command

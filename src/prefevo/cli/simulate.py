@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.cli.argtypes import non_negative_int, positive_int
 from prefevo.errors import UsageError
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 

@@ -4,7 +4,7 @@
 by slot as AFPO keeps them; :class:`ShownPolicies` the policies shown to the user,
 in the preference matrix's row order; :func:`fs_ppl_quality` folds fitness and the
 user model's score into FS-PPL's one objective (``TrialConfig.combine``). Both
-classes are pickled in every checkpoint (prefevo.trial keeps their former names).
+classes are pickled in every checkpoint (prefevo.run.trial keeps their former names).
 """
 
 from __future__ import annotations

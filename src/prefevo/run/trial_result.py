@@ -1,6 +1,6 @@
 """What a finished trial gives: its records, its answers and its final population.
 
-:func:`prefevo.lockstep.run_trial` and :meth:`prefevo.trial.Trial.result` return it; the
+:func:`prefevo.run.lockstep.run_trial` and :meth:`prefevo.run.trial.Trial.result` return it; the
 results store keeps it (:meth:`prefevo.store.Store.finish`) and the analysis reads its
 summary and final population.
 """
@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.records import GenerationRecord
+from prefevo.store.records import GenerationRecord
 
 
 @dataclass

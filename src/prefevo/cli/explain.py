@@ -12,9 +12,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.argtypes import non_negative_int, positive_float, positive_int
+from prefevo.cli.argtypes import non_negative_int, positive_float, positive_int
 from prefevo.errors import UsageError
-from prefevo.files import require_output_file, require_output_folder
+from prefevo.store.files import require_output_file, require_output_folder
 
 
 def _open(path: str) -> Any:
@@ -124,7 +124,7 @@ def _say_held_out(store: Any, trial_id: int) -> None:
     """A finished trial's outcome where selection never looked, beside its exact start
     (:mod:`prefevo.analysis.held_out`; the stored one, else computed here)."""
     from prefevo.analysis.held_out import trial_outcomes
-    from prefevo.robustness import ROBUST_DEGREES, ROBUST_STARTS
+    from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS
 
     row = store.trial(trial_id)
     outcome = trial_outcomes(store, [row]).get(trial_id)

@@ -35,7 +35,7 @@ SQLITE_HEADER = b"SQLite format 3\x00"
 
 #: The schema version of the results store this prefevo writes (version 2 added
 #: the ``web_*`` tables of a person's sessions, version 3 the engine each trial ran
-#: under, version 4 the held-out outcomes: :mod:`prefevo.store_schema`).
+#: under, version 4 the held-out outcomes: :mod:`prefevo.store.schema`).
 RESULTS_SCHEMA_VERSION = 4
 
 #: Every schema version this prefevo reads; a writer migrates an older store to

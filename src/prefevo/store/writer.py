@@ -3,7 +3,7 @@
 One database holds experiments, their trials, each trial's per-generation records,
 every preference, the latest checkpoint of each running trial and the final
 results; and, for a trial whose user is a person, what ``prefevo serve`` keeps of
-its session (the ``web_*`` tables, :mod:`prefevo.store_schema`, written by
+its session (the ``web_*`` tables, :mod:`prefevo.store.schema`, written by
 :mod:`prefevo.web.db` inside this store's transactions). It runs in WAL mode so
 that readers (``prefevo plot``, ``report``) may read while the single writer (the
 experiment driver, or ``prefevo serve``) runs. Each chunk of a trial is
@@ -27,10 +27,10 @@ import numpy as np
 
 from prefevo import code_version
 from prefevo.engine import current_engine, engine_differences, learns, mismatch_message
-from prefevo.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
-from prefevo.records import GENERATION_FIELDS
-from prefevo.store_reader import StoreError, StoreReader, TrialRow
-from prefevo.store_schema import INSERT_GENERATION, array_to_blob, create_or_migrate, sql_value
+from prefevo.store.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
+from prefevo.store.reader import StoreError, StoreReader, TrialRow
+from prefevo.store.records import GENERATION_FIELDS
+from prefevo.store.schema import INSERT_GENERATION, array_to_blob, create_or_migrate, sql_value
 
 __all__ = ["SCHEMA_VERSION", "EngineMismatch", "Store", "StoreError", "TrialRow"]
 
@@ -62,7 +62,7 @@ class EngineMismatch(StoreError):
 class Store(StoreReader):
     """A results database. Open one per process; only one process should write.
 
-    The queries are :class:`~prefevo.store_reader.StoreReader`'s; this class opens the
+    The queries are :class:`~prefevo.store.reader.StoreReader`'s; this class opens the
     file and writes."""
 
     def __init__(
@@ -270,7 +270,7 @@ class Store(StoreReader):
                 )
 
     def save_held_out(self, rows: Sequence[dict[str, Any]]) -> None:
-        """Store held-out runs (:meth:`~prefevo.store_reader.StoreReader.held_out_rows`'
+        """Store held-out runs (:meth:`~prefevo.store.reader.StoreReader.held_out_rows`'
         fields, ``d_ends`` an array, ``engine`` a mapping), replacing those of the same
         trial and generation."""
         with self.transaction() as db:

@@ -1,7 +1,7 @@
 """The generation record: what each generation of a trial ends with.
 
 Defined once, here, in a module that imports nothing heavy: the trial writes it
-(:mod:`prefevo.trial`), the results store derives its ``generations`` table and
+(:mod:`prefevo.run.trial`), the results store derives its ``generations`` table and
 the order of its columns from it (:mod:`prefevo.store`), and the exports and
 reports read those columns by the same names.
 """

@@ -26,7 +26,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.argtypes import add_engine_change_flag
+from prefevo.cli.argtypes import add_engine_change_flag
 from prefevo.errors import UsageError
 from prefevo.vocabulary import PERSON_EXPERIMENT, PREFERENCE_VARIANTS
 from prefevo.web.db import DEFAULT_SESSION
@@ -118,8 +118,8 @@ def session_config(db: Path, requested: dict[str, Any], name: str = DEFAULT_SESS
     """The TrialConfig to serve: the stored session ``name``'s (options given must
     agree with it), or a new one from the options, variant fs-ppl by default."""
     from prefevo.config import trial_config
-    from prefevo.files import Kind, identify
     from prefevo.store import StoreError
+    from prefevo.store.files import Kind, identify
     from prefevo.web.db import SessionDBError, read_session
 
     problem = _path_problem(db)
@@ -180,7 +180,7 @@ def cmd_convert(args: argparse.Namespace) -> int:
 
 
 def _path_problem(db: Path) -> str | None:
-    from prefevo.files import database_problem
+    from prefevo.store.files import database_problem
 
     return database_problem(db, "results", write=True)
 

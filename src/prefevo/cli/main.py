@@ -48,14 +48,14 @@ def build_parser() -> argparse.ArgumentParser:
 #: ``handler``. They must import engines (MuJoCo, scikit-learn) and optional
 #: dependencies (web, plotting, symbolic regression) inside their handlers only.
 COMMAND_MODULES = (
-    "prefevo.robot.simulate_cli",  # simulate, bench
-    "prefevo.run_cli",  # trial, experiment, calibrate, demo
-    "prefevo.robustness_cli",  # robustness
-    "prefevo.analysis.report_cli",  # plot, report, export
-    "prefevo.analysis.explain_cli",  # explain, show
-    "prefevo.web.cli",  # serve
-    "prefevo.robot.model_cli",  # model
-    "prefevo.engine",  # engine
+    "prefevo.cli.simulate",  # simulate, bench
+    "prefevo.cli.run",  # trial, experiment, calibrate, demo
+    "prefevo.cli.robustness",  # robustness
+    "prefevo.cli.report",  # plot, report, export
+    "prefevo.cli.explain",  # explain, show
+    "prefevo.cli.serve",  # serve
+    "prefevo.cli.model",  # model
+    "prefevo.cli.engine",  # engine
 )
 
 

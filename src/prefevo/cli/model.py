@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.argtypes import non_negative_int, positive_int
+from prefevo.cli.argtypes import non_negative_int, positive_int
 from prefevo.errors import UsageError
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
@@ -121,7 +121,7 @@ def keyframe_interval(steps: int) -> int:
 
 
 def cmd_model(args: argparse.Namespace) -> int:
-    from prefevo.files import require_output_file
+    from prefevo.store.files import require_output_file
 
     require_output_file(args.xml)  # before the replay, not after it
     if args.results is None:
@@ -163,8 +163,8 @@ def _best_of_trial(
     path: str, trial_id: int, generation: int | None
 ) -> tuple[Task, RobotParameters, np.ndarray, str]:
     """The trial's task and robot, and its population's genome of smallest dEnd."""
-    from prefevo.analysis.report_cli import open_read_only
     from prefevo.analysis.show import population_at
+    from prefevo.cli.report import open_read_only
     from prefevo.robot.evaluate import evaluate
 
     with open_read_only(path) as store:

@@ -35,14 +35,15 @@ from typing import Any, Literal
 import numpy as np
 from scipy.stats import spearmanr
 
-from prefevo.driver import Progress, run_experiment
-from prefevo.experiment import ExperimentConfig, experiment_from_dict
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
-from prefevo.robustness import reached_robustly
+from prefevo.run.driver import Progress, run_experiment
+from prefevo.run.experiment import ExperimentConfig, experiment_from_dict
+from prefevo.run.robustness import reached_robustly
 from prefevo.store import Store, StoreError
-from prefevo.users.model import UserModelConfig, features, learned_model
+from prefevo.users.model import UserModelConfig, features
 from prefevo.users.preferences import pairs_for_new_policy, scores
+from prefevo.users.registry import learned_model
 from prefevo.world import World
 
 LEARNABILITY_SHOWN = (16, 32, 64)
@@ -90,7 +91,7 @@ class CalibrationPlan:
         the 6-3-1 model as an experiment of its own (``NAME-learned``); with ``bound``,
         oracle PPL likewise (``NAME-bound``). So adding an arm to a calibration already
         run runs only its trials: a trial's seed is its place in the grid
-        (prefevo.experiment.trial_seed), not its experiment's name."""
+        (prefevo.run.experiment.trial_seed), not its experiment's name."""
         out = [self.experiment()]
         if self.learned:
             out.append(self._experiment(f"{self.name}-learned", ["fs-ppl"], ["mlp"]))

@@ -14,7 +14,7 @@ for the trials whose user is a person (:data:`PERSON_USER` in ``trials.user_mode
   back to the start of a query round (the ``checkpoints`` table keeps one per
   trial, for the experiment driver; a person's trial keeps its own here).
 
-Schema version 3 (:data:`prefevo.files.RESULTS_SCHEMA_VERSION`) adds two columns to
+Schema version 3 (:data:`prefevo.store.files.RESULTS_SCHEMA_VERSION`) adds two columns to
 ``trials``: ``engine_json``, the versions that decided the trial's bits when it first
 ran (:mod:`prefevo.engine`), and ``engine_changes_json``, each resume forced under
 another engine (``--allow-engine-change``).
@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.files import RESULTS_SCHEMA_VERSION
-from prefevo.records import GENERATION_FIELDS, generation_columns_sql
+from prefevo.store.files import RESULTS_SCHEMA_VERSION
+from prefevo.store.records import GENERATION_FIELDS, generation_columns_sql
 
 RESULTS_SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);

@@ -2,7 +2,7 @@
 
 The driver (:func:`run_experiment`) is the store's only writer. Trials run in
 lockstep groups, in chunks of ``chunk`` generations: a worker continues a group of
-trials from their checkpoints (:func:`prefevo.workers.run_group`) and returns each
+trials from their checkpoints (:func:`prefevo.run.workers.run_group`) and returns each
 trial's new records and checkpoint, which the driver writes in one transaction per
 trial. A trial's results do not depend on the group it ran in, so killing the
 driver loses at most the chunks in flight, and running the same command again
@@ -21,10 +21,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
-from prefevo.experiment import ExperimentConfig, grid
+from prefevo.run.experiment import ExperimentConfig, grid
+from prefevo.run.workers import LIVE_EVERY, executor, run_group
 from prefevo.store import EngineMismatch, Store
 from prefevo.vocabulary import PERSON_USER
-from prefevo.workers import LIVE_EVERY, executor, run_group
 
 MAX_LOCKSTEP = 16
 """Most trials a worker steps together by default: enough robots per simulation call

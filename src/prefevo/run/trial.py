@@ -2,11 +2,11 @@
 
 :class:`Trial` is ask/tell at the generation level: :meth:`Trial.ask` gives the
 genomes to simulate, :meth:`Trial.tell` takes their behaviours and finishes the
-generation (:meth:`Trial.step` does both), so that :mod:`prefevo.lockstep` can step
+generation (:meth:`Trial.step` does both), so that :mod:`prefevo.run.lockstep` can step
 many trials together and simulate all their robots in one batch. A trial can be
 saved and restored at any generation boundary (:meth:`Trial.checkpoint`,
-:meth:`Trial.restore`); :func:`prefevo.lockstep.run_trial` runs one to the end and
-gives its :class:`~prefevo.trial_result.TrialResult`. The same config and seed give
+:meth:`Trial.restore`); :func:`prefevo.run.lockstep.run_trial` runs one to the end and
+gives its :class:`~prefevo.run.trial_result.TrialResult`. The same config and seed give
 the same result bit for bit, resumed or not.
 
 Each generation: AFPO asks for genomes (the whole population at first, then the
@@ -26,23 +26,17 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.records import GenerationRecord
 from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.run import checkpoints
+from prefevo.run.trial_result import TrialResult
+from prefevo.run.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
-from prefevo.trial_result import TrialResult
-from prefevo.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
+from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
 from prefevo.users.ensemble import EnsembleUserModel
 from prefevo.users.gp import GaussianProcessUserModel
-from prefevo.users.model import (
-    ORACLE,
-    LearnedModel,
-    UserModel,
-    UserModelConfig,
-    features,
-    learned_model,
-)
+from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
 from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
 from prefevo.users.query import (
@@ -51,14 +45,15 @@ from prefevo.users.query import (
     RandomUnseen,
     UncertainAmongBest,
 )
+from prefevo.users.registry import LearnedModel, learned_model
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant, variant
 
 CHECKPOINT_FORMAT = 1
 
 
-# Checkpoints written before these moved to prefevo.trial_state name them
-# prefevo.trial._Population and prefevo.trial._Shown: pickle finds them by these names.
+# Checkpoints written before these moved to prefevo.run.trial_state name them
+# prefevo.run.trial._Population and prefevo.run.trial._Shown: pickle finds them by these names.
 _Population = PopulationBehaviors
 _Shown = ShownPolicies
 
@@ -410,7 +405,7 @@ class Trial:
     @classmethod
     def restore(cls, blob: bytes, config: TrialConfig) -> Trial:
         """A trial continued from :meth:`checkpoint` (``config`` must be the same)."""
-        state = pickle.loads(blob)
+        state = checkpoints.loads(blob)  # whatever module paths it names
         if state.get("format") != CHECKPOINT_FORMAT:
             raise ValueError("checkpoint written by an incompatible version of prefevo")
         if state["config"] != config.model_dump(mode="json"):

@@ -1,7 +1,7 @@
 """Running trials: many stepped together, their robots simulated in one batch per
 world, or one alone to its end (:func:`run_trial`, a lockstep of one).
 
-Each :class:`~prefevo.trial.Trial` is ask/tell at the generation level, so a driver
+Each :class:`~prefevo.run.trial.Trial` is ask/tell at the generation level, so a driver
 can ask every trial for its genomes, simulate the genomes of all trials of a world
 (robot and task) in one :func:`~prefevo.robot.evaluate.evaluate` call, and tell each
 trial its share. A robot's behaviour does not depend on the batch it is simulated
@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.records import GenerationRecord
 from prefevo.robot.evaluate import evaluate
-from prefevo.trial import Trial
-from prefevo.trial_result import TrialResult
+from prefevo.run.trial import Trial
+from prefevo.run.trial_result import TrialResult
+from prefevo.store.records import GenerationRecord
 
 if TYPE_CHECKING:
     from prefevo.robot.parameters import RobotParameters
