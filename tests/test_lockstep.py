@@ -75,9 +75,9 @@ def test_one_batch_per_world(monkeypatch):
 
     calls = []
 
-    def counting(genomes, task, robot, threads=1):
+    def counting(genomes, task, robot, threads=1, **options):
         calls.append((len(genomes), task.steps))
-        return evaluate(genomes, task, robot, threads=threads)
+        return evaluate(genomes, task, robot, threads=threads, **options)
 
     monkeypatch.setattr(lockstep_module, "evaluate", counting)
     trials = [Trial(c) for c in CONFIGS]

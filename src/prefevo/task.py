@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from pydantic import (
@@ -28,6 +28,10 @@ from prefevo.errors import ConfigError, format_validation_error, read_toml
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 Point2 = tuple[FiniteFloat, FiniteFloat]
+
+FRESH_STARTS_KEY = 5
+"""The spawn key of a trial's fresh starts under its seed (prefevo.run.trial spawns
+keys 0 - 4 for its search, user, queries, model and committee)."""
 
 
 class _Frozen(BaseModel):
@@ -88,6 +92,19 @@ class Task(_Frozen):
     """The hips' start angles of those runs, uniform in +/- this many degrees."""
     start_noise_seed: Annotated[int, Field(ge=0)] = 0
     """The seed of those angles (a property of the world, not of a trial)."""
+    fresh_starts: bool = False
+    """Selection that sees new starts: instead of the task's fixed starts, each trial
+    draws ``evaluation_starts`` new start angles (uniform in +/- ``start_noise_deg``)
+    from its own seed at every ``fresh_every``-th generation, and every member alive
+    then runs from them; newcomers between run from the current ones. A member's
+    quality is an estimate over its runs (``fresh_estimate``); the user is shown its
+    latest evaluation's first run (prefevo.run.trial). After Milano, Carvalho and Nolfi
+    (2018), "Moderate environmental variation across generations"."""
+    fresh_every: Annotated[int, Field(ge=1)] = 1
+    """Generations between two draws of fresh starts (1: every generation)."""
+    fresh_estimate: Literal["generation", "lifetime"] = "generation"
+    """A member's behaviour as quality sees it: the mean of its latest evaluation's runs
+    (``generation``), or of every run it has had since it entered (``lifetime``)."""
 
     @field_validator("steps")
     @classmethod
@@ -113,6 +130,12 @@ class Task(_Frozen):
             )
         return self
 
+    @model_validator(mode="after")
+    def _noise_for_fresh_starts(self) -> Task:
+        if self.fresh_starts and self.start_noise_deg == 0:
+            raise ValueError("fresh_starts needs start_noise_deg > 0 (new starts must differ)")
+        return self
+
     @model_serializer(mode="wrap")
     def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
         # Every task stored before fitness_steps (and the evaluation noise) existed
@@ -125,12 +148,27 @@ class Task(_Frozen):
             if not self.noisy:
                 for key in ("evaluation_starts", "start_noise_deg", "start_noise_seed"):
                     data.pop(key, None)
+            if not self.fresh_starts:
+                for key in ("fresh_starts", "fresh_every", "fresh_estimate"):
+                    data.pop(key, None)
         return data
 
     @property
     def noisy(self) -> bool:
         """Whether an evaluation runs from perturbed starts (noise in evaluation)."""
         return self.start_noise_deg > 0
+
+    def fresh_start_angles(self, trial_seed: int, epoch: int) -> np.ndarray:
+        """A trial's fresh starts of one epoch (generations ``epoch * fresh_every`` on),
+        ``(evaluation_starts, 4)`` hip angles in radians, uniform in +/-
+        ``start_noise_deg``: drawn from the trial's seed (a stream of its own, spawn key
+        5, beside the five the trial's parts use) and the epoch, so that a resumed trial
+        draws the same ones."""
+        bound = math.radians(self.start_noise_deg)
+        sequence = np.random.SeedSequence(trial_seed, spawn_key=(FRESH_STARTS_KEY, epoch))
+        return np.random.default_rng(sequence).uniform(
+            -bound, bound, size=(self.evaluation_starts, 4)
+        )
 
     def start_angles(self) -> np.ndarray:
         """The hips' start angles of each evaluation's runs, ``(evaluation_starts, 4)``

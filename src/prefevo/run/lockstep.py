@@ -61,8 +61,13 @@ def step_in_lockstep(
         if not asked:
             continue
         genomes = np.concatenate([g for _, g in asked])
+        # a world with fresh starts: each trial chose its rows' starts (one world, one way)
+        hips = None
+        if task.fresh_starts:
+            parts = [trial.asked_starts for trial, _ in asked]
+            hips = np.concatenate([p for p in parts if p is not None])
         cpu, wall = time.process_time(), time.perf_counter()
-        behaviors = evaluate(genomes, task, robot, threads=threads)
+        behaviors = evaluate(genomes, task, robot, threads=threads, hip_angles=hips)
         cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
         start = 0
         for trial, part in asked:

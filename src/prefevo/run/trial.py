@@ -30,7 +30,12 @@ from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.run import checkpoints
 from prefevo.run.trial_result import TrialResult
-from prefevo.run.trial_state import PopulationBehaviors, ShownPolicies, fs_ppl_quality
+from prefevo.run.trial_state import (
+    FreshStarts,
+    PopulationBehaviors,
+    ShownPolicies,
+    fs_ppl_quality,
+)
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
@@ -90,6 +95,15 @@ class Trial:
         self.user: User | None = None
         self._asked: int | None = None
         """Genomes handed out by ask() and not yet told (None between generations)."""
+        self.fresh: FreshStarts | None = (
+            FreshStarts.start(config.seed, config.task, config.population)
+            if config.task.fresh_starts
+            else None
+        )
+        """Selection that sees new starts (Task.fresh_starts); None for the task's own."""
+        self.asked_starts: np.ndarray | None = None
+        """The hip start angles of the rows of the last ask, ``(rows, 4)``, where the trial
+        chooses its starts (fresh starts); None: the task's own (evaluate's default)."""
         if not self.variant.uses_user:
             if user is not None:
                 raise ValueError("the fs variant takes no user")
@@ -144,6 +158,14 @@ class Trial:
             raise RuntimeError("ask() was called twice without tell()")
         cpu, wall = time.process_time(), time.perf_counter()
         genomes = self.search.ask()
+        if self.fresh is not None:
+            # fresh starts: every member alive (at an epoch's first generation) or the
+            # newcomers, each once per start: rows of the same member are consecutive
+            assert self.search.pending is not None
+            slots = self.fresh.slots(self.generation, self.search.pending, self.config.population)
+            self.fresh.asked = slots
+            genomes = np.repeat(self.search.genomes[slots], self.fresh.runs, axis=0)
+            self.asked_starts = self.fresh.angles(self.config.task, self.generation, len(slots))
         self._asked = genomes.shape[0]
         self.cpu_seconds += time.process_time() - cpu
         self.wall_seconds += time.perf_counter() - wall
@@ -167,22 +189,30 @@ class Trial:
             )
         cpu, wall = time.process_time(), time.perf_counter()
         self._asked = None
+        self.asked_starts = None
         generation = self.generation
-        slots = self.search.pending
-        assert slots is not None
+        pending = self.search.pending
+        assert pending is not None
         self.evaluations += len(behaviors)
+        slots, seen = pending, behaviors
+        if self.fresh is not None:
+            assert self.fresh.asked is not None
+            slots, self.fresh.asked = self.fresh.asked, None
+            behaviors, seen = self.fresh.told(slots, pending, behaviors)
         self.population.update(slots, behaviors)
         retrained = False
         if self.user is not None:
             if self.config.stop_rule == "any":
-                self._observe(behaviors.max_y, generation)
+                self._observe(seen.max_y, generation)
             if self.user.active and generation % self.config.query_interval == 0:
                 self._query_round(generation)
                 retrained = True
         qualities, scores = self._qualities()
-        self.search.tell(qualities[slots])
-        if retrained:
-            self.search.requalify(qualities)  # no stale scores stay in the population
+        self.search.tell(qualities[pending])
+        if retrained or len(slots) != len(pending):
+            # retrained: no stale scores stay in the population; fresh starts: every
+            # member re-run has a new estimate
+            self.search.requalify(qualities)
         best = int(np.argmin(self.population.d_end))
         record = GenerationRecord(
             generation=generation,
@@ -212,7 +242,13 @@ class Trial:
         """Run one generation alone (:meth:`ask`, simulate, :meth:`tell`)."""
         genomes = self.ask()
         cpu, wall = time.process_time(), time.perf_counter()
-        behaviors = evaluate(genomes, self.config.task, self.config.robot, threads=self.threads)
+        behaviors = evaluate(
+            genomes,
+            self.config.task,
+            self.config.robot,
+            threads=self.threads,
+            hip_angles=self.asked_starts,
+        )
         spent = (time.process_time() - cpu, time.perf_counter() - wall)
         return self.tell(behaviors, spent)
 
@@ -227,11 +263,17 @@ class Trial:
         assert self.variant.model_inputs is not None
         return features(behaviors, self.variant.model_inputs, self.config.user_model)
 
+    @property
+    def seen(self) -> PopulationBehaviors:
+        """The population as the user sees it: what quality sees, or under fresh starts
+        each member's latest evaluation's first run (a person watches one walk)."""
+        return self.population if self.fresh is None else self.fresh.first_runs
+
     def _qualities(self) -> tuple[np.ndarray, np.ndarray | None]:
         fitness = self.population.fitness
         if self.model is None:
             return fitness.copy(), None
-        scores = self._predict(self.population.as_behaviors())
+        scores = self._predict(self.seen.as_behaviors())
         if self.variant.uses_fitness:
             handover = self._handover_score() if self.config.combine == "handover" else None
             return fs_ppl_quality(fitness, scores, self.config.combine, handover), scores
@@ -266,8 +308,8 @@ class Trial:
     def _show(self, slot: int) -> int:
         """Show the member in ``slot`` to the user: a new row of P."""
         key, genome = int(self.search.ids[slot]), self.search.genomes[slot]
-        inputs = self._features(self.population.as_behaviors().take([slot]))[0]
-        self.shown.add(self.population.policy(slot, key, genome), inputs)
+        inputs = self._features(self.seen.as_behaviors().take([slot]))[0]
+        self.shown.add(self.seen.policy(slot, key, genome), inputs)
         return self.preferences.add(key)
 
     def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
@@ -321,18 +363,18 @@ class Trial:
             if not unseen.any():
                 return  # every member was shown already: nothing new to ask
             if self.committee is not None:
-                inputs = self._features(self.population.as_behaviors())
+                inputs = self._features(self.seen.as_behaviors())
                 new_row = self._show(self.committee.choose(inputs, unseen))
             elif self.config.query_strategy == "random":
                 new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
             elif self.config.query_strategy == "uncertain-best":
                 # (the config's: a model that knows its uncertainty)
                 assert isinstance(self.model, (GaussianProcessUserModel, EnsembleUserModel))
-                inputs = self._features(self.population.as_behaviors())
+                inputs = self._features(self.seen.as_behaviors())
                 predicted, std = self.model.predict(inputs), self.model.predict_std(inputs)
                 new_row = self._show(UncertainAmongBest.pick(predicted, std, unseen))
             else:
-                predicted = self._predict(self.population.as_behaviors())
+                predicted = self._predict(self.seen.as_behaviors())
                 new_row = self._show(HighestPredictedScore.pick(predicted, unseen))
             pairs = pairs_for_new_policy(
                 new_row, self.config.comparisons_per_policy, self._query_rng
@@ -345,7 +387,7 @@ class Trial:
     def _fit_scaling(self) -> None:
         if isinstance(self.model, OracleModel):
             return  # reads dEdge and dEnd, not the sensors
-        inputs = self._features(self.population.as_behaviors())
+        inputs = self._features(self.seen.as_behaviors())
         for model in [self._model(), *(self.committee.members if self.committee else [])]:
             model.fit_scaling(inputs)
 
@@ -413,7 +455,9 @@ class Trial:
         trial = cls.__new__(cls)
         trial.config = config
         trial.variant = variant(config.variant)
-        trial._asked = None  # checkpoints of earlier versions lack these two
+        trial._asked = None  # checkpoints of earlier versions lack these
         trial.simulation_seconds = 0.0
+        trial.fresh = None
+        trial.asked_starts = None
         trial.__dict__.update(state["trial"])
         return trial

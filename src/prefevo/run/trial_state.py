@@ -10,6 +10,7 @@ classes are pickled in every checkpoint (prefevo.run.trial keeps their former na
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -86,3 +87,78 @@ def fs_ppl_quality(
     if combine == "handover" and handed_over_at is not None:
         return fitness * np.minimum(1.0, score / handed_over_at)
     return fitness * score
+
+
+@dataclass
+class FreshStarts:
+    """A trial's selection under fresh starts (``Task.fresh_starts``): which members run
+    in a generation, from which starts, and what their runs add up to.
+
+    Every ``every``-th generation (an epoch's first) every member alive runs from the
+    epoch's ``runs`` new starts; in the generations between, only the newcomers run, from
+    the epoch's starts. A member's behaviour as quality sees it is its latest
+    evaluation's mean (``estimate = "generation"``) or the mean of all its runs since it
+    entered (``"lifetime"``); what the user is shown of it is its latest evaluation's
+    first run (``first_runs``).
+    """
+
+    seed: int
+    runs: int
+    every: int
+    estimate: str
+    first_runs: PopulationBehaviors
+    sums: PopulationBehaviors
+    """Per slot, the sum of the member's runs' behaviours since it entered."""
+    counts: np.ndarray
+    """Per slot, the member's runs since it entered."""
+    asked: np.ndarray | None = None
+    """The slots of the last ask, one per ``runs`` rows (None between generations)."""
+
+    @classmethod
+    def start(cls, seed: int, task: Any, population: int) -> FreshStarts:
+        return cls(
+            seed,
+            task.evaluation_starts,
+            task.fresh_every,
+            task.fresh_estimate,
+            PopulationBehaviors.empty(population),
+            PopulationBehaviors.empty(population),
+            np.zeros(population, dtype=np.int64),
+        )
+
+    def slots(self, generation: int, pending: np.ndarray, population: int) -> np.ndarray:
+        """The members that run this generation: all of them at an epoch's first, else
+        the newcomers (``pending``: AFPO's offspring and its injected genome)."""
+        if generation % self.every == 0:
+            return np.arange(population)
+        return np.asarray(pending)
+
+    def angles(self, task: Any, generation: int, members: int) -> np.ndarray:
+        """``(members * runs, 4)``: the epoch's starts, for each member in turn."""
+        epoch_starts = task.fresh_start_angles(self.seed, generation // self.every)
+        return np.tile(epoch_starts, (members, 1))
+
+    def told(
+        self, slots: np.ndarray, newcomers: np.ndarray, runs: Behaviors
+    ) -> tuple[Behaviors, Behaviors]:
+        """Take the runs of the members in ``slots`` (``runs`` rows each, in order;
+        ``newcomers`` entered this generation): their behaviour as quality sees it, and
+        their first runs."""
+        for name in PopulationBehaviors.__dataclass_fields__:
+            getattr(self.sums, name)[newcomers] = 0.0
+        self.counts[newcomers] = 0
+        first = runs.take(slice(0, None, self.runs))
+        mean = runs.mean_over(self.runs)
+        self.first_runs.update(slots, first)
+        for name in PopulationBehaviors.__dataclass_fields__:
+            getattr(self.sums, name)[slots] += getattr(mean, name) * self.runs
+        self.counts[slots] += self.runs
+        if self.estimate == "generation":
+            return mean, first
+        counts = self.counts[slots]
+        lifetime = {
+            name: getattr(self.sums, name)[slots]
+            / counts.reshape(-1, *([1] * (getattr(self.sums, name).ndim - 1)))
+            for name in PopulationBehaviors.__dataclass_fields__
+        }
+        return Behaviors(**lifetime), first
