@@ -7,7 +7,7 @@ Built once at the edge (CLI flags, TOML files, HTTP bodies) with
 from __future__ import annotations
 
 import json
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -55,6 +55,13 @@ class TrialConfig(BaseModel):
     """Optional budget in CPU seconds, as the paper's 9 hours; the trial stops at
     whichever budget runs out first. A CPU budget depends on the machine's speed,
     so only generation budgets reproduce bit for bit across machines."""
+    search: Literal["afpo", "cma-es"] = "afpo"
+    """The search: the paper's Age-Fitness Pareto Optimization, or, beyond the paper,
+    CMA-ES (prefevo.search.cmaes, extra ``search``) with the same qualities, users and
+    query schedule; its population is the distribution's mean and ``population - 1``
+    samples a generation."""
+    cma_sigma: PositiveFloat = 1.0
+    """CMA-ES's initial step size (ignored by AFPO)."""
     population: Annotated[int, Field(ge=2, le=100_000)] = 30
     mutation_rate: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.1
     mutation_sigma: PositiveFloat = 0.5
@@ -135,6 +142,10 @@ class TrialConfig(BaseModel):
     def _population_fits_queries(self) -> TrialConfig:
         if self.variant != "fs" and self.population < 2:
             raise ValueError("preference variants need a population of at least 2")
+        if self.search == "cma-es" and self.population < 3:
+            raise ValueError(
+                "search = 'cma-es' needs a population of at least 3 (its mean and 2 samples)"
+            )
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
         if (
@@ -157,6 +168,9 @@ class TrialConfig(BaseModel):
             del data["oracle_noise"]
         if isinstance(data, dict) and data.get("comparisons_per_policy", 0) is None:
             del data["comparisons_per_policy"]  # the same for the full tournament
+        if isinstance(data, dict) and data.get("search") == "afpo":
+            del data["search"]  # the same for the paper's search, whose setting CMA-ES's
+            data.pop("cma_sigma", None)  # step size is not
         return data
 
 

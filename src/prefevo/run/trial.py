@@ -37,6 +37,7 @@ from prefevo.run.trial_state import (
     fs_ppl_quality,
 )
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
 from prefevo.users.ensemble import EnsembleUserModel
@@ -74,11 +75,19 @@ class Trial:
         search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
         model_seed = int(seeds[3].generate_state(1)[0])
         committee_seeds = seeds[4].generate_state(config.committee_size)
-        self.search = AgeFitnessPareto(
-            SearchConfig(config.population, config.mutation_rate, config.mutation_sigma),
-            search_rng,
-            partial(random_genomes, n_weights=config.robot.n_weights),
-        )
+        self.search: AgeFitnessPareto | CovarianceMatrixAdaptation
+        if config.search == "cma-es":
+            self.search = CovarianceMatrixAdaptation(
+                CMAConfig(config.population, config.cma_sigma),
+                search_rng,
+                config.robot.n_weights,
+            )
+        else:
+            self.search = AgeFitnessPareto(
+                SearchConfig(config.population, config.mutation_rate, config.mutation_sigma),
+                search_rng,
+                partial(random_genomes, n_weights=config.robot.n_weights),
+            )
         self._query_rng = query_rng
         self.population = PopulationBehaviors.empty(config.population)
         self.preferences = PreferenceMatrix()
