@@ -342,7 +342,7 @@ def test_every_committed_experiment_and_world_file_loads():
     from prefevo.world import load_world
 
     root = Path(__file__).resolve().parents[1] / "experiments"
-    experiments = sorted(root.glob("*.toml"))
+    experiments = sorted([*root.glob("*.toml"), *(root / "search").glob("*.toml")])
     worlds = sorted((root / "worlds").glob("*.toml"))
     assert experiments and worlds
     for path in experiments:

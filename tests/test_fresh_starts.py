@@ -148,3 +148,12 @@ def test_fresh_trials_in_lockstep_are_the_trials_alone():
     run_in_lockstep(trials)
     for config, trial in zip(configs, trials, strict=True):
         assert digest(trial.result()) == digest(run_trial(config))
+
+
+def test_a_task_with_fresh_starts_round_trips_through_toml(tmp_path):
+    from prefevo.task import load_task, task_to_toml
+
+    task = fresh(every=3, estimate="lifetime").task
+    path = tmp_path / "task.toml"
+    path.write_text(task_to_toml(task))
+    assert load_task(path) == task

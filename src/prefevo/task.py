@@ -236,6 +236,10 @@ def task_to_toml(task: Task) -> str:
         lines.append(f"evaluation_starts = {task.evaluation_starts}")
         lines.append(f"start_noise_deg = {task.start_noise_deg!r}")
         lines.append(f"start_noise_seed = {task.start_noise_seed}")
+    if task.fresh_starts:
+        lines.append("fresh_starts = true")
+        lines.append(f"fresh_every = {task.fresh_every}")
+        lines.append(f'fresh_estimate = "{task.fresh_estimate}"')
     for box in task.obstacles:
         lines += [
             "",
