@@ -36,6 +36,19 @@ class AskTellError(RuntimeError):
     """ask() and tell() were called out of order."""
 
 
+def requalified(qualities: np.ndarray, members: int, pending: np.ndarray | None) -> np.ndarray:
+    """``requalify()``'s new qualities, checked: one finite quality per member, between
+    generations only (shared by every search behind this seam)."""
+    if pending is not None:
+        raise AskTellError("requalify() was called between ask() and tell()")
+    values = np.array(qualities, dtype=np.float64)
+    if values.shape != (members,) or not np.isfinite(values).all():
+        raise ValueError(
+            f"requalify() expects {members} finite qualities, got shape {values.shape}"
+        )
+    return values
+
+
 @dataclass(frozen=True)
 class SearchConfig:
     """AFPO's settings."""
@@ -124,15 +137,7 @@ class AgeFitnessPareto:
 
     def requalify(self, qualities: np.ndarray) -> None:
         """Replace every member's quality, ``(n,)`` (the user model was retrained)."""
-        if self._pending is not None:
-            raise AskTellError("requalify() was called between ask() and tell()")
-        values = np.asarray(qualities, dtype=np.float64)
-        if values.shape != self.qualities.shape or not np.isfinite(values).all():
-            raise ValueError(
-                f"requalify() expects {self.qualities.shape[0]} finite qualities, "
-                f"got shape {values.shape}"
-            )
-        self.qualities = values.copy()
+        self.qualities = requalified(qualities, self.qualities.shape[0], self._pending)
 
     def front(self) -> np.ndarray:
         """Mask of the non-dominated members (max quality, min age)."""

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from prefevo.extras import optional_import
-from prefevo.search.afpo import AskTellError
+from prefevo.search.afpo import AskTellError, requalified
 
 
 @dataclass(frozen=True)
@@ -128,12 +128,4 @@ class CovarianceMatrixAdaptation:
 
     def requalify(self, qualities: np.ndarray) -> None:
         """Replace every member's quality (the user model was retrained)."""
-        if self._pending is not None:
-            raise AskTellError("requalify() was called between ask() and tell()")
-        values = np.asarray(qualities, dtype=np.float64)
-        if values.shape != self.qualities.shape or not np.isfinite(values).all():
-            raise ValueError(
-                f"requalify() expects {self.qualities.shape[0]} finite qualities, "
-                f"got shape {values.shape}"
-            )
-        self.qualities = values.copy()
+        self.qualities = requalified(qualities, self.qualities.shape[0], self._pending)
