@@ -157,3 +157,23 @@ def test_a_task_with_fresh_starts_round_trips_through_toml(tmp_path):
     path = tmp_path / "task.toml"
     path.write_text(task_to_toml(task))
     assert load_task(path) == task
+
+
+def test_a_person_replays_the_run_the_surrogate_judged():
+    """The web page's replay of a policy shown under fresh starts starts where its shown
+    run started: the torso ends where the shown policy says it ended."""
+    from prefevo.web.replay import ReplayCache
+
+    config = fresh("fs-ppl", user_model="oracle")
+    trial = Trial(config)
+    trial.step()
+    (policy, *_) = trial.shown.policies
+    assert policy.start_hips == tuple(config.task.fresh_start_angles(config.seed, 0)[0])
+    cache = ReplayCache(config.task)
+    (with_start, plain) = (
+        cache.ensure([policy.key], [policy.genome], [policy.start_hips])[0],
+        ReplayCache(config.task).ensure([policy.key], [policy.genome])[0],
+    )
+    end = np.array(with_start["poses"][-1][:2])
+    assert np.allclose(end, policy.position_end, atol=1e-3)
+    assert with_start["poses"] != plain["poses"]

@@ -318,7 +318,8 @@ class Trial:
         """Show the member in ``slot`` to the user: a new row of P."""
         key, genome = int(self.search.ids[slot]), self.search.genomes[slot]
         inputs = self._features(self.seen.as_behaviors().take([slot]))[0]
-        self.shown.add(self.seen.policy(slot, key, genome), inputs)
+        start = None if self.fresh is None else self.fresh.shown_start(slot)
+        self.shown.add(self.seen.policy(slot, key, genome, start), inputs)
         return self.preferences.add(key)
 
     def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:

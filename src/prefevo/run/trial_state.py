@@ -44,8 +44,15 @@ class PopulationBehaviors:
     def as_behaviors(self) -> Behaviors:
         return Behaviors(**{name: getattr(self, name) for name in self.__dataclass_fields__})
 
-    def policy(self, slot: int, key: int, genome: np.ndarray) -> ShownPolicy:
-        """The member in ``slot`` as the user sees it (``key``: its genome id)."""
+    def policy(
+        self,
+        slot: int,
+        key: int,
+        genome: np.ndarray,
+        start_hips: tuple[float, float, float, float] | None = None,
+    ) -> ShownPolicy:
+        """The member in ``slot`` as the user sees it (``key``: its genome id;
+        ``start_hips``: the start of the run it did, where not the task's own)."""
         return ShownPolicy(
             key=key,
             d_edge=float(self.d_edge[slot]),
@@ -54,6 +61,7 @@ class PopulationBehaviors:
             position_half=(float(self.position_half[slot, 0]), float(self.position_half[slot, 1])),
             position_end=(float(self.position_end[slot, 0]), float(self.position_end[slot, 1])),
             genome=genome.copy(),
+            start_hips=start_hips,
         )
 
 
@@ -113,6 +121,17 @@ class FreshStarts:
     """Per slot, the member's runs since it entered."""
     asked: np.ndarray | None = None
     """The slots of the last ask, one per ``runs`` rows (None between generations)."""
+    first_hips: np.ndarray | None = None
+    """Per slot, the hip angles of its latest evaluation's first run (what a person's
+    replay starts from)."""
+    current: np.ndarray | None = None
+    """The starts of the last ask's epoch, ``(runs, 4)``."""
+
+    def shown_start(self, slot: int) -> tuple[float, float, float, float]:
+        """The start of the run the user is shown of the member in ``slot``."""
+        assert self.first_hips is not None
+        a, b, c, d = (float(v) for v in self.first_hips[slot])
+        return (a, b, c, d)
 
     @classmethod
     def start(cls, seed: int, task: Any, population: int) -> FreshStarts:
@@ -135,8 +154,8 @@ class FreshStarts:
 
     def angles(self, task: Any, generation: int, members: int) -> np.ndarray:
         """``(members * runs, 4)``: the epoch's starts, for each member in turn."""
-        epoch_starts = task.fresh_start_angles(self.seed, generation // self.every)
-        return np.tile(epoch_starts, (members, 1))
+        self.current = task.fresh_start_angles(self.seed, generation // self.every)
+        return np.tile(self.current, (members, 1))
 
     def told(
         self, slots: np.ndarray, newcomers: np.ndarray, runs: Behaviors
@@ -150,6 +169,10 @@ class FreshStarts:
         first = runs.take(slice(0, None, self.runs))
         mean = runs.mean_over(self.runs)
         self.first_runs.update(slots, first)
+        if self.first_hips is None:
+            self.first_hips = np.zeros((len(self.counts), 4))
+        assert self.current is not None
+        self.first_hips[slots] = self.current[0]
         for name in PopulationBehaviors.__dataclass_fields__:
             getattr(self.sums, name)[slots] += getattr(mean, name) * self.runs
         self.counts[slots] += self.runs

@@ -68,11 +68,18 @@ def replay(poses: np.ndarray, every: int, task: Task, robot: RobotParameters) ->
 
 
 def simulate(
-    genomes: np.ndarray, task: Task, robot: RobotParameters = DEFAULT_ROBOT
+    genomes: np.ndarray,
+    task: Task,
+    robot: RobotParameters = DEFAULT_ROBOT,
+    starts: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
-    """Replays of ``(n, 40)`` genomes (one simulation batch, one thread)."""
+    """Replays of ``(n, 40)`` genomes (one simulation batch, one thread); ``starts``:
+    ``(n, 4)`` hip start angles, one run each from them (a policy shown under fresh
+    starts: the run it was judged by), else the task's own start."""
     every = pose_every(task)
-    behaviors = evaluate(np.atleast_2d(genomes), task, robot, threads=1, pose_every=every)
+    behaviors = evaluate(
+        np.atleast_2d(genomes), task, robot, threads=1, pose_every=every, hip_angles=starts
+    )
     assert behaviors.poses is not None
     return [replay(p, every, task, robot) for p in behaviors.poses]
 
@@ -94,12 +101,21 @@ class ReplayCache:
         with self._lock:
             return self._items.get(key)
 
-    def ensure(self, keys: list[int], genomes: list[np.ndarray]) -> list[dict[str, Any]]:
-        """The replays of ``keys``, simulating (together) those not cached yet."""
+    def ensure(
+        self,
+        keys: list[int],
+        genomes: list[np.ndarray],
+        starts: list[tuple[float, float, float, float] | None] | None = None,
+    ) -> list[dict[str, Any]]:
+        """The replays of ``keys``, simulating (together) those not cached yet; a policy
+        with a start of its own (``starts``, ShownPolicy.start_hips) runs from it."""
+        own: list[tuple[float, float, float, float] | None] = (
+            list(starts) if starts is not None else [None] * len(keys)
+        )
         with self._lock:
             missing = [i for i, k in enumerate(keys) if k not in self._items]
         if missing:
-            computed = simulate(np.stack([genomes[i] for i in missing]), self.task)
+            computed = self._replays([genomes[i] for i in missing], [own[i] for i in missing])
             with self._lock:
                 for i, item in zip(missing, computed, strict=True):
                     self._items[keys[i]] = item
@@ -108,5 +124,19 @@ class ReplayCache:
         with self._lock:
             found = [self._items.get(k) for k in keys]
         if any(item is None for item in found):  # evicted meanwhile: a tiny cache
-            return simulate(np.stack(genomes), self.task)
+            return self._replays(genomes, own)
         return [item for item in found if item is not None]
+
+    def _replays(
+        self, genomes: list[np.ndarray], starts: list[tuple[float, float, float, float] | None]
+    ) -> list[dict[str, Any]]:
+        """Replays of ``genomes`` in order: those with a start of their own in one batch
+        from it, the others in one from the task's (evaluate takes starts for all or none)."""
+        out: dict[int, dict[str, Any]] = {}
+        for own_start in (False, True):
+            rows = [j for j, start in enumerate(starts) if (start is not None) == own_start]
+            if rows:
+                hips = np.array([starts[j] for j in rows]) if own_start else None
+                batch = simulate(np.stack([genomes[j] for j in rows]), self.task, starts=hips)
+                out.update(zip(rows, batch, strict=True))
+        return [out[j] for j in range(len(genomes))]

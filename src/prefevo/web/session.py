@@ -237,7 +237,11 @@ class Session:
         if last and self.lookahead:
             asked.model_snapshot = trial.model_state()
         # the replays are simulated now, so the pair is complete when it is shown
-        self.replays.ensure([first.key, second.key], [first.genome, second.genome])
+        self.replays.ensure(
+            [first.key, second.key],
+            [first.genome, second.genome],
+            [first.start_hips, second.start_hips],
+        )
         with self.cond:
             line.check()
             line.parked = asked

@@ -55,7 +55,9 @@ def pair(session: Session) -> dict[str, Any] | None:
     if pending is None:
         return None
     left, right = pending.left, pending.right
-    replays = session.replays.ensure([left.key, right.key], [left.genome, right.genome])
+    replays = session.replays.ensure(
+        [left.key, right.key], [left.genome, right.genome], [left.start_hips, right.start_hips]
+    )
     return {
         "question": pending.question,
         "generation": pending.asked.generation,
