@@ -243,6 +243,17 @@ class ExperimentData:
         return sum(1 for row in self.rows if row.status == "done")
 
 
+def held_out_view(data: ExperimentData, condition: str | None) -> str | None:
+    """What the held-out panel beside a condition's Fig. 3 can show: ``"curve"`` where
+    a held-out curve was loaded (``load(..., every=N)`` on a full store), ``"finals"``
+    where only the trials' final outcomes were, None where none was."""
+    cells = [cell for cell in data.cells_of(condition) if cell.held_out_known.size]
+    if not cells:
+        return None
+    curves = any(len(curve) > 1 for cell in cells for curve in cell.held_out_curves)
+    return "curve" if curves else "finals"
+
+
 def _order(values: set[Any], order: Sequence[Any]) -> list[Any]:
     known = [v for v in order if v in values]
     return known + sorted(v for v in values if v not in order)

@@ -24,7 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.experiment_data import CONDITION_TITLES, ExperimentData, load
+from prefevo.analysis.experiment_data import (
+    CONDITION_TITLES,
+    ExperimentData,
+    held_out_view,
+    load,
+)
 from prefevo.analysis.stats import curve_band
 from prefevo.extras import optional_import
 
@@ -75,16 +80,12 @@ def _matplotlib_figure() -> Any:
     return Figure
 
 
-def _has_held_out(data: ExperimentData, condition: str | None) -> bool:
-    return any(cell.held_out_known.size for cell in data.cells_of(condition))
-
-
 def condition_figure(data: ExperimentData, condition: str | None) -> tuple[Any, FigureFiles]:
     """Draw one condition's Fig. 3 panel, and beside it, where the held-out outcome is
     loaded, the same trials judged from the held-out starts (:func:`held_out_panel`);
     returns the matplotlib Figure and its counts."""
     figure_class = _matplotlib_figure()
-    beside = _has_held_out(data, condition)
+    beside = held_out_view(data, condition) is not None
     size = (FIGSIZE[0] * 2, FIGSIZE[1]) if beside else FIGSIZE
     figure = figure_class(figsize=size, dpi=DPI, layout="constrained")
     axes = figure.add_subplot(1, 2, 1) if beside else figure.add_subplot()
@@ -149,7 +150,7 @@ def held_out_panel(axes: Any, data: ExperimentData, condition: str | None) -> No
     import numpy as np
 
     cells = [cell for cell in data.cells_of(condition) if cell.held_out_known.size]
-    curves = any(len(curve) > 1 for cell in cells for curve in cell.held_out_curves)
+    curves = held_out_view(data, condition) == "curve"
     for index, cell in enumerate(cells):
         style = line_style(cell.variant, cell.oracle)
         common = {"color": style["color"]}

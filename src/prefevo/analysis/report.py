@@ -45,6 +45,7 @@ from prefevo.analysis.experiment_data import (
     ExperimentData,
     condition_table,
     engines_sentence,
+    held_out_view,
     load,
 )
 from prefevo.analysis.plots import FigureFiles, save_figures
@@ -348,18 +349,15 @@ def build_document(
             counts_text = ", ".join(f"{k} n = {v}" for k, v in files.counts.items())
             pdf = files.paths.get("pdf")
             caption = f"Mean best dEnd per generation, thin lines \u00b1 1 s.e.m. ({counts_text})."
-            if any(cell.held_out_known.size for cell in data.cells_of(condition)):
+            panel = held_out_view(data, condition)
+            if panel is not None:
                 caption = (
                     "Left: mean best dEnd per generation from the exact start (what "
                     f"selection saw), thin lines \u00b1 1 s.e.m. ({counts_text}). Right: "
                     "the same trials where selection never looked: "
                     + (
                         "the generations' best robots from the 20 held-out starts."
-                        if any(
-                            len(curve) > 1
-                            for cell in data.cells_of(condition)
-                            for curve in cell.held_out_curves
-                        )
+                        if panel == "curve"
                         else "each trial's final best robot, its mean dEnd from the 20 "
                         "held-out starts (filled) beside its exact-start dEnd (hollow); "
                         "bars are the medians (the store keeps no snapshots for a "

@@ -204,14 +204,14 @@ def premise_verdict(search: dict[str, Any], budgets: tuple[int, ...]) -> dict[st
     FS-PPL's held-out outcomes against FS's at the last budget (two-sided Mann-Whitney;
     "holds" where oracle FS-PPL ends nearer the light with p < 0.05, "reversed" where
     FS does), or None where either arm is missing."""
-    from scipy.stats import mannwhitneyu
+    from prefevo.analysis.stats import compare
 
     last = str(max(budgets))
     fs, oracle = search.get("fs", {}).get(last), search.get("fs-ppl (oracle)", {}).get(last)
     if not fs or not oracle:
         return None
     a, b = np.array(oracle["held_out_d_end"]), np.array(fs["held_out_d_end"])
-    p = float(mannwhitneyu(a, b, alternative="two-sided").pvalue) if a.size and b.size else 1.0
+    p = compare("FS-PPL (oracle)", a, "FS", b).p if a.size and b.size else 1.0
     nearer = float(np.median(a)) < float(np.median(b))
     verdict = "holds" if p < 0.05 and nearer else "reversed" if p < 0.05 else "not shown"
     return {
