@@ -101,6 +101,13 @@ class TrialConfig(BaseModel):
     a robot it was shown ("shown", the default: a user judges what they see), or any
     robot the search simulated ("any", the paper's literal wording). See
     docs/method.md for why the default is "shown"."""
+    stop_after_passes: Annotated[int, Field(ge=1, le=1_000_000)] = 1
+    """Beyond the paper: FS-PPL's surrogate stops only once this many looks in a row
+    got past the barrier: robots it watched one after another ("shown"), or
+    generations ("any"). 1 is the paper's rule (the first robot past stops it). Under
+    fresh starts a robot gets past from one start by luck long before the search can
+    do it from most; a streak reads success, not luck (docs/measurements/search.md).
+    A value above the rounds a trial asks makes the user answer to the end."""
     train_burst: Annotated[int, Field(ge=1, le=100_000)] = 10
     """Iterations per training burst between two polls of the user."""
     train_after_round: Annotated[int, Field(ge=0, le=10_000_000)] = 100
@@ -168,6 +175,8 @@ class TrialConfig(BaseModel):
             del data["oracle_noise"]
         if isinstance(data, dict) and data.get("comparisons_per_policy", 0) is None:
             del data["comparisons_per_policy"]  # the same for the full tournament
+        if isinstance(data, dict) and data.get("stop_after_passes") == 1:
+            del data["stop_after_passes"]  # the same for the paper's stop rule
         if isinstance(data, dict) and data.get("search") == "afpo":
             del data["search"]  # the same for the paper's search, whose setting CMA-ES's
             data.pop("cma_sigma", None)  # step size is not

@@ -59,7 +59,16 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "generations": args.generations,
         "world": args.world,
     }
-    for option in ("population", "noise", "latency", "fatigue", "query_interval", "cpu_seconds"):
+    for option in (
+        "population",
+        "noise",
+        "latency",
+        "fatigue",
+        "query_interval",
+        "cpu_seconds",
+        "search",
+        "stop_after_passes",
+    ):
         value = getattr(args, option)
         if value is not None:
             raw[option] = value
@@ -391,6 +400,15 @@ def register(commands: Any) -> None:
     trial.add_argument("--query-strategy", choices=STRATEGIES)
     trial.add_argument("--combine", choices=COMBINES, help="FS-PPL's quality")
     trial.add_argument("--stop-rule", choices=STOP_RULES, help="FS-PPL user's stop")
+    trial.add_argument(
+        "--stop-after-passes",
+        type=int,
+        metavar="N",
+        help="FS-PPL user stops after N looks in a row past the barrier (paper: 1)",
+    )
+    trial.add_argument(
+        "--search", choices=("afpo", "cma-es"), help="the search (default: the paper's afpo)"
+    )
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
     trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")

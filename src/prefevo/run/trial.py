@@ -141,6 +141,7 @@ class Trial:
                 stop_above_y=config.task.cleared_y
                 if self.variant.user_stops_past_barrier
                 else None,
+                passes_needed=config.stop_after_passes,
             )
         self.user = user
 
@@ -324,9 +325,14 @@ class Trial:
 
     def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
         if self.config.stop_rule == "shown":
-            # the user has now watched both robots of the pair
-            pair = [self.shown.policies[first_row].max_y, self.shown.policies[second_row].max_y]
-            self._observe(np.array(pair), generation)
+            # the user has now watched both robots of the pair: one look at each robot
+            # watched for the first time, in the order shown (a streak counts robots)
+            earlier = self.preferences.history[:-1]  # the pair just answered is the last
+            watched = {row for p in earlier for row in (p.first, p.second)}
+            for row in sorted({first_row, second_row} - watched):
+                self._observe(np.array([self.shown.policies[row].max_y]), generation)
+                if self.user_stopped_at is not None:
+                    return
 
     def _train(self, iterations: int, rows: int) -> None:
         """Backpropagation on the first ``rows`` shown policies and their scores c."""

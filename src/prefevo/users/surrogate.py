@@ -2,7 +2,9 @@
 
 * PPL's surrogate prefers the policy with the lower ``(dEdge + dEnd) / 2`` (eq. 5-7).
 * FS-PPL's surrogate prefers the lower ``dEdge`` (eq. 8) and stops answering for good
-  once any policy has taken the robot past the barrier (``y > task.cleared_y``).
+  once any policy has taken the robot past the barrier (``y > task.cleared_y``); beyond
+  the paper, ``passes_needed`` > 1 makes it wait until that many robots it watched in a
+  row got past (under fresh starts one run past the barrier can be luck).
 
 Options the paper names as human traits (section 2.2.3): ``noise``, the probability
 of preferring the worse policy, and latency with fatigue: the user takes
@@ -83,18 +85,26 @@ class _CountdownAnswer:
 class SurrogateUser:
     """A program that answers like the paper's surrogate user; see the module docstring."""
 
+    passes_needed = 1
+    passes_in_a_row = 0
+    """Class defaults: users pickled before the streak existed stop at the first pass."""
+
     def __init__(
         self,
         rule: Rule,
         config: SurrogateConfig,
         rng: np.random.Generator,
         stop_above_y: float | None = None,
+        passes_needed: int = 1,
     ) -> None:
         if rule not in ("edge_and_end", "edge"):
             raise ValueError(f"unknown surrogate rule {rule!r}")
         self.rule = rule
         self.config = config
         self.stop_above_y = stop_above_y
+        if passes_needed < 1:
+            raise ValueError(f"passes_needed must be at least 1, got {passes_needed!r}")
+        self.passes_needed = passes_needed
         self._rng = rng
         self._stopped = False
         self.answers_given = 0
@@ -106,10 +116,17 @@ class SurrogateUser:
     def observe(self, max_y: np.ndarray) -> None:
         """Section 2.3: stop for good once a policy has reached y above the barrier.
 
-        The search calls this with the highest y of the policies the stop rule
-        counts: every simulated policy ("any") or each policy shown ("shown").
+        One call is one look: the search calls this with the highest y of the
+        policies the stop rule counts, a generation's simulated policies ("any") or
+        one robot the user has just watched for the first time ("shown"). A look
+        passes if any of them got past; the user stops after ``passes_needed``
+        passing looks in a row (the paper: 1).
         """
-        if self.stop_above_y is not None and np.any(np.asarray(max_y) > self.stop_above_y):
+        if self.stop_above_y is None:
+            return
+        passed = bool(np.any(np.asarray(max_y) > self.stop_above_y))
+        self.passes_in_a_row = self.passes_in_a_row + 1 if passed else 0
+        if self.passes_in_a_row >= self.passes_needed:
             self._stopped = True
 
     def judge(self, first: ShownPolicy, second: ShownPolicy) -> int:
