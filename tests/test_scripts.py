@@ -360,3 +360,27 @@ def test_fastest_gait_measures_the_fastest_controller_it_met(tmp_path):
     assert (genome[:, :10] == 0).all() and (genome[:, 10:] != 0).all()
     refused = run("fastest_gait.py", "--world", "v2", "--open-loop")
     assert refused.returncode == 2 and "needs a world with a clock" in refused.stderr
+
+
+def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
+    import json
+    import shutil
+
+    store = tmp_path / "search.db"
+    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search.db", store)
+    done = run("search_rows.py", store, "--experiment", "search-v2-half27-afpo-k1", "--json")
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    fs, oracle = (
+        table["search-v2-half27-afpo-k1/fs"],
+        table["search-v2-half27-afpo-k1/fs-ppl-oracle"],
+    )
+    # what docs/measurements/search.md quotes, read from the held-out outcomes stored
+    assert round(fs["held_out_median"], 2) == 3.72
+    assert round(oracle["held_out_median"], 2) == 3.52
+    assert (fs["robust"], oracle["robust"]) == (0, 0)
+    assert [t["user_stopped_at"] for t in oracle["trials"]] == [30, 30, 40, 100, 10]
+    assert round(oracle["against"]["p"], 2) == 0.42
+    assert "against" not in fs
+    refused = run("search_rows.py", store, "--against", "nothing/fs")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1

@@ -1,0 +1,144 @@
+"""The rows of docs/measurements/search.md: each arm of each experiment in a results
+store, trial by trial, judged where selection never looked.
+
+An arm is one cell of one experiment (its variant and user model). For each trial:
+its final best robot from the 20 held-out starts (mean dEnd and the starts that end
+within 1 m of the light; computed and kept in the store where it lacks them), its
+best dEnd from its own start, the generation its user stopped answering and its CPU
+time. For each arm: the median held-out mean dEnd, the trials that reach the light
+robustly (from >= 80 % of the held-out starts), and a two-sided Mann-Whitney test of
+its held-out mean dEnd against a baseline arm (``--against``; default: the FS arm of
+the same experiment, where it has one). Arms of different experiments compare
+because an experiment's trial seeds depend on the experiment's seed and the trial's
+place only: files with the same seed share their trials' seeds arm by arm.
+
+    python scripts/search_rows.py search.db
+    python scripts/search_rows.py search.db --against search-v2-half27-cmaes-k1/fs --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefevo.analysis.held_out import trial_outcomes
+from prefevo.analysis.stats import compare
+from prefevo.run.robustness import ROBUST_STARTS
+from prefevo.store import Store, StoreError
+
+
+def arm_name(row: Any) -> str:
+    return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
+
+
+def rows_of(store: Store, experiments: list[str]) -> dict[str, list[dict[str, Any]]]:
+    """``experiment/arm`` -> its finished trials, by replicate, with their outcomes."""
+    rows = [row for name in experiments for row in store.trials(name) if row.status == "done"]
+    outcomes = trial_outcomes(store, rows, save=store.save_held_out)
+    cpu = {
+        int(r["id"]): r["cpu_seconds"]
+        for r in store.query("SELECT id, cpu_seconds FROM trials WHERE status = 'done'")
+    }
+    arms: dict[str, list[dict[str, Any]]] = {}
+    for row in sorted(rows, key=lambda r: r.replicate):
+        final = outcomes[row.id].final
+        arms.setdefault(f"{row.experiment}/{arm_name(row)}", []).append(
+            {
+                "replicate": row.replicate,
+                "seed": row.seed,
+                "held_out_mean_d_end": final.mean_d_end,
+                "held_out_at_light": int(round(final.share * ROBUST_STARTS)),
+                "robust": final.robust,
+                "exact_start_d_end": row.best_d_end,
+                "user_stopped_at": row.user_stopped_at,
+                "cpu_seconds": cpu[row.id],
+            }
+        )
+    return arms
+
+
+def summary(
+    arms: dict[str, list[dict[str, Any]]], against: str | None
+) -> dict[str, dict[str, Any]]:
+    out = {}
+    for key, trials in arms.items():
+        held_out = [t["held_out_mean_d_end"] for t in trials]
+        baseline = against or f"{key.split('/')[0]}/fs"
+        entry: dict[str, Any] = {
+            "n": len(trials),
+            "held_out_median": float(np.median(held_out)),
+            "robust": sum(t["robust"] for t in trials),
+            "exact_start_median": float(np.median([t["exact_start_d_end"] for t in trials])),
+            "cpu_seconds_median": float(np.median([t["cpu_seconds"] for t in trials])),
+            "trials": trials,
+        }
+        if baseline != key and baseline in arms:
+            test = compare(
+                baseline, [t["held_out_mean_d_end"] for t in arms[baseline]], key, held_out
+            )
+            entry["against"] = {"arm": baseline, "p": test.p, "cliffs_delta": test.delta}
+        out[key] = entry
+    return out
+
+
+def _numbers(values: list[Any], digits: int = 2) -> str:
+    return ", ".join("-" if v is None else f"{v:.{digits}f}" for v in values)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("store", type=Path, help="a results store (full or compact)")
+    parser.add_argument("--experiment", action="append", help="only these (repeatable)")
+    parser.add_argument("--against", metavar="EXPERIMENT/ARM", help="the baseline arm")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    if not args.store.is_file():
+        sys.stderr.write(f"search_rows: error: {args.store}: no such results store\n")
+        return 2
+    try:
+        store = Store(args.store)
+        names = args.experiment or store.experiments()
+        unknown = sorted(set(names) - set(store.experiments()))
+        if unknown:
+            sys.stderr.write(f"search_rows: error: no experiment {', '.join(unknown)} there\n")
+            return 2
+        arms = rows_of(store, names)
+    except StoreError as error:
+        sys.stderr.write(f"search_rows: error: {error}\n")
+        return 2
+    if args.against is not None and args.against not in arms:
+        sys.stderr.write(f"search_rows: error: no finished arm {args.against} there\n")
+        return 2
+    table = summary(arms, args.against)
+    if args.json:
+        print(json.dumps(table, indent=1))
+        return 0
+    print(
+        "| arm | held-out mean dEnd per trial (m) | median | at the light, of 20 "
+        "| robustly | exact start: median | user stopped at | CPU a trial | p against |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for key, entry in table.items():
+        trials = entry["trials"]
+        test = entry.get("against")
+        against = "" if test is None else f"{test['p']:.2g} ({test['arm']})"
+        stops = ["-" if t["user_stopped_at"] is None else str(t["user_stopped_at"]) for t in trials]
+        print(
+            f"| {key} | {_numbers([t['held_out_mean_d_end'] for t in trials])} "
+            f"| {entry['held_out_median']:.2f} "
+            f"| {', '.join(str(t['held_out_at_light']) for t in trials)} "
+            f"| {entry['robust']}/{entry['n']} | {entry['exact_start_median']:.2f} m "
+            f"| {', '.join(stops)} "
+            f"| {entry['cpu_seconds_median']:.0f} s "
+            f"| {against} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
