@@ -7,6 +7,8 @@ import argparse
 import math
 from typing import Any
 
+from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
+
 
 def _whole(text: str) -> int:
     try:
@@ -49,14 +51,31 @@ def add_engine_change_flag(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def add_world_options(parser: argparse.ArgumentParser) -> None:
+def add_world_options(
+    parser: argparse.ArgumentParser,
+    *,
+    default: str | None = DEFAULT_WORLD,
+    world_help: str | None = None,
+) -> None:
     """``--world NAME`` (a registered world) or ``--world-file FILE.toml`` (a candidate),
-    for the commands that measure a world; :func:`chosen_world` reads them."""
-    from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
-
+    for every command that runs a robot in a world; :func:`chosen_world` and
+    :func:`world_fields` read them. ``default``: ``--world``'s when neither is given
+    (``None`` where the command takes the world from elsewhere then, a stored trial's;
+    :func:`chosen_world` reads ``None`` as the default world)."""
+    if default is not None and default not in WORLD_NAMES:
+        raise ValueError(f"unknown world {default!r}")
     where = parser.add_mutually_exclusive_group()
-    where.add_argument("--world", choices=WORLD_NAMES, default=DEFAULT_WORLD)
-    where.add_argument("--world-file", metavar="FILE.toml", help="a candidate world")
+    where.add_argument(
+        "--world",
+        choices=WORLD_NAMES,
+        default=default,
+        help=world_help or f"a registered world: its robot and task (default: {DEFAULT_WORLD})",
+    )
+    where.add_argument(
+        "--world-file",
+        metavar="FILE.toml",
+        help="a candidate world: a TOML of a base world and the fields it changes",
+    )
 
 
 def chosen_world(args: argparse.Namespace) -> Any:
@@ -64,4 +83,25 @@ def chosen_world(args: argparse.Namespace) -> Any:
     world file raises ConfigError, one line per problem)."""
     from prefevo.world import load_world, world_named
 
-    return load_world(args.world_file) if args.world_file else world_named(args.world)
+    if args.world_file:
+        return load_world(args.world_file)
+    return world_named(args.world or DEFAULT_WORLD)
+
+
+def world_fields(args: argparse.Namespace, *, carry: bool = False) -> dict[str, Any]:
+    """The TrialConfig fields of :func:`add_world_options`' arguments.
+
+    ``--world NAME``: ``world`` (the trial's robot and task are then that world's;
+    ``carry`` gives them too, to compare with a stored trial's). ``--world-file``: the
+    candidate's base as ``world``, and its robot and task, which the trial then carries.
+    Neither given, with no default: ``{}``. Robot and task are JSON-ready
+    (``model_dump(mode="json")``), as a stored configuration holds them.
+    """
+    if not args.world_file and args.world is None:
+        return {}
+    world = chosen_world(args)
+    fields: dict[str, Any] = {"world": world.base or world.name}
+    if args.world_file or carry:
+        fields["robot"] = world.robot.model_dump(mode="json")
+        fields["task"] = world.task.model_dump(mode="json")
+    return fields

@@ -24,9 +24,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.cli.argtypes import non_negative_int, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, non_negative_int, positive_int
 from prefevo.errors import UsageError
-from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 if TYPE_CHECKING:
     from prefevo.robot.parameters import RobotParameters
@@ -130,9 +129,10 @@ def cmd_model(args: argparse.Namespace) -> int:
         task, robot, what = _named_world(args)
         xml = viewer_mjcf(task, robot)
     else:
-        if args.world is not None or args.task is not None:
+        if args.world is not None or args.world_file is not None or args.task is not None:
             raise UsageError(
-                "--results takes the world and task of its trial: leave out --world and --task"
+                "--results takes the world and task of its trial: leave out --world, "
+                "--world-file and --task"
             )
         if args.trial is None:
             raise UsageError("--results needs --trial ID")
@@ -151,12 +151,12 @@ def cmd_model(args: argparse.Namespace) -> int:
 
 def _named_world(args: argparse.Namespace) -> tuple[Task, RobotParameters, str]:
     from prefevo.task import load_task
-    from prefevo.world import world_named
 
-    world = world_named(args.world or DEFAULT_WORLD)
+    world = chosen_world(args)
     task = load_task(args.task) if args.task else world.task
     source = f"task {args.task}" if args.task else "its task"
-    return task, world.robot, f"world {world.name}, {source}, T = {task.steps} steps"
+    name = f"{world.name} (on {world.base})" if world.base else world.name
+    return task, world.robot, f"world {name}, {source}, T = {task.steps} steps"
 
 
 def _best_of_trial(
@@ -187,9 +187,7 @@ def register(commands: Any) -> None:
         description="Write the MJCF prefevo simulates: a world's robot and task, or a "
         "stored trial's world with its best robot's motion as keyframes.",
     )
-    model.add_argument(
-        "--world", choices=WORLD_NAMES, help=f"robot and task (default: {DEFAULT_WORLD})"
-    )
+    add_world_options(model, default=None)
     model.add_argument("--task", metavar="FILE", help="task TOML file instead of the world's")
     model.add_argument("--results", metavar="RESULTS.db", help="a results database")
     model.add_argument("--trial", type=positive_int, metavar="ID", help="a trial of --results")

@@ -22,17 +22,16 @@ from prefevo.cli.argtypes import (
     chosen_world,
     non_negative_int,
     positive_int,
+    world_fields,
 )
 from prefevo.errors import UsageError
 from prefevo.store.files import require_output_file, require_output_folder
 from prefevo.vocabulary import (
     COMBINES,
     CONDITIONS,
-    DEFAULT_WORLD,
     STOP_RULES,
     STRATEGIES,
     VARIANTS,
-    WORLD_NAMES,
 )
 
 _EXPERIMENT_HELP = """Run every trial of an experiment grid, in parallel, into a SQLite database.
@@ -57,7 +56,8 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "user_model": args.user_model,
         "seed": args.seed,
         "generations": args.generations,
-        "world": args.world,
+        # --world NAME: its robot and task; --world-file: the candidate's, carried
+        **world_fields(args),
     }
     for option in (
         "population",
@@ -385,12 +385,7 @@ def register(commands: Any) -> None:
         default="mlp",
         help="Fig. 3's mlp, linear or no-compass; oracle: the surrogate's own rule (a bound)",
     )
-    trial.add_argument(
-        "--world",
-        choices=WORLD_NAMES,
-        default=DEFAULT_WORLD,
-        help="robot and task (default: %(default)s)",
-    )
+    add_world_options(trial)
     trial.add_argument("--seed", type=int, required=True)
     # Numbers are checked by TrialConfig, which lists every problem together.
     trial.add_argument("--generations", type=int, default=300)
@@ -413,7 +408,7 @@ def register(commands: Any) -> None:
     trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
     trial.add_argument("--threads", type=positive_int, default=1, help="simulation threads")
-    trial.add_argument("--task", help="task TOML file (default: the paper's task)")
+    trial.add_argument("--task", help="task TOML file, in place of the world's task")
     trial.add_argument("--out", metavar="RESULTS.db", help="store the trial in this database")
     trial.add_argument("--json", action="store_true", help="print one JSON object, no bar")
     add_engine_change_flag(trial)

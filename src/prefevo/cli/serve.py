@@ -26,9 +26,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.cli.argtypes import add_engine_change_flag
+from prefevo.cli.argtypes import add_engine_change_flag, add_world_options, world_fields
 from prefevo.errors import UsageError
-from prefevo.vocabulary import PERSON_EXPERIMENT, PREFERENCE_VARIANTS
+from prefevo.vocabulary import DEFAULT_WORLD, PERSON_EXPERIMENT, PREFERENCE_VARIANTS
 from prefevo.web.db import DEFAULT_SESSION
 
 DEFAULT_DB = "prefevo-session.db"
@@ -46,7 +46,13 @@ def register(commands: Any) -> None:
         "run the same command again to resume.",
     )
     serve.add_argument("--variant", choices=PREFERENCE_VARIANTS, help="default: fs-ppl")
-    serve.add_argument("--task", metavar="FILE", help="task TOML file (default: the paper's)")
+    add_world_options(
+        serve,
+        default=None,
+        world_help=f"a registered world: its robot and task (default: {DEFAULT_WORLD}, "
+        "or the stored session's)",
+    )
+    serve.add_argument("--task", metavar="FILE", help="task TOML file, in place of the world's")
     serve.add_argument(
         "--db",
         default=DEFAULT_DB,
@@ -92,7 +98,16 @@ def register(commands: Any) -> None:
     serve.set_defaults(handler=cmd_serve)
 
 
-_TRIAL_OPTIONS = ("variant", "seed", "generations", "population", "query_interval", "task")
+_TRIAL_OPTIONS = (
+    "variant",
+    "seed",
+    "generations",
+    "population",
+    "query_interval",
+    "world",
+    "world_file",
+    "task",
+)
 
 
 def _requested_names(args: argparse.Namespace) -> list[str]:
@@ -101,12 +116,15 @@ def _requested_names(args: argparse.Namespace) -> list[str]:
 
 
 def _requested(args: argparse.Namespace) -> dict[str, Any]:
-    """The trial options given on the command line (not their defaults)."""
+    """The trial options given on the command line (not their defaults): a world option
+    gives the world, its robot and its task (so that a stored session on another is
+    refused); ``--task`` then takes the task's place."""
     raw: dict[str, Any] = {}
-    for option in _TRIAL_OPTIONS[:-1]:
+    for option in _TRIAL_OPTIONS[:5]:
         value = getattr(args, option)
         if value is not None:
             raw[option] = value
+    raw.update(world_fields(args, carry=True))
     if args.task:
         from prefevo.task import load_task
 
@@ -114,9 +132,21 @@ def _requested(args: argparse.Namespace) -> dict[str, Any]:
     return raw
 
 
-def session_config(db: Path, requested: dict[str, Any], name: str = DEFAULT_SESSION) -> Any:
+def _flags(args: argparse.Namespace) -> dict[str, str]:
+    """The option that set each of :func:`_requested`'s world keys, for the refusals."""
+    world = "--world-file" if args.world_file else "--world"
+    return {"world": world, "robot": world, "task": "--task" if args.task else world}
+
+
+def session_config(
+    db: Path,
+    requested: dict[str, Any],
+    name: str = DEFAULT_SESSION,
+    flags: dict[str, str] | None = None,
+) -> Any:
     """The TrialConfig to serve: the stored session ``name``'s (options given must
-    agree with it), or a new one from the options, variant fs-ppl by default."""
+    agree with it), or a new one from the options, variant fs-ppl by default.
+    ``flags``: the option that gave a key of ``requested``, where it is not ``--key``."""
     from prefevo.config import trial_config
     from prefevo.store import StoreError
     from prefevo.store.files import Kind, identify
@@ -137,10 +167,15 @@ def session_config(db: Path, requested: dict[str, Any], name: str = DEFAULT_SESS
     dumped = config.model_dump(mode="json")
     for key, value in requested.items():
         if dumped.get(key) != value:
-            flag = "--" + key.replace("_", "-")
-            shown = "another task" if key == "task" else repr(dumped.get(key))
+            flag = (flags or {}).get(key, "--" + key.replace("_", "-"))
+            if key in ("task", "robot"):
+                started = f"another {key} than {flag} gives"
+            elif key == "world":
+                started = f"world {dumped.get(key)!r}"
+            else:
+                started = f"--{key.replace('_', '-')} {dumped.get(key)!r}"
             raise UsageError(
-                f"session {name!r} in {str(db)!r} was started with {flag} {shown}; leave "
+                f"session {name!r} in {str(db)!r} was started with {started}; leave "
                 f"{flag} out to resume it, or give another --session for a new session"
             )
     return config
@@ -251,7 +286,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     # (catch_warnings in UserModel.train is not thread-safe, so filter for the process)
     warnings.filterwarnings("ignore", category=ConvergenceWarning)
     db = Path(args.db)
-    config = session_config(db, _requested(args), args.session)
+    config = session_config(db, _requested(args), args.session, _flags(args))
     sock = bind(args.host, args.port)
     port = int(sock.getsockname()[1])
     try:

@@ -14,17 +14,17 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.cli.argtypes import non_negative_int, positive_int
+from prefevo.cli.argtypes import add_world_options, chosen_world, non_negative_int, positive_int
 from prefevo.errors import UsageError
-from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
+from prefevo.vocabulary import DEFAULT_WORLD
 
 
 def _world(args: argparse.Namespace) -> tuple[Any, Any]:
-    """The robot and task: the named world's, with ``--task FILE`` in place of its task."""
+    """The robot and task: the world's (``--world`` or ``--world-file``), with ``--task
+    FILE`` in place of its task."""
     from prefevo.task import load_task
-    from prefevo.world import world_named
 
-    world = world_named(args.world)
+    world = chosen_world(args)
     return world.robot, load_task(args.task) if args.task else world.task
 
 
@@ -131,11 +131,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def register(commands: Any) -> None:
     simulate = commands.add_parser("simulate", help="evaluate one controller on a task")
-    simulate.add_argument(
-        "--world",
-        choices=WORLD_NAMES,
-        default=DEFAULT_WORLD,
-        help="robot and task (default: %(default)s, the paper's)",
+    add_world_options(
+        simulate,
+        world_help=f"a registered world: its robot and task (default: {DEFAULT_WORLD}, "
+        "the paper's)",
     )
     simulate.add_argument("--task", help="task TOML file, in place of the world's task")
     which = simulate.add_mutually_exclusive_group(required=True)

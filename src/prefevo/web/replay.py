@@ -87,12 +87,16 @@ def simulate(
 class ReplayCache:
     """Replays by policy key, computed once (a policy is shown in many pairs).
 
-    Simulations are deterministic, so a key's replay never goes stale. The oldest
+    Simulations are deterministic, so a key's replay never goes stale. ``robot``: the
+    trial's (its world's), so that a replay is the walk the search evaluated. The oldest
     entries are dropped beyond ``capacity``.
     """
 
-    def __init__(self, task: Task, capacity: int = 512) -> None:
+    def __init__(
+        self, task: Task, robot: RobotParameters = DEFAULT_ROBOT, capacity: int = 512
+    ) -> None:
         self.task = task
+        self.robot = robot
         self.capacity = capacity
         self._items: OrderedDict[int, dict[str, Any]] = OrderedDict()
         self._lock = threading.Lock()
@@ -137,6 +141,8 @@ class ReplayCache:
             rows = [j for j, start in enumerate(starts) if (start is not None) == own_start]
             if rows:
                 hips = np.array([starts[j] for j in rows]) if own_start else None
-                batch = simulate(np.stack([genomes[j] for j in rows]), self.task, starts=hips)
+                batch = simulate(
+                    np.stack([genomes[j] for j in rows]), self.task, self.robot, starts=hips
+                )
                 out.update(zip(rows, batch, strict=True))
         return [out[j] for j in range(len(genomes))]

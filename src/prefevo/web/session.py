@@ -109,8 +109,9 @@ class Session:
         self.db = SessionDB(db_path, name, allow_engine_change=allow_engine_change)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
-        self.replays = ReplayCache(config.task)
-        self.scene = scene(config.task)
+        # the trial's robot (v2's photosensors are directional): the walks evaluated
+        self.replays = ReplayCache(config.task, config.robot)
+        self.scene = scene(config.task, config.robot)
         self.pending: Pending | None = None
         self.live: Line | None = None
         self.error: str | None = None
