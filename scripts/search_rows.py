@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.held_out import trial_outcomes
+from prefevo.analysis.held_out import StoreSaver, trial_outcomes
 from prefevo.analysis.stats import compare
 from prefevo.run.robustness import ROBUST_STARTS
 from prefevo.store import Store, StoreError
@@ -36,10 +36,12 @@ def arm_name(row: Any) -> str:
     return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
 
 
-def rows_of(store: Store, experiments: list[str]) -> dict[str, list[dict[str, Any]]]:
+def rows_of(
+    store: Store, experiments: list[str], saver: StoreSaver
+) -> dict[str, list[dict[str, Any]]]:
     """``experiment/arm`` -> its finished trials, by replicate, with their outcomes."""
     rows = [row for name in experiments for row in store.trials(name) if row.status == "done"]
-    outcomes = trial_outcomes(store, rows, save=store.save_held_out)
+    outcomes = trial_outcomes(store, rows, save=saver)
     cpu = {
         int(r["id"]): r["cpu_seconds"]
         for r in store.query("SELECT id, cpu_seconds FROM trials WHERE status = 'done'")
@@ -100,14 +102,17 @@ def main() -> int:
     if not args.store.is_file():
         sys.stderr.write(f"search_rows: error: {args.store}: no such results store\n")
         return 2
+    # read through a read-only connection (a committed store stays as it is); what
+    # was computed is written once the reader is done, as the report does
+    saver = StoreSaver(args.store)
     try:
-        store = Store(args.store)
-        names = args.experiment or store.experiments()
-        unknown = sorted(set(names) - set(store.experiments()))
-        if unknown:
-            sys.stderr.write(f"search_rows: error: no experiment {', '.join(unknown)} there\n")
-            return 2
-        arms = rows_of(store, names)
+        with saver, Store(args.store, readonly=True) as store:
+            names = args.experiment or store.experiments()
+            unknown = sorted(set(names) - set(store.experiments()))
+            if unknown:
+                sys.stderr.write(f"search_rows: error: no experiment {', '.join(unknown)}\n")
+                return 2
+            arms = rows_of(store, names, saver)
     except StoreError as error:
         sys.stderr.write(f"search_rows: error: {error}\n")
         return 2
