@@ -137,6 +137,8 @@ class TrialConfig(BaseModel):
         raw = dict(raw)
         raw.setdefault("robot", named.robot)
         raw.setdefault("task", named.task)
+        for key, value in named.trial.items():  # the search setting it was calibrated with
+            raw.setdefault(key, value)
         return raw
 
     @field_validator("world")

@@ -44,6 +44,10 @@ class World(BaseModel):
     task: Task
     base: str | None = None
     """For a candidate world (not registered): the named world it changes."""
+    trial: dict[str, Any] = Field(default_factory=dict)
+    """The search setting the world was calibrated with: TrialConfig fields (``search``,
+    ``population``, ``combine``, ``stop_after_passes``, ...) that a trial in this world
+    takes unless it sets them. Empty: TrialConfig's own defaults, the paper's search."""
 
 
 WORLDS: dict[str, World] = {
@@ -103,6 +107,13 @@ class WorldFile(BaseModel):
     """RobotParameters fields that differ from the base's."""
     task: dict[str, Any] = Field(default_factory=dict)
     """Task fields that differ from the base's."""
+    trial: dict[str, Any] = Field(default_factory=dict)
+    """TrialConfig fields of the search setting that differ from the base's."""
+
+
+#: TrialConfig fields a world's search setting cannot hold: a trial's identity and the
+#: world itself.
+NOT_A_SEARCH_SETTING = ("variant", "user_model", "seed", "world", "robot", "task")
 
 
 def world_from_dict(raw: object, source: str = "world") -> World:
@@ -116,13 +127,28 @@ def world_from_dict(raw: object, source: str = "world") -> World:
         raise ConfigError(format_validation_error(error, prefix=source)) from None
     except ValueError as error:
         raise ConfigError([f"{source}: {error}"]) from None
+    trial = {**base.trial, **spec.trial}
+    _check_search_setting(trial, spec.base, f"{source}: trial")
     return World(
         name=spec.name,
         description=spec.description or f"{spec.base} changed",
         robot=robot,
         task=task,
         base=spec.base,
+        trial=trial,
     )
+
+
+def _check_search_setting(trial: dict[str, Any], base: str, source: str) -> None:
+    """ConfigError listing every problem of a world's search setting."""
+    from prefevo.config import trial_config  # config builds on the worlds
+
+    misplaced = sorted(set(trial) & set(NOT_A_SEARCH_SETTING))
+    if misplaced:
+        raise ConfigError(
+            [f"{source}: {key} is not a search setting (a trial sets it)" for key in misplaced]
+        )
+    trial_config({**trial, "world": base}, source=source)
 
 
 def load_world(path: str | Path) -> World:

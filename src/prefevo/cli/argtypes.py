@@ -91,9 +91,10 @@ def chosen_world(args: argparse.Namespace) -> Any:
 def world_fields(args: argparse.Namespace, *, carry: bool = False) -> dict[str, Any]:
     """The TrialConfig fields of :func:`add_world_options`' arguments.
 
-    ``--world NAME``: ``world`` (the trial's robot and task are then that world's;
-    ``carry`` gives them too, to compare with a stored trial's). ``--world-file``: the
-    candidate's base as ``world``, and its robot and task, which the trial then carries.
+    ``--world NAME``: ``world`` (the trial's robot, task and search setting are then
+    that world's; ``carry`` gives robot and task too, to compare with a stored trial's).
+    ``--world-file``: the candidate's base as ``world``, and its robot, task and search
+    setting, which the trial then carries.
     Neither given, with no default: ``{}``. Robot and task are JSON-ready
     (``model_dump(mode="json")``), as a stored configuration holds them.
     """
@@ -104,4 +105,7 @@ def world_fields(args: argparse.Namespace, *, carry: bool = False) -> dict[str, 
     if args.world_file or carry:
         fields["robot"] = world.robot.model_dump(mode="json")
         fields["task"] = world.task.model_dump(mode="json")
+    if args.world_file:
+        fields.update(world.trial)  # a candidate's search setting (a registered world's
+        # comes with its name); the command's own options, applied after, override it
     return fields
