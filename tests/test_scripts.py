@@ -384,3 +384,26 @@ def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
     assert "against" not in fs
     refused = run("search_rows.py", store, "--against", "nothing/fs")
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+
+
+def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
+    import json
+    import shutil
+
+    store = tmp_path / "search-k1.db"
+    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-k1.db", store)
+    done = run("search_rows.py", store, "--against", "search-v2-half27-cmaes-k1/fs", "--json")
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    # docs/measurements/search.md, "Is it the stop rule?"
+    assert medians == {
+        "search-v2-half27-cmaes-k1/fs": 3.12,
+        "search-v2-half27-cmaes-k1/fs-ppl-oracle": 3.34,
+        "search-v2-half27-cmaes-k1-streak3/fs-ppl-oracle": 3.31,
+        "search-v2-half27-cmaes-k1-answers-to-end/ppl-oracle": 3.47,
+        "search-v2-half27-cmaes-k1-answers-to-end/fs-ppl-oracle": 3.47,
+    }
+    assert all(entry["robust"] == 0 for entry in table.values())
+    streak = table["search-v2-half27-cmaes-k1-streak3/fs-ppl-oracle"]
+    assert [t["user_stopped_at"] for t in streak["trials"]] == [100, 110, 70, 40, 50]
