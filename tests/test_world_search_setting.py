@@ -76,3 +76,14 @@ def test_a_bad_search_setting_is_refused_with_one_line_per_problem(tmp_path):
     assert any("population" in line for line in lines)
     assert any("mutation_rate" in line for line in lines)
     assert all(str(path) in line for line in lines)
+
+
+def test_an_experiments_trials_take_the_worlds_search_setting(calibrated_world):
+    from prefevo.run.experiment import experiment_from_dict, grid
+
+    raw = {"name": "e", "world": "v2", "variants": ["fs"], "trials": 1, "generations": 2}
+    (only,) = grid(experiment_from_dict(raw))
+    assert (only.config.search, only.config.population) == ("cma-es", 9)
+    raw["trial"] = {"population": 5}
+    (given,) = grid(experiment_from_dict(raw))
+    assert (given.config.search, given.config.population) == ("cma-es", 5)
