@@ -128,3 +128,31 @@ def test_a_noisy_oracle_trial_reproduces_and_differs_from_the_exact_one():
             trial.step()
     noisy, again, exact = (t.result().final_genomes.tobytes() for t in runs)
     assert noisy == again and noisy != exact
+
+
+def test_an_oracle_that_reads_the_criterion_scores_every_policy_by_it_from_the_start():
+    oracle = OracleModel("edge", reads="criterion")
+    d_edge = np.array([0.0, 1.0, 3.0])
+    assert oracle.predict(d_edge, np.zeros(3)).tolist() == [1.0, 0.5, 0.25]  # untrained
+    oracle.fit(np.array([3.0, 1.0]), np.zeros(2), np.array([0.0, 1.0]))  # answers: ignored
+    assert oracle.predict(d_edge, np.zeros(3)).tolist() == [1.0, 0.5, 0.25]
+    ppl = OracleModel("edge_and_end", reads="criterion")  # eq. 5's (dEdge + dEnd) / 2
+    assert ppl.predict(np.array([1.0]), np.array([3.0])).tolist() == [1.0 / 3.0]
+
+
+def test_a_criterion_oracle_trial_ranks_its_population_by_the_criterion():
+    trial = Trial(small("ppl", oracle_reads="criterion"))
+    while not trial.done:
+        trial.step()
+    seen = trial.population
+    expected = 1.0 / (1.0 + (seen.d_edge + seen.d_end) / 2.0)
+    np.testing.assert_array_equal(trial.search.qualities, expected)
+    stored = small("ppl", oracle_reads="criterion").model_dump()
+    assert stored["oracle_reads"] == "criterion"
+    assert "oracle_reads" not in small("ppl").model_dump()  # the stored form of before
+
+
+def test_an_oracle_pickled_before_reads_existed_fits_eq_4():
+    old = OracleModel("edge")
+    del old.__dict__["reads"]
+    assert old.predict(np.array([1.0]), np.zeros(1)).tolist() == [0.5]

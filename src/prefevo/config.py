@@ -90,6 +90,12 @@ class TrialConfig(BaseModel):
     instrument: an oracle as inaccurate as a learned model; prefevo.users.oracle).
     0 reads the criterion exactly. Ignored by the learned models and by fs, so that
     an experiment's [trial] can set it for a grid with oracle and learned rows."""
+    oracle_reads: Literal["preferences", "criterion"] = "preferences"
+    """What the oracle user model scores by: eq. 4's scores of the answers
+    ("preferences", the default: prefevo.users.oracle), or, a further instrument, the
+    surrogate's criterion itself, 1 / (1 + criterion), for every policy from the start
+    ("criterion": perfect information, no learning from a few shown policies).
+    Ignored by the learned models and by fs."""
     noise: Probability = 0.0
     """Surrogate: probability of preferring the worse policy."""
     latency: Annotated[int, Field(ge=1, le=10_000_000)] = 100
@@ -177,6 +183,8 @@ class TrialConfig(BaseModel):
             del data["oracle_noise"]
         if isinstance(data, dict) and data.get("comparisons_per_policy", 0) is None:
             del data["comparisons_per_policy"]  # the same for the full tournament
+        if isinstance(data, dict) and data.get("oracle_reads") == "preferences":
+            del data["oracle_reads"]  # the same for the oracle of eq. 4's scores
         if isinstance(data, dict) and data.get("stop_after_passes") == 1:
             del data["stop_after_passes"]  # the same for the paper's stop rule
         if isinstance(data, dict) and data.get("search") == "afpo":

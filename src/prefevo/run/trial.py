@@ -119,7 +119,9 @@ class Trial:
             return
         if config.user_model == ORACLE:
             assert self.variant.surrogate_rule is not None
-            self.model = OracleModel(self.variant.surrogate_rule, config.oracle_noise, model_seed)
+            self.model = OracleModel(
+                self.variant.surrogate_rule, config.oracle_noise, model_seed, config.oracle_reads
+            )
         else:
             model_config = UserModelConfig(
                 condition=config.user_model,

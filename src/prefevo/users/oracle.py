@@ -55,18 +55,33 @@ def policy_noise(d_edge: np.ndarray, d_end: np.ndarray, key: int) -> np.ndarray:
 
 
 class OracleModel:
-    """Eq. 4's scores as a perfect model of them would predict (module docstring)."""
+    """Eq. 4's scores as a perfect model of them would predict (module docstring).
+
+    ``reads = "criterion"`` is a further instrument, beyond what any answers can
+    teach: the oracle scores every policy by the criterion itself, ``1 / (1 +
+    criterion)`` in (0, 1], from the first generation on, whatever was shown or
+    answered: the user's strategy with perfect information and unlimited resolution.
+    The gap between it and the eq. 4 oracle is what learning from a few shown
+    policies' ranks costs the search, however well it learns.
+    """
 
     noise = 0.0
     key = 0
     """Class defaults: oracles pickled before noise existed read their criteria exactly."""
+    reads = "preferences"
+    """Class default: oracles pickled before ``reads`` existed fit eq. 4's scores."""
 
-    def __init__(self, rule: Rule, noise: float = 0.0, key: int = 0) -> None:
+    def __init__(
+        self, rule: Rule, noise: float = 0.0, key: int = 0, reads: str = "preferences"
+    ) -> None:
         if not noise >= 0.0:
             raise ValueError(f"noise must be at least 0, got {noise!r}")
+        if reads not in ("preferences", "criterion"):
+            raise ValueError(f"reads must be 'preferences' or 'criterion', got {reads!r}")
         self.rule = rule
         self.noise = float(noise)
         self.key = int(key)
+        self.reads = reads
         self.trained = False
         self._criteria = np.zeros(0)
         self._scores = np.zeros(0)
@@ -87,6 +102,8 @@ class OracleModel:
     def predict(self, d_edge: np.ndarray, d_end: np.ndarray) -> np.ndarray:
         """The score of each policy, ``(n,)``, from what it did (dEdge, dEnd)."""
         values = self.perceived(d_edge, d_end)
+        if self.reads == "criterion":
+            return 1.0 / (1.0 + np.maximum(values, 0.0))
         if not self.trained:
             return np.full(values.shape[0], 0.5)
         if self._criteria.size == 1:  # every shown policy did the same
