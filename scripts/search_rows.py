@@ -14,6 +14,7 @@ place only: files with the same seed share their trials' seeds arm by arm.
 
     python scripts/search_rows.py search.db
     python scripts/search_rows.py search.db --against search-v2-half27-cmaes-k1/fs --json
+    python scripts/search_rows.py results/search.db k4.db --against search-v2-half27-cmaes-k4/fs
 """
 
 from __future__ import annotations
@@ -94,27 +95,34 @@ def _numbers(values: list[Any], digits: int = 2) -> str:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("store", type=Path, help="a results store (full or compact)")
+    parser.add_argument(
+        "stores", type=Path, nargs="+", metavar="STORE", help="results stores (full or compact)"
+    )
     parser.add_argument("--experiment", action="append", help="only these (repeatable)")
     parser.add_argument("--against", metavar="EXPERIMENT/ARM", help="the baseline arm")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
-    if not args.store.is_file():
-        sys.stderr.write(f"search_rows: error: {args.store}: no such results store\n")
+    missing = [path for path in args.stores if not path.is_file()]
+    for path in missing:
+        sys.stderr.write(f"search_rows: error: {path}: no such results store\n")
+    if missing:
         return 2
-    # read through a read-only connection (a committed store stays as it is); what
-    # was computed is written once the reader is done, as the report does
-    saver = StoreSaver(args.store)
-    try:
-        with saver, Store(args.store, readonly=True) as store:
-            names = args.experiment or store.experiments()
-            unknown = sorted(set(names) - set(store.experiments()))
-            if unknown:
-                sys.stderr.write(f"search_rows: error: no experiment {', '.join(unknown)}\n")
-                return 2
-            arms = rows_of(store, names, saver)
-    except StoreError as error:
-        sys.stderr.write(f"search_rows: error: {error}\n")
+    arms: dict[str, list[dict[str, Any]]] = {}
+    wanted = set(args.experiment or [])
+    for path in args.stores:
+        # read through a read-only connection (a committed store stays as it is); what
+        # was computed is written once the reader is done, as the report does
+        saver = StoreSaver(path)
+        try:
+            with saver, Store(path, readonly=True) as store:
+                names = [n for n in store.experiments() if not wanted or n in wanted]
+                wanted -= set(names)
+                arms.update(rows_of(store, names, saver))
+        except StoreError as error:
+            sys.stderr.write(f"search_rows: error: {path}: {error}\n")
+            return 2
+    if args.experiment and wanted:
+        sys.stderr.write(f"search_rows: error: no experiment {', '.join(sorted(wanted))}\n")
         return 2
     if args.against is not None and args.against not in arms:
         sys.stderr.write(f"search_rows: error: no finished arm {args.against} there\n")
