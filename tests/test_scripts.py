@@ -407,3 +407,30 @@ def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
     assert all(entry["robust"] == 0 for entry in table.values())
     streak = table["search-v2-half27-cmaes-k1-streak3/fs-ppl-oracle"]
     assert [t["user_stopped_at"] for t in streak["trials"]] == [100, 110, 70, 40, 50]
+
+
+def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
+    import json
+    import shutil
+
+    results = Path(__file__).resolve().parents[1] / "results"
+    stores = []
+    for source in (results / "search.db", *sorted((results / "search-k4").glob("*.db"))):
+        stores.append(tmp_path / source.name)
+        shutil.copy(source, stores[-1])
+    names = ["search-v2-half27-cmaes-k4" + tag for tag in ("", "-streak3", "-answers-to-end")]
+    experiments = [arg for name in names for arg in ("--experiment", name)]
+    against = ["--against", "search-v2-half27-cmaes-k4/fs", "--json"]
+    done = run("search_rows.py", *stores, *experiments, *against)
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    # docs/measurements/search.md, "Four fresh starts: a later stop is worse"
+    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    assert medians == {
+        "search-v2-half27-cmaes-k4/fs": 3.01,
+        "search-v2-half27-cmaes-k4/fs-ppl-oracle": 3.0,
+        "search-v2-half27-cmaes-k4-streak3/fs-ppl-oracle": 3.84,
+        "search-v2-half27-cmaes-k4-answers-to-end/fs-ppl-oracle": 3.81,
+    }
+    never = table["search-v2-half27-cmaes-k4-answers-to-end/fs-ppl-oracle"]["against"]
+    assert round(never["p"], 4) == 0.0079 and never["cliffs_delta"] == -1.0
