@@ -61,21 +61,22 @@ def test_a_candidate_world_carries_its_search_setting(tmp_path):
     assert given.population == 7  # the command's own option wins
 
 
-def test_a_bad_search_setting_is_refused_with_one_line_per_problem(tmp_path):
+def test_a_bad_search_setting_is_refused_with_one_line_per_problem(tmp_path, capsys):
+    from prefevo.cli.main import main
+
     path = tmp_path / "bad.toml"
-    path.write_text(
-        CANDIDATE.replace("population = 9", "population = 1\nseed = 4\nmutation_rate = 7.0")
-    )
+    path.write_text(CANDIDATE.replace("population = 9", "population = 1\nseed = 4"))
     with pytest.raises(ConfigError) as refused:
         load_world(path)
     assert str(refused.value).count("seed is not a search setting") == 1
     path.write_text(CANDIDATE.replace("population = 9", "population = 1\nmutation_rate = 7.0"))
-    with pytest.raises(ConfigError) as refused:
-        load_world(path)
-    lines = str(refused.value).splitlines()
+    args = ["trial", "--variant", "fs-ppl", "--seed", "1", "--world-file", str(path)]
+    assert main(args) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2
     assert any("population" in line for line in lines)
     assert any("mutation_rate" in line for line in lines)
-    assert all(str(path) in line for line in lines)
+    assert all(f"{path}: trial" in line for line in lines)
 
 
 def test_an_experiments_trials_take_the_worlds_search_setting(calibrated_world):

@@ -140,15 +140,14 @@ def world_from_dict(raw: object, source: str = "world") -> World:
 
 
 def _check_search_setting(trial: dict[str, Any], base: str, source: str) -> None:
-    """ConfigError listing every problem of a world's search setting."""
-    from prefevo.config import trial_config  # config builds on the worlds
-
+    """ConfigError for the keys a world's search setting cannot hold. Its values are
+    TrialConfig's to check (prefevo.config builds on the worlds, not they on it): a
+    command that loads a candidate for a trial checks them (``cli.argtypes``)."""
     misplaced = sorted(set(trial) & set(NOT_A_SEARCH_SETTING))
     if misplaced:
         raise ConfigError(
             [f"{source}: {key} is not a search setting (a trial sets it)" for key in misplaced]
         )
-    trial_config({**trial, "world": base}, source=source)
 
 
 def load_world(path: str | Path) -> World:

@@ -81,10 +81,14 @@ def add_world_options(
 def chosen_world(args: argparse.Namespace) -> Any:
     """The :class:`prefevo.world.World` of :func:`add_world_options`' arguments (a bad
     world file raises ConfigError, one line per problem)."""
+    from prefevo.config import trial_config
     from prefevo.world import load_world, world_named
 
     if args.world_file:
-        return load_world(args.world_file)
+        world = load_world(args.world_file)
+        # its search setting's values, checked as a trial's (one line per problem)
+        trial_config({**world.trial, "world": world.base}, source=f"{args.world_file}: trial")
+        return world
     return world_named(args.world or DEFAULT_WORLD)
 
 
