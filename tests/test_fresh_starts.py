@@ -153,7 +153,7 @@ def test_fresh_trials_in_lockstep_are_the_trials_alone():
 def test_a_task_with_fresh_starts_round_trips_through_toml(tmp_path):
     from prefevo.task import load_task, task_to_toml
 
-    task = fresh(every=3, estimate="lifetime").task
+    task = fresh(every=3, estimate="lifetime").task.model_copy(update={"fresh_score": "estimate"})
     path = tmp_path / "task.toml"
     path.write_text(task_to_toml(task))
     assert load_task(path) == task
@@ -177,3 +177,23 @@ def test_a_person_replays_the_run_the_surrogate_judged():
     end = np.array(with_start["poses"][-1][:2])
     assert np.allclose(end, policy.position_end, atol=1e-3)
     assert with_start["poses"] != plain["poses"]
+
+
+@pytest.mark.parametrize("score", ["shown", "estimate"])
+def test_the_model_scores_the_shown_run_or_the_estimate(score):
+    config = fresh("ppl", user_model="oracle", oracle_reads="criterion")
+    task = config.task.model_copy(update={"fresh_score": score})
+    trial = Trial(config.model_copy(update={"task": task}))
+    for _ in range(3):
+        trial.step()
+    scored = trial.seen if score == "shown" else trial.population
+    expected = 1.0 / (1.0 + (scored.d_edge + scored.d_end) / 2.0)  # eq. 5, read exactly
+    np.testing.assert_array_equal(trial.search.qualities, expected)
+    other = trial.population if score == "shown" else trial.seen
+    assert not np.array_equal(other.d_end, scored.d_end)  # the two differ under K = 2
+
+
+def test_the_shown_score_keeps_the_stored_form_of_fresh_tasks():
+    assert "fresh_score" not in fresh().task.model_dump()
+    task = fresh().task.model_copy(update={"fresh_score": "estimate"})
+    assert task.model_dump()["fresh_score"] == "estimate"

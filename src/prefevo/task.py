@@ -105,6 +105,12 @@ class Task(_Frozen):
     fresh_estimate: Literal["generation", "lifetime"] = "generation"
     """A member's behaviour as quality sees it: the mean of its latest evaluation's runs
     (``generation``), or of every run it has had since it entered (``lifetime``)."""
+    fresh_score: Literal["shown", "estimate"] = "shown"
+    """What the user model scores a member by, for its quality: the run the user is
+    shown (``shown``, its latest evaluation's first run), or the estimate quality sees
+    of its behaviour (``estimate``, the mean of its runs, as fitness is), so that the
+    model's score averages the starts as fitness does. The user is shown the first run
+    either way, and the model learns from it."""
 
     @field_validator("steps")
     @classmethod
@@ -149,8 +155,10 @@ class Task(_Frozen):
                 for key in ("evaluation_starts", "start_noise_deg", "start_noise_seed"):
                     data.pop(key, None)
             if not self.fresh_starts:
-                for key in ("fresh_starts", "fresh_every", "fresh_estimate"):
+                for key in ("fresh_starts", "fresh_every", "fresh_estimate", "fresh_score"):
                     data.pop(key, None)
+            if data.get("fresh_score") == "shown":
+                del data["fresh_score"]  # the stored form of fresh-start tasks before it
         return data
 
     @property
@@ -240,6 +248,7 @@ def task_to_toml(task: Task) -> str:
         lines.append("fresh_starts = true")
         lines.append(f"fresh_every = {task.fresh_every}")
         lines.append(f'fresh_estimate = "{task.fresh_estimate}"')
+        lines.append(f'fresh_score = "{task.fresh_score}"')
     for box in task.obstacles:
         lines += [
             "",

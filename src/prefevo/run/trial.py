@@ -285,7 +285,11 @@ class Trial:
         fitness = self.population.fitness
         if self.model is None:
             return fitness.copy(), None
-        scores = self._predict(self.seen.as_behaviors())
+        # the model scores what the user would be shown, or (fresh_score = "estimate")
+        # the member's estimate over its runs, as fitness does (tasks pickled before
+        # fresh_score: the shown run)
+        by_estimate = getattr(self.config.task, "fresh_score", "shown") == "estimate"
+        scores = self._predict((self.population if by_estimate else self.seen).as_behaviors())
         if self.variant.uses_fitness:
             handover = self._handover_score() if self.config.combine == "handover" else None
             return fs_ppl_quality(fitness, scores, self.config.combine, handover), scores
