@@ -434,3 +434,23 @@ def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
     }
     never = table["search-v2-half27-cmaes-k4-answers-to-end/fs-ppl-oracle"]["against"]
     assert round(never["p"], 4) == 0.0079 and never["cliffs_delta"] == -1.0
+
+
+def test_the_perfect_information_rows_are_what_their_store_gives(tmp_path):
+    import json
+    import shutil
+
+    store = tmp_path / "search-criterion.db"
+    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-criterion.db", store)
+    done = run("search_rows.py", store, "--json")
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    # docs/measurements/search.md: the perfect-information rows at K = 1 and K = 4
+    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    assert medians == {
+        "search-v2-half27-cmaes-k1-criterion/ppl-oracle": 3.66,
+        "search-v2-half27-cmaes-k1-criterion/fs-ppl-oracle": 3.27,
+        "search-v2-half27-cmaes-k4-criterion/ppl-oracle": 3.11,
+        "search-v2-half27-cmaes-k4-criterion/fs-ppl-oracle": 3.51,
+    }
+    assert all(entry["robust"] == 0 for entry in table.values())
