@@ -454,3 +454,23 @@ def test_the_perfect_information_rows_are_what_their_store_gives(tmp_path):
         "search-v2-half27-cmaes-k4-criterion/fs-ppl-oracle": 3.51,
     }
     assert all(entry["robust"] == 0 for entry in table.values())
+
+
+def test_the_estimate_rows_begun_are_what_their_store_gives(tmp_path):
+    import json
+    import shutil
+
+    store = tmp_path / "search-estimate.db"
+    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-estimate.db", store)
+    done = run("search_rows.py", store, "--json")
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    # docs/measurements/search.md, "The estimate scored, begun: 2 seeds"
+    per_trial = {
+        key: [round(t["held_out_mean_d_end"], 2) for t in entry["trials"]]
+        for key, entry in table.items()
+    }
+    assert per_trial == {
+        "search-v2-half27-cmaes-k4-criterion-estimate/ppl-oracle": [3.72, 1.67],
+        "search-v2-half27-cmaes-k4-criterion-estimate/fs-ppl-oracle": [3.65, 2.48],
+    }
