@@ -362,15 +362,28 @@ def test_fastest_gait_measures_the_fastest_controller_it_met(tmp_path):
     assert refused.returncode == 2 and "needs a world with a clock" in refused.stderr
 
 
-def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def search_rows(tmp_path, stores, *args):
+    """search_rows.py --json on copies of committed stores (``results/``-relative names;
+    the script writes held-out outcomes it computes): the table, and the copies."""
     import json
     import shutil
 
-    store = tmp_path / "search.db"
-    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search.db", store)
-    done = run("search_rows.py", store, "--experiment", "search-v2-half27-afpo-k1", "--json")
+    copies = []
+    for name in stores:
+        copies.append(tmp_path / name.replace("/", "-"))
+        shutil.copy(RESULTS / name, copies[-1])
+    done = run("search_rows.py", *copies, *args, "--json")
     assert done.returncode == 0, done.stderr
-    table = json.loads(done.stdout)
+    return json.loads(done.stdout), copies
+
+
+def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
+    table, (store,) = search_rows(
+        tmp_path, ["search.db"], "--experiment", "search-v2-half27-afpo-k1"
+    )
     fs, oracle = (
         table["search-v2-half27-afpo-k1/fs"],
         table["search-v2-half27-afpo-k1/fs-ppl-oracle"],
@@ -387,14 +400,7 @@ def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
 
 
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
-    import json
-    import shutil
-
-    store = tmp_path / "search-k1.db"
-    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-k1.db", store)
-    done = run("search_rows.py", store, "--against", "search-v2-half27-cmaes-k1/fs", "--json")
-    assert done.returncode == 0, done.stderr
-    table = json.loads(done.stdout)
+    table, _ = search_rows(tmp_path, ["search-k1.db"], "--against", "search-v2-half27-cmaes-k1/fs")
     medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
     # docs/measurements/search.md, "Is it the stop rule?"
     assert medians == {
@@ -410,20 +416,15 @@ def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
 
 
 def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
-    import json
-    import shutil
-
-    results = Path(__file__).resolve().parents[1] / "results"
-    stores = []
-    for source in (results / "search.db", *sorted((results / "search-k4").glob("*.db"))):
-        stores.append(tmp_path / source.name)
-        shutil.copy(source, stores[-1])
+    stores = [
+        "search.db",
+        *sorted(f"search-k4/{p.name}" for p in (RESULTS / "search-k4").glob("*.db")),
+    ]
     names = ["search-v2-half27-cmaes-k4" + tag for tag in ("", "-streak3", "-answers-to-end")]
     experiments = [arg for name in names for arg in ("--experiment", name)]
-    against = ["--against", "search-v2-half27-cmaes-k4/fs", "--json"]
-    done = run("search_rows.py", *stores, *experiments, *against)
-    assert done.returncode == 0, done.stderr
-    table = json.loads(done.stdout)
+    table, _ = search_rows(
+        tmp_path, stores, *experiments, "--against", "search-v2-half27-cmaes-k4/fs"
+    )
     # docs/measurements/search.md, "Four fresh starts: a later stop is worse"
     medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
     assert medians == {
@@ -437,14 +438,7 @@ def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
 
 
 def test_the_perfect_information_rows_are_what_their_store_gives(tmp_path):
-    import json
-    import shutil
-
-    store = tmp_path / "search-criterion.db"
-    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-criterion.db", store)
-    done = run("search_rows.py", store, "--json")
-    assert done.returncode == 0, done.stderr
-    table = json.loads(done.stdout)
+    table, _ = search_rows(tmp_path, ["search-criterion.db"])
     # docs/measurements/search.md: the perfect-information rows at K = 1 and K = 4
     medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
     assert medians == {
@@ -457,14 +451,7 @@ def test_the_perfect_information_rows_are_what_their_store_gives(tmp_path):
 
 
 def test_the_estimate_rows_begun_are_what_their_store_gives(tmp_path):
-    import json
-    import shutil
-
-    store = tmp_path / "search-estimate.db"
-    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "search-estimate.db", store)
-    done = run("search_rows.py", store, "--json")
-    assert done.returncode == 0, done.stderr
-    table = json.loads(done.stdout)
+    table, _ = search_rows(tmp_path, ["search-estimate.db"])
     # docs/measurements/search.md, "The estimate scored, begun: 2 seeds"
     per_trial = {
         key: [round(t["held_out_mean_d_end"], 2) for t in entry["trials"]]
