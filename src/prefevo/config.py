@@ -27,6 +27,7 @@ from prefevo.vocabulary import (
     UNCERTAIN_CONDITIONS,
     Combine,
     Condition,
+    Rule,
     StopRule,
     Strategy,
     VariantName,
@@ -78,7 +79,16 @@ class TrialConfig(BaseModel):
     among the policies the model rates as highly as one that cleared the barrier,
     fitness alone decides, as section 2.3 says it does after the stop ("among
     policies that get the robot beyond the barrier, the fitness function will favor
-    those that get closer to the target object")."""
+    those that get closer to the target object"). ``relay``, an instrument beyond the
+    paper: s alone while the user answers, f alone once the user has stopped (the
+    user steers, then hands the search over to fitness: section 2.3's division of
+    labour with nothing of the frozen model left in the quality)."""
+    fs_ppl_prefers: Rule = "edge"
+    """What FS-PPL's surrogate prefers: the paper's eq. 8 (``edge``, dEdge only), or
+    eq. 5 (``edge_and_end``, PPL's criterion: dEdge and dEnd; its learned model then
+    reads the sensors at T as well as at T/2, prefevo.variants.trial_variant). An
+    instrument beyond the paper. Ignored by fs and ppl, so that an experiment's
+    [trial] can set it for a grid of all three."""
     comparisons_per_policy: Annotated[int, Field(ge=1, le=10_000)] | None = None
     """Beyond the paper: each new policy is compared with this many of the policies
     shown before it (drawn from the trial's query stream) instead of all of them, and
@@ -187,6 +197,8 @@ class TrialConfig(BaseModel):
             del data["oracle_reads"]  # the same for the oracle of eq. 4's scores
         if isinstance(data, dict) and data.get("stop_after_passes") == 1:
             del data["stop_after_passes"]  # the same for the paper's stop rule
+        if isinstance(data, dict) and data.get("fs_ppl_prefers") == "edge":
+            del data["fs_ppl_prefers"]  # the same for the paper's eq. 8
         if isinstance(data, dict) and data.get("search") == "afpo":
             del data["search"]  # the same for the paper's search, whose setting CMA-ES's
             data.pop("cma_sigma", None)  # step size is not

@@ -2,11 +2,20 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from prefevo.vocabulary import VARIANTS, Inputs, Rule, VariantName
 
-__all__ = ["FS", "FS_PPL", "PPL", "VARIANTS", "Variant", "VariantName", "variant"]
+__all__ = [
+    "FS",
+    "FS_PPL",
+    "PPL",
+    "VARIANTS",
+    "Variant",
+    "VariantName",
+    "trial_variant",
+    "variant",
+]
 
 
 @dataclass(frozen=True)
@@ -34,3 +43,14 @@ def variant(name: str) -> Variant:
         if candidate.name == name:
             return candidate
     raise ValueError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}")
+
+
+def trial_variant(name: str, fs_ppl_prefers: Rule = "edge") -> Variant:
+    """The variant a trial runs: the paper's, or FS-PPL with a surrogate that prefers
+    by eq. 5 (``fs_ppl_prefers = "edge_and_end"``, an instrument beyond the paper,
+    TrialConfig.fs_ppl_prefers). Such a user judges where the robot ends as well, so
+    its model reads the sensors at T as well as at T/2, as PPL's does."""
+    chosen = variant(name)
+    if chosen is not FS_PPL or fs_ppl_prefers == "edge":
+        return chosen
+    return replace(chosen, surrogate_rule=fs_ppl_prefers, model_inputs="half_and_end")

@@ -40,7 +40,7 @@ DEFAULT_WORLD = "v1"
 """The world new trials and experiments use unless they name one."""
 
 Inputs = Literal["half", "half_and_end"]
-"""Which sensor readings a user model sees: at T/2 (PPL), or at T/2 and T (FS-PPL)."""
+"""Which sensor readings a user model sees: at T/2 (FS-PPL), or at T/2 and T (PPL)."""
 
 Rule = Literal["edge_and_end", "edge"]
 """The surrogate user's criterion: eq. 5 (dEdge at T/2 and dEnd at T, PPL) or
@@ -52,8 +52,8 @@ STRATEGIES: tuple[Strategy, ...] = ("highest-score", "committee", "random", "unc
 a committee's disagreement, a draw among the members not shown (an instrument), or
 the most uncertain of the best-scored (a Gaussian process's standard deviation)."""
 
-Combine = Literal["product", "mean", "handover"]
-COMBINES: tuple[Combine, ...] = ("product", "mean", "handover")
+Combine = Literal["product", "mean", "handover", "relay"]
+COMBINES: tuple[Combine, ...] = ("product", "mean", "handover", "relay")
 """How FS-PPL folds fitness and the model's score into one objective (prefevo.config)."""
 
 StopRule = Literal["shown", "any"]

@@ -35,7 +35,7 @@ from prefevo.analysis.stored import StoredTrial, read_trial
 from prefevo.run import checkpoints
 from prefevo.store import Store, StoreError
 from prefevo.users.model import features
-from prefevo.variants import variant
+from prefevo.variants import trial_variant
 
 HALF_NAMES = ("s1", "s2", "s3", "s4", "s5", "s6")
 """FS-PPL's inputs at T/2: torso, front_left, front_right, back_right, back_left, compass."""
@@ -158,7 +158,7 @@ def explain_trial(
         raise ValueError(f"policies must be an integer >= 2, got {policies!r}")
     trial = read_trial(store, trial_id)
     model = trained_user_model(trial)
-    inputs_kind = variant(trial.row.variant).model_inputs
+    inputs_kind = trial_variant(trial.row.variant, trial.config.fs_ppl_prefers).model_inputs
     assert inputs_kind is not None
     rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(trial_id,)))
     genomes, generations = sample_policies(trial, policies, rng)

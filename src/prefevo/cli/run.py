@@ -68,6 +68,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "cpu_seconds",
         "search",
         "stop_after_passes",
+        "fs_ppl_prefers",
     ):
         value = getattr(args, option)
         if value is not None:
@@ -400,6 +401,11 @@ def register(commands: Any) -> None:
         type=int,
         metavar="N",
         help="FS-PPL user stops after N looks in a row past the barrier (paper: 1)",
+    )
+    trial.add_argument(
+        "--fs-ppl-prefers",
+        choices=("edge", "edge_and_end"),
+        help="FS-PPL user's criterion: eq. 8's edge (paper) or eq. 5's edge_and_end",
     )
     trial.add_argument(
         "--search", choices=("afpo", "cma-es"), help="the search (default: the paper's afpo)"

@@ -53,7 +53,7 @@ from prefevo.users.query import (
 )
 from prefevo.users.registry import LearnedModel, learned_model
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
-from prefevo.variants import Variant, variant
+from prefevo.variants import Variant, trial_variant
 
 CHECKPOINT_FORMAT = 1
 
@@ -69,7 +69,7 @@ class Trial:
 
     def __init__(self, config: TrialConfig, user: User | None = None, threads: int = 1) -> None:
         self.config = config
-        self.variant: Variant = variant(config.variant)
+        self.variant: Variant = trial_variant(config.variant, config.fs_ppl_prefers)
         self.threads = threads
         seeds = np.random.SeedSequence(config.seed).spawn(5)
         search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
@@ -292,7 +292,14 @@ class Trial:
         scores = self._predict((self.population if by_estimate else self.seen).as_behaviors())
         if self.variant.uses_fitness:
             handover = self._handover_score() if self.config.combine == "handover" else None
-            return fs_ppl_quality(fitness, scores, self.config.combine, handover), scores
+            quality = fs_ppl_quality(
+                fitness,
+                scores,
+                self.config.combine,
+                handover,
+                user_stopped=self.user_stopped_at is not None,
+            )
+            return quality, scores
         return scores, scores
 
     def _handover_score(self) -> float | None:
@@ -476,7 +483,7 @@ class Trial:
             raise ValueError("checkpoint belongs to a different trial configuration")
         trial = cls.__new__(cls)
         trial.config = config
-        trial.variant = variant(config.variant)
+        trial.variant = trial_variant(config.variant, config.fs_ppl_prefers)
         trial._asked = None  # checkpoints of earlier versions lack these
         trial.simulation_seconds = 0.0
         trial.fresh = None

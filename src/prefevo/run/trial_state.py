@@ -85,11 +85,19 @@ class ShownPolicies:
 
 
 def fs_ppl_quality(
-    fitness: np.ndarray, score: np.ndarray, combine: str, handed_over_at: float | None = None
+    fitness: np.ndarray,
+    score: np.ndarray,
+    combine: str,
+    handed_over_at: float | None = None,
+    *,
+    user_stopped: bool = False,
 ) -> np.ndarray:
     """FS-PPL's quality (TrialConfig.combine). ``handed_over_at``: s* of ``handover``
-    once the user has stopped (None before)."""
+    once the user has stopped (None before); ``user_stopped``: whether ``relay`` has
+    handed the search to fitness."""
     score = np.clip(score, 0.0, 1.0)  # c lies in [0, 1] (eq. 4)
+    if combine == "relay":
+        return np.array(fitness, dtype=np.float64) if user_stopped else score
     if combine == "mean":
         return (fitness + score) / 2.0
     if combine == "handover" and handed_over_at is not None:
