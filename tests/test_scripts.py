@@ -461,3 +461,28 @@ def test_the_estimate_rows_begun_are_what_their_store_gives(tmp_path):
         "search-v2-half27-cmaes-k4-criterion-estimate/ppl-oracle": [3.72, 1.67],
         "search-v2-half27-cmaes-k4-criterion-estimate/fs-ppl-oracle": [3.65, 2.48],
     }
+
+
+def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
+    import sqlite3
+
+    stores = ["search.db", "search-relay/relay.db", "search-relay/relay-criterion.db"]
+    names = ["search-v2-half27-cmaes-k4" + tag for tag in ("", "-relay", "-relay-criterion")]
+    experiments = [arg for name in names for arg in ("--experiment", name)]
+    table, copies = search_rows(
+        tmp_path, stores, *experiments, "--against", "search-v2-half27-cmaes-k4/fs"
+    )
+    # docs/measurements/search.md, "The relay"
+    at_light = {key: [t["held_out_at_light"] for t in e["trials"]] for key, e in table.items()}
+    assert at_light["search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"] == [0, 0, 0, 0, 1]
+    assert at_light["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"] == [0, 0, 13, 0, 7]
+    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    assert medians["search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"] == 3.10
+    assert medians["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"] == 2.43
+    stopped = table["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"]["trials"]
+    assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
+    # the held-out curve stored with the perfect-information trials (report --every 50)
+    with sqlite3.connect(copies[2]) as db:
+        rows = db.execute("SELECT trial_id, generation, share FROM held_out").fetchall()
+    curve = {(trial, generation): round(share * 20) for trial, generation, share in rows}
+    assert [curve[3, g] for g in range(50, 301, 50)] == [3, 10, 9, 17, 12, 13]
