@@ -466,23 +466,43 @@ def test_the_estimate_rows_begun_are_what_their_store_gives(tmp_path):
 def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     import sqlite3
 
-    stores = ["search.db", "search-relay/relay.db", "search-relay/relay-criterion.db"]
-    names = ["search-v2-half27-cmaes-k4" + tag for tag in ("", "-relay", "-relay-criterion")]
-    experiments = [arg for name in names for arg in ("--experiment", name)]
+    relay = sorted(f"search-relay/{p.name}" for p in (RESULTS / "search-relay").glob("*.db"))
     table, copies = search_rows(
-        tmp_path, stores, *experiments, "--against", "search-v2-half27-cmaes-k4/fs"
+        tmp_path,
+        ["search-k4/fs.db", *relay],
+        "--against",
+        "search-v2-half27-cmaes-k4-fs/fs",
     )
     # docs/measurements/search.md, "The relay"
     at_light = {key: [t["held_out_at_light"] for t in e["trials"]] for key, e in table.items()}
-    assert at_light["search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"] == [0, 0, 0, 0, 1]
-    assert at_light["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"] == [0, 0, 13, 0, 7]
     medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
-    assert medians["search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"] == 3.10
-    assert medians["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"] == 2.43
-    stopped = table["search-v2-half27-cmaes-k4-relay-criterion/fs-ppl-oracle"]["trials"]
+    against = {key: round(e["against"]["p"], 4) for key, e in table.items() if "against" in e}
+    arm = "search-v2-half27-cmaes-k4-{}/fs-ppl-oracle".format
+    assert medians == {
+        "search-v2-half27-cmaes-k4-fs/fs": 3.00,
+        arm("relay"): 3.10,
+        arm("relay-criterion"): 2.43,
+        arm("relay-criterion-streak15"): 2.66,
+    }
+    assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0, 0, 0, 0, 0]
+    assert at_light[arm("relay")] == [0, 0, 0, 0, 1]
+    assert at_light[arm("relay-criterion")] == [0, 0, 13, 0, 7]
+    assert at_light[arm("relay-criterion-streak15")] == [2, 1, 17, 0, 5]
+    assert against == {
+        arm("relay"): 0.5476,
+        arm("relay-criterion"): 0.0556,
+        arm("relay-criterion-streak15"): 0.0079,
+    }
+    stopped = table[arm("relay-criterion")]["trials"]
     assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
-    # the held-out curve stored with the perfect-information trials (report --every 50)
-    with sqlite3.connect(copies[2]) as db:
-        rows = db.execute("SELECT trial_id, generation, share FROM held_out").fetchall()
-    curve = {(trial, generation): round(share * 20) for trial, generation, share in rows}
-    assert [curve[3, g] for g in range(50, 301, 50)] == [3, 10, 9, 17, 12, 13]
+    # the held-out curves stored with the perfect-information trials (report --every 50)
+    curves = {}
+    for copy in copies[1:]:
+        with sqlite3.connect(copy) as db:
+            rows = db.execute("SELECT trial_id, generation, share FROM held_out").fetchall()
+        curves[copy.name] = {(t, g): round(share * 20) for t, g, share in rows}
+    streak5, streak15 = (
+        curves[f"search-relay-relay-criterion{tag}.db"] for tag in ("", "-streak15")
+    )
+    assert [streak5[3, g] for g in range(50, 301, 50)] == [3, 10, 9, 17, 12, 13]
+    assert [streak15[t, 150] for t in range(1, 6)] == [1, 0, 16, 0, 0]
