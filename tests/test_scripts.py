@@ -479,13 +479,13 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     against = {key: round(e["against"]["p"], 4) for key, e in table.items() if "against" in e}
     arm = "search-v2-half27-cmaes-k4-{}/fs-ppl-oracle".format
     assert medians == {
-        "search-v2-half27-cmaes-k4-fs/fs": 3.00,
+        "search-v2-half27-cmaes-k4-fs/fs": 3.05,
         arm("relay"): 3.10,
         arm("relay-criterion"): 2.43,
         arm("relay-streak15"): 2.67,
         arm("relay-criterion-streak15"): 2.84,
     }
-    assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0, 0, 0, 0, 0]
+    assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0] * 10
     assert at_light[arm("relay")] == [0, 0, 0, 0, 1]
     assert at_light[arm("relay-criterion")] == [0, 0, 13, 0, 7]
     assert at_light[arm("relay-streak15")] == [0, 1, 3, 1, 4]
@@ -494,10 +494,10 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     later = table[arm("relay-criterion-streak15")]["trials"]
     assert [t["user_stopped_at"] for t in later[5:]] == [None, None, None, 230, 150]
     assert against == {
-        arm("relay"): 0.5476,
-        arm("relay-criterion"): 0.0556,
-        arm("relay-streak15"): 0.5476,
-        arm("relay-criterion-streak15"): 0.5941,
+        arm("relay"): 0.4396,
+        arm("relay-criterion"): 0.0193,
+        arm("relay-streak15"): 0.4396,
+        arm("relay-criterion-streak15"): 0.4727,
     }
     stopped = table[arm("relay-criterion")]["trials"]
     assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
