@@ -14,25 +14,15 @@ from prefevo.run.lockstep import run_trial
 from prefevo.run.trial import Trial
 from prefevo.run.trial_state import fs_ppl_quality
 from prefevo.variants import FS, FS_PPL, PPL, trial_variant
+from test_stop_streak import small as streak_trial
 from test_trial import digest
 
 
 def small(**overrides):
-    base = dict(
-        variant="fs-ppl",
-        user_model="oracle",
-        seed=5,
-        generations=10,
-        population=8,
-        latency=20,
-        train_after_round=20,
-        query_interval=2,
-        checkpoint_every=4,
-        combine="relay",
-        task={"steps": 100},
+    """test_stop_streak's small FS-PPL oracle trial, as a relay, resumable twice."""
+    return streak_trial(
+        **{"generations": 10, "checkpoint_every": 4, "combine": "relay", **overrides}
     )
-    base.update(overrides)
-    return trial_config(base)
 
 
 def test_the_relay_is_the_score_alone_before_the_stop_and_fitness_alone_after():

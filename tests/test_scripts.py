@@ -380,6 +380,11 @@ def search_rows(tmp_path, stores, *args):
     return json.loads(done.stdout), copies
 
 
+def held_out_medians(table):
+    """Each arm's held-out median, to the 2 decimals docs/measurements/search.md quotes."""
+    return {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+
+
 def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
     table, (store,) = search_rows(
         tmp_path, ["search.db"], "--experiment", "search-v2-half27-afpo-k1"
@@ -401,7 +406,7 @@ def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
 
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
     table, _ = search_rows(tmp_path, ["search-k1.db"], "--against", "search-v2-half27-cmaes-k1/fs")
-    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    medians = held_out_medians(table)
     # docs/measurements/search.md, "Is it the stop rule?"
     assert medians == {
         "search-v2-half27-cmaes-k1/fs": 3.12,
@@ -426,7 +431,7 @@ def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
         tmp_path, stores, *experiments, "--against", "search-v2-half27-cmaes-k4/fs"
     )
     # docs/measurements/search.md, "Four fresh starts: a later stop is worse"
-    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    medians = held_out_medians(table)
     assert medians == {
         "search-v2-half27-cmaes-k4/fs": 3.01,
         "search-v2-half27-cmaes-k4/fs-ppl-oracle": 3.0,
@@ -440,7 +445,7 @@ def test_the_four_fresh_starts_table_is_what_its_stores_give(tmp_path):
 def test_the_perfect_information_rows_are_what_their_store_gives(tmp_path):
     table, _ = search_rows(tmp_path, ["search-criterion.db"])
     # docs/measurements/search.md: the perfect-information rows at K = 1 and K = 4
-    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    medians = held_out_medians(table)
     assert medians == {
         "search-v2-half27-cmaes-k1-criterion/ppl-oracle": 3.66,
         "search-v2-half27-cmaes-k1-criterion/fs-ppl-oracle": 3.27,
@@ -475,7 +480,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     )
     # docs/measurements/search.md, "The relay"
     at_light = {key: [t["held_out_at_light"] for t in e["trials"]] for key, e in table.items()}
-    medians = {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
+    medians = held_out_medians(table)
     against = {key: round(e["against"]["p"], 4) for key, e in table.items() if "against" in e}
     arm = "search-v2-half27-cmaes-k4-{}/fs-ppl-oracle".format
     assert medians == {
