@@ -27,19 +27,37 @@ resume from (``--x0``) when the search is stopped.
 
     python scripts/find_reference.py --world-file experiments/worlds/v2-clock1.toml \
         --resample-starts 4 --start-degrees 0.5 --generations 2000 --out clock1.npy
+
+``--handover-at G`` is the oracle handover outside the trial (docs/measurements/search.md):
+the objective for the first G generations, eq. 1's fitness from then on, CMA-ES going on
+from its state (``--handover-sigma S``: a new search from its mean with step S, as a
+second run of this script with ``--x0`` would be). ``--record FILE.json`` writes the
+held-out outcome of CMA-ES's mean (mean dEnd and count at the light from the 20 starts)
+at every check and at the end.
+
+    python scripts/find_reference.py --world-file experiments/worlds/v2-half27.toml \
+        --objective around --resample-starts 4 --start-degrees 2 --generations 300 \
+        --handover-at 150 --check-every 50 --seed 3 --record probe-3.json
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 import numpy as np
 
 from prefevo.cli.argtypes import add_world_options, chosen_world, positive_float, positive_int
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.parameters import RobotParameters
-from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS, robust_shares
+from prefevo.run.robustness import (
+    REACHED_WITHIN,
+    ROBUST_DEGREES,
+    ROBUST_STARTS,
+    held_out_d_ends,
+)
 from prefevo.task import Task, load_task
 
 
@@ -66,6 +84,14 @@ def evaluate_runs(
     hips = np.tile(angles, (len(candidates), 1))
     plain = task.model_copy(update={"evaluation_starts": 1, "start_noise_deg": 0.0})
     return evaluate(runs, plain, robot, threads=threads, hip_angles=hips)
+
+
+def held_out_outcome(
+    genome: np.ndarray, task: Task, robot: RobotParameters, threads: int
+) -> dict[str, float | int]:
+    """The genome from the held-out starts: mean dEnd and the starts ending at the light."""
+    (d_ends,) = held_out_d_ends(genome[None], task, robot, threads=threads)
+    return {"mean_d_end": float(d_ends.mean()), "at_light": int((d_ends < REACHED_WITHIN).sum())}
 
 
 def main() -> None:
@@ -102,7 +128,21 @@ def main() -> None:
         "behaviour (mean) or its worst run's loss (worst: every start must get there)",
     )
     parser.add_argument("--check-every", type=positive_int, default=100)
+    parser.add_argument(
+        "--handover-at",
+        type=positive_int,
+        help="from this generation on the objective is eq. 1's fitness (the oracle handover)",
+    )
+    parser.add_argument(
+        "--handover-sigma",
+        type=positive_float,
+        help="with --handover-at: restart CMA-ES from its mean with this step size "
+        "(default: go on with its state)",
+    )
+    parser.add_argument("--record", help="write the mean's held-out outcomes to this JSON file")
     args = parser.parse_args()
+    if args.handover_sigma is not None and args.handover_at is None:
+        parser.error("--handover-sigma needs --handover-at")
     try:
         import cma
     except ImportError:
@@ -118,8 +158,19 @@ def main() -> None:
         x0, args.sigma, {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
     )
     best_loss, best = np.inf, np.zeros(robot.n_weights)
+    objective = args.objective
+    record: list[dict[str, object]] = []
     start = time.time()
     for generation in range(args.generations):
+        if generation == args.handover_at:
+            objective, best_loss = "fitness", np.inf  # the losses change meaning here
+            if args.handover_sigma is not None:
+                strategy = cma.CMAEvolutionStrategy(
+                    np.asarray(strategy.mean),
+                    args.handover_sigma,
+                    {"popsize": args.popsize, "seed": args.seed + 1, "verbose": -9},
+                )
+            print(f"gen {generation:4d} hands over to fitness", flush=True)
         candidates = np.array(strategy.ask())
         if args.resample_starts:
             task = task.model_copy(
@@ -131,12 +182,12 @@ def main() -> None:
             )
         if args.resample_starts and args.statistic == "worst":
             runs = evaluate_runs(candidates, task, robot, args.threads)
-            losses = objective_loss(args.objective, runs).reshape(len(candidates), -1)
+            losses = objective_loss(objective, runs).reshape(len(candidates), -1)
             loss = losses.max(axis=1)
             behaviors = runs.take(np.arange(len(candidates)) * args.resample_starts)
         else:
             behaviors = evaluate(candidates, task, robot, threads=args.threads)
-            loss = objective_loss(args.objective, behaviors)
+            loss = objective_loss(objective, behaviors)
         strategy.tell(list(candidates), list(loss))
         i = int(np.argmin(loss))
         if loss[i] < best_loss:
@@ -150,23 +201,28 @@ def main() -> None:
         if args.resample_starts and (generation + 1) % args.check_every == 0:
             mean = np.asarray(strategy.mean)
             np.save(args.out, mean)
-            (share,) = robust_shares(mean[None], task, robot, threads=args.threads)
+            outcome = held_out_outcome(mean, task, robot, args.threads)
+            record.append({"generation": generation + 1, "objective": objective, **outcome})
             print(
                 f"gen {generation:4d} {time.time() - start:6.0f}s mean at the light from "
-                f"{round(share * ROBUST_STARTS)} of {ROBUST_STARTS} starts; sigma "
-                f"{strategy.sigma:.3f}; saved {args.out}",
+                f"{outcome['at_light']} of {ROBUST_STARTS} starts (mean dEnd "
+                f"{outcome['mean_d_end']:.2f} m); sigma {strategy.sigma:.3f}; saved {args.out}",
                 flush=True,
             )
     if args.resample_starts:  # the best of one generation's fresh starts is luck
         best = np.asarray(strategy.mean)
     np.save(args.out, best)
     check = evaluate(best, task, robot)
-    (share,) = robust_shares(best[None], task, robot, threads=args.threads)
+    outcome = held_out_outcome(best, task, robot, args.threads)
     print(
         f"saved {args.out}: d_end {check.d_end[0]:.3f} fitness {check.fitness[0]:.4f}; "
-        f"at the light from {round(share * ROBUST_STARTS)} of {ROBUST_STARTS} starts "
-        f"at {ROBUST_DEGREES} deg"
+        f"at the light from {outcome['at_light']} of {ROBUST_STARTS} starts "
+        f"at {ROBUST_DEGREES} deg (mean dEnd {outcome['mean_d_end']:.2f} m)"
     )
+    if args.record:
+        final = {"generation": args.generations, "objective": objective, **outcome}
+        summary = {"seed": args.seed, "args": vars(args), "checks": record, "final": final}
+        Path(args.record).write_text(json.dumps(summary, indent=1) + "\n")
 
 
 if __name__ == "__main__":
