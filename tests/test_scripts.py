@@ -192,6 +192,37 @@ def test_find_reference_worst_of_the_starts_scores_no_better_than_their_mean(tmp
     assert first_loss("worst") > first_loss("mean")
 
 
+def test_find_reference_hands_over_to_fitness_and_records_the_mean(tmp_path):
+    """--handover-at: the objective is dEdge + dEnd before it, eq. 1's fitness from it
+    (its losses are -fitness: negative); --record keeps the mean's held-out outcome at
+    every check and at the end; --handover-sigma alone is refused in one line."""
+    import json
+
+    world = tmp_path / "w.toml"
+    world.write_text('name = "s"\nbase = "v2"\n[task]\nsteps = 40\n')
+    for restart in ([], ["--handover-sigma", "0.5"]):
+        record = tmp_path / "probe.json"
+        done = run("find_reference.py", "--world-file", world, "--generations", "3",
+                   "--popsize", "4", "--resample-starts", "2", "--check-every", "1",
+                   "--handover-at", "2", *restart, "--record", record,
+                   "--out", tmp_path / "mean.npy")  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        checks = json.loads(record.read_text())["checks"]
+        assert [c["objective"] for c in checks] == ["around", "around", "fitness"]
+        assert all(0 <= c["at_light"] <= 20 and c["mean_d_end"] > 0 for c in checks)
+        final = json.loads(record.read_text())["final"]
+        assert final["mean_d_end"] == checks[-1]["mean_d_end"]  # the final mean, as checked
+        after = [line for line in done.stdout.splitlines() if "hands over" in line]
+        assert after == ["gen    2 hands over to fitness"]
+        losses = [line.split("loss ")[1].split()[0] for line in done.stdout.splitlines()
+                  if line.startswith("gen    2") and "loss" in line]  # fmt: skip
+        assert all(float(loss) < 0 for loss in losses)
+    done = run("find_reference.py", "--handover-sigma", "0.5", "--out", tmp_path / "x.npy")
+    assert done.returncode == 2
+    assert "--handover-sigma needs --handover-at" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
 def test_open_loop_body_drives_a_knee_body_by_its_clock(tmp_path):
     """scripts/open_loop_body.py: the knee body has eight motors, the clock alone drives
     them, and the instrument's shares come out; a bad --solref is refused in one line."""
