@@ -221,7 +221,13 @@ def main() -> None:
     )
     if args.record:
         final = {"generation": args.generations, "objective": objective, **outcome}
-        summary = {"seed": args.seed, "args": vars(args), "checks": record, "final": final}
+        summary = {
+            "seed": args.seed,
+            "args": vars(args),
+            "checks": record,
+            "final": final,
+            "cpu_seconds": time.process_time(),
+        }
         Path(args.record).write_text(json.dumps(summary, indent=1) + "\n")
 
 

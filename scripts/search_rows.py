@@ -15,6 +15,14 @@ place only: files with the same seed share their trials' seeds arm by arm.
     python scripts/search_rows.py search.db
     python scripts/search_rows.py search.db --against search-v2-half27-cmaes-k1/fs --json
     python scripts/search_rows.py results/search.db k4.db --against search-v2-half27-cmaes-k4/fs
+
+``--probe NAME=FILE ...`` adds the arm ``probe/NAME``: searches run outside the trial by
+``scripts/find_reference.py --record`` (one JSON file a seed), each judged by CMA-ES's
+final mean from the same 20 held-out starts, so that they compare with the stored arms:
+
+    python scripts/search_rows.py results/search-k4/fs.db \
+        --against search-v2-half27-cmaes-k4-fs/fs \
+        --probe handover=results/probes/handover/seed-*.json
 """
 
 from __future__ import annotations
@@ -29,7 +37,7 @@ import numpy as np
 
 from prefevo.analysis.held_out import StoreSaver, trial_outcomes
 from prefevo.analysis.stats import compare
-from prefevo.run.robustness import ROBUST_STARTS
+from prefevo.run.robustness import ROBUST_SHARE, ROBUST_STARTS
 from prefevo.store import Store, StoreError
 
 
@@ -65,19 +73,51 @@ def rows_of(
     return arms
 
 
+def probe_trials(files: list[Path]) -> list[dict[str, Any]]:
+    """The trials of a probe arm: find_reference.py's records, by seed; ValueError
+    naming the file that is not one."""
+    trials = []
+    for path in files:
+        try:
+            record = json.loads(path.read_text())
+            final, seed = record["final"], int(record["seed"])
+            mean_d_end, at_light = float(final["mean_d_end"]), int(final["at_light"])
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"{path}: not a find_reference.py --record file ({error})") from None
+        trials.append(
+            {
+                "replicate": seed,
+                "seed": seed,
+                "held_out_mean_d_end": mean_d_end,
+                "held_out_at_light": at_light,
+                "robust": at_light >= ROBUST_SHARE * ROBUST_STARTS,
+                "exact_start_d_end": None,
+                "user_stopped_at": None,
+                "cpu_seconds": record.get("cpu_seconds"),
+                "checks": record.get("checks", []),
+            }
+        )
+    return sorted(trials, key=lambda t: t["seed"])
+
+
+def _median(values: list[Any]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
+
+
 def summary(
     arms: dict[str, list[dict[str, Any]]], against: str | None
 ) -> dict[str, dict[str, Any]]:
     out = {}
     for key, trials in arms.items():
         held_out = [t["held_out_mean_d_end"] for t in trials]
-        baseline = against or f"{key.split('/')[0]}/fs"
+        baseline = against or f"{key.split('/')[0]}/fs"  # a probe arm: against = None
         entry: dict[str, Any] = {
             "n": len(trials),
             "held_out_median": float(np.median(held_out)),
             "robust": sum(t["robust"] for t in trials),
-            "exact_start_median": float(np.median([t["exact_start_d_end"] for t in trials])),
-            "cpu_seconds_median": float(np.median([t["cpu_seconds"] for t in trials])),
+            "exact_start_median": _median([t["exact_start_d_end"] for t in trials]),
+            "cpu_seconds_median": _median([t["cpu_seconds"] for t in trials]),
             "trials": trials,
         }
         if baseline != key and baseline in arms:
@@ -93,6 +133,14 @@ def _numbers(values: list[Any], digits: int = 2) -> str:
     return ", ".join("-" if v is None else f"{v:.{digits}f}" for v in values)
 
 
+def _metres(value: float | None) -> str:
+    return "-" if value is None else f"{value:.2f} m"
+
+
+def _seconds(value: float | None) -> str:
+    return "-" if value is None else f"{value:.0f} s"
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
@@ -100,13 +148,39 @@ def main() -> int:
     )
     parser.add_argument("--experiment", action="append", help="only these (repeatable)")
     parser.add_argument("--against", metavar="EXPERIMENT/ARM", help="the baseline arm")
+    parser.add_argument(
+        "--probe",
+        action="append",
+        default=[],
+        metavar="NAME=FILE...",
+        help="an arm of find_reference.py --record files (repeatable; a shell glob expands "
+        "into the files after it)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args = parser.parse_args()
+    args, extra = parser.parse_known_args()
+    probes: dict[str, list[Path]] = {}
+    for item in args.probe:
+        name, _, first = item.partition("=")
+        if not name or not first:
+            parser.error(f"--probe {item}: give NAME=FILE")
+        probes[name] = [Path(first)]
+    unknown = [e for e in extra if e.startswith("-")]
+    if unknown or (extra and not probes):
+        parser.error(f"unrecognized arguments: {' '.join(unknown or extra)}")
+    if extra:  # the files a glob after the last --probe expanded into
+        probes[list(probes)[-1]].extend(Path(e) for e in extra)
     missing = [path for path in args.stores if not path.is_file()]
     for path in missing:
         sys.stderr.write(f"search_rows: error: {path}: no such results store\n")
     if missing:
         return 2
+    probe_arms: dict[str, list[dict[str, Any]]] = {}
+    for name, files in probes.items():
+        try:
+            probe_arms[f"probe/{name}"] = probe_trials(files)
+        except ValueError as error:
+            sys.stderr.write(f"search_rows: error: {error}\n")
+            return 2
     arms: dict[str, list[dict[str, Any]]] = {}
     wanted = set(args.experiment or [])
     for path in args.stores:
@@ -121,6 +195,7 @@ def main() -> int:
         except StoreError as error:
             sys.stderr.write(f"search_rows: error: {path}: {error}\n")
             return 2
+    arms.update(probe_arms)
     if args.experiment and wanted:
         sys.stderr.write(f"search_rows: error: no experiment {', '.join(sorted(wanted))}\n")
         return 2
@@ -145,9 +220,9 @@ def main() -> int:
             f"| {key} | {_numbers([t['held_out_mean_d_end'] for t in trials])} "
             f"| {entry['held_out_median']:.2f} "
             f"| {', '.join(str(t['held_out_at_light']) for t in trials)} "
-            f"| {entry['robust']}/{entry['n']} | {entry['exact_start_median']:.2f} m "
+            f"| {entry['robust']}/{entry['n']} | {_metres(entry['exact_start_median'])} "
             f"| {', '.join(stops)} "
-            f"| {entry['cpu_seconds_median']:.0f} s "
+            f"| {_seconds(entry['cpu_seconds_median'])} "
             f"| {against} |"
         )
     return 0

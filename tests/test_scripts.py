@@ -435,6 +435,36 @@ def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1
 
 
+def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
+    """--probe NAME=FILE...: find_reference.py's records (the files a glob gives after
+    it) are the arm probe/NAME, by seed, tested against a stored arm; a file that is
+    not a record is refused in one line."""
+    import json
+
+    records = []
+    for seed, (d_end, at_light) in enumerate([(0.5, 18), (2.0, 3), (1.0, 16)], start=1):
+        final = {"generation": 300, "objective": "fitness", "mean_d_end": d_end,
+                 "at_light": at_light}  # fmt: skip
+        records.append(tmp_path / f"seed-{seed}.json")
+        records[-1].write_text(json.dumps({"seed": seed, "checks": [final], "final": final}))
+    table, (store,) = search_rows(
+        tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
+        "--probe", f"handover={records[2]}", records[0], records[1],
+    )  # fmt: skip
+    probe = table["probe/handover"]
+    assert [t["seed"] for t in probe["trials"]] == [1, 2, 3]
+    assert [t["held_out_at_light"] for t in probe["trials"]] == [18, 3, 16]
+    assert (probe["n"], probe["robust"], probe["held_out_median"]) == (3, 2, 1.0)
+    assert probe["exact_start_median"] is None
+    # every probe nearer than every FS trial: 3 against 10 gives p = 2 / C(13, 3)
+    assert probe["against"]["p"] == pytest.approx(2 / 286)
+    bad = tmp_path / "bad.json"
+    bad.write_text("{}")
+    refused = run("search_rows.py", store, "--probe", f"x={bad}")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "not a find_reference.py --record file" in refused.stderr
+
+
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
     table, _ = search_rows(tmp_path, ["search-k1.db"], "--against", "search-v2-half27-cmaes-k1/fs")
     medians = held_out_medians(table)
