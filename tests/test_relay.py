@@ -127,3 +127,73 @@ def test_the_trial_command_takes_the_relay_and_the_eq_5_surrogate(capsys):
         main([*argv, "--fs-ppl-prefers", "end"])
     assert refused.value.code == 2
     assert "invalid choice: 'end'" in capsys.readouterr().err
+
+
+# --- a handover at a fixed budget (TrialConfig.stop_at_generation) --------------------
+
+
+def test_a_fixed_budget_stops_the_user_at_its_generation_whatever_it_saw():
+    """No robot gets past the barrier, so the stop rule never stops the user; the budget
+    does, at generation 5: no answer after it, the relay's quality fitness alone from it."""
+    trial, generations = run_with_passes(small(stop_at_generation=5), from_generation=None)
+    assert trial.user_stopped_at == 5
+    assert trial.user.active  # the surrogate itself never stopped
+    assert max(p.generation for p in trial.preferences.history) < 5
+    assert [r.user_active for r in trial.records] == [True] * 5 + [False] * 5
+    for generation, (stopped, quality, fitness, scores) in enumerate(generations):
+        expected = fitness if generation >= 5 else np.clip(scores, 0.0, 1.0)
+        assert stopped == (5 if generation >= 5 else None)
+        np.testing.assert_array_equal(quality, expected)
+
+
+def test_the_stop_rule_still_stops_the_user_before_the_budget():
+    earlier = run_with_passes(small(stop_at_generation=8), from_generation=2)[0]
+    assert earlier.user_stopped_at is not None and earlier.user_stopped_at < 8
+    assert not earlier.user.active
+    same = run_with_passes(small(), from_generation=2)[0]
+    assert earlier.user_stopped_at == same.user_stopped_at
+
+
+def test_a_fixed_budget_leaves_ppl_and_the_stored_form_alone():
+    ppl = run_with_passes(small(variant="ppl", stop_at_generation=3), from_generation=None)[0]
+    assert ppl.user_stopped_at is None
+    assert max(p.generation for p in ppl.preferences.history) >= 3
+    assert "stop_at_generation" not in small().model_dump()
+    stored = small(stop_at_generation=150).model_dump(mode="json")
+    assert trial_config(stored).stop_at_generation == 150
+    with pytest.raises(ConfigError, match="stop_at_generation"):
+        small(stop_at_generation=-1)
+
+
+@pytest.mark.bit_exact
+def test_a_relay_resumed_across_its_fixed_budget_is_bit_identical():
+    config = small(stop_at_generation=6)
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert whole.user_stopped_at == 6
+    for generation in (4, 8):
+        assert digest(run_trial(config, resume_from=checkpoints[generation])) == digest(whole)
+
+
+def test_the_trial_command_takes_a_fixed_budget(capsys):
+    argv = ["trial", "--variant", "fs-ppl", "--user-model", "oracle", "--seed", "3"]
+    argv += ["--generations", "4", "--population", "6", "--json", "--combine", "relay"]
+    assert main([*argv, "--stop-at-generation", "2"]) == 0
+    assert json.loads(capsys.readouterr().out)["user_stopped_at"] == 2
+    assert main([*argv, "--stop-at-generation", "-1"]) == 2
+    err = capsys.readouterr().err
+    assert "stop_at_generation" in err and "Traceback" not in err
+
+
+def test_a_stop_outside_a_query_round_requalifies_every_member():
+    """stop_rule = "any" stops the user between query rounds: AFPO's members older
+    than this generation then need fitness as their quality too, not their old score."""
+    config = small(
+        stop_rule="any", stop_after_passes=5, query_interval=3,
+        task={"steps": 100, "cleared_y": 0.0},
+    )  # fmt: skip
+    trial = Trial(config)
+    while trial.user_stopped_at is None:
+        trial.step()
+    assert trial.user_stopped_at % 3 != 0  # between two rounds
+    np.testing.assert_array_equal(trial.search.qualities, trial.population.fitness)

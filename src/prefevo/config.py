@@ -124,6 +124,12 @@ class TrialConfig(BaseModel):
     fresh starts a robot gets past from one start by luck long before the search can
     do it from most; a streak reads success, not luck (docs/measurements/search.md).
     A value above the rounds a trial asks makes the user answer to the end."""
+    stop_at_generation: Annotated[int, Field(ge=0, le=10_000_000)] | None = None
+    """Beyond the paper, an instrument: FS-PPL's user is asked nothing from this
+    generation on, whatever it has seen, unless its stop rule stopped it earlier: a
+    handover at a fixed budget, the what-if of the probes outside the trial that
+    handed over at generation 150 (docs/measurements/search.md). None (the default):
+    the stop rule alone. Ignored by PPL and FS, whose users never stop."""
     train_burst: Annotated[int, Field(ge=1, le=100_000)] = 10
     """Iterations per training burst between two polls of the user."""
     train_after_round: Annotated[int, Field(ge=0, le=10_000_000)] = 100
@@ -197,6 +203,8 @@ class TrialConfig(BaseModel):
             del data["oracle_reads"]  # the same for the oracle of eq. 4's scores
         if isinstance(data, dict) and data.get("stop_after_passes") == 1:
             del data["stop_after_passes"]  # the same for the paper's stop rule
+        if isinstance(data, dict) and data.get("stop_at_generation", 0) is None:
+            del data["stop_at_generation"]  # the same for the stop rule alone
         if isinstance(data, dict) and data.get("fs_ppl_prefers") == "edge":
             del data["fs_ppl_prefers"]  # the same for the paper's eq. 8
         if isinstance(data, dict) and data.get("search") == "afpo":

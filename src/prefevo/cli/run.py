@@ -68,6 +68,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "cpu_seconds",
         "search",
         "stop_after_passes",
+        "stop_at_generation",
         "fs_ppl_prefers",
     ):
         value = getattr(args, option)
@@ -401,6 +402,13 @@ def register(commands: Any) -> None:
         type=int,
         metavar="N",
         help="FS-PPL user stops after N looks in a row past the barrier (paper: 1)",
+    )
+    trial.add_argument(
+        "--stop-at-generation",
+        type=int,
+        metavar="G",
+        help="FS-PPL user stops at generation G whatever it saw (an instrument; default: "
+        "its stop rule alone)",
     )
     trial.add_argument(
         "--fs-ppl-prefers",

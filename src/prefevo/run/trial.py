@@ -214,9 +214,14 @@ class Trial:
         self.population.update(slots, behaviors)
         retrained = False
         if self.user is not None:
+            retrained = self._stop_at_budget(generation)  # every quality changes with it
             if self.config.stop_rule == "any":
+                answering = self.user_answering
                 self._observe(seen.max_y, generation)
-            if self.user.active and generation % self.config.query_interval == 0:
+                # a stop outside a query round changes the handover's and the relay's
+                # qualities of every member, not only of this generation's newcomers
+                retrained = retrained or (answering and not self.user_answering)
+            if self.user_answering and generation % self.config.query_interval == 0:
                 self._query_round(generation)
                 retrained = True
         qualities, scores = self._qualities()
@@ -235,7 +240,7 @@ class Trial:
             best_model_score=None if scores is None else float(scores.max()),
             best_quality=float(qualities.max()),
             preferences=len(self.preferences.history),
-            user_active=bool(self.user is not None and self.user.active),
+            user_active=self.user_answering,
             evaluations=self.evaluations,
             best_d_end_genome_id=int(self.search.ids[best]),
         )
@@ -264,8 +269,27 @@ class Trial:
         spent = (time.process_time() - cpu, time.perf_counter() - wall)
         return self.tell(behaviors, spent)
 
+    @property
+    def user_answering(self) -> bool:
+        """Whether the user still answers: stopped neither by its own rule nor by the
+        trial's fixed budget (``stop_at_generation``)."""
+        return bool(self.user is not None and self.user.active and self.user_stopped_at is None)
+
+    def _stop_at_budget(self, generation: int) -> bool:
+        """``stop_at_generation``: FS-PPL's user stops at that generation, whatever it
+        saw. Whether it stopped now."""
+        at = getattr(self.config, "stop_at_generation", None)  # configs pickled before it
+        if at is None or not self.variant.user_stops_past_barrier or generation < at:
+            return False
+        if not self.user_answering:
+            return False
+        self.user_stopped_at = generation
+        return True
+
     def _observe(self, max_y: np.ndarray, generation: int) -> None:
         assert self.user is not None
+        if self.user_stopped_at is not None and self.user.active:
+            return  # the budget stopped it: what it would have seen no longer counts
         was_active = self.user.active
         self.user.observe(max_y)
         if was_active and not self.user.active:
@@ -368,7 +392,7 @@ class Trial:
 
     def _ask(self, first_row: int, second_row: int, generation: int, trained_rows: int) -> None:
         assert self.user is not None
-        if not self.user.active:
+        if not self.user_answering:
             return  # the user stopped answering during this round
         pending = self.user.request(self.shown.policies[first_row], self.shown.policies[second_row])
         trained = 0
