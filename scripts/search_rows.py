@@ -16,13 +16,13 @@ place only: files with the same seed share their trials' seeds arm by arm.
     python scripts/search_rows.py search.db --against search-v2-half27-cmaes-k1/fs --json
     python scripts/search_rows.py results/search.db k4.db --against search-v2-half27-cmaes-k4/fs
 
-``--probe NAME=FILE ...`` adds the arm ``probe/NAME``: searches run outside the trial by
+``--probe NAME FILE...`` adds the arm ``probe/NAME``: searches run outside the trial by
 ``scripts/find_reference.py --record`` (one JSON file a seed), each judged by CMA-ES's
 final mean from the same 20 held-out starts, so that they compare with the stored arms:
 
     python scripts/search_rows.py results/search-k4/fs.db \
         --against search-v2-half27-cmaes-k4-fs/fs \
-        --probe handover=results/probes/handover/seed-*.json
+        --probe handover results/probes/handover/seed-*.json
 """
 
 from __future__ import annotations
@@ -152,23 +152,17 @@ def main() -> int:
         "--probe",
         action="append",
         default=[],
-        metavar="NAME=FILE...",
-        help="an arm of find_reference.py --record files (repeatable; a shell glob expands "
-        "into the files after it)",
+        nargs="+",
+        metavar="NAME FILE",
+        help="an arm of find_reference.py --record files: its name, then the files (repeatable)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    args, extra = parser.parse_known_args()
+    args = parser.parse_args()
     probes: dict[str, list[Path]] = {}
-    for item in args.probe:
-        name, _, first = item.partition("=")
-        if not name or not first:
-            parser.error(f"--probe {item}: give NAME=FILE")
-        probes[name] = [Path(first)]
-    unknown = [e for e in extra if e.startswith("-")]
-    if unknown or (extra and not probes):
-        parser.error(f"unrecognized arguments: {' '.join(unknown or extra)}")
-    if extra:  # the files a glob after the last --probe expanded into
-        probes[list(probes)[-1]].extend(Path(e) for e in extra)
+    for name, *files in args.probe:
+        if not files:
+            parser.error(f"--probe {name}: give the arm's name, then its record files")
+        probes[name] = [Path(f) for f in files]
     missing = [path for path in args.stores if not path.is_file()]
     for path in missing:
         sys.stderr.write(f"search_rows: error: {path}: no such results store\n")

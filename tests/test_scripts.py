@@ -436,9 +436,9 @@ def test_search_rows_gives_each_arm_its_held_out_outcome_and_test(tmp_path):
 
 
 def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
-    """--probe NAME=FILE...: find_reference.py's records (the files a glob gives after
-    it) are the arm probe/NAME, by seed, tested against a stored arm; a file that is
-    not a record is refused in one line."""
+    """--probe NAME FILE...: find_reference.py's records (what a shell glob gives) are
+    the arm probe/NAME, by seed, tested against a stored arm; a file that is not a
+    record, or a name without files, is refused in one line."""
     import json
 
     records = []
@@ -449,7 +449,7 @@ def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
         records[-1].write_text(json.dumps({"seed": seed, "checks": [final], "final": final}))
     table, (store,) = search_rows(
         tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
-        "--probe", f"handover={records[2]}", records[0], records[1],
+        "--probe", "handover", records[2], records[0], records[1],
     )  # fmt: skip
     probe = table["probe/handover"]
     assert [t["seed"] for t in probe["trials"]] == [1, 2, 3]
@@ -460,9 +460,12 @@ def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
     assert probe["against"]["p"] == pytest.approx(2 / 286)
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
-    refused = run("search_rows.py", store, "--probe", f"x={bad}")
+    refused = run("search_rows.py", store, "--probe", "x", bad)
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1
     assert "not a find_reference.py --record file" in refused.stderr
+    refused = run("search_rows.py", store, "--probe", "x")
+    assert refused.returncode == 2
+    assert "give the arm's name, then its record files" in refused.stderr
 
 
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
