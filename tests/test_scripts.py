@@ -468,6 +468,84 @@ def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
     assert "give the arm's name, then its record files" in refused.stderr
 
 
+def test_cmaes_means_judges_each_cma_es_trials_mean_from_the_held_out_starts(tmp_path):
+    """scripts/cmaes_means.py: slot 0 of each CMA-ES trial's snapshot (its mean) at
+    the generations asked, from the 20 held-out starts; AFPO's trials are left out;
+    bad input is refused in one line."""
+    import json
+
+    import numpy as np
+
+    from prefevo.config import stored_trial_config
+    from prefevo.run.robustness import held_out_d_ends
+
+    path = tmp_path / "cma.db"
+    mapping = small_experiment("c", generations=5, chunk=5, variants=["fs"])
+    afpo = small_experiment("a", generations=5, chunk=5, variants=["fs"])
+    mapping["trial"] = {**mapping["trial"], "search": "cma-es", "population": 4}
+    with Store(path) as store:
+        run_experiment(experiment_from_dict(mapping), store)
+        run_experiment(experiment_from_dict(afpo), store)
+    done = run("cmaes_means.py", path, "--at", "5,7", "--json")
+    assert done.returncode == 0, done.stderr
+    (entry,) = json.loads(done.stdout)
+    assert entry["experiment"] == "c" and set(entry["means"]) == {"5"}  # no snapshot at 7
+    with Store(path, readonly=True) as store:
+        (row,) = store.trials("c")
+        genomes = {s["generation"]: s["genomes"] for s in store.snapshots(row.id)}[5]
+        config = stored_trial_config(row.config_json)
+    d_ends = held_out_d_ends(genomes[:1], config.task, config.robot)[0]
+    assert entry["means"]["5"]["mean_d_end"] == float(np.mean(d_ends))
+    assert entry["means"]["5"]["at_light"] == int((d_ends < 1.0).sum())
+    refused = run("cmaes_means.py", path, "--at", "x")  # argparse: its usage, then the line
+    assert refused.returncode == 2 and "give generations as 150,300" in refused.stderr
+    refused = run("cmaes_means.py", path, "--at", "5", "--experiment", "nothing")
+    assert (
+        refused.returncode == 2 and refused.stderr == "cmaes_means: error: no experiment nothing\n"
+    )
+    assert run("cmaes_means.py", tmp_path / "none.db", "--at", "5").returncode == 2
+
+
+def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
+    """docs/measurements/search.md, "The probes' handover at ten seeds": the records
+    in results/probes/handover, against FS's ten stored trials, and beside the relay's
+    CMA-ES means (results/probes/means)."""
+    import json
+
+    import numpy as np
+
+    from prefevo.analysis.stats import compare
+
+    records = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
+    table, _ = search_rows(
+        tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
+        "--probe", "handover", *records,
+    )  # fmt: skip
+    probe = table["probe/handover"]
+    assert [t["seed"] for t in probe["trials"]] == list(range(1, 11))
+    assert [t["held_out_at_light"] for t in probe["trials"]] == [18, 12, 13, 1, 10, 4, 2, 3, 2, 3]
+    assert (round(probe["held_out_median"], 2), probe["robust"]) == (2.10, 1)
+    assert round(probe["against"]["p"], 5) == 0.00018
+    assert probe["against"]["cliffs_delta"] == 1.0  # every probe nearer than every FS
+    handover = {}
+    for record in records:
+        loaded = json.loads(record.read_text())
+        (check,) = [c for c in loaded["checks"] if c["generation"] == 150]
+        assert check["objective"] == "around" and loaded["args"]["handover_at"] == 150
+        handover[loaded["seed"]] = check["mean_d_end"]
+    means = json.loads((RESULTS / "probes" / "means" / "relay-criterion-streak15.json").read_text())
+    relay_at_150 = [m["means"]["150"]["mean_d_end"] for m in means]
+    relay_final = [t["held_out_mean_d_end"] for t in search_rows(
+        tmp_path, ["search-relay/relay-criterion-streak15.db"])[0][
+        "search-v2-half27-cmaes-k4-relay-criterion-streak15/fs-ppl-oracle"]["trials"]]  # fmt: skip
+    at_150 = compare("relay", relay_at_150, "probe", [handover[s] for s in range(1, 11)])
+    final = compare(
+        "relay", relay_final, "probe", [t["held_out_mean_d_end"] for t in probe["trials"]]
+    )
+    assert (round(float(np.median(relay_at_150)), 2), round(at_150.p, 2)) == (2.91, 0.12)
+    assert round(final.p, 3) == 0.026
+
+
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
     table, _ = search_rows(tmp_path, ["search-k1.db"], "--against", "search-v2-half27-cmaes-k1/fs")
     medians = held_out_medians(table)
