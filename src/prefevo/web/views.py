@@ -25,7 +25,7 @@ def state(session: Session) -> dict[str, Any]:
             status = "answer"
         elif live is not None and live.finished:
             status = "finished"
-        elif live is not None and live.trial.user is not None and not live.trial.user.active:
+        elif live is not None and live.trial.user is not None and not live.trial.user_answering:
             status = "done-asking"
         else:
             status = "evolving"
