@@ -544,6 +544,14 @@ def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
     )
     assert (round(float(np.median(relay_at_150)), 2), round(at_150.p, 2)) == (2.91, 0.12)
     assert round(final.p, 3) == 0.026
+    # the trial with the probes' handover, its CMA-ES means (results/probes/means)
+    fixed = json.loads((RESULTS / "probes" / "means" / "relay-criterion-at150.json").read_text())
+    assert [m["means"]["150"] for m in fixed] == [m["means"]["150"] for m in means]  # bit for bit
+    at_300 = [m["means"]["300"]["mean_d_end"] for m in fixed]
+    assert round(float(np.median(at_300)), 2) == 2.81
+    assert [m["means"]["300"]["at_light"] for m in fixed] == [2, 0, 15, 0, 3, 0, 0, 0, 0, 9]
+    pulled_back = sorted(range(10), key=lambda i: relay_at_150[i])[5:]
+    assert sorted(pulled_back) == [3, 5, 6, 7, 8]  # the five farthest at the handover
 
 
 def test_the_one_fresh_start_table_is_what_its_store_gives(tmp_path):
@@ -631,6 +639,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-criterion"): 2.43,
         arm("relay-streak15"): 2.67,
         arm("relay-criterion-streak15"): 2.84,
+        arm("relay-criterion-at150"): 2.84,
     }
     assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0] * 10
     assert at_light[arm("relay")] == [0, 0, 0, 0, 1]
@@ -640,11 +649,17 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     assert at_light[arm("relay-criterion-streak15")] == [2, 1, 17, 0, 5, 0, 0, 1, 0, 13]
     later = table[arm("relay-criterion-streak15")]["trials"]
     assert [t["user_stopped_at"] for t in later[5:]] == [None, None, None, 230, 150]
+    # the probes' fixed handover inside the trial: every user stopped at 150, level with FS
+    fixed = table[arm("relay-criterion-at150")]
+    assert [t["user_stopped_at"] for t in fixed["trials"]] == [150] * 10
+    assert at_light[arm("relay-criterion-at150")] == [2, 1, 10, 0, 5, 0, 0, 0, 0, 13]
+    assert fixed["robust"] == 0 and round(fixed["exact_start_median"], 2) == 2.29
     assert against == {
         arm("relay"): 0.4396,
         arm("relay-criterion"): 0.0193,
         arm("relay-streak15"): 0.4396,
         arm("relay-criterion-streak15"): 0.4727,
+        arm("relay-criterion-at150"): 0.162,
     }
     stopped = table[arm("relay-criterion")]["trials"]
     assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
@@ -659,3 +674,15 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     )
     assert [streak5[3, g] for g in range(50, 301, 50)] == [3, 10, 9, 17, 12, 13]
     assert [streak15[t, 150] for t in range(1, 6)] == [1, 0, 16, 0, 0]
+    # the fixed handover: where half the walks were pulled back to the barrier
+    (fixed_copy,) = [c for c in copies if c.name.endswith("relay-criterion-at150.db")]
+    with sqlite3.connect(fixed_copy) as db:
+        ends = db.execute(
+            "SELECT t.replicate, g.generation, g.best_d_edge, g.highest_y FROM generations g "
+            "JOIN trials t ON t.id = g.trial_id WHERE g.generation IN (149, 299)"
+        ).fetchall()
+    edge = {(r, g): (d, y) for r, g, d, y in ends}
+    back = [r for r in range(10) if edge[r, 299][1] < 2.4]
+    assert back == [3, 5, 6, 7, 8]
+    assert all(edge[r, 149][0] < 0.85 and edge[r, 299][0] > 1.6 for r in back)
+    assert all(edge[r, 299][1] > 5.4 for r in range(10) if r not in back)
