@@ -640,6 +640,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-streak15"): 2.67,
         arm("relay-criterion-streak15"): 2.84,
         arm("relay-criterion-at150"): 2.84,
+        arm("relay-at150"): 3.02,
     }
     assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0] * 10
     assert at_light[arm("relay")] == [0, 0, 0, 0, 1]
@@ -660,6 +661,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-streak15"): 0.4396,
         arm("relay-criterion-streak15"): 0.4727,
         arm("relay-criterion-at150"): 0.162,
+        arm("relay-at150"): 0.2123,
     }
     stopped = table[arm("relay-criterion")]["trials"]
     assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
@@ -686,3 +688,17 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     assert back == [3, 5, 6, 7, 8]
     assert all(edge[r, 149][0] < 0.85 and edge[r, 299][0] > 1.6 for r in back)
     assert all(edge[r, 299][1] > 5.4 for r in range(10) if r not in back)
+    # eq. 4's oracle with the same handover: level, and split the same way
+    assert at_light[arm("relay-at150")] == [0, 0, 3, 0, 3, 0, 3, 0, 2, 0]
+    assert table[arm("relay-at150")]["robust"] == 0
+    (oracle_copy,) = [c for c in copies if c.name.endswith("-relay-at150.db")]
+    with sqlite3.connect(oracle_copy) as db:
+        highest = dict(
+            db.execute(
+                "SELECT t.replicate, g.highest_y FROM generations g "
+                "JOIN trials t ON t.id = g.trial_id WHERE g.generation = 299"
+            ).fetchall()
+        )
+        answers = db.execute("SELECT count(*) FROM preferences").fetchone()[0]
+    assert [r for r in range(10) if highest[r] < 2.4] == [0, 1, 3, 5, 9]
+    assert answers == 10 * 120
