@@ -516,11 +516,17 @@ def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
 
     from prefevo.analysis.stats import compare
 
-    records = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
+    records = [RESULTS / "probes" / "handover" / f"seed-{s}.json" for s in range(1, 11)]
+    later = [RESULTS / "probes" / "handover" / f"seed-{s}.json" for s in range(11, 15)]
     table, _ = search_rows(
         tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
-        "--probe", "handover", *records,
+        "--probe", "handover", *records, "--probe", "fourteen", *records, *later,
     )  # fmt: skip
+    fourteen = table["probe/fourteen"]
+    assert [round(t["held_out_mean_d_end"], 2) for t in fourteen["trials"][10:]] == [
+        2.34, 3.02, 2.61, 3.74]  # fmt: skip
+    assert (round(fourteen["held_out_median"], 2), fourteen["robust"]) == (2.25, 1)
+    assert round(fourteen["against"]["p"], 5) == 0.00094
     probe = table["probe/handover"]
     assert [t["seed"] for t in probe["trials"]] == list(range(1, 11))
     assert [t["held_out_at_light"] for t in probe["trials"]] == [18, 12, 13, 1, 10, 4, 2, 3, 2, 3]
