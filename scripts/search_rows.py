@@ -154,7 +154,8 @@ def main() -> int:
         default=[],
         nargs="+",
         metavar="NAME FILE",
-        help="an arm of find_reference.py --record files: its name, then the files (repeatable)",
+        help="an arm of find_reference.py --record files: its name, then the files "
+        "(repeatable; after the stores, since it takes every name up to the next option)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
