@@ -38,6 +38,13 @@ at every check and at the end.
     python scripts/find_reference.py --world-file experiments/worlds/v2-half27.toml \
         --objective around --resample-starts 4 --start-degrees 2 --generations 300 \
         --handover-at 150 --check-every 50 --seed 3 --record probe-3.json
+
+``--draws-of-trial SEED`` (with ``--resample-starts``) draws as a trial of that seed
+does (``prefevo.run.trial``): CMA-ES's samples from the trial's search stream, each
+generation's starts from its fresh starts (``Task.fresh_start_angles``). The probe
+then repeats that CMA-ES trial's search (the trial's seed is in its store:
+``cmaes_means.py --json``): the instrument that tells a difference of code from one of
+the draws.
 """
 
 from __future__ import annotations
@@ -58,6 +65,8 @@ from prefevo.run.robustness import (
     ROBUST_STARTS,
     held_out_d_ends,
 )
+from prefevo.run.trial import trial_streams
+from prefevo.search.cmaes import sampling_options
 from prefevo.task import Task, load_task
 
 
@@ -140,9 +149,23 @@ def main() -> None:
         "(default: go on with its state)",
     )
     parser.add_argument("--record", help="write the mean's held-out outcomes to this JSON file")
+    parser.add_argument(
+        "--draws-of-trial",
+        type=int,
+        metavar="SEED",
+        help="with --resample-starts: draw CMA-ES's samples and each generation's starts "
+        "as the trial of this seed does (the probe repeats that trial's search)",
+    )
     args = parser.parse_args()
     if args.handover_sigma is not None and args.handover_at is None:
         parser.error("--handover-sigma needs --handover-at")
+    if args.draws_of_trial is not None:
+        if not args.resample_starts:
+            parser.error("--draws-of-trial needs --resample-starts (a trial's fresh starts)")
+        if args.handover_sigma is not None:
+            parser.error("--draws-of-trial and --handover-sigma: a trial never restarts CMA-ES")
+        if args.statistic != "mean":
+            parser.error("--draws-of-trial scores by the runs' mean, as a trial does")
     try:
         import cma
     except ImportError:
@@ -154,9 +177,11 @@ def main() -> None:
     if args.task:
         task = load_task(args.task)
     x0 = np.load(args.x0) if args.x0 else np.zeros(robot.n_weights)
-    strategy = cma.CMAEvolutionStrategy(
-        x0, args.sigma, {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
-    )
+    options: dict[str, object] = {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
+    if args.draws_of_trial is not None:
+        search_stream = trial_streams(args.draws_of_trial)[0]  # the trial's own draws
+        options.update(sampling_options(np.random.default_rng(search_stream)))
+    strategy = cma.CMAEvolutionStrategy(x0, args.sigma, options)
     best_loss, best = np.inf, np.zeros(robot.n_weights)
     objective = args.objective
     record: list[dict[str, object]] = []
@@ -180,7 +205,18 @@ def main() -> None:
                     "start_noise_seed": 10_000 + generation,
                 }
             )
-        if args.resample_starts and args.statistic == "worst":
+        if args.draws_of_trial is not None:  # the trial's starts of this generation
+            angles = task.fresh_start_angles(args.draws_of_trial, generation)
+            runs = evaluate(
+                np.repeat(candidates, len(angles), axis=0),
+                task,
+                robot,
+                threads=args.threads,
+                hip_angles=np.tile(angles, (len(candidates), 1)),
+            )
+            behaviors = runs.mean_over(len(angles))
+            loss = objective_loss(objective, behaviors)
+        elif args.resample_starts and args.statistic == "worst":
             runs = evaluate_runs(candidates, task, robot, args.threads)
             losses = objective_loss(objective, runs).reshape(len(candidates), -1)
             loss = losses.max(axis=1)

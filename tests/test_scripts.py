@@ -223,6 +223,57 @@ def test_find_reference_hands_over_to_fitness_and_records_the_mean(tmp_path):
     assert "Traceback" not in done.stderr
 
 
+def test_find_reference_with_a_trials_draws_repeats_that_trials_search(tmp_path):
+    """--draws-of-trial: the probe's CMA-ES mean is the CMA-ES trial's of that seed bit
+    for bit (the trial's search stream and fresh starts): under fitness alone, and under
+    the relay of perfect information handing over at a fixed generation, as the probes'
+    --handover-at does (one generation later or earlier is another search); the probe
+    without the trial's draws is another search. Misuse is refused in one line."""
+    import numpy as np
+
+    from prefevo.config import trial_config
+    from prefevo.run.lockstep import run_trial
+
+    task_file = tmp_path / "t.toml"
+    task_file.write_text("steps = 40\n")
+    fresh = {"steps": 40, "evaluation_starts": 2, "start_noise_deg": 2.0,
+             "fresh_starts": True, "fresh_score": "estimate"}  # fmt: skip
+
+    def trial_mean(**settings) -> np.ndarray:
+        """CMA-ES's mean after 4 generations told: slot 0 of the 5th's population."""
+        config = {"variant": "fs", "search": "cma-es", "seed": 5, "generations": 5,
+                  "population": 9, "task": fresh, **settings}  # fmt: skip
+        return run_trial(trial_config(config)).final_genomes[0]
+
+    def probe_mean(*args) -> np.ndarray:
+        out = tmp_path / "mean.npy"
+        done = run("find_reference.py", "--task", task_file, "--generations", "4",
+                   "--popsize", "8", "--resample-starts", "2", "--start-degrees", "2",
+                   "--check-every", "100", "--out", out, *args)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        return np.load(out)
+
+    trial = ["--draws-of-trial", "5"]
+    fs = trial_mean()
+    assert np.array_equal(probe_mean("--objective", "fitness", *trial), fs)
+    assert not np.array_equal(probe_mean("--objective", "fitness", "--seed", "5"), fs)
+    relay = trial_mean(variant="fs-ppl", user_model="oracle", combine="relay",
+                       fs_ppl_prefers="edge_and_end", oracle_reads="criterion",
+                       stop_after_passes=1000000, stop_at_generation=2, latency=5,
+                       train_after_round=5, query_interval=2)  # fmt: skip
+    around = ("--objective", "around", *trial)
+    assert np.array_equal(probe_mean(*around, "--handover-at", "2"), relay)
+    assert not np.array_equal(probe_mean(*around, "--handover-at", "3"), relay)
+    for misuse, says in (
+        ([], "--draws-of-trial needs --resample-starts"),
+        (["--resample-starts", "2", "--handover-at", "2", "--handover-sigma", "1"],
+         "a trial never restarts CMA-ES"),
+        (["--resample-starts", "2", "--statistic", "worst"], "scores by the runs' mean"),
+    ):  # fmt: skip
+        done = run("find_reference.py", *trial, *misuse, "--out", tmp_path / "x.npy")
+        assert done.returncode == 2 and says in done.stderr and "Traceback" not in done.stderr
+
+
 def test_open_loop_body_drives_a_knee_body_by_its_clock(tmp_path):
     """scripts/open_loop_body.py: the knee body has eight motors, the clock alone drives
     them, and the instrument's shares come out; a bad --solref is refused in one line."""

@@ -64,6 +64,13 @@ _Population = PopulationBehaviors
 _Shown = ShownPolicies
 
 
+def trial_streams(seed: int) -> list[np.random.SeedSequence]:
+    """A trial's five random streams, spawned from its one seed: the search's, the
+    user's, the queries', the user model's and the committee's (fresh starts draw from a
+    sixth key of their own: Task.fresh_start_angles)."""
+    return np.random.SeedSequence(seed).spawn(5)
+
+
 class Trial:
     """A running trial; see the module docstring."""
 
@@ -71,7 +78,7 @@ class Trial:
         self.config = config
         self.variant: Variant = trial_variant(config.variant, config.fs_ppl_prefers)
         self.threads = threads
-        seeds = np.random.SeedSequence(config.seed).spawn(5)
+        seeds = trial_streams(config.seed)
         search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
         model_seed = int(seeds[3].generate_state(1)[0])
         committee_seeds = seeds[4].generate_state(config.committee_size)

@@ -57,6 +57,16 @@ class _Normal:
         return self.rng.standard_normal(shape)
 
 
+def sampling_options(rng: np.random.Generator) -> dict[str, object]:
+    """cma's options that draw its samples from ``rng`` (a trial's search stream), never
+    from numpy's global generator: the trial's, and a probe's that repeats a trial
+    (scripts/find_reference.py --draws-of-trial)."""
+    return {
+        "seed": np.nan,  # cma would seed numpy's global generator: draw from ours
+        "randn": _Normal(rng),
+    }
+
+
 class CovarianceMatrixAdaptation:
     """The CMA-ES population and its ask/tell loop, with AFPO's attributes (all aligned
     on the population's slots): ``genomes``, ``ages``, ``qualities``, ``ids``."""
@@ -66,8 +76,7 @@ class CovarianceMatrixAdaptation:
         self.config = config
         options = {
             "popsize": config.population - 1,
-            "seed": np.nan,  # cma would seed numpy's global generator: draw from ours
-            "randn": _Normal(rng),
+            **sampling_options(rng),
             "verbose": -9,
             "verb_disp": 0,
             "verb_log": 0,
