@@ -759,3 +759,44 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         answers = db.execute("SELECT count(*) FROM preferences").fetchone()[0]
     assert [r for r in range(10) if highest[r] < 2.4] == [0, 1, 3, 5, 9]
     assert answers == 10 * 120
+
+
+def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
+    """docs/measurements/what-it-takes.md: every row of its table (seeds, the held-out
+    median and range, the robust count, p against its group's FS row, the exact-start
+    median, CPU a trial) from the committed stores and probe records."""
+    import re
+
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
+    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in page.splitlines()
+            if line.startswith("| ") and line.endswith("` |")]  # fmt: skip
+    stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db",
+              *(str(p.relative_to(RESULTS)) for p in sorted((RESULTS / "search-k4").glob("*.db"))),
+              *(str(p.relative_to(RESULTS)) for p in sorted((RESULTS / "search-relay").glob("*.db")))]  # fmt: skip
+    probes = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
+    tables: dict[str, dict] = {}
+    baseline = None
+    assert len(rows) >= 20
+    for cells in rows:
+        key = re.search(r"`([^`]+)`", cells[-1]).group(1)
+        if key.endswith("/fs"):
+            baseline = key
+        if baseline not in tables:
+            tables[baseline], _ = search_rows(
+                tmp_path, stores, "--against", baseline, "--probe", "handover", *probes
+            )
+        entry = tables[baseline][key]
+        d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+        seeds, median_range, robust, p, exact, cpu = cells[2:8]
+        assert int(seeds) == entry["n"], key
+        low, high = min(d_ends), max(d_ends)
+        assert median_range == f"{entry['held_out_median']:.2f} ({low:.2f} - {high:.2f})", key
+        assert int(robust) == entry["robust"], key
+        if key == baseline:
+            assert p == "", key
+        else:
+            assert float(p.split()[0]) == float(f"{entry['against']['p']:.2g}"), key
+        if exact:
+            assert exact == f"{entry['exact_start_median']:.2f} m", key
+        if not key.startswith("probe/"):
+            assert cpu.startswith(f"{entry['cpu_seconds_median']:.0f} s"), key
