@@ -770,9 +770,9 @@ def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
     rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in page.splitlines()
             if line.startswith("| ") and line.endswith("` |")]  # fmt: skip
-    stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db",
-              *(str(p.relative_to(RESULTS)) for p in sorted((RESULTS / "search-k4").glob("*.db"))),
-              *(str(p.relative_to(RESULTS)) for p in sorted((RESULTS / "search-relay").glob("*.db")))]  # fmt: skip
+    folders = [RESULTS / "search-k4", RESULTS / "search-relay"]
+    grouped = [str(p.relative_to(RESULTS)) for f in folders for p in sorted(f.glob("*.db"))]
+    stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db", *grouped]
     probes = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
     tables: dict[str, dict] = {}
     baseline = None
