@@ -154,7 +154,8 @@ def main() -> None:
         type=int,
         metavar="SEED",
         help="with --resample-starts: draw CMA-ES's samples and each generation's starts "
-        "as the trial of this seed does (the probe repeats that trial's search)",
+        "as the trial of this seed does (the probe repeats that trial's search; --seed "
+        "is then unused)",
     )
     args = parser.parse_args()
     if args.handover_sigma is not None and args.handover_at is None:
