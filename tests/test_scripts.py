@@ -603,6 +603,7 @@ def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
     assert round(final.p, 3) == 0.026
     # the trial with the probes' handover, its CMA-ES means (results/probes/means)
     fixed = json.loads((RESULTS / "probes" / "means" / "relay-criterion-at150.json").read_text())
+    fixed = fixed[:10]  # the first ten replicates (the file has twenty)
     assert [m["means"]["150"] for m in fixed] == [m["means"]["150"] for m in means]  # bit for bit
     at_300 = [m["means"]["300"]["mean_d_end"] for m in fixed]
     assert round(float(np.median(at_300)), 2) == 2.81
@@ -678,6 +679,10 @@ def test_the_estimate_rows_begun_are_what_their_store_gives(tmp_path):
 def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     import sqlite3
 
+    import numpy as np
+
+    from prefevo.analysis.stats import compare
+
     relay = sorted(f"search-relay/{p.name}" for p in (RESULTS / "search-relay").glob("*.db"))
     table, copies = search_rows(
         tmp_path,
@@ -696,7 +701,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-criterion"): 2.43,
         arm("relay-streak15"): 2.67,
         arm("relay-criterion-streak15"): 2.84,
-        arm("relay-criterion-at150"): 2.84,
+        arm("relay-criterion-at150"): 2.95,  # twenty seeds (its first ten: below)
         arm("relay-at150"): 3.02,
     }
     assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0] * 10
@@ -709,15 +714,22 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     assert [t["user_stopped_at"] for t in later[5:]] == [None, None, None, 230, 150]
     # the probes' fixed handover inside the trial: every user stopped at 150, level with FS
     fixed = table[arm("relay-criterion-at150")]
-    assert [t["user_stopped_at"] for t in fixed["trials"]] == [150] * 10
-    assert at_light[arm("relay-criterion-at150")] == [2, 1, 10, 0, 5, 0, 0, 0, 0, 13]
-    assert fixed["robust"] == 0 and round(fixed["exact_start_median"], 2) == 2.29
+    assert [t["user_stopped_at"] for t in fixed["trials"]] == [150] * 20
+    assert at_light[arm("relay-criterion-at150")][:10] == [2, 1, 10, 0, 5, 0, 0, 0, 0, 13]
+    first_ten = fixed["trials"][:10]
+    assert not any(t["robust"] for t in first_ten)
+    exact = float(np.median([t["exact_start_d_end"] for t in first_ten]))
+    assert round(exact, 2) == 2.29
+    fs = [t["held_out_mean_d_end"] for t in table["search-v2-half27-cmaes-k4-fs/fs"]["trials"]]
+    held_out = [t["held_out_mean_d_end"] for t in first_ten]
+    assert round(float(np.median(held_out)), 2) == 2.84
+    assert round(compare("at150", held_out, "fs", fs).p, 3) == 0.162
     assert against == {
         arm("relay"): 0.4396,
         arm("relay-criterion"): 0.0193,
         arm("relay-streak15"): 0.4396,
         arm("relay-criterion-streak15"): 0.4727,
-        arm("relay-criterion-at150"): 0.162,
+        arm("relay-criterion-at150"): 0.0903,
         arm("relay-at150"): 0.2123,
     }
     stopped = table[arm("relay-criterion")]["trials"]
@@ -800,3 +812,58 @@ def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
             assert exact == f"{entry['exact_start_median']:.2f} m", key
         if not key.startswith("probe/"):
             assert cpu.startswith(f"{entry['cpu_seconds_median']:.0f} s"), key
+
+
+def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
+    """docs/measurements/search.md, "Twenty seeds of each": the second ten of each arm,
+    the probes against the trial by CMA-ES's means, and the forty draws pooled."""
+    import json
+
+    import numpy as np
+
+    from prefevo.analysis.stats import compare
+
+    records = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
+    table, _ = search_rows(
+        tmp_path, ["search-k4/fs.db", "search-relay/relay-criterion-at150.db"],
+        "--against", "search-v2-half27-cmaes-k4-fs/fs", "--probe", "handover", *records,
+    )  # fmt: skip
+    fs = [t["held_out_mean_d_end"] for t in table["search-v2-half27-cmaes-k4-fs/fs"]["trials"]]
+    probes = table["probe/handover"]["trials"]
+    trial = table["search-v2-half27-cmaes-k4-relay-criterion-at150/fs-ppl-oracle"]["trials"]
+    assert [t["seed"] for t in probes] == list(range(1, 21)) and len(trial) == 20
+
+    def second_ten(trials: list) -> tuple[float, float]:
+        values = [t["held_out_mean_d_end"] for t in trials[10:]]
+        return round(float(np.median(values)), 2), round(compare("a", values, "fs", fs).p, 2)
+
+    assert second_ten(probes) == (3.03, 0.31)
+    assert second_ten(trial) == (2.95, 0.14)
+    assert sum(t["held_out_mean_d_end"] < min(fs) for t in probes[10:]) == 4
+    assert [sum(t["held_out_mean_d_end"] < min(fs) for t in half) for half in (trial[:10], trial[10:])] == [5, 5]  # fmt: skip
+
+    def means(name: str) -> list[dict]:
+        return json.loads((RESULTS / "probes" / "means" / f"{name}.json").read_text())
+
+    trial_means = means("relay-criterion-at150")
+    at_300 = [m["means"]["300"]["mean_d_end"] for m in trial_means]
+    fs_300 = [m["means"]["300"]["mean_d_end"] for m in means("fs")]
+    assert round(float(np.median(fs_300)), 2) == 3.04
+    assert round(float(np.median(at_300)), 2) == 2.81
+    assert round(compare("t", at_300, "fs", fs_300).p, 3) == 0.062
+    probe_finals = [t["held_out_mean_d_end"] for t in probes]
+    assert round(compare("probes", probe_finals, "trial", at_300).p, 2) == 0.39
+    at_handover = []
+    for record in records:
+        checks = {c["generation"]: c for c in json.loads(record.read_text())["checks"]}
+        if 150 in checks:
+            at_handover.append(checks[150]["mean_d_end"])
+    assert len(at_handover) == 17  # seeds 15 - 17 were checked every 100 generations
+    trial_150 = [m["means"]["150"]["mean_d_end"] for m in trial_means]
+    assert round(compare("probes", at_handover, "trial", trial_150).p, 2) == 0.46
+    pooled = probe_finals + at_300
+    assert round(float(np.median(pooled)), 2) == 2.59
+    assert round(compare("pooled", pooled, "fs", fs_300).p, 3) == 0.014
+    robust = [t["seed"] for t in probes if t["robust"]] + [
+        m["replicate"] for m in trial_means if m["means"]["300"]["at_light"] >= 16]  # fmt: skip
+    assert robust == [1, 19]
