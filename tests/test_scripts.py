@@ -839,8 +839,11 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
 
     assert second_ten(probes) == (3.03, 0.31)
     assert second_ten(trial) == (2.95, 0.14)
-    assert sum(t["held_out_mean_d_end"] < min(fs) for t in probes[10:]) == 4
-    assert [sum(t["held_out_mean_d_end"] < min(fs) for t in half) for half in (trial[:10], trial[10:])] == [5, 5]  # fmt: skip
+    def nearer_than_every_fs(trials: list) -> int:
+        return sum(t["held_out_mean_d_end"] < min(fs) for t in trials)
+
+    assert nearer_than_every_fs(probes[10:]) == 4
+    assert [nearer_than_every_fs(trial[:10]), nearer_than_every_fs(trial[10:])] == [5, 5]
 
     def means(name: str) -> list[dict]:
         return json.loads((RESULTS / "probes" / "means" / f"{name}.json").read_text())
