@@ -839,6 +839,7 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
 
     assert second_ten(probes) == (3.03, 0.31)
     assert second_ten(trial) == (2.95, 0.14)
+
     def nearer_than_every_fs(trials: list) -> int:
         return sum(t["held_out_mean_d_end"] < min(fs) for t in trials)
 
