@@ -780,15 +780,16 @@ def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
     import re
 
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
-    rows = [[cell.strip() for cell in line.strip("|").split("|")] for line in page.splitlines()
-            if line.startswith("| ") and line.endswith("` |")]  # fmt: skip
+    table = [[cell.strip() for cell in line.strip("|").split("|")]
+             for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
+    rows = [cells for cells in table if len(cells) == 9 and "`" in cells[-1]]
     folders = [RESULTS / "search-k4", RESULTS / "search-relay"]
     grouped = [str(p.relative_to(RESULTS)) for f in folders for p in sorted(f.glob("*.db"))]
     stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db", *grouped]
     probes = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
     tables: dict[str, dict] = {}
     baseline = None
-    assert len(rows) >= 20
+    assert len(rows) == 25 and rows[-1][-1].startswith("`probe/handover`")
     for cells in rows:
         key = re.search(r"`([^`]+)`", cells[-1]).group(1)
         if key.endswith("/fs"):
