@@ -702,7 +702,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-streak15"): 2.67,
         arm("relay-criterion-streak15"): 2.84,
         arm("relay-criterion-at150"): 2.95,  # twenty seeds (its first ten: below)
-        arm("relay-at150"): 3.02,
+        arm("relay-at150"): 3.11,  # twenty seeds (its first ten: below)
     }
     assert at_light["search-v2-half27-cmaes-k4-fs/fs"] == [0] * 10
     assert at_light[arm("relay")] == [0, 0, 0, 0, 1]
@@ -730,7 +730,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         arm("relay-streak15"): 0.4396,
         arm("relay-criterion-streak15"): 0.4727,
         arm("relay-criterion-at150"): 0.0903,
-        arm("relay-at150"): 0.2123,
+        arm("relay-at150"): 0.6129,
     }
     stopped = table[arm("relay-criterion")]["trials"]
     assert [t["user_stopped_at"] for t in stopped] == [60, 50, 60, 60, 60]
@@ -758,8 +758,11 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
     assert all(edge[r, 149][0] < 0.85 and edge[r, 299][0] > 1.6 for r in back)
     assert all(edge[r, 299][1] > 5.4 for r in range(10) if r not in back)
     # eq. 4's oracle with the same handover: level, and split the same way
-    assert at_light[arm("relay-at150")] == [0, 0, 3, 0, 3, 0, 3, 0, 2, 0]
-    assert table[arm("relay-at150")]["robust"] == 0
+    assert at_light[arm("relay-at150")][:10] == [0, 0, 3, 0, 3, 0, 3, 0, 2, 0]
+    assert table[arm("relay-at150")]["robust"] == 0  # in none of twenty
+    oracle_ten = [t["held_out_mean_d_end"] for t in table[arm("relay-at150")]["trials"][:10]]
+    assert round(float(np.median(oracle_ten)), 2) == 3.02
+    assert round(compare("oracle", oracle_ten, "fs", fs).p, 2) == 0.21
     (oracle_copy,) = [c for c in copies if c.name.endswith("-relay-at150.db")]
     with sqlite3.connect(oracle_copy) as db:
         highest = dict(
@@ -770,7 +773,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         )
         answers = db.execute("SELECT count(*) FROM preferences").fetchone()[0]
     assert [r for r in range(10) if highest[r] < 2.4] == [0, 1, 3, 5, 9]
-    assert answers == 10 * 120
+    assert answers == 20 * 120
 
 
 def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
@@ -826,7 +829,8 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
 
     records = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
     table, _ = search_rows(
-        tmp_path, ["search-k4/fs.db", "search-relay/relay-criterion-at150.db"],
+        tmp_path, ["search-k4/fs.db", "search-relay/relay-criterion-at150.db",
+                   "search-relay/relay-at150.db"],
         "--against", "search-v2-half27-cmaes-k4-fs/fs", "--probe", "handover", *records,
     )  # fmt: skip
     fs = [t["held_out_mean_d_end"] for t in table["search-v2-half27-cmaes-k4-fs/fs"]["trials"]]
@@ -840,6 +844,10 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
 
     assert second_ten(probes) == (3.03, 0.31)
     assert second_ten(trial) == (2.95, 0.14)
+    oracle = table["search-v2-half27-cmaes-k4-relay-at150/fs-ppl-oracle"]
+    assert second_ten(oracle["trials"]) == (3.14, 0.73)
+    assert (round(oracle["held_out_median"], 2), oracle["robust"]) == (3.11, 0)
+    assert round(oracle["against"]["p"], 2) == 0.61
 
     def nearer_than_every_fs(trials: list) -> int:
         return sum(t["held_out_mean_d_end"] < min(fs) for t in trials)
