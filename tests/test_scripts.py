@@ -227,7 +227,7 @@ def test_find_reference_with_a_trials_draws_repeats_that_trials_search(tmp_path)
     """--draws-of-trial: the probe's CMA-ES mean is the CMA-ES trial's of that seed bit
     for bit (the trial's search stream and fresh starts): under fitness alone, and under
     the relay of perfect information handing over at a fixed generation, as the probes'
-    --handover-at does (one generation later or earlier is another search); the probe
+    --handover-at does (one generation later is another search); the probe
     without the trial's draws is another search. Misuse is refused in one line."""
     import numpy as np
 
