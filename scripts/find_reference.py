@@ -84,11 +84,15 @@ def objective_loss(objective: str, behaviors: Behaviors) -> np.ndarray:
 
 
 def evaluate_runs(
-    candidates: np.ndarray, task: Task, robot: RobotParameters, threads: int
+    candidates: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    threads: int,
+    angles: np.ndarray | None = None,
 ) -> Behaviors:
-    """Every candidate's run from each of the noisy task's starts, one row per run
-    (candidate-major), instead of :func:`evaluate`'s mean over them."""
-    angles = task.start_angles()
+    """Every candidate's run from each of ``angles`` (default: the noisy task's starts),
+    one row per run (candidate-major), instead of :func:`evaluate`'s mean over them."""
+    angles = task.start_angles() if angles is None else angles
     runs = np.repeat(candidates, len(angles), axis=0)
     hips = np.tile(angles, (len(candidates), 1))
     plain = task.model_copy(update={"evaluation_starts": 1, "start_noise_deg": 0.0})
@@ -208,14 +212,8 @@ def main() -> None:
             )
         if args.draws_of_trial is not None:  # the trial's starts of this generation
             angles = task.fresh_start_angles(args.draws_of_trial, generation)
-            runs = evaluate(
-                np.repeat(candidates, len(angles), axis=0),
-                task,
-                robot,
-                threads=args.threads,
-                hip_angles=np.tile(angles, (len(candidates), 1)),
-            )
-            behaviors = runs.mean_over(len(angles))
+            behaviors = evaluate_runs(candidates, task, robot, args.threads, angles)
+            behaviors = behaviors.mean_over(len(angles))
             loss = objective_loss(objective, behaviors)
         elif args.resample_starts and args.statistic == "worst":
             runs = evaluate_runs(candidates, task, robot, args.threads)
