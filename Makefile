@@ -12,7 +12,7 @@ STAMP := $(VENV)/.installed
 UV_VERSION := 0.13.15
 LOCK_TOOLS := .lock-tools
 LATEST := .venv-latest
-ALL_EXTRAS := dev,plot,cluster,web,explain,export,video,gym,search
+ALL_EXTRAS := dev,plot,cluster,web,explain,export,video,gym,search,qd
 
 .PHONY: demo test lint typecheck pytest bench lock test-latest test-engines record-engine clean
 
