@@ -17,7 +17,14 @@ from engine_fixtures import (
 )
 from prefevo.cli import main
 from prefevo.config import trial_config
-from prefevo.engine import DECIDING, NOT_RECORDED, current_engine, engine_differences, engine_line
+from prefevo.engine import (
+    DECIDING,
+    NOT_RECORDED,
+    SHOWN_ONLY,
+    current_engine,
+    engine_differences,
+    engine_line,
+)
 from prefevo.run.driver import run_experiment
 from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import EngineMismatch, Store
@@ -45,7 +52,7 @@ def fake_recorded(db, trial_id, **versions):
 
 def test_the_engine_names_every_deciding_version():
     engine = current_engine()
-    assert set(engine) == {*DECIDING, "control_step", "prefevo"}
+    assert set(engine) == {*DECIDING, *SHOWN_ONLY}
     import mujoco
     import numpy
 

@@ -27,6 +27,8 @@ from prefevo.vocabulary import (
     UNCERTAIN_CONDITIONS,
     Combine,
     Condition,
+    Descriptor,
+    Objective,
     Rule,
     StopRule,
     Strategy,
@@ -36,6 +38,48 @@ from prefevo.world import DEFAULT_WORLD, LEGACY_WORLD, WORLDS, world_named
 
 Probability = Annotated[float, Field(ge=0.0, le=1.0, allow_inf_nan=False)]
 PositiveFloat = Annotated[float, Field(gt=0.0, allow_inf_nan=False)]
+
+
+class NoveltySettings(BaseModel):
+    """Novelty's descriptor and archive (prefevo.search.novelty; defaults: Lehman and
+    Stanley's hard maze)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    descriptor: Descriptor = "end"
+    """The torso's (x, y) at T (``end``), or at T/2 and T (``half_and_end``). Under
+    fresh starts, the mean over the evaluation's starts."""
+    k: Annotated[int, Field(ge=1, le=10_000)] = 15
+    """Nearest neighbours, among the archive and the population, a novelty averages."""
+    threshold: PositiveFloat = 1.0
+    """The archive's initial threshold, in metres."""
+    stall_generations: Annotated[int, Field(ge=1, le=1_000_000)] = 10
+    """Generations without an addition after which the threshold is lowered."""
+    lower_by: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.95
+    raise_above: Annotated[int, Field(ge=0, le=1_000_000)] = 4
+    """More additions than this in one generation raise the threshold."""
+    raise_by: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = 1.2
+
+
+class QualityDiversitySettings(BaseModel):
+    """The quality-diversity searches' settings (prefevo.search.quality_diversity)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    cells: tuple[Annotated[int, Field(ge=1, le=1000)], Annotated[int, Field(ge=1, le=1000)]] = (
+        20,
+        20,
+    )
+    """The grid's cells over the arena's x and y (Task.arena)."""
+    sigma: PositiveFloat = 0.2
+    """Gaussian mutation's standard deviation (map-elites, local-competition), or the
+    CMA-ES emitter's initial step size (cma-mae)."""
+    learning_rate: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.01
+    """CMA-MAE's archive learning rate (alpha)."""
+    k: Annotated[int, Field(ge=1, le=10_000)] = 15
+    """Local competition's nearest neighbours."""
+    novelty_threshold: PositiveFloat = 1.0
+    """Local competition's archive threshold, in metres."""
 
 
 class TrialConfig(BaseModel):
@@ -56,13 +100,35 @@ class TrialConfig(BaseModel):
     """Optional budget in CPU seconds, as the paper's 9 hours; the trial stops at
     whichever budget runs out first. A CPU budget depends on the machine's speed,
     so only generation budgets reproduce bit for bit across machines."""
-    search: Literal["afpo", "cma-es"] = "afpo"
+    evaluations: Annotated[int, Field(ge=1, le=10_000_000_000)] | None = None
+    """Optional budget in simulated runs: the trial stops after the first generation
+    that reaches it (or at ``generations``, whichever comes first). The yardstick of
+    searches that run different numbers a generation (docs/measurements/peers.md):
+    AFPO with more objectives replaces fewer members, a quality-diversity batch is
+    fixed. Counted as the ``evaluations`` of the trial's records."""
+    search: Literal["afpo", "cma-es", "map-elites", "cma-mae", "local-competition"] = "afpo"
     """The search: the paper's Age-Fitness Pareto Optimization, or, beyond the paper,
     CMA-ES (prefevo.search.cmaes, extra ``search``) with the same qualities, users and
     query schedule; its population is the distribution's mean and ``population - 1``
-    samples a generation."""
+    samples a generation. ``map-elites``, ``cma-mae`` and ``local-competition``:
+    quality-diversity on pyribs (prefevo.search.quality_diversity, extra ``qd``) with
+    the variant's quality as the objective; ``population`` is the batch a generation."""
+    qd: QualityDiversitySettings = QualityDiversitySettings()
+    """The quality-diversity searches' settings (ignored by afpo and cma-es)."""
     cma_sigma: PositiveFloat = 1.0
     """CMA-ES's initial step size (ignored by AFPO)."""
+    objectives: tuple[Objective, ...] = ("quality",)
+    """AFPO's objectives beside age (eq. 3), beyond the paper: ``quality`` (the
+    variant's, eq. 2: the paper's one), ``fitness`` (eq. 1), ``user`` (the user model's
+    score, clipped to [0, 1]), ``novelty`` (prefevo.search.novelty). ``["novelty"]`` with
+    fs is novelty search; ``["fitness", "novelty"]`` Mouret and Doncieux's; with fs-ppl,
+    ``["fitness", "novelty", "user"]`` the paper's future work (section 4)."""
+    novelty: NoveltySettings = NoveltySettings()
+    """Novelty's descriptor and archive (used where ``objectives`` has novelty)."""
+    min_replaced: Annotated[int, Field(ge=1)] | None = None
+    """AFPO's members replaced a generation at least (SearchConfig.min_replaced): None
+    is 1 with one quality objective (the paper's rule) and half the population
+    with more, where most members are on the front (NSGA-II's turnover)."""
     population: Annotated[int, Field(ge=2, le=100_000)] = 30
     mutation_rate: Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False)] = 0.1
     mutation_sigma: PositiveFloat = 0.5
@@ -177,6 +243,20 @@ class TrialConfig(BaseModel):
             raise ValueError(
                 "search = 'cma-es' needs a population of at least 3 (its mean and 2 samples)"
             )
+        if not self.objectives or len(set(self.objectives)) != len(self.objectives):
+            raise ValueError("objectives must name at least one objective, each once")
+        if "user" in self.objectives and self.variant == "fs":
+            raise ValueError("objectives: 'user' needs a variant with a user (ppl or fs-ppl)")
+        if self.search != "afpo" and self.objectives != ("quality",):
+            raise ValueError(
+                f"objectives = {list(self.objectives)} need search = 'afpo' "
+                f"({self.search!r} takes the variant's one quality)"
+            )
+        if self.min_replaced is not None and self.min_replaced >= self.population:
+            raise ValueError(
+                f"min_replaced must be below the population ({self.population}), "
+                f"got {self.min_replaced}"
+            )
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
         if (
@@ -207,6 +287,17 @@ class TrialConfig(BaseModel):
             del data["stop_at_generation"]  # the same for the stop rule alone
         if isinstance(data, dict) and data.get("fs_ppl_prefers") == "edge":
             del data["fs_ppl_prefers"]  # the same for the paper's eq. 8
+        if isinstance(data, dict) and data.get("objectives") == ["quality"]:
+            del data["objectives"]  # the same for the paper's objectives,
+            data.pop("novelty", None)  # whose novelty settings are unused
+        if isinstance(data, dict) and data.get("novelty") == NoveltySettings().model_dump():
+            data.pop("novelty", None)
+        if isinstance(data, dict) and data.get("search") in ("afpo", "cma-es"):
+            data.pop("qd", None)  # the quality-diversity settings are unused
+        if isinstance(data, dict) and data.get("evaluations", 0) is None:
+            del data["evaluations"]  # the same for a budget of generations alone
+        if isinstance(data, dict) and data.get("min_replaced", 0) is None:
+            del data["min_replaced"]
         if isinstance(data, dict) and data.get("search") == "afpo":
             del data["search"]  # the same for the paper's search, whose setting CMA-ES's
             data.pop("cma_sigma", None)  # step size is not

@@ -27,7 +27,7 @@ or a web session is resumed or extended under another engine only when asked to
 (:class:`EngineMismatch`; the flag ``--allow-engine-change`` records the change in
 the store).
 
-Two entries are recorded and shown but do not refuse a resume:
+Four entries are recorded and shown but do not refuse a resume:
 
 * ``control_step``: whether the compiled step (:mod:`prefevo.robot.kernel`) or its
   numpy fallback ran. The two give the same bits by construction, and the tests hold
@@ -36,6 +36,10 @@ Two entries are recorded and shown but do not refuse a resume:
   docs-only ones included; the digest tests are what keep a code change from moving
   the bits, so refusing on it would refuse every resume of a long experiment across
   commits and protect nothing the tests do not.
+* ``cma`` and ``ribs``: the versions of CMA-ES's and the quality-diversity searches'
+  libraries (extras ``search`` and ``qd``; "absent" without them). They decide the
+  bits of the trials that search with them only, and the lock pins them; stores
+  written before them lack them, so a resume compares them with nothing.
 
 This module imports no engine at import time.
 """
@@ -56,7 +60,7 @@ DECIDING = ("mujoco", "numpy", "simd", "numba", "scikit_learn", "python", "blas"
 LEARNING_ONLY = ("blas",)
 
 #: Recorded and shown, not compared (see the module).
-SHOWN_ONLY = ("control_step", "prefevo")
+SHOWN_ONLY = ("control_step", "prefevo", "cma", "ribs")
 
 ENGINE_LABELS = {
     "mujoco": "MuJoCo",
@@ -68,6 +72,8 @@ ENGINE_LABELS = {
     "blas": "BLAS",
     "control_step": "control step",
     "prefevo": "prefevo",
+    "cma": "cma",
+    "ribs": "pyribs",
 }
 
 NOT_RECORDED = "engine not recorded"
@@ -90,6 +96,10 @@ def current_engine() -> dict[str, str]:
         "blas": blas_kernels(),
         "control_step": "compiled" if fused_kernel() is not None else "numpy",
         "prefevo": code_version(),
+        # the searches' libraries (extras search and qd): they decide the bits of the
+        # trials that use them only, and are named, not compared ("absent" without them)
+        "cma": _version_of("cma"),
+        "ribs": _version_of("ribs"),
     }
     return engine
 

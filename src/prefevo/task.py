@@ -55,6 +55,10 @@ class Box(_Frozen):
         return (self.center[1] - self.half_size[1], self.center[1] + self.half_size[1])
 
 
+ARENA_MARGIN = 3.0
+"""Metres the arena reaches beyond the start, the light and the obstacles (Task.arena)."""
+
+
 class Task(_Frozen):
     """Geometry and scoring of one evaluation. Lengths are in robot units (metres)."""
 
@@ -196,6 +200,22 @@ class Task(_Frozen):
     def fitness_count(self) -> int:
         """The number of steps eq. 1 averages over (T, or ``fitness_steps``)."""
         return self.steps - self.fitness_start
+
+    def arena(
+        self, margin: float = ARENA_MARGIN
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
+        """The arena's bounds ((x_low, x_high), (y_low, y_high)): the box that holds the
+        start, the light, the edge point and every obstacle, ``margin`` metres wider on
+        every side (where a robot can end in T; MAP-Elites' map, coverage's grid)."""
+        xs = [self.start[0], self.target[0], self.edge_point[0]]
+        ys = [self.start[1], self.target[1], self.edge_point[1]]
+        for box in self.obstacles:
+            xs.extend(box.x_range)
+            ys.extend(box.y_range)
+        return (
+            (float(min(xs) - margin), float(max(xs) + margin)),
+            (float(min(ys) - margin), float(max(ys) + margin)),
+        )
 
     @property
     def half_step(self) -> int:

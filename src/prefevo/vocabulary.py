@@ -60,6 +60,17 @@ StopRule = Literal["shown", "any"]
 STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
 """When FS-PPL's surrogate stops: a robot it was shown got past the barrier, or any."""
 
+Objective = Literal["quality", "fitness", "user", "novelty"]
+OBJECTIVES: tuple[Objective, ...] = ("quality", "fitness", "user", "novelty")
+"""AFPO's quality objectives beside age (TrialConfig.objectives): the variant's quality
+(eq. 2, the paper's one), fitness (eq. 1), the user model's score, novelty (Lehman and
+Stanley's, prefevo.search.novelty)."""
+
+Descriptor = Literal["end", "half_and_end"]
+DESCRIPTORS: tuple[Descriptor, ...] = ("end", "half_and_end")
+"""A behaviour descriptor: the torso's (x, y) at T (Lehman and Stanley's), or at T/2 and
+T (the moments the paper's user model reads)."""
+
 PREFERENCE_VARIANTS: tuple[VariantName, ...] = ("ppl", "fs-ppl")
 """The variants with a user (a person can serve only these)."""
 

@@ -29,6 +29,7 @@ from prefevo.config import TrialConfig
 from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.run import checkpoints
+from prefevo.run.objectives import PAPER_OBJECTIVES, TrialObjectives, min_replaced
 from prefevo.run.trial_result import TrialResult
 from prefevo.run.trial_state import (
     FreshStarts,
@@ -37,7 +38,9 @@ from prefevo.run.trial_state import (
     fs_ppl_quality,
 )
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.search.arena import ArenaGrid, Coverage
 from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
+from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
 from prefevo.users.ensemble import EnsembleUserModel
@@ -82,8 +85,24 @@ class Trial:
         search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
         model_seed = int(seeds[3].generate_state(1)[0])
         committee_seeds = seeds[4].generate_state(config.committee_size)
-        self.search: AgeFitnessPareto | CovarianceMatrixAdaptation
-        if config.search == "cma-es":
+        self.search: AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity
+        if config.search in QD_SEARCHES:
+            first = random_genomes(search_rng, config.population, config.robot.n_weights)
+            self.search = QualityDiversity(
+                QDConfig(
+                    config.search,
+                    config.task.arena(),
+                    config.population,
+                    cells=(config.qd.cells[0], config.qd.cells[1]),
+                    sigma=config.qd.sigma,
+                    learning_rate=config.qd.learning_rate,
+                    k=config.qd.k,
+                    novelty_threshold=config.qd.novelty_threshold,
+                ),
+                search_rng,
+                first,
+            )
+        elif config.search == "cma-es":
             self.search = CovarianceMatrixAdaptation(
                 CMAConfig(config.population, config.cma_sigma),
                 search_rng,
@@ -91,11 +110,23 @@ class Trial:
             )
         else:
             self.search = AgeFitnessPareto(
-                SearchConfig(config.population, config.mutation_rate, config.mutation_sigma),
+                SearchConfig(
+                    config.population,
+                    config.mutation_rate,
+                    config.mutation_sigma,
+                    objectives=len(config.objectives),
+                    min_replaced=min_replaced(config),
+                ),
                 search_rng,
                 partial(random_genomes, n_weights=config.robot.n_weights),
             )
         self._query_rng = query_rng
+        self.objectives: TrialObjectives | None = (
+            None if tuple(config.objectives) == PAPER_OBJECTIVES else TrialObjectives(config)
+        )
+        """Where AFPO's objectives are not the paper's: their matrix and novelty's archive."""
+        self.coverage = Coverage(ArenaGrid(config.task.arena()))
+        """The arena's cells any evaluation's final (x, y) reached."""
         self.population = PopulationBehaviors.empty(config.population)
         self.preferences = PreferenceMatrix()
         self.shown = ShownPolicies()
@@ -165,6 +196,9 @@ class Trial:
     def done(self) -> bool:
         if self.generation >= self.config.generations:
             return True
+        runs = getattr(self.config, "evaluations", None)  # configs pickled before it
+        if runs is not None and self.evaluations >= runs:
+            return True
         budget = self.config.cpu_seconds
         return budget is not None and self.cpu_seconds >= budget
 
@@ -213,6 +247,7 @@ class Trial:
         pending = self.search.pending
         assert pending is not None
         self.evaluations += len(behaviors)
+        self.coverage.add(behaviors.position_end)  # every run, fresh starts' each one
         slots, seen = pending, behaviors
         if self.fresh is not None:
             assert self.fresh.asked is not None
@@ -232,15 +267,31 @@ class Trial:
                 self._query_round(generation)
                 retrained = True
         qualities, scores = self._qualities()
-        self.search.tell(qualities[pending])
-        if retrained or len(slots) != len(pending):
-            # retrained: no stale scores stay in the population; fresh starts: every
-            # member re-run has a new estimate
-            self.search.requalify(qualities)
-        best = int(np.argmin(self.population.d_end))
+        if self.objectives is not None:
+            # novelty moves with the population and the archive: every member anew
+            told = self.objectives.matrix(self.population, pending, qualities, scores)
+            assert isinstance(self.search, AgeFitnessPareto)  # the config's: objectives need it
+            self.search.tell(told[pending])
+            self.search.requalify(told)
+        elif isinstance(self.search, QualityDiversity):
+            self.search.tell(
+                qualities[pending],
+                self.population.position_end[pending],
+                self.population.d_end[pending],
+            )
+            if retrained:
+                self.search.requalify(qualities)
+        else:
+            assert not isinstance(self.search, QualityDiversity)
+            self.search.tell(qualities[pending])
+            if retrained or len(slots) != len(pending):
+                # retrained: no stale scores stay in the population; fresh starts: every
+                # member re-run has a new estimate
+                self.search.requalify(qualities)
+        best_d_end, best_id = self._best_d_end()
         record = GenerationRecord(
             generation=generation,
-            best_d_end=float(self.population.d_end[best]),
+            best_d_end=best_d_end,
             best_d_edge=float(self.population.d_edge.min()),
             highest_y=float(self.population.max_y.max()),
             best_fitness=float(self.population.fitness.max()),
@@ -249,13 +300,44 @@ class Trial:
             preferences=len(self.preferences.history),
             user_active=self.user_answering,
             evaluations=self.evaluations,
-            best_d_end_genome_id=int(self.search.ids[best]),
+            best_d_end_genome_id=best_id,
         )
         self.records.append(record)
         self.cpu_seconds += time.process_time() - cpu + simulation_seconds[0]
         self.wall_seconds += time.perf_counter() - wall + simulation_seconds[1]
         self.simulation_seconds += simulation_seconds[1]
         return record
+
+    def _best_d_end(self) -> tuple[float, int]:
+        """The smallest dEnd among the candidates for the trial's final robot, and its
+        genome's id: the population's, or a quality-diversity search's best elites."""
+        if isinstance(self.search, QualityDiversity):
+            pool = self.search.elites(self.config.population)
+            best = int(np.argmin(pool["d_end"]))
+            return float(pool["d_end"][best]), int(pool["ids"][best])
+        best = int(np.argmin(self.population.d_end))
+        return float(self.population.d_end[best]), int(self.search.ids[best])
+
+    def final_population(self) -> dict[str, np.ndarray]:
+        """The trial's final population: its search's members, or a quality-diversity
+        search's ``population`` best elites by quality (from which the final robot is,
+        as for every trial, the one nearest the light: TrialResult.final_best_genome)."""
+        if isinstance(self.search, QualityDiversity):
+            pool = self.search.elites(self.config.population)
+            return {
+                "genomes": pool["genomes"],
+                "ages": np.ones(len(pool["ids"]), dtype=np.int64),
+                "qualities": pool["qualities"],
+                "ids": pool["ids"],
+                "d_end": pool["d_end"],
+            }
+        return {
+            "genomes": self.search.genomes.copy(),
+            "ages": self.search.ages.copy(),
+            "qualities": self.search.qualities.copy(),
+            "ids": self.search.ids.copy(),
+            "d_end": self.population.d_end.copy(),
+        }
 
     def forget_ask(self) -> None:
         """Drop the genomes :meth:`ask` gave without telling their behaviours (their
@@ -459,6 +541,7 @@ class Trial:
 
     def result(self) -> TrialResult:
         ids = self.shown.ids
+        final = self.final_population()
         return TrialResult(
             config=self.config,
             records=list(self.records),
@@ -472,15 +555,17 @@ class Trial:
                 for p in self.preferences.history
             ],
             user_stopped_at=self.user_stopped_at,
-            final_genomes=self.search.genomes.copy(),
-            final_ages=self.search.ages.copy(),
-            final_qualities=self.search.qualities.copy(),
-            final_ids=self.search.ids.copy(),
-            final_d_end=self.population.d_end.copy(),
+            final_genomes=final["genomes"],
+            final_ages=final["ages"],
+            final_qualities=final["qualities"],
+            final_ids=final["ids"],
+            final_d_end=final["d_end"],
             user_model=None if self.model is None else pickle.dumps(self.model),
             cpu_seconds=self.cpu_seconds,
             wall_seconds=self.wall_seconds,
             simulation_seconds=self.simulation_seconds,
+            coverage=self.coverage.cells,
+            archive_size=None if self.objectives is None else self.objectives.archive_size,
         )
 
     def model_state(self) -> Any:
@@ -519,5 +604,7 @@ class Trial:
         trial.simulation_seconds = 0.0
         trial.fresh = None
         trial.asked_starts = None
-        trial.__dict__.update(state["trial"])
+        trial.objectives = None
+        trial.coverage = Coverage(ArenaGrid(config.task.arena()))  # from here on, where
+        trial.__dict__.update(state["trial"])  # a checkpoint predates coverage
         return trial

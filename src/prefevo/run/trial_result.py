@@ -35,6 +35,11 @@ class TrialResult:
     wall_seconds: float
     simulation_seconds: float = 0.0
     """Of wall_seconds, the share spent simulating this trial's robots."""
+    coverage: list[int] | None = None
+    """The arena's cells (prefevo.search.arena, 20 x 20 over Task.arena) any evaluation's
+    final (x, y) reached, as flat indices; None where not recorded."""
+    archive_size: int | None = None
+    """Behaviours in novelty's archive at the end (None: no novelty objective)."""
 
     @property
     def generations(self) -> int:
@@ -63,4 +68,6 @@ class TrialResult:
             "cpu_seconds": self.cpu_seconds,
             "wall_seconds": self.wall_seconds,
             "simulation_seconds": self.simulation_seconds,
+            **({} if self.coverage is None else {"coverage_cells": self.coverage}),
+            **({} if self.archive_size is None else {"archive_size": self.archive_size}),
         }

@@ -36,17 +36,37 @@ class AskTellError(RuntimeError):
     """ask() and tell() were called out of order."""
 
 
-def requalified(qualities: np.ndarray, members: int, pending: np.ndarray | None) -> np.ndarray:
-    """``requalify()``'s new qualities, checked: one finite quality per member, between
-    generations only (shared by every search behind this seam)."""
+def requalified(
+    qualities: np.ndarray, shape: tuple[int, ...], pending: np.ndarray | None
+) -> np.ndarray:
+    """``requalify()``'s new qualities, checked: finite, of the population's ``shape``
+    (one quality per member, or one row of objectives), between generations only
+    (shared by every search behind this seam)."""
     if pending is not None:
         raise AskTellError("requalify() was called between ask() and tell()")
     values = np.array(qualities, dtype=np.float64)
-    if values.shape != (members,) or not np.isfinite(values).all():
+    if values.shape != shape or not np.isfinite(values).all():
         raise ValueError(
-            f"requalify() expects {members} finite qualities, got shape {values.shape}"
+            f"requalify() expects finite qualities of shape {shape}, got {values.shape}"
         )
     return values
+
+
+def crowding_distance(objectives: np.ndarray) -> np.ndarray:
+    """NSGA-II's crowding distance (Deb et al. 2002) of points ``(n, m)`` of one front:
+    per objective, the gap between a point's two neighbours in that objective's order
+    over the objective's range, summed; each objective's extremes get infinity."""
+    points = np.asarray(objectives, dtype=np.float64)
+    n, m = points.shape
+    distance = np.zeros(n)
+    for column in range(m):
+        order = np.argsort(points[:, column], kind="stable")
+        values = points[order, column]
+        span = values[-1] - values[0]
+        distance[order[0]] = distance[order[-1]] = np.inf
+        if n > 2 and span > 0.0:
+            distance[order[1:-1]] += (values[2:] - values[:-2]) / span
+    return distance
 
 
 @dataclass(frozen=True)
@@ -59,6 +79,17 @@ class SearchConfig:
     """Probability that each weight of an offspring is perturbed."""
     mutation_sigma: float = 0.5
     """Standard deviation of the Gaussian perturbation."""
+    objectives: int = 1
+    """Quality objectives beside age: 1 is the paper's (eq. 2), more are a tell of
+    ``(k, objectives)`` values (fitness, novelty, the user model's score: the paper's
+    future work, prefevo.run.objectives)."""
+    min_replaced: int = 1
+    """Members replaced each generation at least. Dominated members are replaced (the
+    paper's rule); where fewer are dominated, as with more objectives most of a
+    population of 30 is on the front, the front's most crowded members are replaced
+    too (NSGA-II's crowding distance), so that the search still makes offspring.
+    1: the paper's rule alone (one member other than the best makes way for the
+    newcomer when every member is on the front)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.population, int) or self.population < 2:
@@ -67,13 +98,20 @@ class SearchConfig:
             raise ValueError(f"mutation_rate must be in (0, 1], got {self.mutation_rate!r}")
         if not (self.mutation_sigma > 0.0 and np.isfinite(self.mutation_sigma)):
             raise ValueError(f"mutation_sigma must be positive, got {self.mutation_sigma!r}")
+        if not isinstance(self.objectives, int) or self.objectives < 1:
+            raise ValueError(f"objectives must be an integer >= 1, got {self.objectives!r}")
+        if not isinstance(self.min_replaced, int) or not 1 <= self.min_replaced < self.population:
+            raise ValueError(
+                f"min_replaced must be an integer in [1, population), got {self.min_replaced!r}"
+            )
 
 
 class AgeFitnessPareto:
     """The AFPO population and its ask/tell loop.
 
     Attributes (all aligned on the population's slots, ``n = config.population``):
-        genomes: ``(n, d)``; ages: ``(n,)`` ints; qualities: ``(n,)``, NaN until told;
+        genomes: ``(n, d)``; ages: ``(n,)`` ints; qualities: ``(n,)``, or
+        ``(n, objectives)`` with more than one quality objective, NaN until told;
         ids: ``(n,)`` unique ints, a new one for every genome that enters.
     """
 
@@ -90,13 +128,17 @@ class AgeFitnessPareto:
         if self.genomes.ndim != 2 or self.genomes.shape[0] != config.population:
             raise ValueError("new_genomes(rng, n) must return an (n, d) array")
         self.ages = np.ones(config.population, dtype=np.int64)
-        self.qualities = np.full(config.population, np.nan)
+        self.qualities = np.full(self._shape(config.population), np.nan)
         self.ids = np.arange(config.population, dtype=np.int64)
         self._next_id = config.population
         self.generation = 0
         """Generations completed (each ask after the first starts a new one)."""
         self._pending: np.ndarray | None = None
         self._first = True
+
+    def _shape(self, members: int) -> tuple[int, ...]:
+        objectives = getattr(self.config, "objectives", 1)  # configs pickled before it
+        return (members,) if objectives == 1 else (members, objectives)
 
     @property
     def pending(self) -> np.ndarray | None:
@@ -125,10 +167,10 @@ class AgeFitnessPareto:
         if self._pending is None:
             raise AskTellError("tell() was called without calling ask()")
         values = np.asarray(qualities, dtype=np.float64)
-        if values.shape != (len(self._pending),):
+        if values.shape != self._shape(len(self._pending)):
             raise ValueError(
-                f"tell() expects {len(self._pending)} qualities (one per asked genome), "
-                f"got shape {values.shape}"
+                f"tell() expects qualities of shape {self._shape(len(self._pending))} "
+                f"(one per asked genome), got shape {values.shape}"
             )
         if not np.isfinite(values).all():
             raise ValueError("qualities must be finite")
@@ -136,8 +178,9 @@ class AgeFitnessPareto:
         self._pending = None
 
     def requalify(self, qualities: np.ndarray) -> None:
-        """Replace every member's quality, ``(n,)`` (the user model was retrained)."""
-        self.qualities = requalified(qualities, self.qualities.shape[0], self._pending)
+        """Replace every member's quality, ``(n,)`` or ``(n, objectives)`` (the user model
+        was retrained; novelty moved with the population and the archive)."""
+        self.qualities = requalified(qualities, self.qualities.shape, self._pending)
 
     def front(self) -> np.ndarray:
         """Mask of the non-dominated members (max quality, min age)."""
@@ -151,10 +194,14 @@ class AgeFitnessPareto:
         self.ages += 1  # survivors age; offspring below copy their parent's new age
         dominated = np.flatnonzero(~on_front)
         parents = np.flatnonzero(on_front)
-        if dominated.size == 0:
+        wanted = getattr(self.config, "min_replaced", 1)  # configs pickled before it
+        if wanted > 1 and dominated.size < wanted:
+            dominated = self._with_most_crowded(on_front, wanted)
+        elif dominated.size == 0:
             # Every member is on the front: the newcomer takes the place of a member
             # other than the best, so that the population stays at n.
-            best = int(np.argmax(self.qualities))
+            first = self.qualities if self.qualities.ndim == 1 else self.qualities[:, 0]
+            best = int(np.argmax(first))
             others = np.array([i for i in range(n) if i != best])
             dominated = np.array([self._rng.choice(others)])
         newcomer_slot = int(self._rng.choice(dominated))
@@ -170,6 +217,15 @@ class AgeFitnessPareto:
         self.qualities[slots] = np.nan
         self.generation += 1
         return slots
+
+    def _with_most_crowded(self, on_front: np.ndarray, wanted: int) -> np.ndarray:
+        """The dominated members and the front's most crowded ones, ``wanted`` in all;
+        the front keeps at least one member (its extremes have infinite distance)."""
+        front = np.flatnonzero(on_front)
+        crowding = crowding_distance(afpo_objectives(self.qualities[front], self.ages[front]))
+        extra = min(wanted - int((~on_front).sum()), front.size - 1)
+        crowded = front[np.argsort(crowding, kind="stable")[:extra]]
+        return np.sort(np.concatenate([np.flatnonzero(~on_front), crowded]))
 
     def _mutate(self, parents: np.ndarray) -> np.ndarray:
         k, d = parents.shape

@@ -137,4 +137,4 @@ class CovarianceMatrixAdaptation:
 
     def requalify(self, qualities: np.ndarray) -> None:
         """Replace every member's quality (the user model was retrained)."""
-        self.qualities = requalified(qualities, self.qualities.shape[0], self._pending)
+        self.qualities = requalified(qualities, self.qualities.shape, self._pending)

@@ -33,5 +33,6 @@ def non_dominated(objectives: np.ndarray) -> np.ndarray:
 
 
 def afpo_objectives(quality: np.ndarray, age: np.ndarray) -> np.ndarray:
-    """AFPO's objectives as a maximisation problem: eq. 2 (quality) and eq. 3 (-age)."""
+    """AFPO's objectives as a maximisation problem: eq. 2 (quality, ``(n,)``, or
+    ``(n, m)`` for several quality objectives) and eq. 3 (-age)."""
     return np.column_stack([np.asarray(quality, float), -np.asarray(age, float)])

@@ -1,0 +1,242 @@
+"""Quality-diversity searches on pyribs, behind the same ask/tell seam as AFPO and CMA-ES.
+
+Beyond the paper, the field's answers to deception that keep many solutions at once
+(extra ``qd``: pyribs, ``ribs``): each generation a batch of ``population`` new genomes
+is asked, simulated, and told with its quality (the variant's: fitness, the user
+model's score, or both) and its measures (the torso's (x, y) at T); an archive keeps
+the elites.
+
+* ``map-elites`` (Mouret and Clune 2015): a grid over the arena (prefevo.search.arena),
+  one elite a cell, Gaussian mutation of elites drawn at random.
+* ``cma-mae`` (Fontaine and Nikolaidis 2023): CMA-ES emitters ranked by improvement over
+  a threshold that each cell learns with ``learning_rate``; the elites are kept in a
+  second grid, the result archive.
+* ``local-competition`` (Lehman and Stanley 2011b, novelty search with local
+  competition): pyribs' ProximityArchive, which admits a solution novel enough against
+  its ``k`` nearest neighbours and lets one replace its nearest neighbour by a higher
+  quality; Gaussian mutation of its members; a grid result archive.
+
+The first batch is the trial's own random genomes (the population AFPO starts from).
+Each elite keeps the genome id and the dEnd it had when it entered (pyribs' extra
+fields), so that the trial's final population is the result archive's ``population``
+best elites by quality and its final robot, as every trial's, the one of them nearest
+the light (TrialResult.final_best_genome). A retrained user model rescales the batch
+(:meth:`QualityDiversity.requalify`); the elites keep the quality they entered with, as
+pyribs' archives do. Every random draw comes from seeds spawned from the trial's search
+stream, so that the same seed gives the same bits, resumed or not (the scheduler is
+pickled with the trial's checkpoint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from prefevo.extras import optional_import
+from prefevo.search.afpo import AskTellError, requalified
+from prefevo.search.arena import Bounds
+
+QD_SEARCHES = ("map-elites", "cma-mae", "local-competition")
+"""The quality-diversity searches (TrialConfig.search)."""
+
+
+@dataclass(frozen=True)
+class QDConfig:
+    """A quality-diversity search's settings."""
+
+    algorithm: str
+    """One of :data:`QD_SEARCHES`."""
+    bounds: Bounds
+    """The grid's (and the result archive's) ((x_low, x_high), (y_low, y_high))."""
+    population: int = 23
+    """Genomes asked a generation (the batch)."""
+    cells: tuple[int, int] = (20, 20)
+    sigma: float = 0.2
+    """Gaussian mutation's standard deviation (map-elites, local-competition), or the
+    emitter's initial step size (cma-mae)."""
+    learning_rate: float = 0.01
+    """CMA-MAE's archive learning rate (alpha); ignored by the others."""
+    k: int = 15
+    """Local competition's nearest neighbours."""
+    novelty_threshold: float = 1.0
+    """Local competition's archive threshold, in metres."""
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in QD_SEARCHES:
+            raise ValueError(
+                f"unknown quality-diversity search {self.algorithm!r}; "
+                f"choose one of {', '.join(QD_SEARCHES)}"
+            )
+        if not isinstance(self.population, int) or self.population < 2:
+            raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
+        if not (self.sigma > 0.0 and np.isfinite(self.sigma)):
+            raise ValueError(f"sigma must be positive, got {self.sigma!r}")
+        if not 0.0 < self.learning_rate <= 1.0:
+            raise ValueError(f"learning_rate must be in (0, 1], got {self.learning_rate!r}")
+        if not isinstance(self.k, int) or self.k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {self.k!r}")
+        if not (self.novelty_threshold > 0.0 and np.isfinite(self.novelty_threshold)):
+            raise ValueError(f"novelty_threshold must be positive, got {self.novelty_threshold!r}")
+
+
+_EXTRA_FIELDS = {"d_end": ((), np.float64), "genome_id": ((), np.int64)}
+"""What each elite keeps beside its genome, quality and measures."""
+
+
+class QualityDiversity:
+    """A pyribs scheduler with AFPO's attributes (aligned on the batch's slots):
+    ``genomes``, ``ages`` (all 1: every member is new), ``qualities``, ``ids``."""
+
+    def __init__(
+        self, config: QDConfig, rng: np.random.Generator, initial_genomes: np.ndarray
+    ) -> None:
+        ribs_archives = optional_import("ribs.archives", "qd", f"search = {config.algorithm!r}")
+        ribs_emitters = optional_import("ribs.emitters", "qd", f"search = {config.algorithm!r}")
+        ribs_schedulers = optional_import("ribs.schedulers", "qd", f"search = {config.algorithm!r}")
+        self.config = config
+        initial = np.asarray(initial_genomes, dtype=np.float64)
+        n_weights = initial.shape[1]
+        seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=3)]
+
+        def grid(seed: int, **options: Any) -> Any:
+            return ribs_archives.GridArchive(
+                solution_dim=n_weights,
+                dims=list(config.cells),
+                ranges=[tuple(b) for b in config.bounds],
+                seed=seed,
+                extra_fields=_EXTRA_FIELDS,
+                **options,
+            )
+
+        result_archive = None
+        if config.algorithm == "map-elites":
+            archive = grid(seeds[0])
+        elif config.algorithm == "cma-mae":
+            # qualities lie in [0, 1]: a cell's threshold starts at the lowest
+            archive = grid(seeds[0], learning_rate=config.learning_rate, threshold_min=0.0)
+            result_archive = grid(seeds[1])
+        else:
+            archive = ribs_archives.ProximityArchive(
+                solution_dim=n_weights,
+                measure_dim=2,
+                k_neighbors=config.k,
+                novelty_threshold=config.novelty_threshold,
+                local_competition=True,
+                seed=seeds[0],
+                extra_fields=_EXTRA_FIELDS,
+            )
+            result_archive = grid(seeds[1])
+        if config.algorithm == "cma-mae":
+            emitter = ribs_emitters.EvolutionStrategyEmitter(
+                archive,
+                x0=np.zeros(n_weights),
+                sigma0=config.sigma,
+                ranker="imp",
+                selection_rule="mu",
+                restart_rule="basic",
+                batch_size=config.population,
+                seed=seeds[2],
+            )
+        else:
+            emitter = ribs_emitters.GaussianEmitter(
+                archive,
+                sigma=config.sigma,
+                initial_solutions=initial[: config.population],
+                batch_size=config.population,
+                seed=seeds[2],
+            )
+        self._first_batch: np.ndarray | None = (
+            initial[: config.population].copy() if config.algorithm == "cma-mae" else None
+        )
+        """CMA-MAE's emitter samples around x0: its first batch is the trial's own
+        genomes instead, told to the archive (their elites seed the grid) but not to the
+        emitter, whose distribution they were not drawn from."""
+        self.scheduler = ribs_schedulers.Scheduler(archive, [emitter], result_archive)
+        n = config.population
+        self.genomes = np.zeros((n, n_weights))
+        self.ages = np.ones(n, dtype=np.int64)
+        self.qualities = np.full(n, np.nan)
+        self.ids = np.full(n, -1, dtype=np.int64)
+        self._next_id = 0
+        self.generation = 0
+        self._pending: np.ndarray | None = None
+
+    @property
+    def pending(self) -> np.ndarray | None:
+        """Slots of the genomes returned by the last ask() and not yet told."""
+        return self._pending
+
+    @property
+    def result_archive(self) -> Any:
+        """The archive of the elites (CMA-MAE's and local competition's second grid)."""
+        return self.scheduler.result_archive
+
+    def ask(self) -> np.ndarray:
+        """A new batch, ``(population, d)``."""
+        if self._pending is not None:
+            raise AskTellError("ask() was called twice without tell() in between")
+        if self._first_batch is not None:
+            batch = self._first_batch
+        else:
+            batch = np.asarray(self.scheduler.ask(), dtype=np.float64)
+        self.genomes = batch.copy()
+        n = batch.shape[0]
+        self.ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        self.ages = np.ones(n, dtype=np.int64)
+        self.qualities = np.full(n, np.nan)
+        self._pending = np.arange(n)
+        return batch.copy()
+
+    def tell(self, qualities: np.ndarray, measures: np.ndarray, d_end: np.ndarray) -> None:
+        """The batch's qualities ``(n,)`` (higher is better), measures ``(n, 2)`` (the
+        torso's final (x, y)) and dEnds ``(n,)``, in the order ask() gave them."""
+        if self._pending is None:
+            raise AskTellError("tell() was called without calling ask()")
+        n = len(self._pending)
+        values = np.asarray(qualities, dtype=np.float64)
+        points = np.asarray(measures, dtype=np.float64)
+        ends = np.asarray(d_end, dtype=np.float64)
+        if values.shape != (n,) or not np.isfinite(values).all():
+            raise ValueError(f"tell() expects {n} finite qualities, got shape {values.shape}")
+        if points.shape != (n, 2) or not np.isfinite(points).all():
+            raise ValueError(
+                f"tell() expects finite measures of shape ({n}, 2), got {points.shape}"
+            )
+        fields = {"d_end": ends, "genome_id": self.ids.copy()}
+        if self._first_batch is not None:
+            # the trial's own genomes, into the archives only (the emitter did not draw them)
+            self.scheduler.archive.add(self.genomes, values, points, **fields)
+            if self.scheduler.result_archive is not self.scheduler.archive:
+                self.scheduler.result_archive.add(self.genomes, values, points, **fields)
+            self._first_batch = None
+        else:
+            self.scheduler.tell(values, points, **fields)
+        self.qualities = values.copy()
+        self._pending = None
+        self.generation += 1
+
+    def requalify(self, qualities: np.ndarray) -> None:
+        """Replace the batch's qualities (the user model was retrained); the elites keep
+        the quality they entered the archive with."""
+        self.qualities = requalified(qualities, self.qualities.shape, self._pending)
+
+    def elites(self, n: int) -> dict[str, np.ndarray]:
+        """The result archive's ``n`` best elites by quality (fewer if it holds fewer):
+        ``genomes`` ``(m, d)``, ``qualities``, ``d_end``, ``ids``, ``measures``."""
+        data = self.result_archive.data()
+        order = np.argsort(-np.asarray(data["objective"]), kind="stable")[:n]
+        return {
+            "genomes": np.asarray(data["solution"])[order],
+            "qualities": np.asarray(data["objective"])[order],
+            "d_end": np.asarray(data["d_end"])[order],
+            "ids": np.asarray(data["genome_id"])[order],
+            "measures": np.asarray(data["measures"])[order],
+        }
+
+    @property
+    def filled_cells(self) -> int:
+        """Cells of the result archive's grid that hold an elite."""
+        return int(len(self.result_archive))

@@ -1,0 +1,104 @@
+"""Quality-diversity on pyribs behind the trial's ask/tell seam (search = "map-elites",
+"cma-mae", "local-competition"): reproducible, resumable and lockstep bit for bit, the
+final population from the elites, and what bad input gets."""
+
+import sys
+
+import numpy as np
+import pytest
+
+from prefevo.engine import current_engine
+from prefevo.errors import ConfigError
+from prefevo.extras import MissingExtraError
+from prefevo.run.lockstep import run_in_lockstep, run_trial
+from prefevo.run.trial import Trial
+from prefevo.search.afpo import AskTellError
+from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
+from test_trial import digest, small
+
+pytest.importorskip("ribs", reason="the quality-diversity searches need the extra qd")
+
+
+def qd(search, variant="fs", **overrides):
+    return small(variant, **{"search": search, "generations": 6, "population": 8, **overrides})
+
+
+@pytest.mark.parametrize("search", QD_SEARCHES)
+@pytest.mark.bit_exact
+def test_a_qd_trial_repeats_and_resumes_bit_for_bit(search):
+    config = qd(search, checkpoint_every=3)
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert digest(whole) == digest(run_trial(config))
+    assert digest(run_trial(config, resume_from=checkpoints[3])) == digest(whole)
+    assert whole.records[-1].evaluations == 6 * 8  # a batch of 8 a generation
+
+
+@pytest.mark.parametrize("search", QD_SEARCHES)
+def test_the_final_population_is_the_best_elites_by_quality(search):
+    trial = Trial(qd(search))
+    for _ in range(6):
+        trial.step()
+    result = trial.result()
+    assert 1 <= len(result.final_ids) <= 8
+    assert np.all(np.diff(result.final_qualities) <= 0)  # best first
+    assert set(result.final_ids) <= set(range(6 * 8))  # genomes the trial evaluated
+    # the record's best dEnd is the final population's, from which the final robot comes
+    assert result.records[-1].best_d_end == result.best_d_end
+    assert trial.search.filled_cells >= 1
+
+
+def test_map_elites_starts_from_the_population_afpo_starts_from():
+    afpo, elites = Trial(small("fs")), Trial(qd("map-elites"))
+    assert np.array_equal(afpo.ask(), elites.ask())
+
+
+@pytest.mark.bit_exact
+def test_qd_trials_in_lockstep_are_the_trials_alone():
+    configs = [qd("map-elites", seed=1), qd("cma-mae", seed=2), qd("local-competition", seed=3)]
+    trials = [Trial(c) for c in configs]
+    run_in_lockstep(trials)
+    assert [digest(t.result()) for t in trials] == [digest(run_trial(c)) for c in configs]
+
+
+def test_a_user_steers_a_qd_search():
+    result = run_trial(qd("map-elites", "fs-ppl", user_model="oracle", generations=7))
+    assert len(result.preferences) >= 1
+
+
+def test_ask_and_tell_out_of_order_are_refused():
+    config = QDConfig("map-elites", ((-1.0, 1.0), (-1.0, 1.0)), population=4)
+    search = QualityDiversity(config, np.random.default_rng(0), np.zeros((4, 3)))
+    with pytest.raises(AskTellError, match="without calling ask"):
+        search.tell(np.zeros(4), np.zeros((4, 2)), np.zeros(4))
+    search.ask()
+    with pytest.raises(AskTellError, match="twice"):
+        search.ask()
+    with pytest.raises(ValueError, match="measures"):
+        search.tell(np.zeros(4), np.zeros((4, 3)), np.zeros(4))
+
+
+@pytest.mark.parametrize(
+    "overrides, says",
+    [
+        ({"search": "map-elite"}, "search"),
+        ({"search": "map-elites", "qd": {"cells": [0, 20]}}, "qd.cells"),
+        ({"search": "cma-mae", "qd": {"learning_rate": 2.0}}, "qd.learning_rate"),
+        ({"search": "local-competition", "qd": {"k": 0}}, "qd.k"),
+        ({"search": "map-elites", "qd": {"grid": 3}}, "qd.grid"),
+    ],
+)
+def test_bad_qd_settings_get_one_line_each(overrides, says):
+    with pytest.raises(ConfigError, match=says):
+        small("fs", **overrides)
+
+
+def test_without_ribs_the_error_names_the_extra(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ribs.archives", None)  # import fails
+    with pytest.raises(MissingExtraError, match=r"prefevo\[qd\]"):
+        Trial(qd("map-elites"))
+
+
+def test_the_engine_names_the_searches_libraries():
+    engine = current_engine()
+    assert engine["ribs"] not in ("absent", "unknown") and engine["cma"] != "absent"
