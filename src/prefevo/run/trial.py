@@ -20,42 +20,39 @@ from __future__ import annotations
 import copy
 import pickle
 import time
-from functools import partial
 from typing import Any
 
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.robot.controller import random_genomes
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.run import checkpoints
-from prefevo.run.objectives import PAPER_OBJECTIVES, TrialObjectives, min_replaced
+from prefevo.run.objectives import PAPER_OBJECTIVES, TrialObjectives
 from prefevo.run.trial_result import TrialResult
+from prefevo.run.trial_setup import (
+    Search,
+    final_population,
+    make_search,
+    make_surrogate,
+    make_user_model,
+)
 from prefevo.run.trial_state import (
     FreshStarts,
     PopulationBehaviors,
     ShownPolicies,
-    fs_ppl_quality,
 )
-from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.run.trial_user import TrialUser
+from prefevo.search.afpo import AgeFitnessPareto
 from prefevo.search.arena import ArenaGrid, Coverage
-from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
-from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
+from prefevo.search.quality_diversity import QualityDiversity
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
-from prefevo.users.ensemble import EnsembleUserModel
-from prefevo.users.gp import GaussianProcessUserModel
-from prefevo.users.model import ORACLE, UserModel, UserModelConfig, features
 from prefevo.users.oracle import OracleModel
-from prefevo.users.preferences import PreferenceMatrix, pairs_for_new_policy
+from prefevo.users.preferences import PreferenceMatrix
 from prefevo.users.query import (
-    HighestPredictedScore,
     QueryByCommittee,
-    RandomUnseen,
-    UncertainAmongBest,
 )
-from prefevo.users.registry import LearnedModel, learned_model
-from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
+from prefevo.users.registry import LearnedModel
 from prefevo.variants import Variant, trial_variant
 
 CHECKPOINT_FORMAT = 1
@@ -74,8 +71,8 @@ def trial_streams(seed: int) -> list[np.random.SeedSequence]:
     return np.random.SeedSequence(seed).spawn(5)
 
 
-class Trial:
-    """A running trial; see the module docstring."""
+class Trial(TrialUser):
+    """A running trial; see the module docstring (its user's side: TrialUser)."""
 
     def __init__(self, config: TrialConfig, user: User | None = None, threads: int = 1) -> None:
         self.config = config
@@ -85,41 +82,7 @@ class Trial:
         search_rng, user_rng, query_rng = (np.random.default_rng(s) for s in seeds[:3])
         model_seed = int(seeds[3].generate_state(1)[0])
         committee_seeds = seeds[4].generate_state(config.committee_size)
-        self.search: AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity
-        if config.search in QD_SEARCHES:
-            first = random_genomes(search_rng, config.population, config.robot.n_weights)
-            self.search = QualityDiversity(
-                QDConfig(
-                    config.search,
-                    config.task.arena(),
-                    config.population,
-                    cells=(config.qd.cells[0], config.qd.cells[1]),
-                    sigma=config.qd.sigma,
-                    learning_rate=config.qd.learning_rate,
-                    k=config.qd.k,
-                    novelty_threshold=config.qd.novelty_threshold,
-                ),
-                search_rng,
-                first,
-            )
-        elif config.search == "cma-es":
-            self.search = CovarianceMatrixAdaptation(
-                CMAConfig(config.population, config.cma_sigma),
-                search_rng,
-                config.robot.n_weights,
-            )
-        else:
-            self.search = AgeFitnessPareto(
-                SearchConfig(
-                    config.population,
-                    config.mutation_rate,
-                    config.mutation_sigma,
-                    objectives=len(config.objectives),
-                    min_replaced=min_replaced(config),
-                ),
-                search_rng,
-                partial(random_genomes, n_weights=config.robot.n_weights),
-            )
+        self.search: Search = make_search(config, search_rng)
         self._query_rng = query_rng
         self.objectives: TrialObjectives | None = (
             None if tuple(config.objectives) == PAPER_OBJECTIVES else TrialObjectives(config)
@@ -155,34 +118,11 @@ class Trial:
             if user is not None:
                 raise ValueError("the fs variant takes no user")
             return
-        if config.user_model == ORACLE:
-            assert self.variant.surrogate_rule is not None
-            self.model = OracleModel(
-                self.variant.surrogate_rule, config.oracle_noise, model_seed, config.oracle_reads
-            )
-        else:
-            model_config = UserModelConfig(
-                condition=config.user_model,
-                hidden=config.hidden,
-                learning_rate=config.learning_rate,
-                standardize=config.standardize_inputs,
-            )
-            learner = learned_model(model_config, model_seed)
-            self.model = learner
-            if config.query_strategy == "committee":
-                members = [learned_model(model_config, int(s)) for s in committee_seeds[1:]]
-                self.committee = QueryByCommittee(learner, members)
+        self.model, self.committee = make_user_model(
+            config, self.variant, model_seed, committee_seeds
+        )
         if user is None:
-            assert self.variant.surrogate_rule is not None
-            user = SurrogateUser(
-                self.variant.surrogate_rule,
-                SurrogateConfig(config.noise, config.latency, config.fatigue),
-                user_rng,
-                stop_above_y=config.task.cleared_y
-                if self.variant.user_stops_past_barrier
-                else None,
-                passes_needed=config.stop_after_passes,
-            )
+            user = make_surrogate(config, self.variant, user_rng)
         self.user = user
 
     # --- the loop ---------------------------------------------------------------------
@@ -310,34 +250,14 @@ class Trial:
 
     def _best_d_end(self) -> tuple[float, int]:
         """The smallest dEnd among the candidates for the trial's final robot, and its
-        genome's id: the population's, or a quality-diversity search's best elites."""
-        if isinstance(self.search, QualityDiversity):
-            pool = self.search.elites(self.config.population)
-            best = int(np.argmin(pool["d_end"]))
-            return float(pool["d_end"][best]), int(pool["ids"][best])
-        best = int(np.argmin(self.population.d_end))
-        return float(self.population.d_end[best]), int(self.search.ids[best])
+        genome's id (prefevo.run.trial_setup.final_population)."""
+        final = self.final_population()
+        best = int(np.argmin(final["d_end"]))
+        return float(final["d_end"][best]), int(final["ids"][best])
 
     def final_population(self) -> dict[str, np.ndarray]:
-        """The trial's final population: its search's members, or a quality-diversity
-        search's ``population`` best elites by quality (from which the final robot is,
-        as for every trial, the one nearest the light: TrialResult.final_best_genome)."""
-        if isinstance(self.search, QualityDiversity):
-            pool = self.search.elites(self.config.population)
-            return {
-                "genomes": pool["genomes"],
-                "ages": np.ones(len(pool["ids"]), dtype=np.int64),
-                "qualities": pool["qualities"],
-                "ids": pool["ids"],
-                "d_end": pool["d_end"],
-            }
-        return {
-            "genomes": self.search.genomes.copy(),
-            "ages": self.search.ages.copy(),
-            "qualities": self.search.qualities.copy(),
-            "ids": self.search.ids.copy(),
-            "d_end": self.population.d_end.copy(),
-        }
+        """The trial's final population (prefevo.run.trial_setup.final_population)."""
+        return final_population(self.search, self.population, self.config.population)
 
     def forget_ask(self) -> None:
         """Drop the genomes :meth:`ask` gave without telling their behaviours (their
@@ -357,185 +277,6 @@ class Trial:
         )
         spent = (time.process_time() - cpu, time.perf_counter() - wall)
         return self.tell(behaviors, spent)
-
-    @property
-    def user_answering(self) -> bool:
-        """Whether the user still answers: stopped neither by its own rule nor by the
-        trial's fixed budget (``stop_at_generation``)."""
-        return bool(self.user is not None and self.user.active and self.user_stopped_at is None)
-
-    def _stop_at_budget(self, generation: int) -> bool:
-        """``stop_at_generation``: FS-PPL's user stops at that generation, whatever it
-        saw. Whether it stopped now."""
-        at = getattr(self.config, "stop_at_generation", None)  # configs pickled before it
-        if at is None or not self.variant.user_stops_past_barrier or generation < at:
-            return False
-        if not self.user_answering:
-            return False
-        self.user_stopped_at = generation
-        return True
-
-    def _observe(self, max_y: np.ndarray, generation: int) -> None:
-        assert self.user is not None
-        if self.user_stopped_at is not None and self.user.active:
-            return  # the budget stopped it: what it would have seen no longer counts
-        was_active = self.user.active
-        self.user.observe(max_y)
-        if was_active and not self.user.active:
-            self.user_stopped_at = generation
-
-    def _features(self, behaviors: Behaviors) -> np.ndarray:
-        assert self.variant.model_inputs is not None
-        return features(behaviors, self.variant.model_inputs, self.config.user_model)
-
-    @property
-    def seen(self) -> PopulationBehaviors:
-        """The population as the user sees it: what quality sees, or under fresh starts
-        each member's latest evaluation's first run (a person watches one walk)."""
-        return self.population if self.fresh is None else self.fresh.first_runs
-
-    def _qualities(self) -> tuple[np.ndarray, np.ndarray | None]:
-        fitness = self.population.fitness
-        if self.model is None:
-            return fitness.copy(), None
-        # the model scores what the user would be shown, or (fresh_score = "estimate")
-        # the member's estimate over its runs, as fitness does (tasks pickled before
-        # fresh_score: the shown run)
-        by_estimate = getattr(self.config.task, "fresh_score", "shown") == "estimate"
-        scores = self._predict((self.population if by_estimate else self.seen).as_behaviors())
-        if self.variant.uses_fitness:
-            handover = self._handover_score() if self.config.combine == "handover" else None
-            quality = fs_ppl_quality(
-                fitness,
-                scores,
-                self.config.combine,
-                handover,
-                user_stopped=self.user_stopped_at is not None,
-            )
-            return quality, scores
-        return scores, scores
-
-    def _handover_score(self) -> float | None:
-        """s* of ``combine = "handover"``: once the user has stopped, the model's highest
-        score of the shown policies that got past the barrier (of every shown policy
-        where none did, as the ``any`` stop rule allows); None while the user answers.
-        The model no longer changes then, so s* does not either."""
-        if self.user_stopped_at is None or not self.shown.policies:
-            return None
-        rows = self.shown.past(self.config.task.cleared_y) or list(range(len(self.shown.ids)))
-        shown = self.shown.policies
-        if isinstance(self.model, OracleModel):
-            scores = self.model.predict(
-                np.array([shown[i].d_edge for i in rows]), np.array([shown[i].d_end for i in rows])
-            )
-        else:
-            scores = self._model().predict(np.array([self.shown.inputs[i] for i in rows]))
-        best = float(np.clip(scores, 0.0, 1.0).max())
-        return best if best > 0.0 else None  # a model scoring them all 0 hands nothing over
-
-    def _predict(self, behaviors: Behaviors) -> np.ndarray:
-        """The user model's score of each policy (the oracle reads what the robots did)."""
-        if isinstance(self.model, OracleModel):
-            return self.model.predict(behaviors.d_edge, behaviors.d_end)
-        return self._model().predict(self._features(behaviors))
-
-    # --- queries (section 2.2) --------------------------------------------------------
-
-    def _show(self, slot: int) -> int:
-        """Show the member in ``slot`` to the user: a new row of P."""
-        key, genome = int(self.search.ids[slot]), self.search.genomes[slot]
-        inputs = self._features(self.seen.as_behaviors().take([slot]))[0]
-        start = None if self.fresh is None else self.fresh.shown_start(slot)
-        self.shown.add(self.seen.policy(slot, key, genome, start), inputs)
-        return self.preferences.add(key)
-
-    def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
-        if self.config.stop_rule == "shown":
-            # the user has now watched both robots of the pair: one look at each robot
-            # watched for the first time, in the order shown (a streak counts robots)
-            earlier = self.preferences.history[:-1]  # the pair just answered is the last
-            watched = {row for p in earlier for row in (p.first, p.second)}
-            for row in sorted({first_row, second_row} - watched):
-                self._observe(np.array([self.shown.policies[row].max_y]), generation)
-                if self.user_stopped_at is not None:
-                    return
-
-    def _train(self, iterations: int, rows: int) -> None:
-        """Backpropagation on the first ``rows`` shown policies and their scores c."""
-        assert self.model is not None
-        if rows < 2 or iterations < 1:
-            return  # one policy has no rank yet
-        # eq. 4 over the first rows alone: while the user considers a pair, the policy
-        # just shown has no answer yet and no rank
-        c = self.preferences.scores(rows)
-        if isinstance(self.model, OracleModel):  # a perfect fit at once, however long
-            shown = self.shown.policies[:rows]
-            self.model.fit(
-                np.array([p.d_edge for p in shown]), np.array([p.d_end for p in shown]), c
-            )
-            return
-        x = np.array(self.shown.inputs[:rows])
-        self.model.train(x, c, iterations)
-        if self.committee is not None:
-            self.committee.train(x, c, iterations)
-
-    def _ask(self, first_row: int, second_row: int, generation: int, trained_rows: int) -> None:
-        assert self.user is not None
-        if not self.user_answering:
-            return  # the user stopped answering during this round
-        pending = self.user.request(self.shown.policies[first_row], self.shown.policies[second_row])
-        trained = 0
-        while (answer := pending.poll(trained)) is None:
-            # the model trains while the user considers the pair (section 2.2.1)
-            self._train(self.config.train_burst, trained_rows)
-            trained = self.config.train_burst
-        self.preferences.record(first_row, second_row, answer, generation)
-        self._after_answer(first_row, second_row, generation)
-
-    def _query_round(self, generation: int) -> None:
-        if len(self.preferences) == 0:
-            self._fit_scaling()
-            # Section 2.2: two policies chosen at random are shown first.
-            first, second = self._query_rng.choice(self.config.population, 2, replace=False)
-            a, b = self._show(int(first)), self._show(int(second))
-            self._ask(a, b, generation, trained_rows=0)
-        else:
-            shown = set(self.shown.ids)
-            unseen = np.array([int(i) not in shown for i in self.search.ids])
-            if not unseen.any():
-                return  # every member was shown already: nothing new to ask
-            if self.committee is not None:
-                inputs = self._features(self.seen.as_behaviors())
-                new_row = self._show(self.committee.choose(inputs, unseen))
-            elif self.config.query_strategy == "random":
-                new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
-            elif self.config.query_strategy == "uncertain-best":
-                # (the config's: a model that knows its uncertainty)
-                assert isinstance(self.model, (GaussianProcessUserModel, EnsembleUserModel))
-                inputs = self._features(self.seen.as_behaviors())
-                predicted, std = self.model.predict(inputs), self.model.predict_std(inputs)
-                new_row = self._show(UncertainAmongBest.pick(predicted, std, unseen))
-            else:
-                predicted = self._predict(self.seen.as_behaviors())
-                new_row = self._show(HighestPredictedScore.pick(predicted, unseen))
-            pairs = pairs_for_new_policy(
-                new_row, self.config.comparisons_per_policy, self._query_rng
-            )
-            for earlier, new in pairs:
-                self._ask(earlier, new, generation, trained_rows=new_row)
-        # c is recomputed now that P is complete; train on it before evolving on.
-        self._train(self.config.train_after_round, len(self.preferences))
-
-    def _fit_scaling(self) -> None:
-        if isinstance(self.model, OracleModel):
-            return  # reads dEdge and dEnd, not the sensors
-        inputs = self._features(self.seen.as_behaviors())
-        for model in [self._model(), *(self.committee.members if self.committee else [])]:
-            model.fit_scaling(inputs)
-
-    def _model(self) -> LearnedModel:
-        assert isinstance(self.model, (UserModel, GaussianProcessUserModel, EnsembleUserModel))
-        return self.model
 
     # --- results and checkpoints ------------------------------------------------------
 

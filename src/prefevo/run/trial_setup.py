@@ -1,0 +1,131 @@
+"""What a trial is made of, from its config: its search, its user model (and committee),
+its surrogate user, and which of its members are its final population.
+
+:class:`prefevo.run.trial.Trial` builds these once, in this order, from the streams of
+its one seed; kept here so that the trial's module holds its loop.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import numpy as np
+
+from prefevo.config import TrialConfig
+from prefevo.robot.controller import random_genomes
+from prefevo.run.objectives import min_replaced
+from prefevo.run.trial_state import PopulationBehaviors
+from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
+from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
+from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
+from prefevo.users.model import ORACLE, UserModelConfig
+from prefevo.users.oracle import OracleModel
+from prefevo.users.query import QueryByCommittee
+from prefevo.users.registry import LearnedModel, learned_model
+from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
+from prefevo.variants import Variant
+
+Search = AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity
+"""Every search behind the trial's ask/tell seam."""
+
+
+def make_search(config: TrialConfig, search_rng: np.random.Generator) -> Search:
+    """The search ``config.search`` names, drawing from the trial's search stream."""
+    if config.search in QD_SEARCHES:
+        # the population AFPO starts from is the first batch (drawn before the archives'
+        # seeds, from the same stream)
+        first = random_genomes(search_rng, config.population, config.robot.n_weights)
+        settings = config.qd
+        return QualityDiversity(
+            QDConfig(
+                config.search,
+                config.task.arena(),
+                config.population,
+                cells=(settings.cells[0], settings.cells[1]),
+                sigma=settings.sigma,
+                learning_rate=settings.learning_rate,
+                k=settings.k,
+                novelty_threshold=settings.novelty_threshold,
+            ),
+            search_rng,
+            first,
+        )
+    if config.search == "cma-es":
+        return CovarianceMatrixAdaptation(
+            CMAConfig(config.population, config.cma_sigma), search_rng, config.robot.n_weights
+        )
+    return AgeFitnessPareto(
+        SearchConfig(
+            config.population,
+            config.mutation_rate,
+            config.mutation_sigma,
+            objectives=len(config.objectives),
+            min_replaced=min_replaced(config),
+        ),
+        search_rng,
+        partial(random_genomes, n_weights=config.robot.n_weights),
+    )
+
+
+def make_user_model(
+    config: TrialConfig, variant: Variant, model_seed: int, committee_seeds: np.ndarray
+) -> tuple[LearnedModel | OracleModel | None, QueryByCommittee | None]:
+    """The user model (None for a variant without a user) and, with the committee query
+    strategy, its committee."""
+    if not variant.uses_user:
+        return None, None
+    if config.user_model == ORACLE:
+        assert variant.surrogate_rule is not None
+        oracle = OracleModel(
+            variant.surrogate_rule, config.oracle_noise, model_seed, config.oracle_reads
+        )
+        return oracle, None
+    model_config = UserModelConfig(
+        condition=config.user_model,
+        hidden=config.hidden,
+        learning_rate=config.learning_rate,
+        standardize=config.standardize_inputs,
+    )
+    learner = learned_model(model_config, model_seed)
+    if config.query_strategy != "committee":
+        return learner, None
+    members = [learned_model(model_config, int(s)) for s in committee_seeds[1:]]
+    return learner, QueryByCommittee(learner, members)
+
+
+def make_surrogate(
+    config: TrialConfig, variant: Variant, user_rng: np.random.Generator
+) -> SurrogateUser:
+    """The surrogate user of the variant (eq. 5 or eq. 8), where no person answers."""
+    assert variant.surrogate_rule is not None
+    return SurrogateUser(
+        variant.surrogate_rule,
+        SurrogateConfig(config.noise, config.latency, config.fatigue),
+        user_rng,
+        stop_above_y=config.task.cleared_y if variant.user_stops_past_barrier else None,
+        passes_needed=config.stop_after_passes,
+    )
+
+
+def final_population(
+    search: Search, population: PopulationBehaviors, size: int
+) -> dict[str, np.ndarray]:
+    """The trial's final population: its search's members with their dEnds, or a
+    quality-diversity search's ``size`` best elites by quality. The final robot is, as
+    for every trial, the one of them nearest the light (TrialResult.final_best_genome)."""
+    if isinstance(search, QualityDiversity):
+        pool = search.elites(size)
+        return {
+            "genomes": pool["genomes"],
+            "ages": np.ones(len(pool["ids"]), dtype=np.int64),
+            "qualities": pool["qualities"],
+            "ids": pool["ids"],
+            "d_end": pool["d_end"],
+        }
+    return {
+        "genomes": search.genomes.copy(),
+        "ages": search.ages.copy(),
+        "qualities": search.qualities.copy(),
+        "ids": search.ids.copy(),
+        "d_end": population.d_end.copy(),
+    }
