@@ -14,13 +14,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_data import (
-    ORACLE,
-    VARIANT_LABELS,
-    ExperimentData,
-    report_numbers,
-)
+from prefevo.analysis.experiment_cells import VARIANT_LABELS, ExperimentData
 from prefevo.analysis.report import RenderedReport, write_document
+from prefevo.analysis.report_json import report_numbers
+from prefevo.vocabulary import ORACLE
 
 STUDY_ORDER = ("fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle")
 

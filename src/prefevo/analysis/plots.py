@@ -24,12 +24,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.experiment_data import (
-    CONDITION_TITLES,
-    ExperimentData,
-    held_out_view,
-    load,
-)
+from prefevo.analysis.experiment_cells import CONDITION_TITLES, ExperimentData, held_out_view
+from prefevo.analysis.experiment_data import load
 from prefevo.analysis.stats import curve_band
 from prefevo.extras import optional_import
 

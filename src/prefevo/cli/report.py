@@ -198,8 +198,9 @@ def _report_json(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from prefevo.analysis.experiment_data import engine_counts, engines_sentence, resolve_experiment
+    from prefevo.analysis.experiment_data import resolve_experiment
     from prefevo.analysis.export import export_tables
+    from prefevo.analysis.trial_engines import engine_counts, engines_sentence
 
     with open_read_only(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)
