@@ -158,7 +158,37 @@ def _cases() -> list[tuple[str, list[str]]]:
         ],
     }
     cases += list(inputs.items())
+    trial = ["trial", "--variant", "fs", "--seed", "1", "--out", "new.db"]
+    searches = {  # the peers' settings (issue 43): searches, objectives, descriptors, grids
+        "trial --search unknown": [*trial, "--search", "nope"],
+        "trial --objectives unknown": [*trial, "--objectives", "quality,wings"],
+        "trial --objectives twice": [*trial, "--objectives", "novelty,novelty"],
+        "trial --objectives user without a user": [*trial, "--objectives", "user"],
+        "trial --objectives with a QD search": [
+            *[*trial, "--search", "map-elites", "--objectives", "fitness,novelty"]
+        ],
+        "trial --evaluations 0": [*trial, "--evaluations", "0"],
+        **{
+            f"experiment with {name}": ["experiment", f"{name}.toml", "--out", "new.db"]
+            for name in BAD_SEARCH_TRIALS
+        },
+    }
+    cases += list(searches.items())
     return cases
+
+
+# experiment files whose [trial] table sets the peers' searches wrongly
+BAD_SEARCH_TRIALS = {
+    "an-unknown-search": 'search = "nsga"',
+    "an-unknown-objective": 'objectives = ["age"]',
+    "an-unknown-descriptor": 'objectives = ["novelty"]\nnovelty = { descriptor = "heading" }',
+    "novelty-k-0": 'objectives = ["novelty"]\nnovelty = { k = 0 }',
+    "novelty-settings-without-novelty": "novelty = { k = 5 }",
+    "qd-k-0": 'search = "local-competition"\nqd = { k = 0 }',
+    "a-grid-finer-than-the-arena": 'search = "map-elites"\nqd = { cells = [500, 20] }',
+    "a-grid-of-one-axis": 'search = "map-elites"\nqd = { cells = [20] }',
+    "qd-settings-without-qd": "qd = { cells = [10, 10] }",
+}
 
 
 CASES = _cases()
@@ -201,6 +231,10 @@ def files(tmp_path_factory) -> Path:
     os.chmod(root / "readonly.db", 0o444)
     np.save(root / "objects.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
     np.save(root / "short.npy", np.zeros(39))
+    for name, trial in BAD_SEARCH_TRIALS.items():
+        (root / f"{name}.toml").write_text(
+            f'name = "bad"\nworld = "v2"\nvariants = ["fs"]\ntrials = 1\n[trial]\n{trial}\n'
+        )
     return root
 
 

@@ -145,6 +145,7 @@ def test_the_half_and_end_descriptor_reads_four_numbers():
         ({"min_replaced": 8}, "below the population"),
         ({"novelty": {"k": 0}}, "novelty.k"),
         ({"novelty": {"descriptor": "start"}}, "novelty.descriptor"),
+        ({"novelty": {"k": 5}}, "need 'novelty' in objectives"),
         ({"evaluations": 0}, "evaluations"),
     ],
 )

@@ -2,18 +2,22 @@
 "cma-mae", "local-competition"): reproducible, resumable and lockstep bit for bit, the
 final population from the elites, and what bad input gets."""
 
+import importlib.util
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from prefevo.cli import main
 from prefevo.engine import current_engine
 from prefevo.errors import ConfigError
 from prefevo.extras import MissingExtraError
 from prefevo.run.lockstep import run_in_lockstep, run_trial
 from prefevo.run.trial import Trial
 from prefevo.search.afpo import AskTellError
-from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
+from prefevo.search.quality_diversity import QDConfig, QualityDiversity
+from prefevo.vocabulary import QD_SEARCHES
 from test_trial import digest, small
 
 pytest.importorskip("ribs", reason="the quality-diversity searches need the extra qd")
@@ -86,6 +90,8 @@ def test_ask_and_tell_out_of_order_are_refused():
         ({"search": "cma-mae", "qd": {"learning_rate": 2.0}}, "qd.learning_rate"),
         ({"search": "local-competition", "qd": {"k": 0}}, "qd.k"),
         ({"search": "map-elites", "qd": {"grid": 3}}, "qd.grid"),
+        ({"search": "map-elites", "qd": {"cells": [20, 500]}}, r"do not fit the arena"),
+        ({"qd": {"cells": [10, 10]}}, "need a quality-diversity search"),
     ],
 )
 def test_bad_qd_settings_get_one_line_each(overrides, says):
@@ -97,6 +103,32 @@ def test_without_ribs_the_error_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "ribs.archives", None)  # import fails
     with pytest.raises(MissingExtraError, match=r"prefevo\[qd\]"):
         Trial(qd("map-elites"))
+
+
+@pytest.mark.parametrize("command", ["trial", "experiment"])
+def test_without_ribs_the_command_says_so_and_writes_nothing(
+    command, monkeypatch, tmp_path, capsys
+):
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "ribs" else real_find_spec(name, *a),
+    )
+    monkeypatch.chdir(tmp_path)
+    if command == "trial":
+        argv = ["trial", "--variant", "fs", "--seed", "1", "--search", "cma-mae", "--out", "t.db"]
+    else:
+        Path("qd.toml").write_text(
+            'name = "qd"\nvariants = ["fs"]\ntrials = 1\n[trial]\nsearch = "map-elites"\n'
+        )
+        argv = ["experiment", "qd.toml", "--out", "t.db"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install 'prefevo[qd]'" in err[0], err
+    assert sorted(path.name for path in tmp_path.iterdir()) == sorted(
+        ["qd.toml"] if command == "experiment" else []
+    )
 
 
 def test_the_engine_names_the_searches_libraries():

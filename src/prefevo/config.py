@@ -7,6 +7,7 @@ Built once at the edge (CLI flags, TOML files, HTTP bodies) with
 from __future__ import annotations
 
 import json
+import math
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -24,12 +25,14 @@ from prefevo.errors import ConfigError, format_validation_error
 from prefevo.robot.parameters import RobotParameters
 from prefevo.task import Task
 from prefevo.vocabulary import (
+    QD_SEARCHES,
     UNCERTAIN_CONDITIONS,
     Combine,
     Condition,
     Descriptor,
     Objective,
     Rule,
+    SearchName,
     StopRule,
     Strategy,
     VariantName,
@@ -59,6 +62,12 @@ class NoveltySettings(BaseModel):
     raise_above: Annotated[int, Field(ge=0, le=1_000_000)] = 4
     """More additions than this in one generation raise the threshold."""
     raise_by: Annotated[float, Field(ge=1.0, le=100.0, allow_inf_nan=False)] = 1.2
+
+
+MIN_CELL_SIDE = 0.1
+"""The finest grid cell over the arena, in metres: on v2's 13.2 m x 10.8 m arena, cells
+of 0.1 m are already 14,256, twice the peers' 7,000 runs a trial; a finer map than that
+measures the budget, not the search."""
 
 
 class QualityDiversitySettings(BaseModel):
@@ -106,7 +115,7 @@ class TrialConfig(BaseModel):
     searches that run different numbers a generation (docs/measurements/peers.md):
     AFPO with more objectives replaces fewer members, a quality-diversity batch is
     fixed. Counted as the ``evaluations`` of the trial's records."""
-    search: Literal["afpo", "cma-es", "map-elites", "cma-mae", "local-competition"] = "afpo"
+    search: SearchName = "afpo"
     """The search: the paper's Age-Fitness Pareto Optimization, or, beyond the paper,
     CMA-ES (prefevo.search.cmaes, extra ``search``) with the same qualities, users and
     query schedule; its population is the distribution's mean and ``population - 1``
@@ -251,6 +260,25 @@ class TrialConfig(BaseModel):
             raise ValueError(
                 f"objectives = {list(self.objectives)} need search = 'afpo' "
                 f"({self.search!r} takes the variant's one quality)"
+            )
+        if self.novelty != NoveltySettings() and "novelty" not in self.objectives:
+            raise ValueError("novelty settings need 'novelty' in objectives: they set nothing else")
+        if self.qd != QualityDiversitySettings() and self.search not in QD_SEARCHES:
+            raise ValueError(
+                f"qd settings need a quality-diversity search ({', '.join(QD_SEARCHES)}), "
+                f"not search = {self.search!r}"
+            )
+        (x_low, x_high), (y_low, y_high) = self.task.arena()
+        # the most cells of MIN_CELL_SIDE an axis holds (the epsilon: 13.2 / 0.1 is 131.99...)
+        widest = (
+            math.floor((x_high - x_low) / MIN_CELL_SIDE + 1e-9),
+            math.floor((y_high - y_low) / MIN_CELL_SIDE + 1e-9),
+        )
+        if self.qd.cells[0] > widest[0] or self.qd.cells[1] > widest[1]:
+            raise ValueError(
+                f"qd.cells = {list(self.qd.cells)} do not fit the arena "
+                f"({x_high - x_low:.1f} m x {y_high - y_low:.1f} m): cells of at least "
+                f"{MIN_CELL_SIDE} m make at most [{widest[0]}, {widest[1]}]"
             )
         if self.min_replaced is not None and self.min_replaced >= self.population:
             raise ValueError(

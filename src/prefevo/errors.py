@@ -23,7 +23,10 @@ class UsageError(Exception):
 
 
 def format_validation_error(error: ValidationError, prefix: str = "") -> list[str]:
-    """One line per pydantic error: ``prefix: field.path: message (got value)``."""
+    """One line per pydantic error: ``prefix: field.path: message (got value)``.
+
+    A check of the whole config (a model validator, at the top level) names the
+    fields it compares in its message; its input, the whole config, is left out."""
     lines = []
     for item in error.errors():
         where = ".".join(str(part) for part in item["loc"]) or "(top level)"
@@ -31,7 +34,8 @@ def format_validation_error(error: ValidationError, prefix: str = "") -> list[st
         if item["type"] == "extra_forbidden":
             message = "unknown field (check the spelling)"
         got = item.get("input")
-        shown = "" if item["type"] in ("missing", "extra_forbidden") else f" (got {got!r})"
+        quiet = item["type"] in ("missing", "extra_forbidden") or not item["loc"]
+        shown = "" if quiet else f" (got {got!r})"
         head = f"{prefix}: " if prefix else ""
         lines.append(f"{head}{where}: {message}{shown}")
     return lines

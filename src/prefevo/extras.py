@@ -8,6 +8,7 @@ the ``pip install`` line instead of an ImportError's traceback.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 from types import ModuleType
 
 
@@ -23,3 +24,12 @@ def optional_import(module: str, extra: str, purpose: str) -> ModuleType:
         raise MissingExtraError(
             f"{purpose} needs {module.split('.')[0]}: pip install 'prefevo[{extra}]'"
         ) from None
+
+
+def require(module: str, extra: str, purpose: str) -> None:
+    """Fail now, with :func:`optional_import`'s line, if ``module`` is not installed.
+
+    Checked before a command writes anything (a store, a trial), so that a missing
+    extra changes nothing; finding the module's spec does not import it."""
+    if importlib.util.find_spec(module) is None:
+        raise MissingExtraError(f"{purpose} needs {module}: pip install 'prefevo[{extra}]'")

@@ -60,6 +60,12 @@ StopRule = Literal["shown", "any"]
 STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
 """When FS-PPL's surrogate stops: a robot it was shown got past the barrier, or any."""
 
+SearchName = Literal["afpo", "cma-es", "map-elites", "cma-mae", "local-competition"]
+SEARCHES: tuple[SearchName, ...] = ("afpo", "cma-es", "map-elites", "cma-mae", "local-competition")
+"""The searches (TrialConfig.search): the paper's AFPO; CMA-ES (extra ``search``); the
+quality-diversity searches on pyribs (extra ``qd``, prefevo.search.quality_diversity)."""
+QD_SEARCHES: tuple[SearchName, ...] = ("map-elites", "cma-mae", "local-competition")
+
 Objective = Literal["quality", "fitness", "user", "novelty"]
 OBJECTIVES: tuple[Objective, ...] = ("quality", "fitness", "user", "novelty")
 """AFPO's quality objectives beside age (TrialConfig.objectives): the variant's quality

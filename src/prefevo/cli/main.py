@@ -49,7 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
 #: dependencies (web, plotting, symbolic regression) inside their handlers only.
 COMMAND_MODULES = (
     "prefevo.cli.simulate",  # simulate, bench
-    "prefevo.cli.run",  # trial, experiment, calibrate, demo
+    "prefevo.cli.run",  # trial, experiment, calibrate
+    "prefevo.cli.demo",  # demo
     "prefevo.cli.robustness",  # robustness
     "prefevo.cli.report",  # plot, report, export
     "prefevo.cli.explain",  # explain, show
@@ -66,6 +67,7 @@ def _version() -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from prefevo.extras import MissingExtraError
     from prefevo.store import StoreError
 
     parser = build_parser()
@@ -79,7 +81,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         for problem in error.problems:
             sys.stderr.write(f"prefevo {args.command}: error: {problem}\n")
         return EXIT_USAGE
-    except UsageError as error:
+    except (UsageError, MissingExtraError) as error:
         sys.stderr.write(f"prefevo {args.command}: error: {error}\n")
         return EXIT_USAGE
     except KeyboardInterrupt:

@@ -1,10 +1,10 @@
-"""The commands that run trials: ``trial``, ``experiment``, ``calibrate`` and ``demo``
-(registered by :mod:`prefevo.cli`).
+"""The commands that run trials: ``trial``, ``experiment`` and ``calibrate`` (registered
+by :mod:`prefevo.cli`; ``demo`` is :mod:`prefevo.cli.demo`).
 
 One trial alone (:func:`prefevo.run.lockstep.run_trial`) or stored in a results database
-(:mod:`prefevo.run.driver`), a grid of them on local workers or Dask, a calibration of a
-world, and the demo preset end to end. The engines are imported inside the
-handlers, so that ``prefevo --help`` stays fast.
+(:mod:`prefevo.run.driver`), a grid of them on local workers or Dask, and a calibration
+of a world. The engines are imported inside the handlers, so that ``prefevo --help``
+stays fast.
 """
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from prefevo.cli import main
 from prefevo.cli.argtypes import (
     add_engine_change_flag,
     add_world_options,
@@ -25,10 +24,12 @@ from prefevo.cli.argtypes import (
     world_fields,
 )
 from prefevo.errors import UsageError
-from prefevo.store.files import require_output_file, require_output_folder
+from prefevo.store.files import require_output_file
 from prefevo.vocabulary import (
     COMBINES,
     CONDITIONS,
+    OBJECTIVES,
+    SEARCHES,
     STOP_RULES,
     STRATEGIES,
     VARIANTS,
@@ -67,6 +68,8 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "query_interval",
         "cpu_seconds",
         "search",
+        "objectives",
+        "evaluations",
         "stop_after_passes",
         "stop_at_generation",
         "fs_ppl_prefers",
@@ -86,7 +89,10 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
 
 
 def cmd_trial(args: argparse.Namespace) -> int:
+    from prefevo.run.trial_setup import require_extras
+
     config = _trial_config_from_args(args)
+    require_extras(config)
     # opened (or refused) before the bar starts, not after the trial ran
     store = _open_results_store(args.out, args.allow_engine_change) if args.out else None
     progress = None
@@ -172,9 +178,12 @@ def _experiment_config(args: argparse.Namespace) -> Any:
 def cmd_experiment(args: argparse.Namespace) -> int:
     from prefevo.run.driver import ExperimentInterrupted, run_experiment
     from prefevo.run.experiment import grid
+    from prefevo.run.trial_setup import require_extras
     from prefevo.store import StoreError
 
     config = _experiment_config(args)
+    for trial in grid(config)[:1]:  # the grid's trials share their search
+        require_extras(trial.config)
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     workers = args.workers or _default_workers()
@@ -297,84 +306,6 @@ def _default_workers() -> int:
     return default_threads()
 
 
-DEMO_HELD_OUT_EVERY = 25
-"""Generations between the points of the live run's held-out curve."""
-
-
-def cmd_demo(args: argparse.Namespace) -> int:
-    """The committed study's report (seconds), then the demo preset run live (resumable),
-    on one page: the study first, the live run labelled as the machinery at work."""
-    import time
-
-    from prefevo.analysis.demo_page import DemoPart, premise_test, summary_lines, write_demo_page
-    from prefevo.analysis.report import render_report
-    from prefevo.cli.report import open_read_only, robust_count_bar
-
-    out = Path(args.out)
-    require_output_folder(out)
-    study = Path(args.study)
-    parts: list[DemoPart] = []
-    summaries: list[str] = []
-    if study.is_file():
-        print(f"demo, part 1: the committed study's report, from {study}", flush=True)
-        with open_read_only(str(study)) as store, robust_count_bar() as bar:
-            rendered = render_report(store, out / "study", page_dir=out, on_robust_progress=bar)
-        part = DemoPart(
-            f"the committed study ({study}, experiment {rendered.data.name})",
-            "the project's result, 20 trials per cell; see docs/findings.md for what it "
-            "means and docs/robustness.md for the robust count.",
-            rendered,
-        )
-        parts.append(part)
-        test = premise_test(rendered.data)
-        summaries += summary_lines(
-            part, "  " + (test + "; " if test else "") + "the result: see docs/findings.md"
-        )
-    else:
-        print(
-            f"demo: no committed study at {study} (run from the repository's root, or "
-            "give --study RESULTS.db): the page shows the live run only",
-            flush=True,
-        )
-    print("demo, part 2: a live run of the demo preset on this machine", flush=True)
-    db = out / "demo.db"
-    started = time.monotonic()
-    code = main(["experiment", "--preset", "demo", "--out", str(db)])
-    if code not in (0, 1):  # 1: some trial failed; the report shows which
-        return code
-    minutes = (time.monotonic() - started) / 60
-    from prefevo.analysis.held_out import StoreSaver
-
-    # the live run keeps its snapshots: its held-out curve, every 25 generations, is drawn
-    with StoreSaver(db) as saver, open_read_only(str(db)) as store, robust_count_bar() as bar:
-        live = render_report(
-            store,
-            out / "live",
-            page_dir=out,
-            on_robust_progress=bar,
-            compare_variants=False,
-            held_out={"every": DEMO_HELD_OUT_EVERY, "save": saver},
-        )
-    part = DemoPart(
-        "a live run on this machine",
-        f"the machinery at work (progress, the resumable store {db}, the report); "
-        "four trials per cell are too few to compare variants, so its tables leave out "
-        "the tests.",
-        live,
-    )
-    parts.append(part)
-    summaries += summary_lines(
-        part,
-        f"  {minutes:.1f} minutes here, store {db}; four replicates show the machinery, "
-        "not an effect",
-    )
-    _, page = write_demo_page(parts, out)
-    print(f"demo: report {page}")
-    for line in summaries:
-        print(line)
-    return code
-
-
 # --- parser ---------------------------------------------------------------------------
 
 
@@ -415,9 +346,14 @@ def register(commands: Any) -> None:
         choices=("edge", "edge_and_end"),
         help="FS-PPL user's criterion: eq. 8's edge (paper) or eq. 5's edge_and_end",
     )
+    trial.add_argument("--search", choices=SEARCHES, help="the search (default: the paper's afpo)")
     trial.add_argument(
-        "--search", choices=("afpo", "cma-es"), help="the search (default: the paper's afpo)"
+        "--objectives",
+        type=lambda text: text.split(","),
+        metavar="A,B",
+        help=f"AFPO's objectives beside age, of {', '.join(OBJECTIVES)} (default: quality)",
     )
+    trial.add_argument("--evaluations", type=int, help="also stop after this many runs")
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")
     trial.add_argument("--latency", type=int, help="surrogate: iterations per answer")
     trial.add_argument("--fatigue", type=float, help="surrogate: extra iterations per answer")
@@ -481,13 +417,3 @@ def register(commands: Any) -> None:
     calibrate.add_argument("--quiet", action="store_true", help="no progress bar")
     add_engine_change_flag(calibrate)
     calibrate.set_defaults(handler=cmd_calibrate)
-
-    demo = commands.add_parser("demo", help="a ten-minute experiment, its figures and report")
-    demo.add_argument("--out", default="demo", help="folder for the database and figures")
-    demo.add_argument(
-        "--study",
-        default="results/replication.db",
-        metavar="RESULTS.db",
-        help="the committed study whose report comes first (default: %(default)s)",
-    )
-    demo.set_defaults(handler=cmd_demo)

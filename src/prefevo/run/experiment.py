@@ -180,7 +180,15 @@ def experiment_from_dict(raw: Any, source: str = "experiment") -> ExperimentConf
         cell = variant if condition is None else f"{variant}, {condition}"
         try:
             trial_config(
-                {**config.trial, "variant": variant, "user_model": condition or "mlp"},
+                {
+                    **config.trial,
+                    "variant": variant,
+                    "user_model": condition or "mlp",
+                    # in the experiment's world: a setting may have to fit its task
+                    "world": config.world,
+                    "robot": config.world_robot.model_dump(),
+                    "task": config.world_task.model_dump(),
+                },
                 source=f"{source}: [trial] ({cell})",
             )
         except ConfigError as error:

@@ -12,21 +12,32 @@ from functools import partial
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.extras import require
 from prefevo.robot.controller import random_genomes
 from prefevo.run.objectives import min_replaced
 from prefevo.run.trial_state import PopulationBehaviors
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
-from prefevo.search.quality_diversity import QD_SEARCHES, QDConfig, QualityDiversity
+from prefevo.search.quality_diversity import QDConfig, QualityDiversity
 from prefevo.users.model import ORACLE, UserModelConfig
 from prefevo.users.oracle import OracleModel
 from prefevo.users.query import QueryByCommittee
 from prefevo.users.registry import LearnedModel, learned_model
 from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant
+from prefevo.vocabulary import QD_SEARCHES
 
 Search = AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity
 """Every search behind the trial's ask/tell seam."""
+
+
+def require_extras(config: TrialConfig) -> None:
+    """Fail (MissingExtraError, one line naming the extra) before anything is written
+    if the config's search needs a library that is not installed."""
+    if config.search == "cma-es":
+        require("cma", "search", "search = 'cma-es'")
+    elif config.search in QD_SEARCHES:
+        require("ribs", "qd", f"search = {config.search!r}")
 
 
 def make_search(config: TrialConfig, search_rng: np.random.Generator) -> Search:

@@ -37,8 +37,8 @@ import numpy as np
 from prefevo.extras import optional_import
 from prefevo.search.afpo import AskTellError, requalified
 from prefevo.search.arena import Bounds
+from prefevo.vocabulary import QD_SEARCHES
 
-QD_SEARCHES = ("map-elites", "cma-mae", "local-competition")
 """The quality-diversity searches (TrialConfig.search)."""
 
 
