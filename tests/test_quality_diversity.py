@@ -134,3 +134,80 @@ def test_without_ribs_the_command_says_so_and_writes_nothing(
 def test_the_engine_names_the_searches_libraries():
     engine = current_engine()
     assert engine["ribs"] not in ("absent", "unknown") and engine["cma"] != "absent"
+
+
+FRESH = {"steps": 100, "evaluation_starts": 2, "start_noise_deg": 2.0, "fresh_starts": True}
+
+
+def _map_elites(reevaluated):
+    config = QDConfig("map-elites", ((-1.0, 1.0), (-1.0, 1.0)), 4, cells=(2, 2))
+    config = QDConfig(**{**config.__dict__, "reevaluated": reevaluated})
+    return QualityDiversity(config, np.random.default_rng(0), np.eye(4))
+
+
+def test_a_reevaluated_archive_keeps_an_elites_latest_value_not_its_luckiest():
+    """Flageat and Cully's case: a lucky first run. The naive archive keeps it; the
+    re-run one keeps what the elite does now, and may lose its cell."""
+    for reevaluated, keeps in ((0, 0.9), (1, 0.2)):
+        search = _map_elites(reevaluated)
+        search.ask()  # the trial's own four genomes, then one elite in a cell
+        search.tell(np.array([0.9, 0.0, 0.0, 0.0]), np.full((4, 2), 0.5), np.ones(4))
+        batch = search.ask()
+        assert batch.shape == (4, 4)
+        if reevaluated:
+            assert np.array_equal(batch[-1], search.result_archive.data()["solution"][0])
+        # new genomes far from the elite's cell, and the elite's second run worse
+        measures = np.array([[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]])
+        search.tell(np.array([0.1, 0.1, 0.1, 0.2]), measures, np.ones(4))
+        elites = search.elites(4)
+        in_cell = elites["qualities"][np.all(elites["measures"] > 0, axis=1)]
+        assert in_cell.tolist() == [keeps], reevaluated
+
+
+def test_elites_are_rerun_longest_ago_first_in_turn():
+    search = _map_elites(2)
+    search.ask()
+    corners = np.array([[-0.5, -0.5], [-0.5, 0.5], [0.5, -0.5], [0.5, 0.5]])
+    search.tell(np.array([0.4, 0.3, 0.2, 0.1]), corners, np.ones(4))  # four cells, ids 0-3
+    genome_of = {int(i): g for i, g in zip(search.ids, search.genomes, strict=True)}
+    search.ask()
+    rerun = search.genomes[2:]
+    assert [np.array_equal(rerun[k], genome_of[k]) for k in (0, 1)] == [True, True]
+    search.tell(np.zeros(4) + 0.05, np.full((4, 2), 2.0), np.ones(4))  # newcomers clip to a corner
+    search.ask()
+    rerun = search.genomes[2:]
+    assert [np.array_equal(rerun[k], genome_of[k + 2]) for k in (0, 1)] == [True, True]
+
+
+@pytest.mark.bit_exact
+def test_a_reevaluated_map_elites_trial_repeats_and_resumes_bit_for_bit():
+    config = qd("map-elites", checkpoint_every=3, task=FRESH, qd={"reevaluated": 3})
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert digest(whole) == digest(run_trial(config))
+    assert digest(run_trial(config, resume_from=checkpoints[3])) == digest(whole)
+    naive = run_trial(qd("map-elites", task=FRESH))
+    assert digest(naive) != digest(whole)
+    assert whole.records[-1].evaluations == naive.records[-1].evaluations == 6 * 8 * 2
+
+
+@pytest.mark.parametrize(
+    "overrides, says",
+    [
+        ({"search": "cma-mae", "task": FRESH, "qd": {"reevaluated": 2}}, "map-elites"),
+        ({"search": "map-elites", "qd": {"reevaluated": 2}}, "fresh_starts"),
+        ({"search": "map-elites", "task": FRESH, "qd": {"reevaluated": 8}}, "below the population"),
+        ({"search": "map-elites", "task": FRESH, "qd": {"reevaluated": -1}}, "qd.reevaluated"),
+    ],
+)
+def test_bad_reevaluation_settings_get_one_line_each(overrides, says):
+    with pytest.raises(ConfigError, match=says):
+        small("fs", **overrides)
+
+
+def test_the_naive_archive_keeps_its_stored_form():
+    config = qd("map-elites")
+    assert "reevaluated" not in config.model_dump()["qd"]
+    assert (
+        qd("map-elites", task=FRESH, qd={"reevaluated": 2}).model_dump()["qd"]["reevaluated"] == 2
+    )

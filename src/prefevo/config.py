@@ -89,6 +89,9 @@ class QualityDiversitySettings(BaseModel):
     """Local competition's nearest neighbours."""
     novelty_threshold: PositiveFloat = 1.0
     """Local competition's archive threshold, in metres."""
+    reevaluated: Annotated[int, Field(ge=0, le=1_000_000)] = 0
+    """map-elites under fresh starts: elites run again each generation, of the batch's
+    ``population`` (0: the naive archive; prefevo.search.quality_diversity)."""
 
 
 class TrialConfig(BaseModel):
@@ -268,6 +271,17 @@ class TrialConfig(BaseModel):
                 f"qd settings need a quality-diversity search ({', '.join(QD_SEARCHES)}), "
                 f"not search = {self.search!r}"
             )
+        if self.qd.reevaluated:
+            if self.search != "map-elites" or not self.task.fresh_starts:
+                raise ValueError(
+                    "qd.reevaluated needs search = 'map-elites' and task.fresh_starts "
+                    "(from one start an elite runs the same again)"
+                )
+            if self.qd.reevaluated >= self.population:
+                raise ValueError(
+                    f"qd.reevaluated must be below the population ({self.population}), "
+                    f"got {self.qd.reevaluated}"
+                )
         (x_low, x_high), (y_low, y_high) = self.task.arena()
         # the most cells of MIN_CELL_SIDE an axis holds (the epsilon: 13.2 / 0.1 is 131.99...)
         widest = (
@@ -322,6 +336,8 @@ class TrialConfig(BaseModel):
             data.pop("novelty", None)
         if isinstance(data, dict) and data.get("search") in ("afpo", "cma-es"):
             data.pop("qd", None)  # the quality-diversity settings are unused
+        if isinstance(data, dict) and (data.get("qd") or {}).get("reevaluated") == 0:
+            del data["qd"]["reevaluated"]  # the same for the naive archive
         if isinstance(data, dict) and data.get("evaluations", 0) is None:
             del data["evaluations"]  # the same for a budget of generations alone
         if isinstance(data, dict) and data.get("min_replaced", 0) is None:

@@ -57,6 +57,7 @@ def make_search(config: TrialConfig, search_rng: np.random.Generator) -> Search:
                 learning_rate=settings.learning_rate,
                 k=settings.k,
                 novelty_threshold=settings.novelty_threshold,
+                reevaluated=settings.reevaluated,
             ),
             search_rng,
             first,

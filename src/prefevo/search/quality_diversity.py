@@ -62,6 +62,12 @@ class QDConfig:
     """Local competition's nearest neighbours."""
     novelty_threshold: float = 1.0
     """Local competition's archive threshold, in metres."""
+    reevaluated: int = 0
+    """map-elites only: elites run again each generation, in the batch's last slots
+    (0: the naive archive). Under noisy evaluation (fresh starts) an elite's quality is
+    one draw, and the archive keeps the luckiest (Flageat and Cully 2023); re-run on
+    the generation's starts, an elite is kept at its latest value, and may lose its
+    cell or move to another. The elites run longest ago go first, in turn."""
 
     def __post_init__(self) -> None:
         if self.algorithm not in QD_SEARCHES:
@@ -79,10 +85,19 @@ class QDConfig:
             raise ValueError(f"k must be an integer >= 1, got {self.k!r}")
         if not (self.novelty_threshold > 0.0 and np.isfinite(self.novelty_threshold)):
             raise ValueError(f"novelty_threshold must be positive, got {self.novelty_threshold!r}")
+        if not isinstance(self.reevaluated, int) or not 0 <= self.reevaluated < self.population:
+            raise ValueError(
+                f"reevaluated must be an integer in [0, {self.population}), "
+                f"got {self.reevaluated!r}"
+            )
+        if self.reevaluated and self.algorithm != "map-elites":
+            raise ValueError("reevaluated elites need algorithm = 'map-elites'")
 
 
 _EXTRA_FIELDS = {"d_end": ((), np.float64), "genome_id": ((), np.int64)}
 """What each elite keeps beside its genome, quality and measures."""
+_EVALUATED_AT = {"evaluated_at": ((), np.int64)}
+"""And, where elites are re-run, the generation of its latest run."""
 
 
 class QualityDiversity:
@@ -99,6 +114,8 @@ class QualityDiversity:
         initial = np.asarray(initial_genomes, dtype=np.float64)
         n_weights = initial.shape[1]
         seeds = [int(s) for s in rng.integers(0, 2**31 - 1, size=3)]
+        fields = {**_EXTRA_FIELDS, **(_EVALUATED_AT if config.reevaluated else {})}
+        new_per_batch = config.population - config.reevaluated
 
         def grid(seed: int, **options: Any) -> Any:
             return ribs_archives.GridArchive(
@@ -106,7 +123,7 @@ class QualityDiversity:
                 dims=list(config.cells),
                 ranges=[tuple(b) for b in config.bounds],
                 seed=seed,
-                extra_fields=_EXTRA_FIELDS,
+                extra_fields=fields,
                 **options,
             )
 
@@ -143,16 +160,20 @@ class QualityDiversity:
             emitter = ribs_emitters.GaussianEmitter(
                 archive,
                 sigma=config.sigma,
-                initial_solutions=initial[: config.population],
-                batch_size=config.population,
+                initial_solutions=initial[:new_per_batch],
+                batch_size=new_per_batch,
                 seed=seeds[2],
             )
+        first_apart = config.algorithm == "cma-mae" or config.reevaluated > 0
         self._first_batch: np.ndarray | None = (
-            initial[: config.population].copy() if config.algorithm == "cma-mae" else None
+            initial[: config.population].copy() if first_apart else None
         )
         """CMA-MAE's emitter samples around x0: its first batch is the trial's own
         genomes instead, told to the archive (their elites seed the grid) but not to the
-        emitter, whose distribution they were not drawn from."""
+        emitter, whose distribution they were not drawn from. So too where elites are
+        re-run: the first batch is the whole population, with no elite yet to re-run."""
+        self._reevaluating: np.ndarray | None = None
+        """The batch's re-run slots' indices into the archive's data, while pending."""
         self.scheduler = ribs_schedulers.Scheduler(archive, [emitter], result_archive)
         n = config.population
         self.genomes = np.zeros((n, n_weights))
@@ -181,6 +202,8 @@ class QualityDiversity:
             batch = self._first_batch
         else:
             batch = np.asarray(self.scheduler.ask(), dtype=np.float64)
+            if self.config.reevaluated:
+                batch = np.concatenate([batch, self._elites_to_rerun()])
         self.genomes = batch.copy()
         n = batch.shape[0]
         self.ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
@@ -206,17 +229,66 @@ class QualityDiversity:
                 f"tell() expects finite measures of shape ({n}, 2), got {points.shape}"
             )
         fields = {"d_end": ends, "genome_id": self.ids.copy()}
+        if self.config.reevaluated:
+            fields["evaluated_at"] = np.full(n, self.generation, dtype=np.int64)
         if self._first_batch is not None:
             # the trial's own genomes, into the archives only (the emitter did not draw them)
             self.scheduler.archive.add(self.genomes, values, points, **fields)
             if self.scheduler.result_archive is not self.scheduler.archive:
                 self.scheduler.result_archive.add(self.genomes, values, points, **fields)
             self._first_batch = None
+        elif self._reevaluating is not None:
+            new = n - len(self._reevaluating)
+            self.scheduler.tell(
+                values[:new], points[:new], **{key: v[:new] for key, v in fields.items()}
+            )
+            self._rebuild(values[new:], points[new:], {key: v[new:] for key, v in fields.items()})
         else:
             self.scheduler.tell(values, points, **fields)
         self.qualities = values.copy()
         self._pending = None
         self.generation += 1
+
+    def _elites_to_rerun(self) -> np.ndarray:
+        """The genomes of the ``reevaluated`` elites run longest ago (ties: the lower
+        genome id), in turn; an archive of fewer elites runs some of them twice."""
+        data = self.scheduler.archive.data()
+        order = np.lexsort((np.asarray(data["genome_id"]), np.asarray(data["evaluated_at"])))
+        chosen = np.resize(order, self.config.reevaluated)
+        self._reevaluating = np.asarray(data["genome_id"])[chosen]
+        return np.asarray(data["solution"], dtype=np.float64)[chosen]
+
+    def _rebuild(
+        self, values: np.ndarray, points: np.ndarray, fields: dict[str, np.ndarray]
+    ) -> None:
+        """The archive with the re-run elites at their new values: every other elite as
+        it was, then each re-run one at the mean of this generation's runs of it (under
+        its first run's id), competing for the cell its new measures fall in. An elite
+        that a newcomer displaced meanwhile competes the same way."""
+        assert self._reevaluating is not None
+        rerun_of = self._reevaluating  # the elite each re-run slot ran, by genome id
+        archive = self.scheduler.archive
+        data = {key: np.asarray(value) for key, value in archive.data().items()}
+        elites, first = np.unique(rerun_of, return_index=True)
+        kept = ~np.isin(data["genome_id"], elites)
+        archive.clear()
+        if kept.any():
+            archive.add(
+                data["solution"][kept],
+                data["objective"][kept],
+                data["measures"][kept],
+                **{key: data[key][kept] for key in fields},
+            )
+        runs = [rerun_of == elite for elite in elites]
+        archive.add(
+            self.genomes[len(self.genomes) - len(rerun_of) :][first],
+            np.asarray([values[r].mean() for r in runs]),
+            np.asarray([points[r].mean(axis=0) for r in runs]),
+            d_end=np.asarray([fields["d_end"][r].mean() for r in runs]),
+            genome_id=fields["genome_id"][first],
+            evaluated_at=fields["evaluated_at"][first],
+        )
+        self._reevaluating = None
 
     def requalify(self, qualities: np.ndarray) -> None:
         """Replace the batch's qualities (the user model was retrained); the elites keep
