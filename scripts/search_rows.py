@@ -55,6 +55,12 @@ def rows_of(
         int(r["id"]): r["cpu_seconds"]
         for r in store.query("SELECT id, cpu_seconds FROM trials WHERE status = 'done'")
     }
+    runs = {  # the simulated runs of the whole trial: its last generation's count
+        int(r["trial_id"]): int(r["runs"])
+        for r in store.query(
+            "SELECT trial_id, MAX(evaluations) AS runs FROM generations GROUP BY trial_id"
+        )
+    }
     arms: dict[str, list[dict[str, Any]]] = {}
     for row in sorted(rows, key=lambda r: r.replicate):
         final = outcomes[row.id].final
@@ -68,6 +74,9 @@ def rows_of(
                 "exact_start_d_end": row.best_d_end,
                 "user_stopped_at": row.user_stopped_at,
                 "cpu_seconds": cpu[row.id],
+                "evaluations": runs.get(row.id),
+                # the arena's cells reached (None for trials stored before it was kept)
+                "coverage_cells": store.result(row.id)["summary"].get("coverage_cells"),
             }
         )
     return arms
@@ -105,6 +114,11 @@ def _median(values: list[Any]) -> float | None:
     return float(np.median(known)) if known else None
 
 
+def _mean(values: list[Any]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(np.mean(known)) if known else None
+
+
 def summary(
     arms: dict[str, list[dict[str, Any]]], against: str | None
 ) -> dict[str, dict[str, Any]]:
@@ -118,6 +132,8 @@ def summary(
             "robust": sum(t["robust"] for t in trials),
             "exact_start_median": _median([t["exact_start_d_end"] for t in trials]),
             "cpu_seconds_median": _median([t["cpu_seconds"] for t in trials]),
+            "evaluations_mean": _mean([t.get("evaluations") for t in trials]),
+            "coverage_median": _median([t.get("coverage_cells") for t in trials]),
             "trials": trials,
         }
         if baseline != key and baseline in arms:

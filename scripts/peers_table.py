@@ -1,0 +1,145 @@
+"""The table of docs/measurements/peers.md: the field's answers to deception against
+fitness alone, each row an arm of a results store, judged where selection never looked.
+
+Each row is one arm (``experiment/arm``, as scripts/search_rows.py names them) of the
+stores given, in the order of :data:`ROWS`; arms the stores lack are left out, so a
+table of the rows run so far prints as well as the whole one. Per row: the seeds, the
+median and range over its trials of the held-out mean dEnd (each trial's final robot
+from the 20 held-out starts), the trials robust at the light, a two-sided Mann-Whitney
+test against the FS row of its group, the exact start's median, the mean simulated runs
+a trial, the median arena cells reached (of a 20 x 20 grid over the final (x, y) of
+every run; "-" for stores that predate it) and the median CPU a trial.
+
+    python scripts/peers_table.py results/replication.db results/peers/*.db
+    python scripts/peers_table.py results/replication.db results/peers/*.db --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from search_rows import rows_of, summary
+
+from prefevo.analysis.held_out import StoreSaver
+from prefevo.store import Store, StoreError
+
+# (group, method, arm); a group's first row is the FS row its others are tested against
+ROWS: tuple[tuple[str, str, str], ...] = (
+    ("v2", "fitness alone (FS), AFPO: the paper", "replication-v2/fs"),
+    ("v2", "FS-PPL, eq. 4's oracle, the paper's handover", "replication-v2/fs-ppl-oracle"),
+    ("v2", "novelty search", "peers-v2-novelty/fs"),
+    ("v2", "novelty with fitness", "peers-v2-novelty-fitness/fs"),
+    ("v2", "novelty, fitness and eq. 4's oracle", "peers-v2-novelty-fitness-oracle/fs-ppl-oracle"),
+    ("v2", "novelty, fitness and the 6-3-1 model", "peers-v2-novelty-fitness-mlp/fs-ppl-mlp"),
+    ("v2", "novelty, fitness and the GP", "peers-v2-novelty-fitness-gp/fs-ppl-gp"),
+    ("v2", "MAP-Elites", "peers-v2-map-elites/fs"),
+    ("v2", "CMA-MAE", "peers-v2-cma-mae/fs"),
+    ("v2", "novelty search with local competition", "peers-v2-local-competition/fs"),
+    ("v2", "novelty search, 4x the runs", "peers-v2-novelty-4x/fs"),
+    ("v2", "CMA-MAE, 4x the runs", "peers-v2-cma-mae-4x/fs"),
+    ("v2 again", "fitness alone (FS), the grid's row run again", "peers-v2-fs/fs"),
+    (
+        "v2 again",
+        "FS-PPL, eq. 4's oracle, the grid's row run again",
+        "peers-v2-fs-ppl-oracle/fs-ppl-oracle",
+    ),
+    ("v2-half27, 4 fresh starts", "fitness alone (FS), CMA-ES", "search-v2-half27-cmaes-k4-fs/fs"),
+    ("v2-half27, 4 fresh starts", "novelty with fitness", "peers-v2-half27-k4-novelty-fitness/fs"),
+    (
+        "v2-half27, 4 fresh starts",
+        "novelty, fitness and eq. 4's oracle",
+        "peers-v2-half27-k4-novelty-fitness-oracle/fs-ppl-oracle",
+    ),
+    ("v2-half27, 4 fresh starts", "novelty search", "peers-v2-half27-k4-novelty/fs"),
+    ("v2-half27, 4 fresh starts", "CMA-MAE", "peers-v2-half27-k4-cma-mae/fs"),
+    ("v2-half27, 4 fresh starts", "MAP-Elites, naive archive", "peers-v2-half27-k4-map-elites/fs"),
+    (
+        "v2-half27, 4 fresh starts",
+        "MAP-Elites, re-run elites",
+        "peers-v2-half27-k4-map-elites-reevaluated/fs",
+    ),
+)
+
+HEADER = (
+    "| group | method | seeds | held-out mean dEnd: median (range) | robust | p against FS "
+    "| exact start | runs a trial | cells reached | CPU a trial | arm in the stores |"
+)
+
+
+def table_rows(arms: dict[str, list[dict[str, Any]]]) -> list[dict[str, Any]]:
+    """The rows of :data:`ROWS` the arms hold, each with its group's FS row's test."""
+    out = []
+    for group in dict.fromkeys(g for g, _, _ in ROWS):
+        members = [(method, arm) for g, method, arm in ROWS if g == group and arm in arms]
+        if not members:
+            continue
+        baseline = members[0][1]
+        entries = summary({arm: arms[arm] for _, arm in members}, baseline)
+        for method, arm in members:
+            out.append({"group": group, "method": method, "arm": arm, **entries[arm]})
+    return out
+
+
+def _median_range(entry: dict[str, Any]) -> str:
+    d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+    return f"{entry['held_out_median']:.2f} ({min(d_ends):.2f} - {max(d_ends):.2f})"
+
+
+def _against(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    test = entry.get("against")
+    if test is None:
+        return ""
+    fs = next(r for r in rows if r["arm"] == test["arm"])
+    side = "nearer" if entry["held_out_median"] < fs["held_out_median"] else "farther"
+    return f"{test['p']:.2g} ({side})"
+
+
+def markdown_line(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    """One row of the page's table."""
+    runs = entry["evaluations_mean"]
+    cells = entry["coverage_median"]
+    cpu = entry["cpu_seconds_median"]
+    return (
+        f"| {entry['group']} | {entry['method']} | {entry['n']} | {_median_range(entry)} "
+        f"| {entry['robust']} | {_against(entry, rows)} "
+        f"| {entry['exact_start_median']:.2f} m "
+        f"| {'-' if runs is None else f'{runs:,.0f}'} "
+        f"| {'-' if cells is None else f'{cells:.0f}'} "
+        f"| {'-' if cpu is None else f'{cpu:.0f} s'} | `{entry['arm']}` |"
+    )
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="results stores")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    arms: dict[str, list[dict[str, Any]]] = {}
+    for path in args.stores:
+        if not path.is_file():
+            sys.stderr.write(f"peers_table: error: {path}: no such results store\n")
+            return 2
+        saver = StoreSaver(path)  # held-out outcomes computed are kept, as search_rows does
+        try:
+            with saver, Store(path, readonly=True) as store:
+                arms.update(rows_of(store, store.experiments(), saver))
+        except StoreError as error:
+            sys.stderr.write(f"peers_table: error: {path}: {error}\n")
+            return 2
+    rows = table_rows(arms)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    print(HEADER)
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for entry in rows:
+        print(markdown_line(entry, rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
