@@ -168,6 +168,7 @@ def _cases() -> list[tuple[str, list[str]]]:
             *[*trial, "--search", "map-elites", "--objectives", "fitness,novelty"]
         ],
         "trial --evaluations 0": [*trial, "--evaluations", "0"],
+        "serve --objectives unknown": ["serve", "--objectives", "wings", "--db", "n.db"],
         **{
             f"experiment with {name}": ["experiment", f"{name}.toml", "--out", "new.db"]
             for name in BAD_SEARCH_TRIALS

@@ -2,6 +2,8 @@
 rule and score by hand, AFPO with more objectives, and trials that use them,
 reproducible and resumable bit for bit."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -186,3 +188,21 @@ def test_the_arena_holds_the_start_the_light_and_the_barrier():
         assert x_low < x < x_high and y_low < y < y_high
     barrier = task.obstacles[0]
     assert x_low < barrier.x_range[0] and barrier.x_range[1] < x_high
+
+
+def test_a_person_on_the_web_page_is_the_user_of_the_papers_future_work(tmp_path):
+    """Fitness, novelty and the user model's score with a person's answers, through the
+    page's HTTP API to the search's end: the stored trial is that search."""
+    pytest.importorskip("fastapi")
+    from prefevo.store import Store
+    from test_web_store import config, run_to_the_end
+
+    objectives = ["fitness", "novelty", "user"]
+    db = tmp_path / "person.db"
+    choices = run_to_the_end(db, config("fs-ppl", objectives=objectives), undo_at=None)
+    assert len(choices) >= 3
+    with Store(db, readonly=True) as store:
+        (row,) = store.trials("person")
+        assert row.status == "done" and row.user_model == "person"
+        assert json.loads(row.config_json)["objectives"] == objectives
+        assert len(store.preferences(row.id)) == len(choices)

@@ -94,6 +94,13 @@ def register(commands: Any) -> None:
     serve.add_argument("--generations", type=int, help="default 300")
     serve.add_argument("--population", type=int, help="default 30")
     serve.add_argument("--query-interval", type=int, help="generations between rounds (10)")
+    serve.add_argument(
+        "--objectives",
+        type=lambda text: text.split(","),
+        metavar="A,B",
+        help="AFPO's objectives beside age, e.g. fitness,novelty,user: the paper's future "
+        "work with you as the user (default: quality, the paper's)",
+    )
     add_engine_change_flag(serve)
     serve.set_defaults(handler=cmd_serve)
 
@@ -104,6 +111,7 @@ _TRIAL_OPTIONS = (
     "generations",
     "population",
     "query_interval",
+    "objectives",
     "world",
     "world_file",
     "task",
@@ -120,7 +128,7 @@ def _requested(args: argparse.Namespace) -> dict[str, Any]:
     gives the world, its robot and its task (so that a stored session on another is
     refused); ``--task`` then takes the task's place."""
     raw: dict[str, Any] = {}
-    for option in _TRIAL_OPTIONS[:5]:
+    for option in _TRIAL_OPTIONS[: _TRIAL_OPTIONS.index("world")]:
         value = getattr(args, option)
         if value is not None:
             raw[option] = value
