@@ -7,8 +7,9 @@ table of the rows run so far prints as well as the whole one. Per row: the seeds
 median and range over its trials of the held-out mean dEnd (each trial's final robot
 from the 20 held-out starts), the trials robust at the light, a two-sided Mann-Whitney
 test against the FS row of its group, the exact start's median, the mean simulated runs
-a trial, the median arena cells reached (of a 20 x 20 grid over the final (x, y) of
-every run; "-" for stores that predate it) and the median CPU a trial.
+a trial, the arena cells reached (of a 20 x 20 grid over the final (x, y) of every
+run: the median a trial, and in brackets by any of the row's trials; "-" for stores
+that predate it) and the median CPU a trial.
 
     python scripts/peers_table.py results/replication.db results/peers/*.db
     python scripts/peers_table.py results/replication.db results/peers/*.db --json
@@ -66,7 +67,8 @@ ROWS: tuple[tuple[str, str, str], ...] = (
 
 HEADER = (
     "| group | method | seeds | held-out mean dEnd: median (range) | robust | p against FS "
-    "| exact start | runs a trial | cells reached | CPU a trial | arm in the stores |"
+    "| exact start | runs a trial | cells reached: a trial (all) | CPU a trial "
+    "| arm in the stores |"
 )
 
 
@@ -101,14 +103,14 @@ def _against(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
 def markdown_line(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     """One row of the page's table."""
     runs = entry["evaluations_mean"]
-    cells = entry["coverage_median"]
+    cells, union = entry["coverage_median"], entry["coverage_union"]
     cpu = entry["cpu_seconds_median"]
     return (
         f"| {entry['group']} | {entry['method']} | {entry['n']} | {_median_range(entry)} "
         f"| {entry['robust']} | {_against(entry, rows)} "
         f"| {entry['exact_start_median']:.2f} m "
         f"| {'-' if runs is None else f'{runs:,.0f}'} "
-        f"| {'-' if cells is None else f'{cells:.0f}'} "
+        f"| {'-' if cells is None else f'{cells:.0f} ({union})'} "
         f"| {'-' if cpu is None else f'{cpu:.0f} s'} | `{entry['arm']}` |"
     )
 

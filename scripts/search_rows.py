@@ -75,8 +75,8 @@ def rows_of(
                 "user_stopped_at": row.user_stopped_at,
                 "cpu_seconds": cpu[row.id],
                 "evaluations": runs.get(row.id),
-                # the arena's cells reached (None for trials stored before it was kept)
-                "coverage_cells": store.result(row.id)["summary"].get("coverage_cells"),
+                # the arena's cells reached (None for trials stored before they were kept)
+                "coverage": store.result(row.id)["summary"].get("coverage_cells"),
             }
         )
     return arms
@@ -114,6 +114,17 @@ def _median(values: list[Any]) -> float | None:
     return float(np.median(known)) if known else None
 
 
+def _count(cells: list[int] | None) -> int | None:
+    return None if cells is None else len(cells)
+
+
+def _union(cell_lists: list[list[int] | None]) -> int | None:
+    """The cells any trial of the arm reached (None unless every trial kept them)."""
+    if not cell_lists or any(cells is None for cells in cell_lists):
+        return None
+    return len(set().union(*cell_lists))
+
+
 def _mean(values: list[Any]) -> float | None:
     known = [v for v in values if v is not None]
     return float(np.mean(known)) if known else None
@@ -133,7 +144,8 @@ def summary(
             "exact_start_median": _median([t["exact_start_d_end"] for t in trials]),
             "cpu_seconds_median": _median([t["cpu_seconds"] for t in trials]),
             "evaluations_mean": _mean([t.get("evaluations") for t in trials]),
-            "coverage_median": _median([t.get("coverage_cells") for t in trials]),
+            "coverage_median": _median([_count(t.get("coverage")) for t in trials]),
+            "coverage_union": _union([t.get("coverage") for t in trials]),
             "trials": trials,
         }
         if baseline != key and baseline in arms:
