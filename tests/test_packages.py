@@ -117,7 +117,15 @@ def test_every_command_is_in_cli_and_nothing_below_imports_it():
         for line in (PACKAGE / "cli" / "main.py").read_text().splitlines()
         if '"prefevo.' in line and "#" in line
     ]
-    assert all('"prefevo.cli.' in line for line in registered) and len(registered) == 8
+    assert all('"prefevo.cli.' in line for line in registered)
+    # every module of prefevo.cli with commands is registered, once
+    with_commands = {
+        f"prefevo.cli.{path.stem}"
+        for path in (PACKAGE / "cli").glob("*.py")
+        if "\ndef register(" in path.read_text()
+    }
+    named = [line.split('"')[1] for line in registered]
+    assert sorted(named) == sorted(with_commands) and len(named) == len(set(named))
 
 
 def test_at_most_ten_modules_at_the_top():
