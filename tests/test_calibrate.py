@@ -15,12 +15,25 @@ from prefevo.store import Store
 from prefevo.world import load_world, world_from_dict, world_named
 
 SHORT = {"name": "short", "base": "v1", "task": {"steps": 60}}
+QUICK_LEARNING = {"learnability_repeats": 1, "learnability_iterations": 100}
+"""The learnability measure at a tenth of its training (what it measures is not tested
+here, only that it is measured; tests/test_scripts.py runs scripts/learnability.py)."""
 
 
-def test_calibration_table_matches_its_trials(tmp_path):
-    plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5))
-    with Store(tmp_path / "c.db") as store:
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """A tiny calibration (2 seeds, budgets 3 and 5), its store and its table: the
+    tests below only read it (the scripts' tests copy the store first)."""
+    plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5), **QUICK_LEARNING)
+    db = tmp_path_factory.mktemp("calibration") / "c.db"
+    with Store(db) as store:
         table = run_calibration(plan, store, workers=1)
+    return plan, db, table
+
+
+def test_calibration_table_matches_its_trials(calibrated):
+    plan, db, table = calibrated
+    with Store(db, readonly=True) as store:
         rows = store.trials(plan.name)
         assert sorted((r.variant, r.user_model) for r in rows) == [
             ("fs", None),
@@ -56,8 +69,9 @@ def test_calibration_table_matches_its_trials(tmp_path):
 def test_an_added_arm_runs_alone_and_leaves_the_other_arms_as_they_are(
     tmp_path, option, suffix, arm
 ):
-    plain = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,))
-    more = CalibrationPlan(world=world_from_dict(SHORT), seeds=1, budgets=(3,), **{option: True})
+    short = {"world": world_from_dict(SHORT), "seeds": 1, "budgets": (3,), **QUICK_LEARNING}
+    plain = CalibrationPlan(**short)
+    more = CalibrationPlan(**short, **{option: True})
     assert more.name == plain.name
     with Store(tmp_path / "c.db") as store:
         table = run_calibration(plain, store, workers=1)
@@ -103,7 +117,17 @@ def test_calibrate_cli_bad_input_is_one_line(tmp_path, capsys):
     assert not (tmp_path / "calibration.db").exists()
 
 
-def test_calibrate_combine_runs_fs_ppl_with_that_quality(tmp_path, capsys):
+def test_calibrate_combine_runs_fs_ppl_with_that_quality(tmp_path, capsys, monkeypatch):
+    import prefevo.run.calibrate as calibrate
+
+    # the learnability measure, which does not depend on the combine, at a tenth of its
+    # training (the CLI has no option for it)
+    measured = calibrate.held_out_spearman
+    monkeypatch.setattr(
+        calibrate,
+        "held_out_spearman",
+        lambda *args, **options: measured(*args, **{**options, "repeats": 1, "iterations": 100}),
+    )
     world = tmp_path / "short.toml"
     world.write_text('name = "short"\nbase = "v1"\n[task]\nsteps = 60\n')
     db = tmp_path / "c.db"
@@ -117,17 +141,17 @@ def test_calibrate_combine_runs_fs_ppl_with_that_quality(tmp_path, capsys):
     assert combines == {"handover"}
 
 
-def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(tmp_path):
+def test_the_scripts_the_calibration_page_quotes_run_on_a_calibration(calibrated, tmp_path):
     """docs/measurements/ quote the numbers of three scripts: each runs on a real
     (tiny) calibration and gives what the page shows."""
+    import shutil
     import subprocess
     import sys
     from pathlib import Path
 
     scripts = Path(__file__).resolve().parents[1] / "scripts"
-    plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5))
-    with Store(tmp_path / "c.db") as store:
-        table = run_calibration(plan, store, workers=1)
+    plan, db, table = calibrated
+    shutil.copy(db, tmp_path / "c.db")  # the scripts may keep what they compute
     (tmp_path / "c.json").write_text(json.dumps(table))
 
     def script(*args):
