@@ -228,7 +228,9 @@ def _path_problem(db: Path) -> str | None:
     return database_problem(db, "results", write=True)
 
 
-def _url_host(host: str) -> str:
+def url_host(host: str) -> str:
+    """The host as a link names it: the loopback address for "listen on every
+    address", an IPv6 address in brackets."""
     try:
         address = ipaddress.ip_address(host)
     except ValueError:
@@ -238,7 +240,8 @@ def _url_host(host: str) -> str:
     return f"[{host}]" if address.version == 6 else host
 
 
-def _is_loopback(host: str) -> bool:
+def is_loopback(host: str) -> bool:
+    """Whether ``--host`` keeps the server to this machine."""
     if host == "localhost":
         return True
     try:
@@ -324,12 +327,12 @@ def cmd_serve(args: argparse.Namespace) -> int:
             server = uvicorn.Server(
                 uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
             )
-            if not _is_loopback(args.host):
+            if not is_loopback(args.host):
                 sys.stderr.write(
                     f"prefevo serve: warning: listening on {args.host}, beyond this machine; "
                     "the token is all that keeps others out\n"
                 )
-            url = f"http://{_url_host(args.host)}:{port}/?token={token}"
+            url = f"http://{url_host(args.host)}:{port}/?token={token}"
             print(
                 f"prefevo serve: session {args.session!r}, {config.variant}, trial "
                 f"{session.db.trial_id} of experiment {session.db.experiment!r} in the "

@@ -84,13 +84,19 @@ class UndoIn(BaseModel):
 
 
 def session_tokens(session: Session) -> tuple[str, str]:
-    """The (token, CSRF token) of a session, derived from the secret in its file.
+    """The (token, CSRF token) of a session, derived from the secret in its file
+    (:func:`secret_tokens`)."""
+    return secret_tokens(session.web_secret)
+
+
+def secret_tokens(web_secret: str) -> tuple[str, str]:
+    """The (token, CSRF token) derived from a session's secret (hex).
 
     Each is an HMAC of the secret with its own label, so that one does not give away
     the other: the CSRF token is written into the page, the token only into the link
     and an httponly cookie.
     """
-    key = bytes.fromhex(session.web_secret)
+    key = bytes.fromhex(web_secret)
 
     def derive(label: bytes) -> str:
         digest = hmac.new(key, b"prefevo serve " + label, hashlib.sha256).digest()
@@ -257,4 +263,12 @@ def create_app(
     return app
 
 
-__all__ = ["AnswerIn", "UndoIn", "allowed_hosts", "cookie_name", "create_app", "session_tokens"]
+__all__ = [
+    "AnswerIn",
+    "UndoIn",
+    "allowed_hosts",
+    "cookie_name",
+    "create_app",
+    "secret_tokens",
+    "session_tokens",
+]

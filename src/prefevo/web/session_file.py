@@ -14,6 +14,7 @@ import logging
 import os
 import secrets
 import time
+from pathlib import Path
 from typing import Any
 
 from prefevo.config import TrialConfig
@@ -73,10 +74,15 @@ def open_session_file(
 
 def owner_only(db: SessionDB) -> None:
     """Let only the file's owner read the store (the session's secret lets one in)."""
+    owner_only_file(db.path)
+
+
+def owner_only_file(store: Path) -> None:
+    """Let only the owner read the SQLite file ``store`` and its companions."""
     # SQLite's -wal and -shm files hold the same pages: they need it too
     for path in (
-        db.path,
-        *(db.path.with_name(db.path.name + s) for s in ("-wal", "-shm")),
+        store,
+        *(store.with_name(store.name + s) for s in ("-wal", "-shm")),
     ):
         try:
             if path.exists():
