@@ -55,6 +55,7 @@ COMMAND_MODULES = (
     "prefevo.cli.report",  # plot, report, export
     "prefevo.cli.explain",  # explain, show
     "prefevo.cli.serve",  # serve
+    "prefevo.cli.study",  # study
     "prefevo.cli.model",  # model
     "prefevo.cli.engine",  # engine
 )

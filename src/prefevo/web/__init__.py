@@ -21,6 +21,15 @@ only queues pairs and records answers (DESIGN.md: "the web app is only an adapte
 * :mod:`prefevo.web.app`: the HTTP API and the page (FastAPI), with its guards.
 * :mod:`prefevo.cli.serve`: the ``serve`` command.
 
+A study (``prefevo study``: one server, one link, many participants, each a session):
+
+* :mod:`prefevo.web.study_file`: the study file, its assignment rule and seeds.
+* :mod:`prefevo.web.study_store`: the study and its participants in a results store.
+* :mod:`prefevo.web.study`: the participants' tokens, states and trials, opened on demand.
+* :mod:`prefevo.web.study_app`: its HTTP side, each participant's requests sent by
+  token to their own app; :mod:`prefevo.web.study_pages` its pages and CSV.
+* :mod:`prefevo.cli.study`: the ``study`` command.
+
 FastAPI and uvicorn are the ``web`` extra; only :mod:`app` and :mod:`cli`'s handler
 import them.
 """

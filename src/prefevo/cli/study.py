@@ -1,0 +1,145 @@
+"""``prefevo study STUDY.toml --db STUDY.db``: one server, one link, many participants.
+
+The study file (:mod:`prefevo.web.study_file`) names the conditions, the texts and
+how a participant finishes; each participant who agrees gets a pseudonym, a token and
+a trial of their condition in the results store ``--db``, stored as a ``prefevo
+serve`` session is (:mod:`prefevo.web.study_store`). Prints the study link and the
+researcher's link; the same command resumes every participant. The study file and
+the store are checked before anything is written; FastAPI and uvicorn are imported
+inside the handler only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import sys
+import threading
+from pathlib import Path
+from typing import Any
+
+from prefevo.cli.argtypes import add_engine_change_flag
+from prefevo.cli.serve import DEFAULT_PORT, bind, is_loopback, url_host
+from prefevo.errors import UsageError
+
+TIDY_SECONDS = 60.0
+"""How often the trials of participants who are done, out of time or away are closed."""
+
+
+def register(commands: Any) -> None:
+    study = commands.add_parser(
+        "study",
+        help="serve a study: one link, many participants, each with their own trial",
+        description="Serve the study STUDY.toml: participants arrive at one link, agree, "
+        "are assigned to a condition and steer their own trial, kept in the results "
+        "store --db; the researcher's link shows every participant. Run the same "
+        "command again to resume every participant.",
+    )
+    study.add_argument("study_file", metavar="STUDY.toml", help="the study file")
+    study.add_argument(
+        "--db", required=True, metavar="STUDY.db", help="the results store that keeps the study"
+    )
+    study.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    study.add_argument(
+        "--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}; 0 picks one"
+    )
+    study.add_argument(
+        "--allow-host",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="another name this server may be reached by (Host header); repeatable; the "
+        "first names the printed links",
+    )
+    add_engine_change_flag(study)
+    study.set_defaults(handler=cmd_study)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from prefevo.store.files import database_problem
+    from prefevo.web.study_file import load_study
+    from prefevo.web.study_store import stored_study_problem
+
+    study = load_study(args.study_file)
+    db = Path(args.db)
+    problem = database_problem(db, "results", write=True) or stored_study_problem(
+        db, study, args.allow_engine_change
+    )
+    if problem is not None:
+        raise UsageError(problem)
+    try:
+        import fastapi  # noqa: F401
+        import uvicorn
+    except ModuleNotFoundError:
+        raise UsageError("prefevo study needs the web extra: pip install 'prefevo[web]'") from None
+    import warnings
+
+    from sklearn.exceptions import ConvergenceWarning
+
+    from prefevo.web.app import allowed_hosts
+    from prefevo.web.study import StudyServer
+    from prefevo.web.study_app import create_study_app
+
+    # the models train in short bursts that never "converge": not news for the console
+    warnings.filterwarnings("ignore", category=ConvergenceWarning)
+    sock = bind(args.host, args.port)
+    port = int(sock.getsockname()[1])
+    try:
+        server = StudyServer(
+            study,
+            db,
+            hosts=allowed_hosts(args.host, port, args.allow_host),
+            port=port,
+            allow_engine_change=args.allow_engine_change,
+        )
+        stop = threading.Event()
+        tidying = threading.Thread(
+            target=_tidy, args=(server, stop), name="prefevo-study-tidy", daemon=True
+        )
+        try:
+            app = create_study_app(server)
+            web = uvicorn.Server(
+                uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+            )
+            if not is_loopback(args.host):
+                sys.stderr.write(
+                    f"prefevo study: warning: listening on {args.host}, beyond this machine; "
+                    "the tokens are all that keep others out\n"
+                )
+            base = f"http://{(args.allow_host or [url_host(args.host)])[0]}:{port}"
+            arrived = len(server.participants())
+            print(
+                f"prefevo study: study {study.name!r}, {len(study.conditions)} conditions, "
+                f"{arrived} of {study.capacity} participants so far, in the results store {db}"
+            )
+            print(f"    The study link, for every participant:  {base}/study")
+            print(
+                f"      (a recruiting platform adds ?{study.participant_param}=...; "
+                "a participant who comes back with it resumes)"
+            )
+            admin = f"{base}/study/admin?token={server.admin_token}"
+            print(f"    The researcher's page, yours alone:  {admin}")
+            print("    Stop with Ctrl+C; every answer is kept, and the same command resumes.")
+            sys.stdout.flush()
+            tidying.start()
+            # uvicorn re-raises the Ctrl+C it shut down on: here that is a normal stop
+            with contextlib.suppress(KeyboardInterrupt):
+                web.run(sockets=[sock])
+            print(f"prefevo study: stopped; the study is kept in {db}")
+        finally:
+            stop.set()
+            if tidying.is_alive():
+                tidying.join(5.0)
+            server.close()
+    finally:
+        sock.close()
+    return 0
+
+
+def _tidy(server: Any, stop: threading.Event) -> None:
+    """Close, now and then, the trials of participants who are not answering."""
+    while not stop.wait(TIDY_SECONDS):
+        try:
+            server.tidy()
+        except Exception as error:  # a failed tidy must not end the study
+            sys.stderr.write(f"prefevo study: warning: tidying up failed: {error}\n")

@@ -1,0 +1,344 @@
+"""A study's server side: many participants, each with their own token and trial, in
+one results store (``prefevo study``).
+
+:class:`StudyServer` keeps the study's participants (:mod:`prefevo.web.study_store`),
+finds the one a token belongs to, takes new arrivals (assigned by the study's rule,
+:func:`prefevo.web.study_file.assign`), and opens each participant's trial as a
+:class:`~prefevo.web.session.Session` with its own app (:func:`prefevo.web.app.create_app`)
+only when that participant makes a request: a restarted server resumes every
+participant from the store, and a participant who stays away costs nothing.
+:meth:`StudyServer.tidy` closes the trials of participants who are done, out of
+time, or silent for :data:`LEFT_AFTER_MINUTES`; a request of theirs opens it again.
+
+A participant's **state**: ``done`` once their trial has run its generations;
+``left`` once they are past the study's time limit (``timed_out``) or have sent no
+request for :data:`LEFT_AFTER_MINUTES`; ``answering`` otherwise. Their **minutes**
+run from their consent to the end of their trial, or to now.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import hmac
+import secrets
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from prefevo.config import stored_trial_config
+from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
+from prefevo.web.session import Session
+from prefevo.web.study_file import StudyConfig, assign
+from prefevo.web.study_store import Participant, Progress, StudyStore
+
+LEFT_AFTER_MINUTES = 10.0
+"""A participant with no request for this long has left (their page polls every few
+seconds while it is open)."""
+THREADS_PER_PARTICIPANT = 1
+"""Simulation threads of a participant's live search: many share the machine."""
+
+
+def admin_token(admin_secret: str) -> str:
+    """The researcher's token, derived from the study's secret in the store."""
+    digest = hmac.new(
+        bytes.fromhex(admin_secret), b"prefevo study admin token", hashlib.sha256
+    ).digest()
+    return base64.urlsafe_b64encode(digest).rstrip(b"=").decode()
+
+
+def _digest(token: str) -> bytes:
+    # looked up by digest: a dictionary's timing says nothing about the tokens
+    return hashlib.sha256(token.encode()).digest()
+
+
+@dataclass(frozen=True)
+class ParticipantState:
+    """Where a participant stands (see the module docstring)."""
+
+    state: str
+    """``answering``, ``done`` or ``left``."""
+    timed_out: bool
+    minutes: float
+    minutes_left: float | None
+    """Until the time limit (None: the study has none)."""
+    progress: Progress
+
+
+class _Open:
+    """A participant's trial being served: its session, its app, requests in flight."""
+
+    def __init__(self, session: Session, app: Any) -> None:
+        self.session = session
+        self.app = app
+        self.requests = 0
+
+
+class StudyServer:
+    """The study ``study`` in the results store ``db_path``; see the module docstring.
+
+    Args:
+        hosts, port: what each participant's app accepts (:func:`prefevo.web.app.allowed_hosts`)
+            and the port that names its cookie.
+        clock: the time (seconds, as time.time), for the time limits.
+        lookahead, threads: each participant's :class:`~prefevo.web.session.Session`'s.
+    """
+
+    def __init__(
+        self,
+        study: StudyConfig,
+        db_path: str | Path,
+        *,
+        hosts: set[str],
+        port: int,
+        clock: Callable[[], float] = time.time,
+        lookahead: bool = True,
+        threads: int = THREADS_PER_PARTICIPANT,
+        allow_engine_change: bool = False,
+    ) -> None:
+        self.study = study
+        self.db_path = Path(db_path)
+        self.hosts = hosts
+        self.port = port
+        self.clock = clock
+        self.lookahead = lookahead
+        self.threads = threads
+        self.allow_engine_change = allow_engine_change
+        self.store = StudyStore(self.db_path, study)
+        self.admin_token = admin_token(self.store.admin_secret)
+        self._admin_digest = _digest(self.admin_token)
+        self._lock = threading.RLock()
+        self._participants: dict[str, Participant] = {}
+        self._by_token: dict[bytes, str] = {}
+        self._by_platform: dict[str, str] = {}
+        self._by_arrival: dict[str, str] = {}
+        self._open: dict[str, _Open] = {}
+        self._seen: dict[str, float] = {}
+        for participant in self.store.participants():
+            self._index(participant)
+
+    def _index(self, participant: Participant) -> None:
+        name = participant.pseudonym
+        self._participants[name] = participant
+        self._by_token[_digest(self.tokens(participant)[0])] = name
+        self._by_arrival[participant.arrival] = name
+        if participant.platform_id is not None:
+            self._by_platform[participant.platform_id] = name
+
+    # --- who is asking -------------------------------------------------------------------
+
+    @staticmethod
+    def tokens(participant: Participant) -> tuple[str, str]:
+        """The participant's (token, CSRF token)."""
+        return secret_tokens(participant.web_secret)
+
+    def is_admin(self, token: str) -> bool:
+        return bool(token) and secrets.compare_digest(_digest(token), self._admin_digest)
+
+    def by_token(self, token: str) -> Participant | None:
+        with self._lock:
+            name = self._by_token.get(_digest(token)) if token else None
+            return None if name is None else self._participants[name]
+
+    def by_platform(self, platform_id: str) -> Participant | None:
+        with self._lock:
+            name = self._by_platform.get(platform_id)
+            return None if name is None else self._participants[name]
+
+    def participants(self) -> list[Participant]:
+        with self._lock:
+            return list(self._participants.values())
+
+    def is_full(self) -> bool:
+        with self._lock:
+            return len(self._participants) >= self.study.capacity
+
+    # --- arrivals ------------------------------------------------------------------------
+
+    def arrive(self, arrival: str, platform_id: str | None) -> Participant | None:
+        """The participant who agreed with the arrival id ``arrival`` (a form sent
+        twice) or the platform id ``platform_id``, or a new one, assigned and stored
+        before this returns; None if the study is full."""
+        with self._lock:
+            for index, key in ((self._by_arrival, arrival), (self._by_platform, platform_id)):
+                if key is not None and key in index:
+                    return self._participants[index[key]]
+            counts = {c.name: 0 for c in self.study.conditions}
+            for participant in self._participants.values():
+                counts[participant.condition] += 1
+            condition = assign(self.study, counts, len(self._participants))
+            if condition is None:
+                return None
+            pseudonym = self._new_pseudonym()
+            participant = self.store.add_participant(
+                condition, counts[condition.name], pseudonym, platform_id, arrival, self.clock()
+            )
+            self._index(participant)
+            self._seen[pseudonym] = self.clock()
+            return participant
+
+    def _new_pseudonym(self) -> str:
+        while True:
+            # random, not numbered: a pseudonym tells nothing of who came when
+            name = "p-" + secrets.token_hex(4)
+            if name not in self._participants:
+                return name
+
+    # --- where a participant stands --------------------------------------------------------
+
+    def state(self, participant: Participant, progress: Progress | None = None) -> ParticipantState:
+        if progress is None:
+            progress = self.store.progress_of(participant.trial_id)
+        now = self.clock()
+        done = progress.status == "done"
+        end = progress.finished_at if done and progress.finished_at is not None else now
+        minutes = max(0.0, end - participant.consented_at) / 60
+        limit = self.study.time_limit_minutes
+        timed_out = not done and limit is not None and minutes > limit
+        seen = max(
+            self._seen.get(participant.pseudonym, 0.0),
+            participant.consented_at,
+            progress.last_answer_at or 0.0,
+        )
+        silent = (now - seen) / 60 > LEFT_AFTER_MINUTES
+        state = "done" if done else "left" if timed_out or silent else "answering"
+        left = None if limit is None else max(0.0, limit - minutes)
+        return ParticipantState(state, timed_out, minutes, left, progress)
+
+    def seen(self, participant: Participant) -> None:
+        """The participant made a request now."""
+        with self._lock:
+            self._seen[participant.pseudonym] = self.clock()
+
+    # --- their trials ----------------------------------------------------------------------
+
+    def acquire(self, participant: Participant, method: str) -> Any | None:
+        """The participant's app, their trial opened (resumed) if it is not, for a
+        request with ``method``; None where their trial is not theirs to use: once
+        their time is up, and once it is done except to look (an undo would reopen
+        it). Not closed by :meth:`tidy` until :meth:`release`."""
+        state = self.state(participant)
+        if state.timed_out or (state.state == "done" and method not in SAFE_METHODS):
+            return None
+        with self._lock:
+            self._seen[participant.pseudonym] = self.clock()
+            served = self._open.get(participant.pseudonym)
+            if served is None:
+                served = self._open_trial(participant)
+                self._open[participant.pseudonym] = served
+            served.requests += 1
+            return served.app
+
+    def release(self, participant: Participant) -> None:
+        """A request :meth:`acquire` let through has been answered."""
+        with self._lock:
+            served = self._open.get(participant.pseudonym)
+            if served is not None:
+                served.requests -= 1
+
+    def _open_trial(self, participant: Participant) -> _Open:
+        config = stored_trial_config(self.store.config_json(participant.trial_id))
+        session = Session(
+            config,
+            self.db_path,
+            experiment=self.study.name,
+            name=participant.session_name(self.study.name),
+            lookahead=self.lookahead,
+            threads=self.threads,
+            allow_engine_change=self.allow_engine_change,
+        )
+        try:
+            session.start()
+            token, csrf = self.tokens(participant)
+            app = create_app(
+                session, token=token, csrf_token=csrf, hosts=self.hosts, port=self.port
+            )
+        except BaseException:
+            session.close()
+            raise
+        return _Open(session, app)
+
+    def session_of(self, participant: Participant) -> Session | None:
+        """The participant's session, if their trial is open now."""
+        with self._lock:
+            served = self._open.get(participant.pseudonym)
+            return None if served is None else served.session
+
+    def tidy(self) -> list[str]:
+        """Close the trials of participants who are not answering (done, out of time,
+        silent) and have no request in flight; returns their pseudonyms."""
+        progress = self.store.progress()
+        closed = []
+        with self._lock:
+            for name, served in list(self._open.items()):
+                participant = self._participants[name]
+                state = self.state(participant, progress.get(participant.trial_id))
+                if state.state != "answering" and served.requests == 0:
+                    del self._open[name]
+                    closed.append((name, served))
+        for _, served in closed:
+            served.session.close()
+        return [name for name, _ in closed]
+
+    def close(self) -> None:
+        """Close every trial and the store (everything given is stored already)."""
+        with self._lock:
+            served = list(self._open.values())
+            self._open.clear()
+        for one in served:
+            one.session.close()
+        self.store.close()
+
+    # --- the researcher's view ---------------------------------------------------------------
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per participant, in the order they arrived: what the researcher's
+        page, its JSON and its CSV show."""
+        progress = self.store.progress()
+        out = []
+        for participant in self.participants():
+            state = self.state(participant, progress.get(participant.trial_id))
+            condition = self.study.condition(participant.condition)
+            out.append(
+                {
+                    "pseudonym": participant.pseudonym,
+                    "platform_id": participant.platform_id,
+                    "condition": participant.condition,
+                    "state": state.state,
+                    "timed_out": state.timed_out,
+                    "answers": state.progress.answers,
+                    "minutes": round(state.minutes, 1),
+                    "generation": state.progress.generation,
+                    "generations": condition.generations,
+                    "trial_id": participant.trial_id,
+                    "consented_at": participant.consented_at,
+                }
+            )
+        return out
+
+    def summary(self) -> dict[str, Any]:
+        """The study at a glance: each condition's participants and capacity, and the rows."""
+        rows = self.rows()
+        return {
+            "study": self.study.name,
+            "participants": len(rows),
+            "capacity": self.study.capacity,
+            "conditions": [
+                {
+                    "name": c.name,
+                    "variant": c.variant,
+                    "user_model": c.user_model,
+                    "world": c.world,
+                    "participants": sum(r["condition"] == c.name for r in rows),
+                    "capacity": c.participants,
+                }
+                for c in self.study.conditions
+            ],
+            "rows": rows,
+        }
+
+
+__all__ = ["LEFT_AFTER_MINUTES", "ParticipantState", "StudyServer", "admin_token"]
