@@ -218,9 +218,11 @@ def test_a_participant_past_their_time_limit_gets_a_clear_page(tmp_path):
         question = person.next_question()
         assert person.answer(question).status_code == 200
         pending = person.next_question()
-        clock.advance(11)  # silent for 11 minutes: left, but may come back
+        clock.advance(11)  # silent for 11 minutes while their pair waits: left
         assert server.rows()[0]["state"] == "left" and not server.rows()[0]["timed_out"]
-        assert person.client.get("/api/state").status_code == 200
+        assert server.tidy() == [person.participant.pseudonym]  # their search stops
+        assert server.session_of(person.participant) is None
+        assert person.next_question() == pending  # back: resumed where they were
         assert server.rows()[0]["state"] == "answering"
         clock.advance(20)  # 31 minutes since the consent: past the limit
         before = store_rows(server.db_path)

@@ -8,7 +8,8 @@ finds the one a token belongs to, takes new arrivals (assigned by the study's ru
 only when that participant makes a request: a restarted server resumes every
 participant from the store, and a participant who stays away costs nothing.
 :meth:`StudyServer.tidy` closes the trials of participants who are done, out of
-time, or silent for :data:`LEFT_AFTER_MINUTES`; a request of theirs opens it again.
+time, or silent for :data:`LEFT_AFTER_MINUTES` while a pair waits for them; a request
+of theirs opens it again.
 
 A participant's **state**: ``done`` once their trial has run its generations;
 ``left`` once they are past the study's time limit (``timed_out``) or have sent no
@@ -268,17 +269,23 @@ class StudyServer:
             return None if served is None else served.session
 
     def tidy(self) -> list[str]:
-        """Close the trials of participants who are not answering (done, out of time,
-        silent) and have no request in flight; returns their pseudonyms."""
+        """Close the trials of participants who are done, out of time, or silent while
+        a pair waits for them (a search that runs on by itself, FS-PPL's once it stops
+        asking, runs to its end), with no request in flight; returns their pseudonyms."""
         progress = self.store.progress()
         closed = []
         with self._lock:
             for name, served in list(self._open.items()):
                 participant = self._participants[name]
                 state = self.state(participant, progress.get(participant.trial_id))
-                if state.state != "answering" and served.requests == 0:
+                waiting = served.session.pending is not None
+                idle = state.state == "done" or state.timed_out
+                if served.requests == 0 and (idle or (state.state == "left" and waiting)):
                     del self._open[name]
                     closed.append((name, served))
+        # closed outside the lock (closing joins the search's threads): a silent
+        # participant back meanwhile gets a session of their own while the old one
+        # writes nothing more, its live line waiting on their answer
         for _, served in closed:
             served.session.close()
         return [name for name, _ in closed]
