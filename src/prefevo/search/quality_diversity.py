@@ -173,7 +173,7 @@ class QualityDiversity:
         emitter, whose distribution they were not drawn from. So too where elites are
         re-run: the first batch is the whole population, with no elite yet to re-run."""
         self._reevaluating: np.ndarray | None = None
-        """The batch's re-run slots' indices into the archive's data, while pending."""
+        """The genome id of the elite each re-run slot runs, while the batch is pending."""
         self.scheduler = ribs_schedulers.Scheduler(archive, [emitter], result_archive)
         n = config.population
         self.genomes = np.zeros((n, n_weights))
