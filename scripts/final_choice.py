@@ -1,0 +1,126 @@
+"""Is a robust walk anywhere in what a search ended with? The final choice's what-if.
+
+A trial's outcome is one robot: the member of its final population nearest the light
+from the exact start (prefevo.analysis.held_out). Where that robot fails held-out,
+either the search found no robust walk, or it found one and the exact start chose
+another. This instrument tells which: every member of each finished trial's final
+population (a quality-diversity search's: the archive's best elites by quality) is
+run from the 20 held-out starts, and the trial is judged by the member a perfect
+choice would take (the least held-out mean dEnd) beside the one it did take.
+
+Per arm (``experiment/arm``, as scripts/search_rows.py names them): the median over
+trials of the chosen robot's held-out mean dEnd, of the perfect choice's, the trials
+whose perfect choice is robust (>= 80 % of the held-out starts within 1 m of the
+light), and the median count of robust members a final population holds.
+
+    python scripts/final_choice.py results/peers/v2-cma-mae.db results/replication.db
+    python scripts/final_choice.py STORE... --experiment peers-v2-cma-mae --json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from prefevo.config import stored_trial_config
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
+from prefevo.store import Store, StoreError
+
+
+def arm_name(row: Any) -> str:
+    return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
+
+
+def trial_choice(store: Store, row: Any) -> dict[str, Any]:
+    """One finished trial's final population from the held-out starts."""
+    result = store.result(row.id)
+    config = stored_trial_config(row.config_json)
+    genomes = np.asarray(result["final_genomes"])
+    exact = np.asarray(result["final_d_end"])
+    d_ends = held_out_d_ends(genomes, config.task, config.robot)
+    means = d_ends.mean(axis=1)
+    robust = (d_ends < REACHED_WITHIN).mean(axis=1) >= ROBUST_SHARE
+    chosen = int(np.argmin(exact))  # the trial's final robot: least dEnd, exact start
+    best = int(np.argmin(means))
+    return {
+        "trial": row.id,
+        "replicate": row.replicate,
+        "members": len(genomes),
+        "chosen_held_out": float(means[chosen]),
+        "best_held_out": float(means[best]),
+        "best_is_robust": bool(robust[best]),
+        "robust_members": int(robust.sum()),
+    }
+
+
+def arms_of(
+    store: Store, experiments: list[str], first: int | None = None
+) -> dict[str, list[dict[str, Any]]]:
+    """``experiment/arm`` -> its finished trials' choices (the ``first`` replicates)."""
+    arms: dict[str, list[dict[str, Any]]] = {}
+    for name in experiments:
+        for row in sorted(store.trials(name), key=lambda r: r.replicate):
+            if row.status == "done" and (first is None or row.replicate < first):
+                arms.setdefault(f"{name}/{arm_name(row)}", []).append(trial_choice(store, row))
+    return arms
+
+
+def summary(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    return {
+        "n": len(trials),
+        "chosen_median": float(np.median([t["chosen_held_out"] for t in trials])),
+        "best_median": float(np.median([t["best_held_out"] for t in trials])),
+        "robust_best": sum(t["best_is_robust"] for t in trials),
+        "robust_members_median": float(np.median([t["robust_members"] for t in trials])),
+        "trials": trials,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="results stores")
+    parser.add_argument("--experiment", action="append", help="only these (repeatable)")
+    parser.add_argument("--first", type=int, metavar="N", help="only replicates 0 to N-1")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    args = parser.parse_args()
+    if args.first is not None and args.first < 1:
+        parser.error(f"--first must be at least 1, got {args.first}")
+    arms: dict[str, list[dict[str, Any]]] = {}
+    for path in args.stores:
+        if not path.is_file():
+            sys.stderr.write(f"final_choice: error: {path}: no such results store\n")
+            return 2
+        try:
+            with Store(path, readonly=True) as store:
+                wanted = [
+                    n for n in store.experiments() if not args.experiment or n in args.experiment
+                ]
+                arms.update(arms_of(store, wanted, args.first))
+        except StoreError as error:
+            sys.stderr.write(f"final_choice: error: {path}: {error}\n")
+            return 2
+    table = {arm: summary(trials) for arm, trials in arms.items()}
+    if args.json:
+        print(json.dumps(table, indent=1))
+        return 0
+    print(
+        "| arm | seeds | chosen robot, held-out: median | perfect choice, held-out: median "
+        "| trials whose perfect choice is robust | robust members a final population |"
+    )
+    print("|---|---|---|---|---|---|")
+    for arm, entry in table.items():
+        print(
+            f"| {arm} | {entry['n']} | {entry['chosen_median']:.2f} m "
+            f"| {entry['best_median']:.2f} m | {entry['robust_best']} "
+            f"| {entry['robust_members_median']:.0f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
