@@ -15,6 +15,7 @@ light), and the median count of robust members a final population holds.
 
     python scripts/final_choice.py results/peers/v2-cma-mae.db results/replication.db
     python scripts/final_choice.py STORE... --experiment peers-v2-cma-mae --json
+    python scripts/final_choice.py results/replication.db --arm replication-v2/fs
 """
 
 from __future__ import annotations
@@ -59,14 +60,18 @@ def trial_choice(store: Store, row: Any) -> dict[str, Any]:
 
 
 def arms_of(
-    store: Store, experiments: list[str], first: int | None = None
+    store: Store, experiments: list[str], first: int | None = None, only: list[str] | None = None
 ) -> dict[str, list[dict[str, Any]]]:
-    """``experiment/arm`` -> its finished trials' choices (the ``first`` replicates)."""
+    """``experiment/arm`` -> its finished trials' choices (the ``first`` replicates; the
+    arms ``only`` names, if given)."""
     arms: dict[str, list[dict[str, Any]]] = {}
     for name in experiments:
         for row in sorted(store.trials(name), key=lambda r: r.replicate):
-            if row.status == "done" and (first is None or row.replicate < first):
-                arms.setdefault(f"{name}/{arm_name(row)}", []).append(trial_choice(store, row))
+            arm = f"{name}/{arm_name(row)}"
+            if row.status != "done" or (first is not None and row.replicate >= first):
+                continue
+            if only is None or arm in only:
+                arms.setdefault(arm, []).append(trial_choice(store, row))
     return arms
 
 
@@ -85,6 +90,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="results stores")
     parser.add_argument("--experiment", action="append", help="only these (repeatable)")
+    parser.add_argument("--arm", action="append", metavar="EXPERIMENT/ARM", help="only these")
     parser.add_argument("--first", type=int, metavar="N", help="only replicates 0 to N-1")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
@@ -100,7 +106,7 @@ def main() -> int:
                 wanted = [
                     n for n in store.experiments() if not args.experiment or n in args.experiment
                 ]
-                arms.update(arms_of(store, wanted, args.first))
+                arms.update(arms_of(store, wanted, args.first, args.arm))
         except StoreError as error:
             sys.stderr.write(f"final_choice: error: {path}: {error}\n")
             return 2
