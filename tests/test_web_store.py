@@ -368,10 +368,11 @@ def test_a_version_1_store_is_read_as_it_is_and_migrated_on_write(tmp_path, caps
     assert file_state(folder) == before
     session = Session(config(), db)  # a writer: the store gets the web tables
     session.close()
-    with Store(db, readonly=True) as store:  # the engine columns, the held-out table (v4)
-        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "4"
+    with Store(db, readonly=True) as store:  # the engine columns, held-out (v4), crowds (v5)
+        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "5"
         columns = {r[1] for r in store.query("PRAGMA table_info(trials)")}
         assert {"engine_json", "engine_changes_json"} <= columns
+        assert "member" in {r[1] for r in store.query("PRAGMA table_info(preferences)")}
         assert len(store.trials()) == trials + 1
         assert store.trials(PERSON_EXPERIMENT)[0].user_model == PERSON_USER
 

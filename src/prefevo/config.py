@@ -94,6 +94,32 @@ class QualityDiversitySettings(BaseModel):
     ``population`` (0: the naive archive; prefevo.search.quality_diversity)."""
 
 
+MAX_CROWD = 100
+"""The most surrogates a crowd holds (TrialConfig.crowd)."""
+LONE_SURROGATE = ("noise", "latency", "fatigue")
+"""The one surrogate's traits, which a crowd's members set each for themselves."""
+
+
+class CrowdMember(BaseModel):
+    """One surrogate user of a crowd (TrialConfig.crowd, prefevo.users.crowd): the
+    paper's surrogate (section 2.2.3) with traits of its own."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    rule: Rule | None = None
+    """What it prefers: eq. 5 (``edge_and_end``) or eq. 8 (``edge``); None: the trial's
+    surrogate's (PPL's eq. 5, FS-PPL's ``fs_ppl_prefers``)."""
+    noise: Probability = 0.0
+    """The probability of preferring the worse policy."""
+    latency: Annotated[int, Field(ge=1, le=10_000_000)] = 100
+    """Training iterations while it considers a pair."""
+    fatigue: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
+    """Extra iterations per pair it was asked before."""
+    skip: Annotated[float, Field(ge=0.0, lt=1.0, allow_inf_nan=False)] = 0.0
+    """The probability of giving no answer to a pair (B-Pref's skipping teacher): the
+    pair gets none from it, neither a preference nor "can't tell"."""
+
+
 class TrialConfig(BaseModel):
     """Everything that determines a trial's result (with the seed, bit for bit)."""
 
@@ -190,6 +216,14 @@ class TrialConfig(BaseModel):
     """Surrogate: training iterations while the user considers a pair."""
     fatigue: Annotated[float, Field(ge=0.0, allow_inf_nan=False)] = 0.0
     """Surrogate: extra iterations per answer already given."""
+    crowd: Annotated[tuple[CrowdMember, ...], Field(max_length=MAX_CROWD)] = ()
+    """Beyond the paper (its last line of future work, "combining interactions from
+    multiple users"): surrogates who all answer for this trial (prefevo.users.crowd),
+    each pair by every member, their answers accumulated in P. Empty (the default):
+    the one surrogate of ``noise``, ``latency`` and ``fatigue``. Ignored by fs."""
+    crowd_answers: Annotated[int, Field(ge=1, le=MAX_CROWD)] | None = None
+    """A pair closes once this many members have answered it (the quickest, by their
+    latency); None: once every member has answered or skipped it."""
     stop_rule: StopRule = "shown"
     """FS-PPL's surrogate stops once a robot gets past the barrier (y > task.cleared_y):
     a robot it was shown ("shown", the default: a user judges what they see), or any
@@ -299,6 +333,7 @@ class TrialConfig(BaseModel):
                 f"min_replaced must be below the population ({self.population}), "
                 f"got {self.min_replaced}"
             )
+        self._check_crowd()
         if self.user_model == "oracle" and self.query_strategy == "committee":
             raise ValueError("the oracle user model has no committee to query by")
         if (
@@ -311,6 +346,20 @@ class TrialConfig(BaseModel):
                 + " or ".join(f'user_model = "{name}"' for name in UNCERTAIN_CONDITIONS)
             )
         return self
+
+    def _check_crowd(self) -> None:
+        if self.crowd_answers is not None and self.crowd_answers > len(self.crowd):
+            raise ValueError(
+                f"crowd_answers = {self.crowd_answers} needs a crowd of at least as many "
+                f"members (it has {len(self.crowd)})"
+            )
+        defaults = {name: TrialConfig.model_fields[name].default for name in LONE_SURROGATE}
+        lone = [n for n in LONE_SURROGATE if self.crowd and getattr(self, n) != defaults[n]]
+        if lone:
+            raise ValueError(
+                f"{', '.join(lone)}: the one surrogate's; a crowd's members set their own "
+                "(crowd = [{noise = ...}, ...])"
+            )
 
     @model_serializer(mode="wrap")
     def _leave_out_the_exact_oracle(self, handler: SerializerFunctionWrapHandler) -> Any:
@@ -342,6 +391,10 @@ class TrialConfig(BaseModel):
             del data["evaluations"]  # the same for a budget of generations alone
         if isinstance(data, dict) and data.get("min_replaced", 0) is None:
             del data["min_replaced"]
+        if isinstance(data, dict) and "crowd" in data and not data["crowd"]:
+            del data["crowd"]  # the same for the one surrogate
+        if isinstance(data, dict) and data.get("crowd_answers", 0) is None:
+            del data["crowd_answers"]
         if isinstance(data, dict) and data.get("search") == "afpo":
             del data["search"]  # the same for the paper's search, whose setting CMA-ES's
             data.pop("cma_sigma", None)  # step size is not

@@ -91,7 +91,10 @@ PREFERENCE_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
     ("second", "int64"),
     ("answer", "int64"),
     ("generation", "int64"),
+    ("member", "int64"),
 )
+"""``member``: the crowd member who answered (TrialConfig.crowd); empty for a trial's
+one user."""
 ANSWER_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
     ("question", "int64"),
     ("request_id", "string"),
@@ -146,7 +149,7 @@ def _preference_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict
     for row in rows:
         common = {"trial_id": row.id, **{key: getattr(row, key) for key in _TRIAL_KEYS}}
         for seq, answer in enumerate(store.preferences(row.id)):
-            yield {**common, "seq": seq, **answer}
+            yield {**common, "seq": seq, "member": None, **answer}
 
 
 def _answer_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict[str, Any]]:

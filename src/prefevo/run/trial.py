@@ -32,6 +32,7 @@ from prefevo.run.trial_result import TrialResult
 from prefevo.run.trial_setup import (
     Search,
     final_population,
+    make_crowd,
     make_search,
     make_surrogate,
     make_user_model,
@@ -48,7 +49,7 @@ from prefevo.search.quality_diversity import QualityDiversity
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
 from prefevo.users.oracle import OracleModel
-from prefevo.users.preferences import PreferenceMatrix
+from prefevo.users.preferences import Preference, PreferenceMatrix
 from prefevo.users.query import (
     QueryByCommittee,
 )
@@ -69,6 +70,21 @@ def trial_streams(seed: int) -> list[np.random.SeedSequence]:
     user's, the queries', the user model's and the committee's (fresh starts draw from a
     sixth key of their own: Task.fresh_start_angles)."""
     return np.random.SeedSequence(seed).spawn(5)
+
+
+def preference_row(ids: list[int], preference: Preference) -> dict[str, int]:
+    """A preference as the store keeps it: the policies' ids, and a crowd's member
+    (left out for the trial's one user, as every trial stored before crowds had it)."""
+    row = {
+        "first": ids[preference.first],
+        "second": ids[preference.second],
+        "answer": preference.answer,
+        "generation": preference.generation,
+    }
+    member = getattr(preference, "member", None)  # preferences pickled before crowds
+    if member is not None:
+        row["member"] = member
+    return row
 
 
 class Trial(TrialUser):
@@ -121,7 +137,9 @@ class Trial(TrialUser):
         self.model, self.committee = make_user_model(
             config, self.variant, model_seed, committee_seeds
         )
-        if user is None:
+        if user is None and config.crowd:
+            user = make_crowd(config, self.variant, seeds[1])
+        elif user is None:
             user = make_surrogate(config, self.variant, user_rng)
         self.user = user
 
@@ -286,15 +304,7 @@ class Trial(TrialUser):
         return TrialResult(
             config=self.config,
             records=list(self.records),
-            preferences=[
-                {
-                    "first": ids[p.first],
-                    "second": ids[p.second],
-                    "answer": p.answer,
-                    "generation": p.generation,
-                }
-                for p in self.preferences.history
-            ],
+            preferences=[preference_row(ids, p) for p in self.preferences.history],
             user_stopped_at=self.user_stopped_at,
             final_genomes=final["genomes"],
             final_ages=final["ages"],

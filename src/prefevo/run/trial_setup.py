@@ -1,5 +1,5 @@
 """What a trial is made of, from its config: its search, its user model (and committee),
-its surrogate user, and which of its members are its final population.
+its surrogate user (or crowd of them), and which of its members are its final population.
 
 :class:`prefevo.run.trial.Trial` builds these once, in this order, from the streams of
 its one seed; kept here so that the trial's module holds its loop.
@@ -19,6 +19,7 @@ from prefevo.run.trial_state import PopulationBehaviors
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
 from prefevo.search.quality_diversity import QDConfig, QualityDiversity
+from prefevo.users.crowd import CrowdMemberTraits, SurrogateCrowd
 from prefevo.users.model import ORACLE, UserModelConfig
 from prefevo.users.oracle import OracleModel
 from prefevo.users.query import QueryByCommittee
@@ -114,6 +115,31 @@ def make_surrogate(
         variant.surrogate_rule,
         SurrogateConfig(config.noise, config.latency, config.fatigue),
         user_rng,
+        stop_above_y=config.task.cleared_y if variant.user_stops_past_barrier else None,
+        passes_needed=config.stop_after_passes,
+    )
+
+
+def make_crowd(
+    config: TrialConfig, variant: Variant, user_seed: np.random.SeedSequence
+) -> SurrogateCrowd:
+    """The crowd of surrogates ``config.crowd`` (prefevo.users.crowd), each member's rule
+    the variant's where it names none, from the trial's user stream."""
+    assert variant.surrogate_rule is not None
+    members = [
+        CrowdMemberTraits(
+            rule=member.rule or variant.surrogate_rule,
+            noise=member.noise,
+            latency=member.latency,
+            fatigue=member.fatigue,
+            skip=member.skip,
+        )
+        for member in config.crowd
+    ]
+    return SurrogateCrowd(
+        members,
+        user_seed,
+        needed=config.crowd_answers,
         stop_above_y=config.task.cleared_y if variant.user_stops_past_barrier else None,
         passes_needed=config.stop_after_passes,
     )

@@ -143,12 +143,21 @@ class TrialUser:
         self.shown.add(self.seen.policy(slot, key, genome, start), inputs)
         return self.preferences.add(key)
 
-    def _after_answer(self, first_row: int, second_row: int, generation: int) -> None:
+    unanswered_pairs: tuple[tuple[int, int], ...] = ()
+    """Pairs a crowd was shown and none of its members answered (a class default: a
+    trial of one user never has one, and pickles as it always did)."""
+
+    def _after_answer(
+        self, first_row: int, second_row: int, generation: int, answers: int = 1
+    ) -> None:
+        """The pair was answered (``answers``: the entries it added to P's history)."""
         if self.config.stop_rule == "shown":
             # the user has now watched both robots of the pair: one look at each robot
             # watched for the first time, in the order shown (a streak counts robots)
-            earlier = self.preferences.history[:-1]  # the pair just answered is the last
+            history = self.preferences.history
+            earlier = history[: len(history) - answers]  # this pair's answers are the last
             watched = {row for p in earlier for row in (p.first, p.second)}
+            watched |= {row for pair in self.unanswered_pairs for row in pair}
             for row in sorted({first_row, second_row} - watched):
                 self._observe(np.array([self.shown.policies[row].max_y]), generation)
                 if self.user_stopped_at is not None:
@@ -183,8 +192,16 @@ class TrialUser:
             # the model trains while the user considers the pair (section 2.2.1)
             self._train(self.config.train_burst, trained_rows)
             trained = self.config.train_burst
-        self.preferences.record(first_row, second_row, answer, generation)
-        self._after_answer(first_row, second_row, generation)
+        if isinstance(answer, int):
+            self.preferences.record(first_row, second_row, answer, generation)
+            self._after_answer(first_row, second_row, generation)
+            return
+        # a crowd's (prefevo.users.crowd): every answer enters P, with its member
+        for given in answer:
+            self.preferences.record(first_row, second_row, given.answer, generation, given.member)
+        self._after_answer(first_row, second_row, generation, answers=len(answer))
+        if not answer:
+            self.unanswered_pairs = (*self.unanswered_pairs, (first_row, second_row))
 
     def _query_round(self, generation: int) -> None:
         if len(self.preferences) == 0:

@@ -35,12 +35,13 @@ SQLITE_HEADER = b"SQLite format 3\x00"
 
 #: The schema version of the results store this prefevo writes (version 2 added
 #: the ``web_*`` tables of a person's sessions, version 3 the engine each trial ran
-#: under, version 4 the held-out outcomes: :mod:`prefevo.store.schema`).
-RESULTS_SCHEMA_VERSION = 4
+#: under, version 4 the held-out outcomes, version 5 a crowd's members:
+#: :mod:`prefevo.store.schema`).
+RESULTS_SCHEMA_VERSION = 5
 
 #: Every schema version this prefevo reads; a writer migrates an older store to
 #: :data:`RESULTS_SCHEMA_VERSION` when it opens it (a reader never writes).
-READABLE_RESULTS_VERSIONS = (1, 2, 3, 4)
+READABLE_RESULTS_VERSIONS = (1, 2, 3, 4, 5)
 
 #: The ``format`` a session file of an earlier ``prefevo serve`` recorded in its own
 #: ``meta`` table (sessions are now trials of a results store; such a file is converted

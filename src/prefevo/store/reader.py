@@ -157,12 +157,23 @@ class StoreReader:
         return [float(seconds) for (seconds,) in rows if seconds is not None and seconds >= 0]
 
     def preferences(self, trial_id: int) -> list[dict[str, int]]:
+        """The trial's answers in order: ``first``, ``second`` (the policies' ids),
+        ``answer``, ``generation``, and ``member``, the crowd member who gave it
+        (left out for a trial's one user, as TrialResult.preferences leaves it out)."""
+        member = "member" if self._has_members else "NULL AS member"
         rows = self._db.execute(
-            "SELECT first_id AS first, second_id AS second, answer, generation "
+            f"SELECT first_id AS first, second_id AS second, answer, generation, {member} "
             "FROM preferences WHERE trial_id = ? ORDER BY seq",
             (trial_id,),
         )
-        return [dict(row) for row in rows]
+        return [
+            {k: v for k, v in dict(row).items() if k != "member" or v is not None} for row in rows
+        ]
+
+    @functools.cached_property
+    def _has_members(self) -> bool:
+        """Whether the store has schema 5's ``preferences.member`` (read once)."""
+        return any(row[1] == "member" for row in self.query("PRAGMA table_info(preferences)"))
 
     def result(self, trial_id: int) -> dict[str, Any]:
         row = self._db.execute("SELECT * FROM results WHERE trial_id = ?", (trial_id,)).fetchone()

@@ -26,6 +26,10 @@ for the held-out Fig. 3 curve) run from the held-out starts, its mean dEnd, the 
 of those starts that end at the light, the dEnds themselves, and the engine it was
 computed under. Readers compute it once and store it; ``--recompute`` replaces it.
 
+Schema version 5 adds the column ``member`` to ``preferences``: the crowd member who
+gave the answer, where several users answer one trial (``TrialConfig.crowd``,
+:mod:`prefevo.users.crowd`); NULL for a trial's one user, as every earlier row is.
+
 An older store lacks these: readers read it as it is (its trials say "engine not
 recorded", or what the version 1 columns kept), and a writer adds them when it opens
 it (:func:`create_or_migrate`). This module imports nothing heavy.
@@ -88,6 +92,7 @@ CREATE TABLE IF NOT EXISTS preferences (
     second_id INTEGER NOT NULL,
     answer INTEGER NOT NULL,
     generation INTEGER NOT NULL,
+    member INTEGER,
     PRIMARY KEY (trial_id, seq)
 );
 CREATE TABLE IF NOT EXISTS checkpoints (
@@ -168,6 +173,13 @@ CREATE TABLE IF NOT EXISTS web_checkpoints (
 
 #: The columns schema version 3 added to ``trials``.
 ENGINE_COLUMNS = ("engine_json", "engine_changes_json")
+#: The columns schema version 5 added, by table: (name, SQL type).
+CROWD_COLUMNS = {"preferences": (("member", "INTEGER"),)}
+
+INSERT_PREFERENCE = (
+    "INSERT OR IGNORE INTO preferences (trial_id, seq, first_id, second_id, answer, "
+    "generation, member) VALUES (?, ?, ?, ?, ?, ?, ?)"
+)
 
 INSERT_GENERATION = (
     f"INSERT OR IGNORE INTO generations (trial_id, {', '.join(GENERATION_FIELDS)}) "
@@ -179,7 +191,7 @@ def create_or_migrate(db: sqlite3.Connection) -> None:
     """Create the tables a store lacks and record the schema version it now has.
 
     A new store gets every table; an older store gets the ``web_*`` and ``held_out``
-    tables and the engine columns (its own rows are left as they are, the new columns
+    tables, the engine columns and the crowd's (its own rows are left as they are, the new columns
     empty) and becomes the current version. Commits.
     """
     db.executescript(RESULTS_SCHEMA + WEB_SCHEMA)
@@ -187,6 +199,11 @@ def create_or_migrate(db: sqlite3.Connection) -> None:
     for column in ENGINE_COLUMNS:
         if column not in columns:
             db.execute(f"ALTER TABLE trials ADD COLUMN {column} TEXT")
+    for table, added in CROWD_COLUMNS.items():
+        present = {row[1] for row in db.execute(f"PRAGMA table_info({table})")}
+        for column, kind in added:
+            if column not in present:
+                db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
     db.execute(
         "INSERT INTO meta VALUES ('schema_version', ?) "
         "ON CONFLICT (key) DO UPDATE SET value = excluded.value",

@@ -30,7 +30,13 @@ from prefevo.engine import current_engine, engine_differences, learns, mismatch_
 from prefevo.store.files import RESULTS_SCHEMA_VERSION, connect_readonly, database_problem
 from prefevo.store.reader import StoreError, StoreReader, TrialRow
 from prefevo.store.records import GENERATION_FIELDS
-from prefevo.store.schema import INSERT_GENERATION, array_to_blob, create_or_migrate, sql_value
+from prefevo.store.schema import (
+    INSERT_GENERATION,
+    INSERT_PREFERENCE,
+    array_to_blob,
+    create_or_migrate,
+    sql_value,
+)
 
 __all__ = ["SCHEMA_VERSION", "EngineMismatch", "Store", "StoreError", "TrialRow"]
 
@@ -364,15 +370,8 @@ class Store(StoreReader):
         """Store the trial's preference number ``seq`` (first, second, answer, generation)."""
         with self.transaction() as db:
             db.execute(
-                "INSERT INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
-                (
-                    trial_id,
-                    seq,
-                    preference["first"],
-                    preference["second"],
-                    preference["answer"],
-                    preference["generation"],
-                ),
+                INSERT_PREFERENCE.replace("INSERT OR IGNORE", "INSERT"),
+                _preference_values(trial_id, seq, preference),
             )
 
     def rewind(self, trial_id: int, generation: int, preferences: int) -> None:
@@ -410,11 +409,21 @@ def _append(
         [(trial_id, *[sql_value(r[k]) for k in GENERATION_FIELDS]) for r in records],
     )
     db.executemany(
-        "INSERT OR IGNORE INTO preferences VALUES (?, ?, ?, ?, ?, ?)",
-        [
-            (trial_id, seq, p["first"], p["second"], p["answer"], p["generation"])
-            for seq, p in enumerate(preferences)
-        ],
+        INSERT_PREFERENCE,
+        [_preference_values(trial_id, seq, p) for seq, p in enumerate(preferences)],
+    )
+
+
+def _preference_values(trial_id: int, seq: int, preference: dict[str, int]) -> tuple:
+    """A preference's row; ``member`` NULL for a trial's one user (no crowd)."""
+    return (
+        trial_id,
+        seq,
+        preference["first"],
+        preference["second"],
+        preference["answer"],
+        preference["generation"],
+        preference.get("member"),
     )
 
 

@@ -36,11 +36,23 @@ class ShownPolicy:
     the surrogate would judge; None: the task's own start."""
 
 
+@dataclass(frozen=True)
+class MemberAnswer:
+    """One crowd member's answer to a pair (prefevo.users.crowd)."""
+
+    member: int
+    """The member's index in the crowd (a surrogate's place, a participant's number)."""
+    answer: int
+    """+1 first preferred, -1 second, 0 can't tell."""
+
+
 class PendingAnswer(Protocol):
     """A comparison in progress."""
 
-    def poll(self, trained: int) -> int | None:
-        """The answer (+1 first preferred, -1 second, 0 can't tell) once given, else None.
+    def poll(self, trained: int) -> int | list[MemberAnswer] | None:
+        """The answer (+1 first preferred, -1 second, 0 can't tell) once given, else None;
+        a crowd's: the answers its members gave, once the pair is closed (none, where
+        every member skipped it).
 
         ``trained`` is the number of training iterations the user model ran since
         the pair was shown or since the previous poll (a surrogate's clock).

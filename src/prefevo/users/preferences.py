@@ -3,7 +3,9 @@
 Policies enter P in the order they are shown to the user; ``P[i, j] = +1`` if the
 user preferred policy i over policy j, ``-1`` for the reverse, and 0 on the
 diagonal and for "can't tell" (an answer a person may give; the paper's surrogate
-never does).
+never does). A crowd (several users answering one trial, prefevo.users.crowd) adds
+its members' answers up: ``P[i, j]`` is the preferences for i over j less those
+for j over i, and each answer is one entry of the history, with its member.
 """
 
 from __future__ import annotations
@@ -32,7 +34,9 @@ def scores(matrix: np.ndarray, answered: np.ndarray | None = None) -> np.ndarray
     scaled as eq. 4 scales the sums: on a full tournament every mean is its row sum
     over m - 1, so the generalisation gives eq. 4's scores, and the formula as
     written is used there (its bits). A policy in no pair yet scores the mean
-    answer's neutral 0 before scaling. Chosen over a Bradley-Terry fit because it is
+    answer's neutral 0 before scaling. For a crowd, ``answered`` counts the answers
+    each pair got (P holds their sum): the mean is over answers, and eq. 4 as
+    written holds where every pair got as many. Chosen over a Bradley-Terry fit because it is
     eq. 4 where eq. 4 is defined and needs no model of its own; a noisy user over few
     comparisons would be the case for Bradley-Terry.
     """
@@ -44,7 +48,7 @@ def scores(matrix: np.ndarray, answered: np.ndarray | None = None) -> np.ndarray
     if answered is None or _complete(answered):
         rowsum = p.sum(axis=1)
     else:
-        counts = np.asarray(answered, dtype=bool).sum(axis=1)
+        counts = np.asarray(answered).astype(np.int64).sum(axis=1)
         rowsum = np.divide(p.sum(axis=1), counts, out=np.zeros(p.shape[0]), where=counts > 0)
     low, high = rowsum.min(), rowsum.max()
     if high == low:
@@ -53,9 +57,11 @@ def scores(matrix: np.ndarray, answered: np.ndarray | None = None) -> np.ndarray
 
 
 def _complete(answered: np.ndarray) -> bool:
-    """Whether every pair of distinct policies was asked (a full tournament)."""
-    mask = np.asarray(answered, dtype=bool)
-    return bool(mask.sum() == mask.shape[0] * (mask.shape[0] - 1))
+    """Whether every pair of distinct policies was asked (a full tournament), each as
+    many times (a crowd's answers: eq. 4's sums rank as their means do)."""
+    counts = np.asarray(answered).astype(np.int64)
+    off_diagonal = counts[~np.eye(counts.shape[0], dtype=bool)]
+    return bool(off_diagonal.size == 0 or (off_diagonal.min() > 0 and np.ptp(off_diagonal) == 0))
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,8 @@ class Preference:
     second: int
     answer: int
     generation: int
+    member: int | None = None
+    """The crowd member who gave it (prefevo.users.crowd); None: the trial's one user."""
 
 
 class PreferenceMatrix:
@@ -79,6 +87,10 @@ class PreferenceMatrix:
         self._answered = np.zeros((0, 0), dtype=bool)
         """Which pairs the user was asked (a "can't tell" is an answer: 0 in P)."""
         self.history: list[Preference] = []
+
+    _counts: np.ndarray | None = None
+    """A crowd's answers per pair (None: one user, whose pairs ``_answered`` marks);
+    a class default, so that the matrices of one user pickle as they always did."""
 
     def __setstate__(self, state: dict) -> None:
         # a matrix pickled (in a checkpoint) before the asked pairs were kept: every
@@ -119,32 +131,53 @@ class PreferenceMatrix:
         asked = np.zeros((n + 1, n + 1), dtype=bool)
         asked[:n, :n] = self._answered
         self._answered = asked
+        if self._counts is not None:
+            counts = np.zeros((n + 1, n + 1), dtype=np.int64)
+            counts[:n, :n] = self._counts
+            self._counts = counts
         self._keys.append(key)
         self._index[key] = n
         return n
 
-    def record(self, first: int, second: int, answer: int, generation: int = 0) -> None:
-        """Fill ``P[first, second] = answer`` and ``P[second, first] = -answer``."""
+    def record(
+        self, first: int, second: int, answer: int, generation: int = 0, member: int | None = None
+    ) -> None:
+        """Fill ``P[first, second] = answer`` and ``P[second, first] = -answer``; a crowd
+        member's answer (``member`` given) is added to what the pair holds."""
         n = len(self._keys)
         if not (0 <= first < n and 0 <= second < n) or first == second:
             raise ValueError(f"pair ({first}, {second}) is not two distinct rows of a {n}x{n} P")
         if answer not in ANSWERS:
             raise ValueError(f"answer must be +1, -1 or 0, got {answer!r}")
-        self._matrix[first, second] = answer
-        self._matrix[second, first] = -answer
+        if member is None:
+            self._matrix[first, second] = answer
+            self._matrix[second, first] = -answer
+        else:
+            if self._counts is None:
+                self._counts = self._answered.astype(np.int64)
+            self._matrix[first, second] += answer
+            self._matrix[second, first] -= answer
+            self._counts[first, second] += 1
+            self._counts[second, first] += 1
         self._answered[first, second] = self._answered[second, first] = True
-        self.history.append(Preference(first, second, int(answer), generation))
+        self.history.append(Preference(first, second, int(answer), generation, member))
 
     def scores(self, rows: int | None = None) -> np.ndarray:
         """c of eq. 4, one score per shown policy (of the first ``rows`` alone: while
         the user considers a pair, the policy just shown has no rank yet)."""
         n = len(self._keys) if rows is None else rows
-        return scores(self._matrix[:n, :n], self._answered[:n, :n])
+        asked = self._answered if self._counts is None else self._counts
+        return scores(self._matrix[:n, :n], asked[:n, :n])
 
     def state(self) -> dict:
         return {
             "keys": list(self._keys),
-            "history": [(p.first, p.second, p.answer, p.generation) for p in self.history],
+            "history": [
+                (p.first, p.second, p.answer, p.generation)
+                if p.member is None
+                else (p.first, p.second, p.answer, p.generation, p.member)
+                for p in self.history
+            ],
         }
 
     @classmethod
@@ -152,8 +185,8 @@ class PreferenceMatrix:
         matrix = cls()
         for key in state["keys"]:
             matrix.add(key)
-        for first, second, answer, generation in state["history"]:
-            matrix.record(first, second, answer, generation)
+        for entry in state["history"]:
+            matrix.record(*entry)
         return matrix
 
 
