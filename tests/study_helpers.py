@@ -89,8 +89,9 @@ def toml_text(raw: dict, table: str = "") -> str:
         name = f"{table}.{key}" if table else key
         out += f"\n[{name}]\n" + toml_text(v, name)
     for key, items in arrays:
+        name = f"{table}.{key}" if table else key
         for item in items:
-            out += f"\n[[{key}]]\n" + toml_text(item, key)
+            out += f"\n[[{name}]]\n" + toml_text(item, name)
     return out
 
 

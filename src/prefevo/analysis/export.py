@@ -109,9 +109,11 @@ ANSWER_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
     ("answered_at", "float64"),
     ("seconds", "float64"),
     ("undone_at", "float64"),
+    ("member", "int64"),
 )
 """Times are the server's clock, seconds since the epoch; ``seconds`` is how long the
-pair was on the page before the answer."""
+pair was on the page before the answer; ``member``: the crowd's person who gave it
+(prefevo.web.crowd), empty for a session's one person."""
 TABLES: dict[str, tuple[tuple[str, str], ...]] = {
     "trials": TRIAL_COLUMNS,
     "generations": GENERATION_COLUMNS,
@@ -155,12 +157,15 @@ def _preference_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict
 def _answer_records(store: Store, rows: Iterable[TrialRow]) -> Iterator[dict[str, Any]]:
     if "web_answers" not in store.tables():
         return  # a store from before a person's session could be one of its trials
+    # a crowd's person (schema version 5; NULL for a session's one person)
+    columns = {r[1] for r in store.query("PRAGMA table_info(web_answers)")}
+    member = "member" if "member" in columns else "NULL AS member"
     for row in rows:
         common = {"trial_id": row.id, **{key: getattr(row, key) for key in _TRIAL_KEYS}}
         for answer in store.query(
             "SELECT question, request_id, generation, first_key AS first, "
             "second_key AS second, left_key AS left, right_key AS right, choice, answer, "
-            "shown_at, answered_at, answered_at - shown_at AS seconds, undone_at "
+            f"shown_at, answered_at, answered_at - shown_at AS seconds, undone_at, {member} "
             "FROM web_answers WHERE trial_id = ? ORDER BY id",
             (row.id,),
         ):

@@ -28,7 +28,12 @@ computed under. Readers compute it once and store it; ``--recompute`` replaces i
 
 Schema version 5 adds the column ``member`` to ``preferences``: the crowd member who
 gave the answer, where several users answer one trial (``TrialConfig.crowd``,
-:mod:`prefevo.users.crowd`); NULL for a trial's one user, as every earlier row is.
+:mod:`prefevo.users.crowd`; a study's crowd of people, :mod:`prefevo.web.crowd`); NULL
+for a trial's one user, as every earlier row is. ``web_answers`` gets the same column
+(each question is answered once per member among the answers that stand), and the
+table ``web_members`` keeps what each person of a crowd is tagged with (their
+pseudonym, the secret of their tokens...), as ``web_meta`` does for a trial's one
+person.
 
 An older store lacks these: readers read it as it is (its trials say "engine not
 recorded", or what the version 1 columns kept), and a writer adds them when it opens
@@ -155,12 +160,17 @@ CREATE TABLE IF NOT EXISTS web_answers (
     answered_at REAL NOT NULL,
     undone_at REAL,
     undo_request_id TEXT,
+    member INTEGER,
     UNIQUE (trial_id, request_id),
     UNIQUE (trial_id, undo_request_id)
 );
--- each question is answered at most once among the answers that stand
-CREATE UNIQUE INDEX IF NOT EXISTS web_answers_standing_question
-    ON web_answers (trial_id, question) WHERE undone_at IS NULL;
+CREATE TABLE IF NOT EXISTS web_members (
+    trial_id INTEGER NOT NULL REFERENCES trials(id),
+    member INTEGER NOT NULL,
+    key TEXT NOT NULL,
+    value TEXT NOT NULL,
+    PRIMARY KEY (trial_id, member, key)
+);
 CREATE TABLE IF NOT EXISTS web_checkpoints (
     trial_id INTEGER NOT NULL REFERENCES trials(id),
     generation INTEGER NOT NULL,
@@ -174,7 +184,15 @@ CREATE TABLE IF NOT EXISTS web_checkpoints (
 #: The columns schema version 3 added to ``trials``.
 ENGINE_COLUMNS = ("engine_json", "engine_changes_json")
 #: The columns schema version 5 added, by table: (name, SQL type).
-CROWD_COLUMNS = {"preferences": (("member", "INTEGER"),)}
+CROWD_COLUMNS = {"preferences": (("member", "INTEGER"),), "web_answers": (("member", "INTEGER"),)}
+
+STANDING_ANSWER_INDEX = """
+-- each question is answered at most once per member (a session's one person: -1)
+-- among the answers that stand
+DROP INDEX IF EXISTS web_answers_standing_question;
+CREATE UNIQUE INDEX IF NOT EXISTS web_answers_standing_answer
+    ON web_answers (trial_id, question, ifnull(member, -1)) WHERE undone_at IS NULL;
+"""
 
 INSERT_PREFERENCE = (
     "INSERT OR IGNORE INTO preferences (trial_id, seq, first_id, second_id, answer, "
@@ -204,6 +222,7 @@ def create_or_migrate(db: sqlite3.Connection) -> None:
         for column, kind in added:
             if column not in present:
                 db.execute(f"ALTER TABLE {table} ADD COLUMN {column} {kind}")
+    db.executescript(STANDING_ANSWER_INDEX)
     db.execute(
         "INSERT INTO meta VALUES ('schema_version', ?) "
         "ON CONFLICT (key) DO UPDATE SET value = excluded.value",

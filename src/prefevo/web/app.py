@@ -40,6 +40,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from prefevo.web import views
+from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Conflict, InvalidAnswer, Session
 
 STATIC = Path(__file__).parent / "static"
@@ -144,9 +145,11 @@ def create_app(
     csrf_token: str,
     hosts: set[str],
     port: int,
+    member: int | None = None,
 ) -> FastAPI:
     """The app for one running session. ``hosts``: accepted ``Host`` values (see
-    :func:`allowed_hosts`); ``port`` names the cookie."""
+    :func:`allowed_hosts`); ``port`` names the cookie; ``member``: the crowd's person
+    whose token this app takes (:mod:`prefevo.web.crowd`), who sees their own answers."""
     app = FastAPI(
         title="prefevo serve", docs_url=None, redoc_url=None, openapi_url=None, debug=False
     )
@@ -233,11 +236,11 @@ def create_app(
 
     @app.get("/api/state")
     def get_state() -> dict[str, Any]:
-        return views.state(session)
+        return views.state(session, member)
 
     @app.get("/api/pair")
     def get_pair() -> dict[str, Any]:
-        return {"pair": views.pair(session)}
+        return {"pair": views.pair(session, member)}
 
     @app.get("/api/best")
     def get_best() -> dict[str, Any]:
@@ -245,13 +248,20 @@ def create_app(
 
     @app.get("/api/answers")
     def get_answers() -> dict[str, Any]:
-        return {"answers": views.answers(session)}
+        return {"answers": views.answers(session, member=member)}
 
     @app.post("/api/answer")
     def post_answer(body: AnswerIn) -> dict[str, Any]:
-        stored, duplicate = session.answer(
-            body.question, body.choice, body.request_id, viewed_seconds=body.viewed_ms / 1000
-        )
+        seconds = body.viewed_ms / 1000
+        if member is None:
+            stored, duplicate = session.answer(
+                body.question, body.choice, body.request_id, viewed_seconds=seconds
+            )
+        else:
+            assert isinstance(session, CrowdSession)
+            stored, duplicate = session.answer(
+                body.question, body.choice, body.request_id, seconds, member=member
+            )
         return {"stored": True, "duplicate": duplicate, "answer": stored.as_dict()}
 
     @app.post("/api/undo")

@@ -217,10 +217,10 @@ class SessionDB:
             cursor = db.execute(
                 "INSERT INTO web_answers (trial_id, request_id, question, generation, "
                 "first_key, second_key, left_key, right_key, choice, answer, shown_at, "
-                "answered_at) VALUES (:trial_id, :request_id, :question, :generation, "
+                "answered_at, member) VALUES (:trial_id, :request_id, :question, :generation, "
                 ":first_key, :second_key, :left_key, :right_key, :choice, :answer, "
-                ":shown_at, :answered_at)",
-                {"trial_id": trial_id, **row},
+                ":shown_at, :answered_at, :member)",
+                {"trial_id": trial_id, "member": None, **row},
             )
             stored = self._answers(db, "AND id = ?", (cursor.lastrowid,))[0]
             self.store.add_preference(trial_id, standing, stored.preference())
@@ -257,8 +257,9 @@ class SessionDB:
         """Answers in the order given; by default only those that stand (not undone)."""
         return self._answers(None, "" if include_undone else "AND undone_at IS NULL")
 
-    def answer_by_request(self, request_id: str) -> StoredAnswer | None:
-        found = self._answers(None, "AND request_id = ?", (request_id,))
+    def answer_by_request(self, request_id: str, member: int | None = None) -> StoredAnswer | None:
+        """The answer sent with ``request_id`` (by the crowd's ``member``, if given)."""
+        found = self._answers(None, "AND request_id = ? AND member IS ?", (request_id, member))
         return found[0] if found else None
 
     def answer_by_undo_request(self, request_id: str) -> StoredAnswer | None:
@@ -270,6 +271,19 @@ class SessionDB:
         sql = "SELECT COUNT(*) FROM web_answers WHERE trial_id = ? AND undone_at IS NULL"
         ((n,),) = self._rows(db, sql, (self._trial(),))
         return int(n)
+
+    def count_questions(self) -> int:
+        """How many questions have standing answers (a crowd's have several each)."""
+        sql = (
+            "SELECT COUNT(DISTINCT question) FROM web_answers WHERE trial_id = ? "
+            "AND undone_at IS NULL"
+        )
+        ((n,),) = self._rows(None, sql, (self._trial(),))
+        return int(n)
+
+    def member_answers(self, member: int) -> list[StoredAnswer]:
+        """The crowd member ``member``'s answers, in the order given."""
+        return self._answers(None, "AND member = ?", (member,))
 
     def undo_last(self, request_id: str) -> tuple[StoredAnswer, Checkpoint] | None:
         """Mark the last standing answer undone and rewind the trial to before it.

@@ -28,7 +28,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from prefevo.users.base import PendingAnswer, ShownPolicy
+from prefevo.users.base import MemberAnswer, PendingAnswer, ShownPolicy
 
 
 class LineCancelled(Exception):
@@ -45,7 +45,8 @@ class GivenAnswer:
 
     first_key: int
     second_key: int
-    answer: int
+    answer: int | list[MemberAnswer]
+    """The person's answer, or a crowd's (prefevo.web.crowd): every answer to the pair."""
     generation: int
 
 
@@ -81,16 +82,16 @@ class LineHandle(Protocol):
         """Block until ``until()`` holds (re-checked on every change), or raise LineCancelled."""
         ...
 
-    def ask(self, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
-        """Put a new pair before the person."""
+    def ask(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
+        """Put a new pair before the person (or a crowd of people)."""
         ...
 
 
 class _Given:
-    def __init__(self, answer: int) -> None:
+    def __init__(self, answer: int | list[MemberAnswer]) -> None:
         self._answer = answer
 
-    def poll(self, trained: int) -> int | None:
+    def poll(self, trained: int) -> int | list[MemberAnswer] | None:
         return self._answer
 
 

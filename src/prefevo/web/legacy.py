@@ -30,7 +30,7 @@ from prefevo.run.workers import SNAPSHOT_EVERY
 from prefevo.store.files import connect_readonly, database_problem
 from prefevo.store.records import GENERATION_FIELDS
 from prefevo.web.db import DEFAULT_SESSION, SessionDB, SessionDBError
-from prefevo.web.rows import ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
+from prefevo.web.rows import LEGACY_ANSWER_COLUMNS, Checkpoint, Snapshot, StoredAnswer
 from prefevo.web.session_file import owner_only
 
 #: The tables of an earlier session file, as ``prefevo serve`` created them.
@@ -95,7 +95,7 @@ def read_legacy(path: str | Path) -> LegacySession:
         meta = {str(k): str(v) for k, v in db.execute("SELECT key, value FROM meta")}
         answers = [
             StoredAnswer(*row)
-            for row in db.execute(f"SELECT {ANSWER_COLUMNS} FROM answers ORDER BY id")
+            for row in db.execute(f"SELECT {LEGACY_ANSWER_COLUMNS} FROM answers ORDER BY id")
         ]
         checkpoints = [
             Checkpoint(int(g), int(a), bytes(b))

@@ -22,10 +22,10 @@ import numpy as np
 from prefevo.config import TrialConfig
 from prefevo.run.trial import Trial
 from prefevo.store.records import GenerationRecord
-from prefevo.users.base import ShownPolicy
+from prefevo.users.base import PendingAnswer, ShownPolicy
 from prefevo.variants import variant
 from prefevo.web.db import Checkpoint, Snapshot
-from prefevo.web.human import AnswerSlot, GivenAnswer, HumanPending, HumanUser, LineCancelled
+from prefevo.web.human import AnswerSlot, GivenAnswer, HumanUser, LineCancelled
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +38,7 @@ class LineOwner(Protocol):
     threads: int
     cond: threading.Condition
 
-    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         """The search asks the person to compare a pair."""
 
     def on_generation(self, line: Line, record: GenerationRecord) -> None:
@@ -145,7 +145,7 @@ class Line(threading.Thread):
                 self.session.cond.wait(0.5)
         self.check()
 
-    def ask(self, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+    def ask(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         return self.session.on_question(self, first, second)
 
     # --- the thread ---------------------------------------------------------------

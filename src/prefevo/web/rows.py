@@ -28,24 +28,34 @@ class StoredAnswer:
     answered_at: float
     undone_at: float | None
     undo_request_id: str | None
+    member: int | None = None
+    """The crowd's person who gave it (prefevo.web.crowd); None: a session's one person."""
 
     def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        out = dict(self.__dict__)
+        if out["member"] is None:
+            del out["member"]  # a session's one person: the answer as it always read
+        return out
 
     def preference(self) -> dict[str, int]:
         """The answer as the trial's preference (the store's ``preferences`` row)."""
-        return {
+        out = {
             "first": self.first_key,
             "second": self.second_key,
             "answer": self.answer,
             "generation": self.generation,
         }
+        if self.member is not None:
+            out["member"] = self.member
+        return out
 
 
-ANSWER_COLUMNS = (
+LEGACY_ANSWER_COLUMNS = (
     "id, request_id, question, generation, first_key, second_key, left_key, right_key, "
     "choice, answer, shown_at, answered_at, undone_at, undo_request_id"
 )
+"""The columns of an earlier session file's answers (one person, no member)."""
+ANSWER_COLUMNS = LEGACY_ANSWER_COLUMNS + ", member"
 
 
 @dataclass(frozen=True)

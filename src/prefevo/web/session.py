@@ -54,7 +54,7 @@ from prefevo.robot.evaluate import default_threads
 from prefevo.run.trial import Trial
 from prefevo.run.workers import SNAPSHOT_EVERY
 from prefevo.store.records import GenerationRecord
-from prefevo.users.base import ShownPolicy
+from prefevo.users.base import PendingAnswer, ShownPolicy
 from prefevo.variants import variant
 from prefevo.web.db import DEFAULT_SESSION, Checkpoint, SessionDB, SessionDBError, StoredAnswer
 from prefevo.web.human import GivenAnswer, HumanPending
@@ -148,9 +148,13 @@ class Session:
         replay = answers[checkpoint.answers :]
         if any(a.generation != checkpoint.generation for a in replay):
             raise SessionDBError("stored answers and checkpoints disagree; the file is damaged")
+        self._start_line(checkpoint, [_given(a) for a in replay])
+
+    def _start_line(self, checkpoint: Checkpoint, replay: list[GivenAnswer]) -> None:
+        """The live line from ``checkpoint``, giving ``replay`` back first (lock held)."""
         trial = Trial.restore(checkpoint.blob, self.config)
         self.best_robot = best_of(trial)
-        line = self._new_line(trial, [_given(a) for a in replay], live=True)
+        line = self._new_line(trial, replay, live=True)
         self.live = line
         line.start()
 
@@ -229,7 +233,7 @@ class Session:
                 self.error = line.error
             self.cond.notify_all()
 
-    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> HumanPending:
+    def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         trial = line.trial
         rows = trial.preferences.index(first.key), trial.preferences.index(second.key)
         n = len(trial.preferences)
@@ -377,6 +381,11 @@ class Session:
             self._start_live(checkpoint)
             self.cond.notify_all()
             return undone, False
+
+    def waiting_for_others(self, member: int | None) -> bool:
+        """Whether ``member`` answered the pair on screen, which waits for others' answers
+        (a crowd's, prefevo.web.crowd); a lone person never waits for anybody."""
+        return False
 
     def wait_for(self, predicate: Callable[[Session], bool], timeout: float) -> bool:
         """Block until ``predicate(self)`` holds (for tests and the CLI); False on timeout."""

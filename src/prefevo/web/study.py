@@ -32,6 +32,7 @@ from typing import Any
 
 from prefevo.config import stored_trial_config
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
+from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Session
 from prefevo.web.study_file import StudyConfig, assign
 from prefevo.web.study_store import Participant, Progress, StudyStore
@@ -70,11 +71,12 @@ class ParticipantState:
 
 
 class _Open:
-    """A participant's trial being served: its session, its app, requests in flight."""
+    """A trial being served: its session, each of its participants' apps (a crowd's
+    trial has several), requests in flight."""
 
-    def __init__(self, session: Session, app: Any) -> None:
+    def __init__(self, session: Session) -> None:
         self.session = session
-        self.app = app
+        self.apps: dict[str, Any] = {}
         self.requests = 0
 
 
@@ -192,7 +194,7 @@ class StudyServer:
 
     def state(self, participant: Participant, progress: Progress | None = None) -> ParticipantState:
         if progress is None:
-            progress = self.store.progress_of(participant.trial_id)
+            progress = self.store.progress_of(participant)
         now = self.clock()
         done = progress.status == "done"
         end = progress.finished_at if done and progress.finished_at is not None else now
@@ -226,69 +228,94 @@ class StudyServer:
             return None
         with self._lock:
             self._seen[participant.pseudonym] = self.clock()
-            served = self._open.get(participant.pseudonym)
+            key = participant.session_name(self.study.name)
+            served = self._open.get(key)
             if served is None:
                 served = self._open_trial(participant)
-                self._open[participant.pseudonym] = served
+                self._open[key] = served
+            app = served.apps.get(participant.pseudonym)
+            if app is None:
+                token, csrf = self.tokens(participant)
+                app = create_app(
+                    served.session,
+                    token=token,
+                    csrf_token=csrf,
+                    hosts=self.hosts,
+                    port=self.port,
+                    member=participant.member,
+                )
+                served.apps[participant.pseudonym] = app
             served.requests += 1
-            return served.app
+            return app
 
     def release(self, participant: Participant) -> None:
         """A request :meth:`acquire` let through has been answered."""
         with self._lock:
-            served = self._open.get(participant.pseudonym)
+            served = self._open.get(participant.session_name(self.study.name))
             if served is not None:
                 served.requests -= 1
 
     def _open_trial(self, participant: Participant) -> _Open:
         config = stored_trial_config(self.store.config_json(participant.trial_id))
-        session = Session(
-            config,
-            self.db_path,
-            experiment=self.study.name,
-            name=participant.session_name(self.study.name),
-            lookahead=self.lookahead,
-            threads=self.threads,
-            allow_engine_change=self.allow_engine_change,
-        )
+        options: dict[str, Any] = {
+            "experiment": self.study.name,
+            "name": participant.session_name(self.study.name),
+            "threads": self.threads,
+            "allow_engine_change": self.allow_engine_change,
+        }
+        condition = self.study.condition(participant.condition)
+        session: Session
+        if condition.crowd is not None:
+            session = CrowdSession(
+                config,
+                self.db_path,
+                needed=condition.crowd,
+                timeout_seconds=condition.timeout_seconds,
+                clock=self.clock,
+                **options,
+            )
+        else:
+            session = Session(config, self.db_path, lookahead=self.lookahead, **options)
         try:
             session.start()
-            token, csrf = self.tokens(participant)
-            app = create_app(
-                session, token=token, csrf_token=csrf, hosts=self.hosts, port=self.port
-            )
         except BaseException:
             session.close()
             raise
-        return _Open(session, app)
+        return _Open(session)
 
     def session_of(self, participant: Participant) -> Session | None:
-        """The participant's session, if their trial is open now."""
+        """The participant's session (a crowd's: theirs and the others'), if open now."""
         with self._lock:
-            served = self._open.get(participant.pseudonym)
+            served = self._open.get(participant.session_name(self.study.name))
             return None if served is None else served.session
 
     def tidy(self) -> list[str]:
         """Close the trials of participants who are done, out of time, or silent while
         a pair waits for them (a search that runs on by itself, FS-PPL's once it stops
-        asking, runs to its end), with no request in flight; returns their pseudonyms."""
+        asking, runs to its end), with no request in flight (a crowd's trial: once that
+        holds for every member); returns their pseudonyms."""
         progress = self.store.progress()
         closed = []
         with self._lock:
-            for name, served in list(self._open.items()):
-                participant = self._participants[name]
-                state = self.state(participant, progress.get(participant.trial_id))
+            for key, served in list(self._open.items()):
                 waiting = served.session.pending is not None
-                idle = state.state == "done" or state.timed_out
-                if served.requests == 0 and (idle or (state.state == "left" and waiting)):
-                    del self._open[name]
-                    closed.append((name, served))
+                members = [
+                    p for p in self._participants.values() if p.session_name(self.study.name) == key
+                ]
+                states = [self.state(p, self.store.progress_in(progress, p)) for p in members]
+                # a crowd's trial, once none of its members is answering
+                if served.requests == 0 and all(
+                    s.state == "done" or s.timed_out or (s.state == "left" and waiting)
+                    for s in states
+                ):
+                    del self._open[key]
+                    closed.append(([p.pseudonym for p in members], served))
         # closed outside the lock (closing joins the search's threads): a silent
         # participant back meanwhile gets a session of their own while the old one
         # writes nothing more, its live line waiting on their answer
         for _, served in closed:
             served.session.close()
-        return [name for name, _ in closed]
+        return [name for names, _ in closed for name in names]
 
     def close(self) -> None:
         """Close every trial and the store (everything given is stored already)."""
@@ -307,7 +334,7 @@ class StudyServer:
         progress = self.store.progress()
         out = []
         for participant in self.participants():
-            state = self.state(participant, progress.get(participant.trial_id))
+            state = self.state(participant, self.store.progress_in(progress, participant))
             condition = self.study.condition(participant.condition)
             out.append(
                 {
@@ -321,6 +348,7 @@ class StudyServer:
                     "generation": state.progress.generation,
                     "generations": condition.generations,
                     "trial_id": participant.trial_id,
+                    "member": participant.member,
                     "consented_at": participant.consented_at,
                 }
             )
@@ -341,6 +369,7 @@ class StudyServer:
                     "world": c.world,
                     "participants": sum(r["condition"] == c.name for r in rows),
                     "capacity": c.participants,
+                    "crowd": c.crowd,
                 }
                 for c in self.study.conditions
             ],

@@ -42,6 +42,10 @@ CONDITION_FIELDS = frozenset(
 )
 #: Trial options a study may not set at all: the world gives the robot.
 STUDY_FORBIDDEN = frozenset({"robot"})
+#: Trial options of a crowd of surrogates, which a study's people replace.
+SURROGATE_CROWD = frozenset({"crowd", "crowd_answers"})
+DEFAULT_CROWD_TIMEOUT = 60.0
+"""How long a crowd's open pair waits for more answers once it has its first."""
 
 
 class ConditionConfig(BaseModel):
@@ -61,6 +65,35 @@ class ConditionConfig(BaseModel):
     """Generations between two query rounds (default 10)."""
     participants: Annotated[int, Field(ge=1, le=10_000)]
     """The most participants this condition takes."""
+    crowd: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    """Its participants share one trial, a crowd (prefevo.web.crowd): each pair is shown
+    to every one of them present and closes after this many answers, or once
+    ``crowd_timeout_seconds`` have passed since its first. None: a trial each."""
+    crowd_timeout_seconds: Annotated[float, Field(gt=0, le=86_400, allow_inf_nan=False)] | None = (
+        None
+    )
+    """How long a crowd's open pair waits for more answers once it has its first
+    (default 60 s)."""
+
+    @model_validator(mode="after")
+    def _crowd_fits(self) -> ConditionConfig:
+        if self.crowd is not None and self.crowd > self.participants:
+            raise ValueError(
+                f"crowd = {self.crowd} answers a pair needs more than its "
+                f"{self.participants} participants can give"
+            )
+        if self.crowd_timeout_seconds is not None and self.crowd is None:
+            raise ValueError("crowd_timeout_seconds needs crowd = k (the answers a pair needs)")
+        return self
+
+    @property
+    def timeout_seconds(self) -> float:
+        """A crowd's timeout (its default where it sets none)."""
+        return (
+            DEFAULT_CROWD_TIMEOUT
+            if self.crowd_timeout_seconds is None
+            else self.crowd_timeout_seconds
+        )
 
     @field_validator("user_model")
     @classmethod
@@ -152,6 +185,12 @@ class StudyConfig(BaseModel):
         if clash:
             raise ValueError(
                 f"trial: {', '.join(clash)} set by each condition or its world, not [trial]"
+            )
+        surrogates = sorted(SURROGATE_CROWD & set(self.trial))
+        if surrogates:
+            raise ValueError(
+                f"trial: {', '.join(surrogates)} make a crowd of surrogates; a condition's "
+                "people share a trial with crowd = k in its [[conditions]]"
             )
         if "task" in self.trial and not isinstance(self.trial["task"], dict):
             raise ValueError("trial.task must be a table of the task fields to change")

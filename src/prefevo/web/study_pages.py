@@ -29,6 +29,7 @@ COLUMNS = (
     "generation",
     "generations",
     "trial_id",
+    "member",
     "consented_at",
 )
 STYLE = '<link rel="stylesheet" href="/study/static/study.css">'
@@ -134,7 +135,8 @@ def admin_page(summary: dict[str, Any]) -> str:
     conditions = "\n".join(
         f"<tr><td>{html.escape(c['name'])}</td><td>{c['variant']}</td>"
         f"<td>{c['user_model']}</td><td>{c['world']}</td>"
-        f"<td>{c['participants']} of {c['capacity']}</td></tr>"
+        f"<td>{c['participants']} of {c['capacity']}</td>"
+        f"<td>{_cell(c.get('crowd'))}</td></tr>"
         for c in summary["conditions"]
     )
     head = "".join(f"<th>{name.replace('_', ' ')}</th>" for name in COLUMNS)
@@ -147,7 +149,7 @@ def admin_page(summary: dict[str, Any]) -> str:
 <a href="/study/admin/status.json">JSON</a> · <a href="/study/admin/export.csv">CSV</a></p>
 <h2>Conditions</h2>
 <table class="conditions"><tr><th>name</th><th>variant</th><th>user model</th><th>world</th>
-<th>participants</th></tr>
+<th>participants</th><th>crowd (answers a pair)</th></tr>
 {conditions}
 </table>
 <h2>Participants</h2>

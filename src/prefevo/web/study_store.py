@@ -14,6 +14,14 @@ pseudonym, the platform's id (if the study link carried one), the arrival's id (
 consent sent twice makes one participant) and when they agreed, beside the session's
 own salt and secret (its token survives a restart). All of it is written in one
 transaction, with the trial and the checkpoint it starts from.
+
+The participants of a **crowd** condition (``crowd = k``, :mod:`prefevo.web.crowd`)
+share one trial, the session ``STUDY.crowd.CONDITION``, made when the first of them
+agrees (its ``web_meta`` tags it with the study, the condition and ``crowd``, the
+answers a pair needs). Each of them is a member of it, numbered from 0 as they
+arrive, with the same tags as a lone participant's (and their own secret) in the
+store's ``web_members`` table, written in one transaction; their answers are the
+trial's, each with its member.
 """
 
 from __future__ import annotations
@@ -35,6 +43,8 @@ STUDY_KIND = "a study (prefevo study): one person's trial per participant"
 #: The ``web_meta`` keys that tag a participant's trial.
 STUDY_KEY, CONDITION_KEY, PSEUDONYM_KEY = "study", "condition", "pseudonym"
 PLATFORM_KEY, ARRIVAL_KEY, CONSENTED_KEY = "platform_id", "arrival", "consented_at"
+CROWD_KEY = "crowd"
+"""The ``web_meta`` key of a crowd's trial: the answers a pair needs."""
 
 
 def admin_secret_key(study: str) -> str:
@@ -54,8 +64,14 @@ class Participant:
     consented_at: float
     web_secret: str
     """What the participant's tokens are derived from (never shown)."""
+    member: int | None = None
+    """Their number in their condition's crowd (prefevo.web.crowd); None: a trial of
+    their own."""
 
     def session_name(self, study: str) -> str:
+        """The session of their trial (a crowd's is shared by its members)."""
+        if self.member is not None:
+            return crowd_session_name(study, self.condition)
         return session_name(study, self.pseudonym)
 
 
@@ -72,6 +88,12 @@ class Progress:
 
 def session_name(study: str, pseudonym: str) -> str:
     return f"{study}.{pseudonym}"
+
+
+def crowd_session_name(study: str, condition: str) -> str:
+    """The session a crowd condition's participants share (three parts: never a
+    participant's own, which has two)."""
+    return f"{study}.crowd.{condition}"
 
 
 def stored_study_problem(
@@ -148,17 +170,23 @@ class StudyStore:
 
     def participants(self) -> list[Participant]:
         """Every participant of the study, in the order they arrived."""
-        rows = self.store.query(
-            "SELECT m.trial_id, m.key, m.value FROM web_meta m JOIN trials t "
-            "ON t.id = m.trial_id WHERE t.experiment = ? AND t.user_model = ? AND "
-            "m.trial_id IN (SELECT trial_id FROM web_meta WHERE key = ? AND value = ?) "
-            "ORDER BY m.trial_id",
-            (self.study.name, PERSON_USER, STUDY_KEY, self.study.name),
+        of_study = (
+            "t.experiment = ? AND t.user_model = ? AND m.trial_id IN "
+            "(SELECT trial_id FROM web_meta WHERE key = ? AND value = ?)"
         )
-        tags: dict[int, dict[str, str]] = {}
-        for trial_id, key, value in rows:
-            tags.setdefault(int(trial_id), {})[str(key)] = str(value)
-        return [
+        params = (self.study.name, PERSON_USER, STUDY_KEY, self.study.name)
+        rows = self.store.query(
+            "SELECT m.trial_id, NULL, m.key, m.value FROM web_meta m JOIN trials t "
+            f"ON t.id = m.trial_id WHERE {of_study} UNION ALL "
+            "SELECT m.trial_id, m.member, m.key, m.value FROM web_members m JOIN trials t "
+            f"ON t.id = m.trial_id WHERE {of_study}",
+            params + params,
+        )
+        tags: dict[tuple[int, int | None], dict[str, str]] = {}
+        for trial_id, member, key, value in rows:
+            where = (int(trial_id), None if member is None else int(member))
+            tags.setdefault(where, {})[str(key)] = str(value)
+        found = [
             Participant(
                 trial_id=trial_id,
                 pseudonym=meta[PSEUDONYM_KEY],
@@ -167,9 +195,12 @@ class StudyStore:
                 arrival=meta[ARRIVAL_KEY],
                 consented_at=float(meta[CONSENTED_KEY]),
                 web_secret=meta[SECRET_KEY],
+                member=member,
             )
-            for trial_id, meta in tags.items()
+            for (trial_id, member), meta in tags.items()
+            if PSEUDONYM_KEY in meta  # not a crowd's own trial, whose members are people
         ]
+        return sorted(found, key=lambda p: (p.consented_at, p.trial_id, p.member or 0))
 
     def add_participant(
         self,
@@ -183,7 +214,6 @@ class StudyStore:
         """Store a new participant of ``condition``, the ``place``-th (from 0) there:
         their trial, its tags and its first checkpoint, in one transaction."""
         study = self.study
-        config = condition_trial(study, condition, participant_seed(study.seed, place))
         meta = {
             **new_meta(),
             STUDY_KEY: study.name,
@@ -194,6 +224,9 @@ class StudyStore:
         }
         if platform_id is not None:
             meta[PLATFORM_KEY] = platform_id
+        if condition.crowd is not None:
+            return self._add_member(condition, meta)
+        config = condition_trial(study, condition, participant_seed(study.seed, place))
         db = SessionDB(self.path, session_name(study.name, pseudonym))
         try:
             if db.trial_id is not None:
@@ -212,25 +245,91 @@ class StudyStore:
             meta[SECRET_KEY],
         )
 
-    def progress(self, trial_id: int | None = None) -> dict[int, Progress]:
-        """Each participant's trial (or the one ``trial_id``): its status, generation,
-        standing answers, when it finished and when it was last answered."""
-        only = "" if trial_id is None else " AND t.id = ?"
-        rows = self.store.query(
-            "SELECT t.id, t.status, t.generations_done, t.finished, "
-            "(SELECT COUNT(*) FROM web_answers a WHERE a.trial_id = t.id "
-            "AND a.undone_at IS NULL), "
-            "(SELECT MAX(answered_at) FROM web_answers a WHERE a.trial_id = t.id) "
-            "FROM trials t WHERE t.experiment = ? AND t.user_model = ?" + only,
-            (self.study.name, PERSON_USER, *(() if trial_id is None else (trial_id,))),
+    def _add_member(self, condition: ConditionConfig, tags: dict[str, str]) -> Participant:
+        """A new member of ``condition``'s crowd (its trial made if it has none yet)."""
+        study = self.study
+        assert condition.crowd is not None
+        db = SessionDB(self.path, crowd_session_name(study.name, condition.name))
+        try:
+            if db.trial_id is None:
+                config = condition_trial(study, condition, participant_seed(study.seed, 0))
+                meta = {
+                    **new_meta(),
+                    STUDY_KEY: study.name,
+                    CONDITION_KEY: condition.name,
+                    CROWD_KEY: str(condition.crowd),
+                }
+                start = Trial(config, user=HumanUser(None)).checkpoint()
+                db.create(config, meta, Checkpoint(0, 0, start), study.name)
+            trial_id = db.trial_id
+            assert trial_id is not None
+            with db.store.transaction() as conn:
+                ((member,),) = conn.execute(
+                    "SELECT COALESCE(MAX(member) + 1, 0) FROM web_members WHERE trial_id = ?",
+                    (trial_id,),
+                ).fetchall()
+                conn.executemany(
+                    "INSERT INTO web_members (trial_id, member, key, value) VALUES (?, ?, ?, ?)",
+                    [(trial_id, member, key, value) for key, value in sorted(tags.items())],
+                )
+        finally:
+            db.close()
+        return Participant(
+            trial_id,
+            tags[PSEUDONYM_KEY],
+            condition.name,
+            tags.get(PLATFORM_KEY),
+            tags[ARRIVAL_KEY],
+            float(tags[CONSENTED_KEY]),
+            tags[SECRET_KEY],
+            int(member),
         )
-        return {
-            int(row[0]): Progress(str(row[1]), int(row[2]), int(row[4]), row[3], row[5])
-            for row in rows
-        }
 
-    def progress_of(self, trial_id: int) -> Progress:
-        return self.progress(trial_id)[trial_id]
+    def progress(self, trial_id: int | None = None) -> dict[tuple[int, int | None], Progress]:
+        """Each trial of the study (or the one ``trial_id``), by (trial id, None), and
+        each crowd member's, by (trial id, member): its status, generation, standing
+        answers (the member's own), when it finished and when it was last answered
+        (by the member)."""
+        only = "" if trial_id is None else " AND t.id = ?"
+        params = (self.study.name, PERSON_USER, *(() if trial_id is None else (trial_id,)))
+        trials = self.store.query(
+            "SELECT t.id, t.status, t.generations_done, t.finished FROM trials t "
+            "WHERE t.experiment = ? AND t.user_model = ?" + only,
+            params,
+        )
+        answered = self.store.query(
+            "SELECT a.trial_id, a.member, SUM(a.undone_at IS NULL), MAX(a.answered_at) "
+            "FROM web_answers a JOIN trials t ON t.id = a.trial_id "
+            "WHERE t.experiment = ? AND t.user_model = ?" + only + " GROUP BY a.trial_id, a.member",
+            params,
+        )
+        counts = {(int(r[0]), r[1]): (int(r[2]), r[3]) for r in answered}
+        out: dict[tuple[int, int | None], Progress] = {}
+        for trial_id, status, generation, finished in trials:
+            answers, last = counts.get((int(trial_id), None), (0, None))
+            out[int(trial_id), None] = Progress(
+                str(status), int(generation), answers, finished, last
+            )
+        for (trial_id, member), (answers, last) in counts.items():
+            if member is not None and (trial_id, None) in out:
+                trial = out[trial_id, None]
+                out[trial_id, int(member)] = Progress(
+                    trial.status, trial.generation, answers, trial.finished_at, last
+                )
+        return out
+
+    @staticmethod
+    def progress_in(table: dict[tuple[int, int | None], Progress], one: Participant) -> Progress:
+        """A participant's progress in :meth:`progress`'s table (a crowd member who has
+        not answered yet: their trial's, with no answers)."""
+        found = table.get((one.trial_id, one.member))
+        if found is None:
+            trial = table[one.trial_id, None]
+            found = Progress(trial.status, trial.generation, 0, trial.finished_at, None)
+        return found
+
+    def progress_of(self, participant: Participant) -> Progress:
+        return self.progress_in(self.progress(participant.trial_id), participant)
 
     def config_json(self, trial_id: int) -> str:
         return self.store.trial(trial_id).config_json

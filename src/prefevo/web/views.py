@@ -13,14 +13,20 @@ if TYPE_CHECKING:
     from prefevo.web.session import Session
 
 
-def state(session: Session) -> dict[str, Any]:
-    """The live panel: answers given, generation, best distance, its history."""
+def state(session: Session, member: int | None = None) -> dict[str, Any]:
+    """The live panel: answers given, generation, best distance, its history. For a
+    crowd's ``member`` (prefevo.web.crowd): their own answers, and ``waiting`` while
+    the pair they answered waits for the others'."""
     with session.cond:
         live = session.live
         records = list(session.records)
         pending = session.pending
+        waiting = session.waiting_for_others(member)
         if session.error is not None:
             status = "error"
+        elif waiting:
+            status = "waiting"
+            pending = None  # not theirs to answer again
         elif pending is not None:
             status = "answer"
         elif live is not None and live.finished:
@@ -29,7 +35,10 @@ def state(session: Session) -> dict[str, Any]:
             status = "done-asking"
         else:
             status = "evolving"
-        answers = session.db.count_answers()
+        if member is None:
+            answers = session.db.count_answers()
+        else:
+            answers = len(session.db.member_answers(member))
     best_so_far = min((r["best_d_end"] for r in records), default=None)
     return {
         "variant": session.config.variant,
@@ -44,14 +53,15 @@ def state(session: Session) -> dict[str, Any]:
         "generations": session.config.generations,
         "best_d_end": best_so_far,
         "history": [[r["generation"], r["best_d_end"]] for r in records],
-        "can_undo": answers > 0,
+        "can_undo": answers > 0 and member is None,
     }
 
 
-def pair(session: Session) -> dict[str, Any] | None:
-    """The pair on screen with both replays, left and right as shown; None if none."""
+def pair(session: Session, member: int | None = None) -> dict[str, Any] | None:
+    """The pair on screen with both replays, left and right as shown; None if none
+    (or if the crowd's ``member`` has answered it)."""
     with session.cond:
-        pending = session.pending
+        pending = None if session.waiting_for_others(member) else session.pending
     if pending is None:
         return None
     left, right = pending.left, pending.right
@@ -82,6 +92,11 @@ def best(session: Session) -> dict[str, Any] | None:
     }
 
 
-def answers(session: Session, include_undone: bool = True) -> list[dict[str, Any]]:
-    """The stored answers (the undone ones too, unless ``include_undone`` is False)."""
+def answers(
+    session: Session, include_undone: bool = True, member: int | None = None
+) -> list[dict[str, Any]]:
+    """The stored answers (the undone ones too, unless ``include_undone`` is False); a
+    crowd's ``member``'s own only (a crowd's answers are never undone)."""
+    if member is not None:
+        return [a.as_dict() for a in session.db.member_answers(member)]
     return [a.as_dict() for a in session.db.answers(include_undone=include_undone)]

@@ -39,6 +39,8 @@ const STATUS_TEXT = {
   loading: "Loading…",
   answer: "Which robot do you like more? Answer with ← → ↓ or the buttons.",
   evolving: "Thanks — the search is evolving robots with what it has learned…",
+  // a crowd's member (prefevo study, crowd = k) who has answered the pair on screen
+  waiting: "Thanks — waiting for the others of your group to answer this pair…",
   offline:
     "Cannot reach the server. Your answers so far are kept; this page reconnects by " +
     "itself once the server is back (run the same prefevo serve command again).",
