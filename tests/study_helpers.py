@@ -108,7 +108,9 @@ class Clock:
         self.offset += minutes * 60
 
 
-def study_server(db: Path, study: StudyConfig, clock: Clock | None = None) -> StudyServer:
+def study_server(
+    db: Path, study: StudyConfig, clock: Clock | None = None, **options: Any
+) -> StudyServer:
     return StudyServer(
         study,
         db,
@@ -116,6 +118,7 @@ def study_server(db: Path, study: StudyConfig, clock: Clock | None = None) -> St
         port=PORT,
         clock=clock or Clock(),
         threads=1,
+        **options,
     )
 
 

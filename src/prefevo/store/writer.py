@@ -65,6 +65,21 @@ class EngineMismatch(StoreError):
     (:mod:`prefevo.engine`); the store is left as it was."""
 
 
+_WRITERS: dict[Path, threading.RLock] = {}
+_WRITERS_LOCK = threading.Lock()
+
+
+def _writer_lock(path: Path) -> threading.RLock:
+    """One lock per results file in this process, held by a write transaction from
+    BEGIN to COMMIT: the stores of one file (a study's sessions, each its own
+    connection) queue for SQLite's write lock here, woken in turn, instead of in
+    SQLite's busy handler, which polls with sleeps of up to 100 ms and lets a request
+    wait seconds behind a few checkpoints under load (tests/test_web_load.py)."""
+    key = path.resolve()
+    with _WRITERS_LOCK:
+        return _WRITERS.setdefault(key, threading.RLock())
+
+
 class Store(StoreReader):
     """A results database. Open one per process; only one process should write.
 
@@ -103,6 +118,7 @@ class Store(StoreReader):
             raise StoreError(f"cannot open {str(self.path)!r}: {error}") from None
         self._db.row_factory = sqlite3.Row
         self._lock = threading.RLock()
+        self._writer = _writer_lock(self.path)
         self._depth = 0  # of nested transactions: only the outermost commits
         if not readonly:
             try:
@@ -138,12 +154,14 @@ class Store(StoreReader):
                 return
             self._depth = 1
             try:
-                self._db.execute("BEGIN IMMEDIATE")
-                yield self._db
-                self._db.commit()
-            except BaseException:
-                self._db.rollback()
-                raise
+                with self._writer:
+                    self._db.execute("BEGIN IMMEDIATE")
+                    try:
+                        yield self._db
+                        self._db.commit()
+                    except BaseException:
+                        self._db.rollback()
+                        raise
             finally:
                 self._depth = 0
 

@@ -98,7 +98,7 @@ class CrowdPending:
                 return list(self._question.answers)
         # section 2.2.1: the model trains until the answers are in (the caller trains a
         # burst whenever this returns None); a short sleep lets the HTTP threads in
-        time.sleep(self._SLEEP)
+        self._line.pause(self._SLEEP)
         return None
 
 

@@ -102,22 +102,36 @@ class SessionDB:
     """
 
     def __init__(
-        self, path: str | Path, name: str = DEFAULT_SESSION, *, allow_engine_change: bool = False
+        self,
+        path: str | Path,
+        name: str = DEFAULT_SESSION,
+        *,
+        allow_engine_change: bool = False,
+        store: Store | None = None,
     ) -> None:
+        """``store``: an open store of ``path`` (durable, threaded) to use and leave
+        open, as a study's sessions share their server's; None: one of its own."""
         self.path = Path(path)
         self.name = name
-        try:
-            self.store = Store(
-                self.path, durable=True, threaded=True, allow_engine_change=allow_engine_change
-            )
-        except StoreError as error:
-            raise SessionDBError(str(error)) from None
+        self._own_store = store is None
+        if store is None:
+            try:
+                store = Store(
+                    self.path, durable=True, threaded=True, allow_engine_change=allow_engine_change
+                )
+            except StoreError as error:
+                raise SessionDBError(str(error)) from None
+        self.store = store
+        self._counted: dict[int | None, int] = {}
+        """Standing answers by member (None: all of them), as this session wrote them:
+        the page polls its count, which need not be read from the file each time."""
         found = find_session(self.store, name)
         self.trial_id: int | None = None if found is None else found.trial_id
         self.experiment: str | None = None if found is None else found.experiment
 
     def close(self) -> None:
-        self.store.close()
+        if self._own_store:
+            self.store.close()
 
     def _trial(self) -> int:
         if self.trial_id is None:
@@ -224,12 +238,15 @@ class SessionDB:
             )
             stored = self._answers(db, "AND id = ?", (cursor.lastrowid,))[0]
             self.store.add_preference(trial_id, standing, stored.preference())
+        self._counted.pop(stored.member, None)  # read again when next asked
+        self._counted[None] = standing + 1
         return stored
 
     def import_answers(self, answers: list[StoredAnswer]) -> None:
         """Store answers as they were, undone ones included, and the standing ones as
         the trial's preferences (the conversion of an earlier session file)."""
         trial_id = self._trial()
+        self._counted.clear()
         with self.store.transaction() as db:
             for answer in answers:
                 values = answer.as_dict()
@@ -266,10 +283,19 @@ class SessionDB:
         found = self._answers(None, "AND undo_request_id = ?", (request_id,))
         return found[0] if found else None
 
-    def count_answers(self, db: Any = None) -> int:
-        """How many answers stand (read on ``db``, see :meth:`_rows`)."""
+    def count_answers(self, db: Any = None, member: int | None = None) -> int:
+        """How many answers stand (of the crowd's ``member``, if given), read on ``db``
+        (see :meth:`_rows`), or, outside a transaction, as this session last wrote or
+        read them."""
+        if db is None and member in self._counted:
+            return self._counted[member]
         sql = "SELECT COUNT(*) FROM web_answers WHERE trial_id = ? AND undone_at IS NULL"
-        ((n,),) = self._rows(db, sql, (self._trial(),))
+        params: tuple[Any, ...] = (self._trial(),)
+        if member is not None:
+            sql, params = sql + " AND member = ?", (*params, member)
+        ((n,),) = self._rows(db, sql, params)
+        if db is None:
+            self._counted[member] = int(n)
         return int(n)
 
     def count_questions(self) -> int:
@@ -312,6 +338,7 @@ class SessionDB:
             )
             self.store.rewind(trial_id, checkpoint.generation, len(standing) - 1)
             (undone,) = self._answers(db, "AND id = ?", (last.id,))
+        self._counted = {None: len(standing) - 1}
         return undone, checkpoint
 
     # --- search state ----------------------------------------------------------------------

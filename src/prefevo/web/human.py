@@ -82,6 +82,10 @@ class LineHandle(Protocol):
         """Block until ``until()`` holds (re-checked on every change), or raise LineCancelled."""
         ...
 
+    def pause(self, seconds: float) -> None:
+        """Sleep (the processor given to the server's other searches meanwhile)."""
+        ...
+
     def ask(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         """Put a new pair before the person (or a crowd of people)."""
         ...
@@ -132,7 +136,7 @@ class HumanPending:
         # bursts lets the HTTP server's thread in at once instead of after a switch
         # interval per system call. A poll right after the previous one means nothing
         # was trained (one ranked policy cannot train): sleep longer instead of spinning.
-        time.sleep(self._IDLE_SLEEP if now - self._last_poll < self._MIN_GAP else self._YIELD)
+        self._line.pause(self._IDLE_SLEEP if now - self._last_poll < self._MIN_GAP else self._YIELD)
         self._last_poll = time.perf_counter()
         return None
 

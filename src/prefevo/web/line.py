@@ -13,7 +13,9 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -24,6 +26,7 @@ from prefevo.run.trial import Trial
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import PendingAnswer, ShownPolicy
 from prefevo.variants import variant
+from prefevo.web.compute import ComputeSlots
 from prefevo.web.db import Checkpoint, Snapshot
 from prefevo.web.human import AnswerSlot, GivenAnswer, HumanUser, LineCancelled
 
@@ -37,6 +40,8 @@ class LineOwner(Protocol):
     config: TrialConfig
     threads: int
     cond: threading.Condition
+    compute: ComputeSlots | None
+    """Turns at the processor shared with the server's other searches (None: none)."""
 
     def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         """The search asks the person to compare a pair."""
@@ -105,6 +110,8 @@ class Line(threading.Thread):
         """What the line produced and the session has not stored yet (a look-ahead's
         until it is chosen)."""
         self.best: Best | None = None
+        self._holding = False
+        """Whether this line holds a slot of the session's ComputeSlots now."""
         restored = trial.user
         hook = None
         if model_snapshot is not None:
@@ -139,11 +146,47 @@ class Line(threading.Thread):
             raise LineCancelled(self.name)
 
     def wait(self, until: Callable[[], bool]) -> None:
-        with self.session.cond:
+        with self._turn_given_up(), self.session.cond:
             while not until():
                 self.check()
                 self.session.cond.wait(0.5)
         self.check()
+
+    def pause(self, seconds: float) -> None:
+        """Sleep, the processor given up meanwhile (between two bursts of training)."""
+        with self._turn_given_up():
+            time.sleep(seconds)
+        self.check()
+
+    @contextmanager
+    def _turn_given_up(self) -> Iterator[None]:
+        """Give the compute slot back while waiting, and take a turn again after."""
+        compute = self.session.compute
+        if compute is None or not self._holding:
+            yield
+            return
+        compute.release()
+        self._holding = False
+        try:
+            yield
+        finally:
+            compute.acquire()
+            self._holding = True
+
+    @contextmanager
+    def _turn(self) -> Iterator[None]:
+        """A turn at the processor for one generation (its waits give it up)."""
+        compute = self.session.compute
+        if compute is None:
+            yield
+            return
+        compute.acquire()
+        self._holding = True
+        try:
+            yield
+        finally:
+            self._holding = False
+            compute.release()
 
     def ask(self, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         return self.session.on_question(self, first, second)
@@ -156,9 +199,11 @@ class Line(threading.Thread):
                 ahead = self.ahead_limit
                 if not self._live and ahead is not None and self.steps_run >= ahead:
                     self.wait(lambda: self._live)  # far enough ahead: wait to be chosen
-                record = self.trial.step()
-                self.steps_run += 1
-                self.session.on_generation(self, record)
+                with self._turn():
+                    self.check()
+                    record = self.trial.step()
+                    self.steps_run += 1
+                    self.session.on_generation(self, record)
             self.session.on_finished(self)
         except LineCancelled:
             return

@@ -53,9 +53,11 @@ from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import default_threads
 from prefevo.run.trial import Trial
 from prefevo.run.workers import SNAPSHOT_EVERY
+from prefevo.store import Store
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import PendingAnswer, ShownPolicy
 from prefevo.variants import variant
+from prefevo.web.compute import ComputeSlots
 from prefevo.web.db import DEFAULT_SESSION, Checkpoint, SessionDB, SessionDBError, StoredAnswer
 from prefevo.web.human import GivenAnswer, HumanPending
 from prefevo.web.line import Asked, Best, Line, best_of
@@ -98,15 +100,21 @@ class Session:
         lookahead: bool = True,
         threads: int | None = None,
         allow_engine_change: bool = False,
+        compute: ComputeSlots | None = None,
+        store: Store | None = None,
     ) -> None:
         """``allow_engine_change``: a session stored under another engine goes on under
-        this one, the change recorded (:class:`prefevo.store.EngineMismatch` without)."""
+        this one, the change recorded (:class:`prefevo.store.EngineMismatch` without).
+        ``compute``: turns at the processor its lines share with other sessions'
+        (:mod:`prefevo.web.compute`; None: its lines compute whenever they can).
+        ``store``: an open store of ``db_path`` to share (a study's), left open."""
         if not variant(config.variant).uses_user:
             raise ValueError(f"the {config.variant} variant asks no one; use ppl or fs-ppl")
         self.config = config
         self.lookahead = lookahead
         self.threads = default_threads() if threads is None else threads
-        self.db = SessionDB(db_path, name, allow_engine_change=allow_engine_change)
+        self.compute = compute
+        self.db = SessionDB(db_path, name, allow_engine_change=allow_engine_change, store=store)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
         # the trial's robot (v2's photosensors are directional): the walks evaluated

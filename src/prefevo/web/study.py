@@ -31,7 +31,9 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.config import stored_trial_config
+from prefevo.engine import current_engine
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
+from prefevo.web.compute import ComputeSlots
 from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Session
 from prefevo.web.study_file import StudyConfig, assign
@@ -77,6 +79,8 @@ class _Open:
     def __init__(self, session: Session) -> None:
         self.session = session
         self.apps: dict[str, Any] = {}
+        self.lock = threading.Lock()
+        """Guards ``apps`` (a member's app is made on their first request)."""
         self.requests = 0
 
 
@@ -88,6 +92,8 @@ class StudyServer:
             and the port that names its cookie.
         clock: the time (seconds, as time.time), for the time limits.
         lookahead, threads: each participant's :class:`~prefevo.web.session.Session`'s.
+        compute_slots: how many searches compute at once (default: the cores there are;
+            :mod:`prefevo.web.compute`).
     """
 
     def __init__(
@@ -101,6 +107,7 @@ class StudyServer:
         lookahead: bool = True,
         threads: int = THREADS_PER_PARTICIPANT,
         allow_engine_change: bool = False,
+        compute_slots: int | None = None,
     ) -> None:
         self.study = study
         self.db_path = Path(db_path)
@@ -110,7 +117,12 @@ class StudyServer:
         self.lookahead = lookahead
         self.threads = threads
         self.allow_engine_change = allow_engine_change
-        self.store = StudyStore(self.db_path, study)
+        self.compute = ComputeSlots(compute_slots)
+        """Every participant's search takes turns at the processor (prefevo.web.compute)."""
+        self.store = StudyStore(self.db_path, study, allow_engine_change)
+        # the engine's versions, read now: their imports take seconds, which the first
+        # participants' requests would otherwise wait for together
+        current_engine()
         self.admin_token = admin_token(self.store.admin_secret)
         self._admin_digest = _digest(self.admin_token)
         self._lock = threading.RLock()
@@ -119,6 +131,8 @@ class StudyServer:
         self._by_platform: dict[str, str] = {}
         self._by_arrival: dict[str, str] = {}
         self._open: dict[str, _Open] = {}
+        self._opening: dict[str, threading.Lock] = {}
+        """One lock per trial being opened, so that it is opened once."""
         self._seen: dict[str, float] = {}
         for participant in self.store.participants():
             self._index(participant)
@@ -223,16 +237,31 @@ class StudyServer:
         request with ``method``; None where their trial is not theirs to use: once
         their time is up, and once it is done except to look (an undo would reopen
         it). Not closed by :meth:`tidy` until :meth:`release`."""
-        state = self.state(participant)
-        if state.timed_out or (state.state == "done" and method not in SAFE_METHODS):
+        status = self.store.status_of(participant.trial_id)
+        if status != "done" and self._past_time_limit(participant):
             return None
-        with self._lock:
-            self._seen[participant.pseudonym] = self.clock()
-            key = participant.session_name(self.study.name)
-            served = self._open.get(key)
-            if served is None:
-                served = self._open_trial(participant)
-                self._open[key] = served
+        if status == "done" and method not in SAFE_METHODS:
+            return None
+        key = participant.session_name(self.study.name)
+        while True:
+            with self._lock:
+                self._seen[participant.pseudonym] = self.clock()
+                served = self._open.get(key)
+                if served is not None:
+                    served.requests += 1  # tidy leaves it open from here on
+                    break
+                opening = self._opening.setdefault(key, threading.Lock())
+            # opened outside the server's lock (a restore takes a while): the others'
+            # requests, and the others' trials opening, do not wait for this one
+            with opening:
+                with self._lock:
+                    if key in self._open:
+                        continue  # another request opened it meanwhile
+                fresh = self._open_trial(participant)
+                with self._lock:
+                    self._open[key] = fresh
+                    self._opening.pop(key, None)
+        with served.lock:
             app = served.apps.get(participant.pseudonym)
             if app is None:
                 token, csrf = self.tokens(participant)
@@ -245,8 +274,11 @@ class StudyServer:
                     member=participant.member,
                 )
                 served.apps[participant.pseudonym] = app
-            served.requests += 1
-            return app
+        return app
+
+    def _past_time_limit(self, participant: Participant) -> bool:
+        limit = self.study.time_limit_minutes
+        return limit is not None and (self.clock() - participant.consented_at) / 60 > limit
 
     def release(self, participant: Participant) -> None:
         """A request :meth:`acquire` let through has been answered."""
@@ -262,6 +294,8 @@ class StudyServer:
             "name": participant.session_name(self.study.name),
             "threads": self.threads,
             "allow_engine_change": self.allow_engine_change,
+            "compute": self.compute,
+            "store": self.store.store,  # one connection: no file check or migration per trial
         }
         condition = self.study.condition(participant.condition)
         session: Session

@@ -131,10 +131,16 @@ def _mismatch(store: Store, path: Path, study: StudyConfig) -> str | None:
 class StudyStore:
     """The study ``study`` in the results store at ``path``, created if it has none."""
 
-    def __init__(self, path: str | Path, study: StudyConfig) -> None:
+    def __init__(
+        self, path: str | Path, study: StudyConfig, allow_engine_change: bool = False
+    ) -> None:
+        """``allow_engine_change``: the participants' trials go on under this engine
+        (the store is theirs too: :class:`~prefevo.web.session.Session` shares it)."""
         self.path = Path(path)
         self.study = study
-        self.store = Store(self.path, durable=True, threaded=True)
+        self.store = Store(
+            self.path, durable=True, threaded=True, allow_engine_change=allow_engine_change
+        )
         try:
             self._admin_secret = self._ensure()
         except BaseException:
@@ -227,7 +233,7 @@ class StudyStore:
         if condition.crowd is not None:
             return self._add_member(condition, meta)
         config = condition_trial(study, condition, participant_seed(study.seed, place))
-        db = SessionDB(self.path, session_name(study.name, pseudonym))
+        db = SessionDB(self.path, session_name(study.name, pseudonym), store=self.store)
         try:
             if db.trial_id is not None:
                 raise SessionDBError(f"session {db.name!r} exists already")
@@ -249,7 +255,7 @@ class StudyStore:
         """A new member of ``condition``'s crowd (its trial made if it has none yet)."""
         study = self.study
         assert condition.crowd is not None
-        db = SessionDB(self.path, crowd_session_name(study.name, condition.name))
+        db = SessionDB(self.path, crowd_session_name(study.name, condition.name), store=self.store)
         try:
             if db.trial_id is None:
                 config = condition_trial(study, condition, participant_seed(study.seed, 0))
@@ -330,6 +336,12 @@ class StudyStore:
 
     def progress_of(self, participant: Participant) -> Progress:
         return self.progress_in(self.progress(participant.trial_id), participant)
+
+    def status_of(self, trial_id: int) -> str:
+        """A trial's status (``running``, ``done``...), read cheaply: every request of a
+        participant asks it."""
+        ((status,),) = self.store.query("SELECT status FROM trials WHERE id = ?", (trial_id,))
+        return str(status)
 
     def config_json(self, trial_id: int) -> str:
         return self.store.trial(trial_id).config_json

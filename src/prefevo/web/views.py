@@ -35,10 +35,7 @@ def state(session: Session, member: int | None = None) -> dict[str, Any]:
             status = "done-asking"
         else:
             status = "evolving"
-        if member is None:
-            answers = session.db.count_answers()
-        else:
-            answers = len(session.db.member_answers(member))
+        answers = session.db.count_answers(member=member)
     best_so_far = min((r["best_d_end"] for r in records), default=None)
     return {
         "variant": session.config.variant,
