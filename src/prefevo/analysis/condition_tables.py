@@ -101,8 +101,26 @@ def condition_table(
     data: ExperimentData, condition: str | None, reached_below: float = DEFAULT_REACHED_BELOW
 ) -> ConditionTable:
     """Final distances per variant and Mann-Whitney tests (comparison_pairs), for one condition."""
+    return cells_table(
+        data.cells_of(condition),
+        comparison_pairs(data, condition),
+        data.seconds_per_answer,
+        reached_below,
+        condition,
+    )
+
+
+def cells_table(
+    cells: list[Cell],
+    pairs: list[tuple[Cell, Cell]],
+    seconds_per_answer: float,
+    reached_below: float = DEFAULT_REACHED_BELOW,
+    condition: str | None = None,
+) -> ConditionTable:
+    """The table of any cells: a row each, and the tests of ``pairs`` (a condition's
+    cells, :func:`condition_table`; a study's conditions, each a cell of its own)."""
     rows = []
-    for cell in data.cells_of(condition):
+    for cell in cells:
         known = cell.held_out_known
         rows.append(
             VariantRow(
@@ -113,18 +131,16 @@ def condition_table(
                 None if cell.robust is None else int(np.sum(cell.robust >= ROBUST_SHARE)),
                 len(cell.rows) - len(cell.done),
                 cell.key,
-                *_person_budget(cell, data.seconds_per_answer),
+                *_person_budget(cell, seconds_per_answer),
                 held_out=None if cell.held_out is None else summarize(known),
                 held_out_share=None
                 if cell.robust is None or not known.size
                 else float(np.nanmean(cell.robust)),
             )
         )
-    pairs = comparison_pairs(data, condition)
     exact = _tests(pairs, lambda cell: cell.finals)
     complete = all(
-        cell.held_out is not None and cell.held_out_known.size == len(cell.done)
-        for cell in data.cells_of(condition)
+        cell.held_out is not None and cell.held_out_known.size == len(cell.done) for cell in cells
     )
     if complete:
         return ConditionTable(

@@ -93,6 +93,9 @@ class Cell:
     held_out_curves: list[list[Any]] = field(default_factory=list)
     """Per done trial, its held-out curve (:class:`prefevo.analysis.held_out.HeldOut`
     per ``every`` generations), where loaded with ``every``."""
+    name: str | None = None
+    """A name of its own, in place of the variant's as its label and key: a study's
+    condition (:mod:`prefevo.analysis.study_data`), whose cells are not Fig. 3's."""
 
     @property
     def held_out_known(self) -> np.ndarray:
@@ -108,13 +111,18 @@ class Cell:
 
     @property
     def label(self) -> str:
-        """ "FS", "PPL", "FS-PPL", or "PPL (oracle)", "FS-PPL (oracle)"."""
+        """ "FS", "PPL", "FS-PPL", or "PPL (oracle)", "FS-PPL (oracle)"; or its ``name``."""
+        if self.name is not None:
+            return self.name
         label = VARIANT_LABELS.get(self.variant, self.variant)
         return f"{label} ({ORACLE})" if self.oracle else label
 
     @property
     def key(self) -> str:
-        """The cell's name in JSON: the variant, or "ppl-oracle", "fs-ppl-oracle"."""
+        """The cell's name in JSON: the variant, or "ppl-oracle", "fs-ppl-oracle"; or its
+        ``name``."""
+        if self.name is not None:
+            return self.name
         return f"{self.variant}-{ORACLE}" if self.oracle else self.variant
 
     def counts(self) -> dict[str, int]:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from prefevo.analysis.condition_tables import condition_table
+from prefevo.analysis.condition_tables import VariantRow, condition_table
 from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW, ExperimentData
 from prefevo.analysis.stats import Comparison
 from prefevo.engine import engine_line
@@ -24,7 +24,8 @@ def _finite(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
 
-def _test_numbers(comparisons: list[Comparison]) -> list[dict[str, Any]]:
+def test_numbers(comparisons: list[Comparison]) -> list[dict[str, Any]]:
+    """A table's tests: ``{"a", "b", "p", "delta", "cliffs_delta"}`` each."""
     return [
         {
             "a": c.first_key,
@@ -35,6 +36,43 @@ def _test_numbers(comparisons: list[Comparison]) -> list[dict[str, Any]]:
         }
         for c in comparisons
     ]
+
+
+def row_numbers(row: VariantRow) -> dict[str, Any]:
+    """One row of a table: ``{"n", "mean", "sem", "reached", ...}`` (:func:`report_numbers`)."""
+    return {
+        "n": row.final.n,
+        "mean": _finite(row.final.mean),
+        "sem": _finite(row.final.sem),
+        "reached": _finite(row.reached_share),
+        "reached_robustly": None
+        if row.reached_robustly is None or not row.final.n
+        else row.reached_robustly / row.final.n,
+        "answers_median": row.answers_median,
+        "person_minutes_median": row.person_minutes_median,
+        "held_out_mean": None if row.held_out is None else _finite(row.held_out.mean),
+        "held_out_median": None if row.held_out is None else _finite(row.held_out.median),
+        "held_out_sem": None if row.held_out is None else _finite(row.held_out.sem),
+        "held_out_share": row.held_out_share,
+    }
+
+
+def experiment_numbers(data: ExperimentData) -> dict[str, Any]:
+    """What every report's JSON says of its data, beside its tables: the engines, a
+    person's seconds per answer, how the held-out outcome was taken."""
+    return {
+        "seconds_per_answer": data.seconds_per_answer,
+        "timed_answers": data.timed_answers,
+        "engines": [{"engine": line, "trials": n} for line, n in data.engines.items()],
+        "mixed_engines": data.mixed_engines,
+        "held_out": None
+        if not data.held_out_engines
+        else {
+            "starts": ROBUST_STARTS,
+            "degrees": ROBUST_DEGREES,
+            "computed_under": [engine_line(e) for e in data.held_out_engines],
+        },
+    }
 
 
 def report_numbers(
@@ -65,47 +103,19 @@ def report_numbers(
     conditions = []
     for condition in data.conditions:
         table = condition_table(data, condition, reached_below)
-        variants = {
-            row.key: {
-                "n": row.final.n,
-                "mean": _finite(row.final.mean),
-                "sem": _finite(row.final.sem),
-                "reached": _finite(row.reached_share),
-                "reached_robustly": None
-                if row.reached_robustly is None or not row.final.n
-                else row.reached_robustly / row.final.n,
-                "answers_median": row.answers_median,
-                "person_minutes_median": row.person_minutes_median,
-                "held_out_mean": None if row.held_out is None else _finite(row.held_out.mean),
-                "held_out_median": None if row.held_out is None else _finite(row.held_out.median),
-                "held_out_sem": None if row.held_out is None else _finite(row.held_out.sem),
-                "held_out_share": row.held_out_share,
-            }
-            for row in table.rows
-        }
+        variants = {row.key: row_numbers(row) for row in table.rows}
         conditions.append(
             {
                 "condition": condition,
                 "variants": variants,
                 "outcome": table.outcome,
-                "tests": _test_numbers(table.comparisons),
-                "tests_exact_start": _test_numbers(table.exact_comparisons),
+                "tests": test_numbers(table.comparisons),
+                "tests_exact_start": test_numbers(table.exact_comparisons),
             }
         )
-    engines = [{"engine": line, "trials": n} for line, n in data.engines.items()]
     return {
         "experiment": data.name,
         "reached_below": reached_below,
-        "seconds_per_answer": data.seconds_per_answer,
-        "timed_answers": data.timed_answers,
-        "engines": engines,
-        "mixed_engines": data.mixed_engines,
-        "held_out": None
-        if not data.held_out_engines
-        else {
-            "starts": ROBUST_STARTS,
-            "degrees": ROBUST_DEGREES,
-            "computed_under": [engine_line(e) for e in data.held_out_engines],
-        },
+        **experiment_numbers(data),
         "conditions": conditions,
     }

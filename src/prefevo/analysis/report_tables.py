@@ -37,11 +37,14 @@ def _minutes(minutes: float | None) -> str:
     return f"{minutes:.1f}" if minutes < 10 else f"{minutes:.0f}"
 
 
-def table_rows(table: ConditionTable) -> tuple[list[str], list[list[str]]]:
-    """The per-variant table of one condition, as header and text rows."""
+def table_rows(
+    table: ConditionTable, first_column: str = "variant"
+) -> tuple[list[str], list[list[str]]]:
+    """The per-variant table of one condition, as header and text rows (``first_column``:
+    what its rows are, for a table of other cells: a study's conditions)."""
     threshold = f"{table.reached_below:g}"
     header = [
-        "variant",
+        first_column,
         "finished trials",
         "held-out dEnd, mean \u00b1 s.e.m.",
         "held-out median",
