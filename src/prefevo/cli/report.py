@@ -53,7 +53,27 @@ are fewer than 20. engines: the engines that made the trials (prefevo engine);
 mixed_engines: the line saying they were several, else null. tests: two-sided
 Mann-Whitney U of a against b on the held-out outcome (outcome says "exact start" where
 it is not computed), with delta = mean(a) - mean(b); tests_exact_start: the same from
-the exact start. The oracle's keys appear only where it ran."""
+the exact start. The oracle's keys appear only where it ran.
+
+A study's store (prefevo study) gets the study's report, and --json prints:
+  {"study": NAME, "reached_below": 1.0, "seconds_per_answer": .., "timed_answers": ..,
+   "engines": [..], "mixed_engines": null, "held_out": {..},
+   "participants": [{"pseudonym": "p-..", "platform_id": .., "condition": .., "trial_id": ..,
+     "member": null, "state": "done", "answers": .., "undone": .., "minutes_answering": ..,
+     "generations": .., "generations_budget": .., "final_best_d_end": .., "held_out_d_end": ..,
+     "rule": "edge_and_end", "rule_agreement": {"judged": .., "agree": .., "share": ..,
+       "cant_tell": .., "rule_cant_tell": .., "unknown": ..},
+     "crowd_agreement": [{"with": "p-..", "judged": .., "agree": .., "share": ..,
+       "cant_tell": .., "other_cant_tell": ..}]}, ..],
+   "conditions": [{"condition": .., "variant": .., "user_model": .., "crowd": null,
+     "places": .., "participants": .., "states": {"answering": .., "done": .., "left": ..},
+     "trials": .., "rule_agreement": {..}, "n": .., "mean": .., ..as a variant above}, ..],
+   "outcome": "held-out", "tests": [{"a": CONDITION, "b": CONDITION, ..}],
+   "tests_exact_start": [..]}
+rule_agreement: the standing answers against the surrogate's rule on the same pairs (eq. 5
+for PPL, eq. 8 for FS-PPL): share = agree / judged; can't tell, the rule's ties and pairs no
+checkpoint holds (unknown) left out and counted. crowd_agreement: with each other member of
+a crowd, on the pairs both answered with a preference (docs/analysis.md)."""
 
 
 @contextmanager
@@ -116,6 +136,21 @@ def cmd_report(args: argparse.Namespace) -> int:
         open_read_only(args.database, args.out or "report") as store,
         robust_count_bar() as bar,
     ):
+        if is_study_report(args, store):
+            from prefevo.analysis.study_report import write_study_report
+
+            markdown, page = write_study_report(
+                store,
+                args.out or "report",
+                args.experiment,
+                reached_below=args.reached_below,
+                robust=not args.no_robust,
+                on_robust_progress=bar,
+                held_out={"recompute": args.recompute, "save": saver},
+            )
+            print(f"wrote {markdown} and {page}")
+            _say_saved(saver)
+            return 0
         files = write_report(
             store,
             args.out or "report",
@@ -174,6 +209,34 @@ def robust_count_bar() -> Iterator[Callable[[int, int], None]]:
             bar.close()
 
 
+def is_study_report(args: argparse.Namespace, store: Any) -> bool:
+    """Whether the report is a study's: the experiment is one (``prefevo study``), or
+    ``--study`` asks for it (a UsageError where it is not one); a study's report takes
+    neither ``--paths-trial`` nor ``--every``."""
+    from prefevo.analysis.experiment_data import resolve_experiment
+    from prefevo.analysis.study_data import stored_study
+
+    name = resolve_experiment(store, args.experiment)
+    if stored_study(store, name) is None:
+        if args.study:
+            raise UsageError(
+                f"--study: experiment {name!r} of {args.database!r} is no study (prefevo "
+                "study makes one); leave --study out for its report"
+            )
+        return False
+    given = [
+        option
+        for option, value in (("--paths-trial", args.paths_trial), ("--every", args.every))
+        if value is not None
+    ]
+    if given:
+        raise UsageError(
+            f"{' and '.join(given)}: a study's report draws no robot paths and no "
+            "held-out curve; leave them out"
+        )
+    return True
+
+
 def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
     from prefevo.analysis.experiment_data import load, report_numbers
@@ -183,14 +246,28 @@ def _report_json(args: argparse.Namespace) -> int:
         open_read_only(args.database) as store,
         robust_count_bar() as bar,
     ):
-        data = load(
-            store,
-            args.experiment,
-            robust=not args.no_robust,
-            on_robust_progress=bar,
-            **options,
-        )
-        numbers = report_numbers(data, args.reached_below)
+        if is_study_report(args, store):
+            from prefevo.analysis.study_json import study_numbers
+            from prefevo.analysis.study_results import load_study
+
+            study = load_study(
+                store,
+                args.experiment,
+                robust=not args.no_robust,
+                on_robust_progress=bar,
+                recompute=args.recompute,
+                save=saver,
+            )
+            numbers = study_numbers(study, args.reached_below)
+        else:
+            data = load(
+                store,
+                args.experiment,
+                robust=not args.no_robust,
+                on_robust_progress=bar,
+                **options,
+            )
+            numbers = report_numbers(data, args.reached_below)
     print(json.dumps(numbers, indent=2, allow_nan=False))
     if saver.problem is not None:  # stdout is the JSON: the warning goes to stderr
         sys.stderr.write(f"prefevo report: held-out outcomes not stored ({saver.problem})\n")
@@ -273,6 +350,12 @@ def register(commands: Any) -> None:
         "--json",
         action="store_true",
         help="print the numbers of the report's tables as JSON on stdout (shape below)",
+    )
+    report.add_argument(
+        "--study",
+        action="store_true",
+        help="the study's report (prefevo study): per participant and per condition. "
+        "A study's experiment gets it without --study; with it, any other is refused",
     )
     report.set_defaults(handler=cmd_report)
 
