@@ -1,4 +1,6 @@
-"""End to end in a real headless Chromium: `prefevo serve`, the page, keys, clicks, a refresh.
+"""End to end in a real headless Chromium: `prefevo serve`, the page, keys, clicks, a
+refresh, a restart; and `prefevo study` with three participants of a crowd, each in a
+browser context of its own.
 
 Uses Debian's ``chromium`` (``/usr/bin/chromium``, which ``.ci/run`` installs) driven by
 Playwright; Playwright's own browser download is never used. Without Chromium or
@@ -289,3 +291,106 @@ def test_the_open_tab_survives_a_server_restart(browser_ready, tmp_path):
     # the click, however slow the machine (a shown_at of the offer would add 2 s)
     viewed = rows[0][3] - rows[0][2]
     assert 0 <= viewed <= clicked - released[-1] + 0.5, (viewed, clicked - released[-1])
+
+
+CROWD_STUDY = """name = "browsers"
+seed = 3
+consent = "Your answers are stored."
+instructions = "Say which robot you like more."
+completion_code = "CROWD3DONE"
+
+[trial]
+train_after_round = 20
+train_burst = 5
+
+[trial.task]
+steps = 100
+
+[[conditions]]
+name = "crowd"
+variant = "ppl"
+user_model = "mlp"
+world = "v1"
+generations = 3
+population = 8
+query_interval = 2
+participants = 3
+crowd = 3
+"""
+
+
+def start_study(tmp_path: Path) -> tuple[subprocess.Popen, str, Path]:
+    """``prefevo study`` on a study of one crowd condition (three participants share a
+    trial; a pair closes with their three answers), on a free port."""
+    study = tmp_path / "study.toml"
+    study.write_text(CROWD_STUDY, encoding="utf-8")
+    db = tmp_path / "study.db"
+    command = [sys.executable, "-m", "prefevo.cli", "study", str(study), "--db", str(db)]
+    server = subprocess.Popen(
+        [*command, "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    assert server.stdout is not None
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:
+        line = server.stdout.readline()
+        if not line:
+            break
+        found = re.search(r"(http://127\.0\.0\.1:\d+)/study\s*$", line)
+        if found:
+            return server, found.group(1), db
+    server.kill()
+    _, err = server.communicate(timeout=10)
+    raise AssertionError(f"prefevo study printed no study link; stderr: {err[-2000:]}")
+
+
+def test_three_participants_of_a_crowd_in_three_browsers(browser_ready, tmp_path):
+    """Three browser contexts (three people, their own cookies) arrive at the study
+    link, agree and answer one trial together: each pair waits for all three, a page
+    that has answered says so, and all three end on the completion code."""
+    from playwright.sync_api import sync_playwright
+
+    server, base, db = start_study(tmp_path)
+    errors: list[str] = []
+    keys = ("ArrowLeft", "ArrowRight", "ArrowDown")
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            pages = []
+            for i in range(3):
+                page = browser.new_context(viewport={"width": 1200, "height": 800}).new_page()
+                page.on("pageerror", lambda error: errors.append(str(error)))
+                page.goto(f"{base}/study?PROLIFIC_PID=BROWSER{i}")
+                page.click("button[name=agree]")
+                page.click("a.begin")  # the welcome page, then the robots
+                wait_question(page, 0)
+                page.click("#play")  # pause: software WebGL in three pages slows the search
+                pages.append(page)
+            for question in range(3):
+                for i, page in enumerate(pages):
+                    wait_question(page, question)
+                    page.keyboard.press(keys[i])
+                    if i < 2:  # the pair waits for the others, and the page says so
+                        page.wait_for_function(
+                            f"() => window.prefevo.status === 'waiting' && ({ANSWERS_DISABLED})()",
+                            timeout=30_000,
+                        )
+                        assert "waiting for the others" in page.text_content("#status")
+            for page in pages:  # the crowd's trial is done: the banner leaves for the code
+                page.wait_for_url("**/study/done", timeout=60_000)
+                assert "CROWD3DONE" in page.text_content("body")
+            browser.close()
+    finally:
+        code = stop_server(server)
+    assert errors == []
+    assert code == 0
+    conn = sqlite3.connect(db)
+    try:
+        rows = conn.execute(
+            "SELECT question, member, choice FROM web_answers ORDER BY id"
+        ).fetchall()
+        trials = conn.execute("SELECT COUNT(*) FROM trials WHERE status = 'done'").fetchone()
+    finally:
+        conn.close()
+    choices = ("left", "right", "cant_tell")
+    assert rows == [(q, m, choices[m]) for q in range(3) for m in range(3)]
+    assert trials == (1,)

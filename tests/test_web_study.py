@@ -242,6 +242,23 @@ def test_a_participant_past_their_time_limit_gets_a_clear_page(tmp_path):
         server.close()
 
 
+def test_the_study_link_lets_a_browser_send_the_consent_with_its_origin(tmp_path):
+    """Under ``Referrer-Policy: no-referrer`` a browser sends the consent form with
+    ``Origin: null``, which the guard refuses (tests/test_web_browser.py found it): the
+    study's pages send their referrer to this server alone."""
+    server = study_server(tmp_path / "s.db", small_study())
+    person = Person(fresh_client(server), server)
+    try:
+        assert person.arrive().headers["referrer-policy"] == "same-origin"
+        refused = person.client.post(
+            "/study/consent", data={"agree": "yes"}, headers={"Origin": "null"}
+        )
+        assert refused.status_code == 403 and "requests from" in one_line(refused)
+    finally:
+        person.client.__exit__(None, None, None)
+        server.close()
+
+
 def test_a_full_study_says_so_and_the_completion_url_redirects(tmp_path):
     url = "https://platform.example/complete?cc=XYZ"
     study = small_study(

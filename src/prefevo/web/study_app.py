@@ -165,7 +165,10 @@ def study_pages(server: StudyServer) -> FastAPI:
             response = await call_next(request)
         response.headers["Content-Security-Policy"] = CONTENT_SECURITY_POLICY
         response.headers["X-Content-Type-Options"] = "nosniff"
-        response.headers["Referrer-Policy"] = "no-referrer"
+        # not no-referrer: under it a browser sends the consent form with "Origin:
+        # null", which the guard above refuses; same-origin still tells no other site
+        # where a participant came from
+        response.headers["Referrer-Policy"] = "same-origin"
         response.headers["X-Frame-Options"] = "DENY"
         if not path.startswith("/study/static/"):
             response.headers["Cache-Control"] = "no-store"
