@@ -169,6 +169,11 @@ def test_k_answers_close_the_pair_and_its_timeout_closes_it_with_fewer(tmp_path)
         assert following == question + 1
         assert third.answer(following).status_code == 200
         clock.advance(0.6)  # 36 s since its one answer: its timeout has run out
+        session = server.session_of(first.participant)
+        # the search closes it when it next polls, and asks the next pair
+        assert session.wait_for(
+            lambda s: s.pending is not None and s.pending.question == following + 1, WAIT
+        )
         assert first.next_question() == following + 1
     finally:
         close(people, server)
