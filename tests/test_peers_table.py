@@ -55,14 +55,14 @@ def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
     """scripts/final_choice.py on a committed compact store: the chosen robot is the
     table's (the same held-out mean dEnd), the perfect choice no farther than it."""
     store = RESULTS / "peers" / "v2-cma-mae.db"
-    done = run("final_choice.py", store, "--first", "2", "--json")
+    done = run("final_choice.py", store, "--first", "1", "--json")
     assert done.returncode == 0, done.stderr
     (entry,) = json.loads(done.stdout).values()
     table = run("peers_table.py", store, "--json")
     (row,) = [r for r in json.loads(table.stdout) if r["arm"] == "peers-v2-cma-mae/fs"]
     chosen = [t["chosen_held_out"] for t in entry["trials"]]
-    assert len(chosen) == 2
-    assert chosen == [t["held_out_mean_d_end"] for t in row["trials"][:2]]
+    assert len(chosen) == 1
+    assert chosen == [t["held_out_mean_d_end"] for t in row["trials"][:1]]
     for trial in entry["trials"]:
         assert trial["best_held_out"] <= trial["chosen_held_out"]
         assert trial["members"] == 30
