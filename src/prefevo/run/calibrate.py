@@ -273,6 +273,7 @@ def held_out_spearman(
     iterations: int = 2000,
     target: Literal["eq4", "d-edge"] = "eq4",
     comparisons: int | None = None,
+    teacher: Callable[[np.ndarray, int], np.ndarray] | None = None,
 ) -> float:
     """How well a user model learns dEdge from ``shown`` policies of ``behaviors``:
     trained on eq. 4's scores of a full tournament among them under eq. 8, the mean
@@ -289,9 +290,17 @@ def held_out_spearman(
     policies, instead of eq. 4's scores: a what-if with the distances the answers
     cannot give. Eq. 4's scores of a full noiseless tournament are the policies'
     ranks, evenly spaced; any scoring of the same answers (Bradley-Terry's, say)
-    can change only the spacing, and this is the spacing of the truth."""
+    can change only the spacing, and this is the spacing of the truth.
+
+    ``teacher(train, repeat)``: the scores another teacher gives the shown policies
+    ``train`` (rows of ``behaviors``, in the order shown) in draw ``repeat``, instead of
+    the noiseless tournament's (a crowd's, ``scripts/learnability.py --crowd``). The
+    draws of policies and the models' initial weights are the same as without it, so
+    the two compare draw by draw."""
     if target not in ("eq4", "d-edge"):
         raise ValueError(f"target must be 'eq4' or 'd-edge', got {target!r}")
+    if teacher is not None and (target != "eq4" or comparisons is not None):
+        raise ValueError("a teacher gives its own scores: no target or comparisons with it")
     x = features(behaviors, "half", condition)  # type: ignore[arg-type]
     d_edge = behaviors.d_edge
     rng = np.random.default_rng([seed, shown, LEARNABILITY_CONDITIONS.index(condition)])
@@ -301,7 +310,9 @@ def held_out_spearman(
         order = rng.permutation(len(d_edge))
         train, test = order[:shown], order[shown:]
         # eq. 4 on a full tournament under eq. 8: P[i, j] = +1 if i is nearer the edge
-        if target == "eq4":
+        if teacher is not None:
+            y = teacher(train, repeat)
+        elif target == "eq4":
             tournament = np.sign(d_edge[train][None, :] - d_edge[train][:, None])
             if comparisons is None:
                 y = scores(tournament)
