@@ -127,6 +127,65 @@ def test_learnability_trains_on_the_distances_themselves_as_a_what_if(full_store
     assert eq4.stdout.splitlines()[2:] != truth.stdout.splitlines()[2:]
 
 
+def crowd_rows(done):
+    """learnability.py --crowd's table: {(condition, hidden, teacher): [rho per m]}, and
+    its lines about the crowd's answers."""
+    lines = done.stdout.splitlines()
+    table = {
+        tuple(line.split()[:3]): [float(v) for v in line.split()[3:]]
+        for line in lines[3:]
+        if not line.startswith("crowd's")
+    }
+    about = dict(line.split(" (shown): ") for line in lines if line.startswith("crowd's"))
+    return table, {what: values.split() for what, values in about.items()}
+
+
+def test_learnability_crowd_of_plain_members_is_the_one_surrogate(full_store, tmp_path):
+    # five noiseless members answering every pair: one surrogate answering it five times
+    (tmp_path / "plain.toml").write_text("crowd = [{}, {}, {}, {}, {}]\n")
+    args = ["--experiment", "t", "--policies", "60", "--iterations", "20", "--shown", "10"]
+    done = run("learnability.py", full_store, *args, "--crowd", tmp_path / "plain.toml")
+    assert done.returncode == 0, done.stderr
+    assert "every member answers each pair" in done.stdout.splitlines()[1]
+    table, about = crowd_rows(done)
+    assert about["crowd's answers a pair"] == ["5.00"]
+    assert about["crowd's scores' Spearman with -dEdge"] == ["1.00"]
+    for condition, hidden in [("mlp", "3"), ("linear", "-"), ("gp", "-"), ("ensemble", "-")]:
+        assert table[(condition, hidden, "crowd")] == table[(condition, hidden, "one")]
+
+
+def test_learnability_crowd_answering_at_random_teaches_nothing(full_store, tmp_path):
+    (tmp_path / "random.toml").write_text("crowd = [{noise = 0.5}, {noise = 0.5}, {noise = 0.5}]")
+    args = ["--experiment", "t", "--policies", "60", "--iterations", "20", "--shown", "10", "20"]
+    done = run(
+        "learnability.py", full_store, *args, "--crowd", tmp_path / "random.toml",
+        "--crowd-answers", "1",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "the quickest 1 answer each pair" in done.stdout.splitlines()[1]
+    table, about = crowd_rows(done)
+    assert about["crowd's answers a pair"] == ["1.00", "1.00"]  # as many as the one surrogate
+    assert all(abs(float(v)) < 0.25 for v in about["crowd's scores' Spearman with -dEdge"])
+    crowd = [v for key, rhos in table.items() if key[2] == "crowd" for v in rhos]
+    one = [v for key, rhos in table.items() if key[2] == "one" for v in rhos]
+    assert abs(sum(crowd) / len(crowd)) < 0.15 < sum(one) / len(one)
+
+
+def test_learnability_refuses_a_bad_crowd_in_one_line(full_store, tmp_path):
+    (tmp_path / "typo.toml").write_text("crowd = [{nosie = 0.2}]\n")
+    (tmp_path / "more.toml").write_text("crowd = [{}]\ncrowd_answers = 2\n")
+    shown = ["--shown", "10"]
+    for args in (
+        ["--crowd", tmp_path / "typo.toml", *shown],
+        ["--crowd", tmp_path / "more.toml", *shown],
+        ["--crowd", tmp_path / "missing.toml", *shown],
+        ["--crowd", "b-pref"],  # without --shown
+    ):
+        done = run("learnability.py", full_store, "--experiment", "t", *args)
+        assert done.returncode == 2, (args, done.stdout, done.stderr)
+        assert len(done.stderr.strip().splitlines()) == 1 and "error:" in done.stderr, args
+
+
 def test_model_agreement_simulates_each_trial_in_its_own_world(tmp_path):
     # v2's robot is not v1's: re-simulated with the wrong one, the final population's
     # best robot would not be the stored best. The oracle's rows are reported too.
