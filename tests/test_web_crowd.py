@@ -276,3 +276,64 @@ def test_a_bad_crowd_in_a_study_file_is_one_line_and_exit_2(tmp_path, capsys, ch
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err, err
     assert not db.exists()
+
+
+# --- a whole study: three conditions, one a crowd, twelve participants ----------------
+
+
+def test_a_study_of_three_conditions_one_a_crowd_with_twelve_participants(tmp_path, capsys):
+    """Issue 44's study from one command: twelve arrivals in three conditions (two of one
+    person a trial, one a crowd of four answering one trial); everyone answers to the
+    end; the researcher's page and the study's report show all twelve, by condition."""
+    db = tmp_path / "study.db"
+    conditions = [
+        condition("solo-ppl", "ppl", "mlp", 4),
+        condition("solo-fs-ppl", "fs-ppl", "mlp", 4),
+        crowd_condition(needed=4, participants=4),
+    ]
+    server = study_server(db, small_study(conditions=conditions))
+    people = [Member(fresh_client(server), server) for _ in range(12)]
+    try:
+        arrived = [person.agree(f"PID{i:02d}") for i, person in enumerate(people)]
+        by_condition: dict[str, list[Member]] = {}
+        for person, participant in zip(people, arrived, strict=True):
+            by_condition.setdefault(participant.condition, []).append(person)
+        assert {name: len(group) for name, group in by_condition.items()} == {
+            "solo-ppl": 4,
+            "solo-fs-ppl": 4,
+            "crowd": 4,
+        }
+        crowd = by_condition["crowd"]
+        assert len({p.participant.trial_id for p in crowd}) == 1
+        solo_trials = {
+            p.participant.trial_id for n in ("solo-ppl", "solo-fs-ppl") for p in by_condition[n]
+        }
+        assert len(solo_trials) == 8
+        for person in by_condition["solo-ppl"] + by_condition["solo-fs-ppl"]:
+            assert person.answer_to_the_end()
+        rounds = 0
+        while (question := crowd[0].next_question()) is not None:
+            for member in crowd:
+                assert member.next_question() == question
+                assert member.answer(question).status_code == 200
+            rounds += 1
+        assert rounds >= 1
+        researcher = fresh_client(server)
+        researcher.get(f"/study/admin?token={server.admin_token}")
+        summary = researcher.get("/study/admin/status.json").json()
+        researcher.__exit__(None, None, None)
+    finally:
+        close(people, server)
+    rows = summary["rows"]
+    assert [r["condition"] for r in rows] == [p.condition for p in arrived]
+    assert all(r["state"] == "done" for r in rows), rows
+    assert [c["participants"] for c in summary["conditions"]] == [4, 4, 4]
+    # every crowd member's answer is kept, with its member, once a question
+    crowd_answers = [(q, m) for q, m, _ in stored(db) if m is not None]
+    assert sorted(crowd_answers) == [(q, m) for q in range(rounds) for m in range(4)]
+    assert main(["report", str(db), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    text = json.dumps(report)
+    for name in ("solo-ppl", "solo-fs-ppl", "crowd"):
+        assert name in text
+    assert all(p.participant.pseudonym in text for p in people)
