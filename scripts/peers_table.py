@@ -30,8 +30,8 @@ from prefevo.store import Store, StoreError
 
 # (group, method, arm); a group's first row is the FS row its others are tested against
 ROWS: tuple[tuple[str, str, str], ...] = (
-    ("v2", "fitness alone (FS), AFPO: the paper", "replication-v2/fs"),
-    ("v2", "FS-PPL, eq. 4's oracle, the paper's handover", "replication-v2/fs-ppl-oracle"),
+    # the peers against FS on their own engine: the grid's FS row run again beside them
+    ("v2", "fitness alone (FS), AFPO: the paper, on the peers' engine", "peers-v2-fs/fs"),
     ("v2", "novelty search", "peers-v2-novelty/fs"),
     ("v2", "novelty with fitness", "peers-v2-novelty-fitness/fs"),
     ("v2", "novelty, fitness and eq. 4's oracle", "peers-v2-novelty-fitness-oracle/fs-ppl-oracle"),
@@ -42,12 +42,14 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("v2", "novelty search with local competition", "peers-v2-local-competition/fs"),
     ("v2", "novelty search, 4x the runs", "peers-v2-novelty-4x/fs"),
     ("v2", "CMA-MAE, 4x the runs", "peers-v2-cma-mae-4x/fs"),
-    ("v2 again", "fitness alone (FS), the grid's row run again", "peers-v2-fs/fs"),
     (
-        "v2 again",
+        "v2",
         "FS-PPL, eq. 4's oracle, the grid's row run again",
         "peers-v2-fs-ppl-oracle/fs-ppl-oracle",
     ),
+    # the committed Fig. 3 grid, made under another engine: its FS row and its upper bound
+    ("v2, the grid's engine", "fitness alone (FS), the grid's", "replication-v2/fs"),
+    ("v2, the grid's engine", "FS-PPL, eq. 4's oracle, the grid's", "replication-v2/fs-ppl-oracle"),
     ("v2-half27, 4 fresh starts", "fitness alone (FS), CMA-ES", "search-v2-half27-cmaes-k4-fs/fs"),
     ("v2-half27, 4 fresh starts", "novelty with fitness", "peers-v2-half27-k4-novelty-fitness/fs"),
     (
