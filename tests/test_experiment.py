@@ -334,15 +334,16 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 
 def test_every_committed_experiment_and_world_file_loads():
-    """Each experiment file under experiments/ and each candidate world under
-    experiments/worlds/ is valid: a file the docs cite always runs."""
+    """Each experiment file under experiments/ (its folders too: search, peers, crowds)
+    and each candidate world under experiments/worlds/ is valid: a file the docs cite always runs."""
     from pathlib import Path
 
     from prefevo.run.experiment import load_experiment
     from prefevo.world import load_world
 
     root = Path(__file__).resolve().parents[1] / "experiments"
-    experiments = sorted([*root.glob("*.toml"), *(root / "search").glob("*.toml")])
+    experiments = sorted(path for path in root.rglob("*.toml") if path.parent.name != "worlds")
+    assert {path.parent.name for path in experiments} >= {"search", "peers", "crowds"}
     worlds = sorted((root / "worlds").glob("*.toml"))
     assert experiments and worlds
     for path in experiments:
