@@ -67,3 +67,29 @@ def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
         assert trial["best_held_out"] <= trial["chosen_held_out"]
         assert trial["members"] == 30
     assert run("final_choice.py", tmp_path / "nope.db").returncode == 2
+
+
+def test_the_crowds_held_out_table_is_what_its_stores_give():
+    """docs/crowds.md's "What a crowd's trial reaches": each row's seeds, median and
+    range, and the p, from the committed compact stores."""
+    page = (PAGE.parent.parent / "crowds.md").read_text()
+    stores = [
+        RESULTS / "crowds" / "v2-crowd-fs-ppl-mlp.db",
+        RESULTS / "crowds" / "v2-one-fs-ppl-mlp.db",
+    ]
+    done = run(
+        "search_rows.py", *stores, "--against", "crowds-v2-one-fs-ppl-mlp/fs-ppl-mlp", "--json"
+    )
+    assert done.returncode == 0, done.stderr
+    table = json.loads(done.stdout)
+    for label, arm in (
+        ("one surrogate (eq. 8)", "crowds-v2-one-fs-ppl-mlp/fs-ppl-mlp"),
+        ("a crowd of five", "crowds-v2-fs-ppl-mlp/fs-ppl-mlp"),
+    ):
+        entry = table[arm]
+        d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+        row = f"| {label} | {entry['n']} | {entry['held_out_median']:.2f} m "
+        row += f"({min(d_ends):.2f} - {max(d_ends):.2f}) | {entry['robust']} |"
+        assert row in page, row
+    p = table["crowds-v2-fs-ppl-mlp/fs-ppl-mlp"]["against"]["p"]
+    assert f"p = {p:.2f}" in page
