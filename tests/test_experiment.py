@@ -335,7 +335,8 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 def test_every_committed_experiment_and_world_file_loads():
     """Each experiment file under experiments/ (its folders too: search, peers, crowds)
-    and each candidate world under experiments/worlds/ is valid: a file the docs cite always runs."""
+    and each candidate world under experiments/worlds/ is valid: a file the docs cite
+    always runs."""
     from pathlib import Path
 
     from prefevo.run.experiment import load_experiment
