@@ -29,7 +29,7 @@ from prefevo.analysis.experiment_cells import (
 )
 from prefevo.analysis.plots import FigureFiles
 from prefevo.analysis.report_pictures import Picture
-from prefevo.analysis.report_tables import comparison_rows, table_rows
+from prefevo.analysis.report_tables import add_comparisons, table_rows
 from prefevo.analysis.trial_engines import engines_sentence
 from prefevo.engine import engine_line
 from prefevo.store import TrialRow
@@ -189,19 +189,12 @@ def build_document(
         table = condition_table(data, condition, reached_below)
         doc.table(*table_rows(table))
         if compare_variants and table.comparisons:
-            doc.paragraph(
-                "Tests on the held-out outcome (mean dEnd from the held-out starts):"
-                if table.outcome == "held-out"
-                else "Tests on the exact start's final dEnd (the held-out outcome is not "
-                "computed for every trial here):"
+            add_comparisons(
+                doc,
+                table,
+                "The same tests from the exact start only (the start selection saw; "
+                "not an outcome):",
             )
-            doc.table(*comparison_rows(table))
-            if table.outcome == "held-out":
-                doc.paragraph(
-                    "The same tests from the exact start only (the start selection saw; "
-                    "not an outcome):"
-                )
-                doc.table(*comparison_rows(table, exact_start=True))
         elif compare_variants:
             doc.paragraph("No pair of variants has finished trials to compare.")
 

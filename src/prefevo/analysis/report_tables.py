@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 from prefevo.analysis.condition_tables import ConditionTable
+from prefevo.analysis.document import Document
 from prefevo.analysis.stats import delta_magnitude
 
 # --- numbers as text ---------------------------------------------------------------------
@@ -110,3 +111,19 @@ def comparison_rows(
             ]
         )
     return header, rows
+
+
+def add_comparisons(doc: Document, table: ConditionTable, exact_start_note: str) -> None:
+    """A table's tests: on the held-out outcome where it is known for every trial
+    (then those from the exact start too, under ``exact_start_note``), else on the
+    exact start's final dEnd. The experiment's report and the study's share it."""
+    doc.paragraph(
+        "Tests on the held-out outcome (mean dEnd from the held-out starts):"
+        if table.outcome == "held-out"
+        else "Tests on the exact start's final dEnd (the held-out outcome is not "
+        "computed for every trial here):"
+    )
+    doc.table(*comparison_rows(table))
+    if table.outcome == "held-out":
+        doc.paragraph(exact_start_note)
+        doc.table(*comparison_rows(table, exact_start=True))

@@ -22,7 +22,7 @@ from prefevo import __version__
 from prefevo.analysis.document import Document
 from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW
 from prefevo.analysis.report import write_document
-from prefevo.analysis.report_tables import comparison_rows, table_rows
+from prefevo.analysis.report_tables import add_comparisons, table_rows
 from prefevo.analysis.study_agreement import Agreement
 from prefevo.analysis.study_json import RULE_EQUATIONS, STATES
 from prefevo.analysis.study_results import StudyData, load_study
@@ -249,16 +249,7 @@ def study_document(
     table = study.table(reached_below)
     doc.table(*table_rows(table, "condition"))
     if table.comparisons:
-        doc.paragraph(
-            "Tests on the held-out outcome (mean dEnd from the held-out starts):"
-            if table.outcome == "held-out"
-            else "Tests on the exact start's final dEnd (the held-out outcome is not "
-            "computed for every trial here):"
-        )
-        doc.table(*comparison_rows(table))
-        if table.outcome == "held-out":
-            doc.paragraph("The same tests from the exact start only (not an outcome):")
-            doc.table(*comparison_rows(table, exact_start=True))
+        add_comparisons(doc, table, "The same tests from the exact start only (not an outcome):")
     else:
         doc.paragraph("No two conditions have finished trials to compare yet.")
 
