@@ -1,3 +1,4 @@
+import copy
 import io
 import json
 import os
@@ -198,21 +199,66 @@ def test_progress_moves_between_chunks_and_a_resumed_run_counts_only_its_work(tm
             experiment_from_dict(slow),
             store,
             workers=1,
-            on_progress=lambda p: seen.append((p.generations_done, p.generations_live)),
+            on_progress=lambda p: seen.append((p.work_done, p.work_live)),
         )
     assert seen[-1] == (8, 0)
     before_stored = [live for done, live in seen if done == 0]
     assert max(before_stored) > 0, seen  # it moved while the only chunk ran
     assert all(done + live <= 8 for done, live in seen)
 
-    resumed = Progress(total_trials=1, generations_done=90, generations_at_start=90)
+    resumed = Progress(total_trials=1, work_done=90, work_at_start=90)
     bar = tqdm(total=100, file=io.StringIO())
     show_progress(bar, resumed)
     assert bar.initial == 90 and bar.n == 90
-    resumed.generations_live = 5
+    resumed.work_live = 5
     show_progress(bar, resumed)
     assert bar.n == 95 and bar.initial == 90  # the rate is (n - initial) / elapsed
     bar.close()
+
+
+def test_a_budget_of_runs_is_counted_in_runs_up_to_the_budget_resumed_or_not(tmp_path):
+    """A trial whose budget is runs stops far before its cap of generations: its
+    progress counts simulated runs, each trial's at most its budget, so the bar ends
+    full where the work ends, and a resumed run starts from the runs it found stored."""
+    budgeted = small_experiment(
+        "budgeted",
+        trials=2,
+        variants=["fs"],
+        generations=500,
+        chunk=2,
+        trial={"population": 6, "evaluations": 60},
+    )
+    seen = []
+    with Store(tmp_path / "r.db") as store:
+        with pytest.raises(_Stopped):  # stopped between chunks, as a killed run is
+            run_experiment(
+                experiment_from_dict(budgeted),
+                store,
+                workers=1,
+                on_progress=lambda p: _stop_after_a_chunk(p, seen),
+            )
+        first = seen[-1]
+        assert first.unit == "run" and first.work_total == 2 * 60
+        assert 0 < first.work_done < first.work_total
+        seen.clear()
+        final = run_experiment(
+            experiment_from_dict(budgeted), store, workers=1, on_progress=seen.append
+        )
+        (row, *_) = store.trials("budgeted")
+        ran = store.generations(row.id)[-1]["evaluations"]
+    assert seen[0].work_at_start == first.work_done  # the stored runs, not generations
+    assert final.work_done == final.work_total == 120 and ran >= 60
+    assert all(p.work_done + p.work_live <= 120 for p in seen)
+
+
+class _Stopped(Exception):
+    """Raised from a progress callback to stop a run between chunks."""
+
+
+def _stop_after_a_chunk(progress, seen):
+    seen.append(copy.copy(progress))
+    if progress.work_done > 0:
+        raise _Stopped
 
 
 def test_chunks_continue_a_trial_exactly():

@@ -191,14 +191,16 @@ def cmd_experiment(args: argparse.Namespace) -> int:
     total = len(grid(config))
     with store:
         bar = None
-        if not args.quiet:
-            from tqdm import tqdm
-
-            bar = tqdm(total=total * config.generations, unit="gen", desc=config.name)
 
         def on_progress(progress: Any) -> None:
-            if bar is None:
+            nonlocal bar
+            if args.quiet:
                 return
+            if bar is None:
+                from tqdm import tqdm
+
+                # the unit is known once the plan is: runs where the budget is runs
+                bar = tqdm(total=progress.work_total, unit=progress.unit, desc=config.name)
             show_progress(bar, progress)
             bar.set_postfix(
                 done=f"{progress.done}/{total}", running=progress.running, failed=progress.failed
@@ -257,9 +259,9 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
                 for done in bars.values():
                     done.close()
-                bars[name] = tqdm(unit="gen", desc=name)
+                bars[name] = tqdm(unit=progress.unit, desc=name)
             bar = bars[name]
-            bar.total = progress.generations_total
+            bar.total = progress.work_total
             show_progress(bar, progress)
             bar.set_postfix(done=f"{progress.done}/{progress.total_trials}")
             bar.refresh()
@@ -279,13 +281,14 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def show_progress(bar: Any, progress: Any) -> None:
-    """An experiment's progress on a tqdm bar: generations stored plus those the
-    workers have computed since (so it moves between chunks). The rate and the
-    estimate count only this run's work: what a resumed run found stored is the
-    bar's ``initial``, which tqdm leaves out of its rate."""
-    if bar.initial == 0 and progress.generations_at_start:
-        bar.initial = bar.last_print_n = progress.generations_at_start
-    bar.n = progress.generations_done + progress.generations_live
+    """An experiment's progress on a tqdm bar: work stored (generations, or simulated
+    runs where the budget is runs) plus what the workers have computed since (so it
+    moves between chunks). The rate and the estimate count only this run's work: what
+    a resumed run found stored is the bar's ``initial``, which tqdm leaves out of its
+    rate."""
+    if bar.initial == 0 and progress.work_at_start:
+        bar.initial = bar.last_print_n = progress.work_at_start
+    bar.n = progress.work_done + progress.work_live
 
 
 def _budgets(text: str) -> list[int]:

@@ -16,7 +16,7 @@ import concurrent.futures as cf
 import itertools
 import queue as queue_module
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,17 +53,44 @@ class ExperimentInterrupted(RuntimeError):
 
 @dataclass
 class Progress:
+    """An experiment's progress in units of work: generations, or simulated runs where
+    every trial's budget is runs (``[trial] evaluations``: such a trial stops at the
+    first generation past its budget, long before its cap of generations, so a count of
+    generations would jump at each trial's end and its estimate would mislead)."""
+
     total_trials: int
     done: int = 0
     running: int = 0
     failed: int = 0
-    generations_done: int = 0
-    """Generations stored (of finished trials and in checkpoints)."""
-    generations_total: int = 0
-    generations_live: int = 0
-    """Generations computed by the workers since their chunk began, not yet stored."""
-    generations_at_start: int = 0
-    """Generations already stored when this run began (a resumed run's head start)."""
+    unit: str = "gen"
+    """``"gen"`` or ``"run"`` (see :func:`progress_unit`)."""
+    work_done: int = 0
+    """Work stored (of finished trials and in checkpoints)."""
+    work_total: int = 0
+    work_live: int = 0
+    """Work computed by the workers since their chunk began, not yet stored."""
+    work_at_start: int = 0
+    """Work already stored when this run began (a resumed run's head start)."""
+
+
+def progress_unit(configs: Sequence[TrialConfig]) -> str:
+    """``"run"`` where every trial's budget is simulated runs, else ``"gen"``."""
+    budgeted = configs and all(c.evaluations is not None for c in configs)
+    return "run" if budgeted else "gen"
+
+
+def work_of(config: TrialConfig, unit: str, generations: int, evaluations: int) -> int:
+    """A trial's work after ``generations`` generations and ``evaluations`` runs, in
+    ``unit``: a trial's last generation runs past its budget, which the count leaves out."""
+    if unit == "gen":
+        return generations
+    assert config.evaluations is not None
+    return min(evaluations, config.evaluations)
+
+
+def planned_work(config: TrialConfig, unit: str, generations: int) -> int:
+    """A whole trial's work in ``unit`` (``generations``: the experiment's cap)."""
+    return generations if unit == "gen" else int(config.evaluations or 0)
 
 
 def register_single_trial(store: Store, config: TrialConfig, *, resume: bool = False) -> int:
@@ -174,18 +201,19 @@ def run_experiment(
     if retry_failed:
         store.reset_failed(config.name)
     rows = {row.grid_index: row for row in store.trials(config.name)}
-    progress = Progress(total_trials=len(plan))
-    progress.generations_total = len(plan) * config.generations
+    progress = Progress(total_trials=len(plan), unit=progress_unit([t.config for t in plan]))
     todo = []
     for t in plan:
         row = rows[t.grid_index]
+        planned = planned_work(t.config, progress.unit, config.generations)
+        progress.work_total += planned
         if row.status == "done":
             progress.done += 1
-            progress.generations_done += config.generations
+            progress.work_done += planned
         else:
             todo.append(row)
-            progress.generations_done += row.generations_done
-    progress.generations_at_start = progress.generations_done
+            progress.work_done += _stored_work(store, row, t.config, progress.unit)
+    progress.work_at_start = progress.work_done
     if on_progress is not None:
         on_progress(progress)
     if not todo:
@@ -224,12 +252,14 @@ def drive(
     """
     futures: dict[cf.Future, list[Any]] = {}
     tickets: dict[cf.Future, int] = {}
-    computed: dict[int, int] = {}  # live generations per running chunk, by ticket
+    computed: dict[int, int] = {}  # live work per running chunk, by ticket
     numbers = itertools.count()
+    configs = {row.id: stored_trial_config(row.config_json) for row in rows}
+    stored = {row.id: _stored_work(store, row, configs[row.id], progress.unit) for row in rows}
 
     def report() -> None:
         progress.running = sum(len(group) for group in futures.values())
-        progress.generations_live = sum(computed.values())
+        progress.work_live = sum(computed.values())
         if on_progress is not None:
             on_progress(progress)
 
@@ -250,7 +280,7 @@ def drive(
             items.append((row.config_json, None if saved is None else saved[1]))
         ticket = next(numbers)
         try:
-            future = pool.submit(run_group, items, chunk, ticket=ticket)
+            future = pool.submit(run_group, items, chunk, ticket=ticket, unit=progress.unit)
         except cf.BrokenExecutor:
             raise ExperimentInterrupted(
                 "the worker pool broke (a worker was killed, or ran out of memory); "
@@ -297,7 +327,13 @@ def drive(
                     part["checkpoint"],
                     part["snapshots"],
                 )
-                progress.generations_done += len(part["records"])
+                if part["records"]:
+                    last = part["records"][-1]
+                    now = work_of(
+                        configs[row.id], progress.unit, last["generation"] + 1, last["evaluations"]
+                    )
+                    progress.work_done += now - stored[row.id]
+                    stored[row.id] = now
                 if part["result"] is not None:
                     store.finish(row.id, part["result"])
                     progress.done += 1
@@ -311,6 +347,14 @@ def drive(
                     store.mark_running(row.id)
                 submit(nxt)
         report()
+
+
+def _stored_work(store: Store, row: Any, config: TrialConfig, unit: str) -> int:
+    """The work an unfinished trial's checkpoint holds (its records up to it)."""
+    if unit == "gen" or row.generations_done == 0:
+        return int(row.generations_done)
+    kept = [r for r in store.generations(row.id) if r["generation"] < row.generations_done]
+    return work_of(config, unit, row.generations_done, kept[-1]["evaluations"] if kept else 0)
 
 
 def _check_engine(store: Store, name: str, planned: int) -> None:

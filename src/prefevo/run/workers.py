@@ -37,6 +37,7 @@ def run_group(
     threads: int = 1,
     on_generation: Callable[[int, Any], None] | None = None,
     ticket: int | None = None,
+    unit: str = "gen",
 ) -> list[dict[str, Any]]:
     """Continue a group of trials in lockstep for up to ``generations`` generations
     (runs on a worker). ``items``: each trial's config JSON and checkpoint (None: new).
@@ -47,7 +48,9 @@ def run_group(
     raised, ``{"error": message}`` (the others go on). ``on_generation`` (in-process
     only): called with the trial's index in ``items`` and each new record. ``ticket``:
     in a local worker, the generations computed are sent to the driver under this
-    number every :data:`LIVE_EVERY` seconds (they are stored only with the chunk).
+    number every :data:`LIVE_EVERY` seconds (they are stored only with the chunk), in
+    ``unit``: generations, or simulated runs up to each trial's budget
+    (prefevo.run.driver.Progress).
     """
     # the engine (MuJoCo, scikit-learn) loads in the workers only, not in the driver
     from prefevo.run.lockstep import run_in_lockstep
@@ -65,9 +68,15 @@ def run_group(
     index = {id(t): i for i, t in enumerate(trials)}
 
     live = _LiveReport(ticket)
+    counted = {id(t): _runs_counted(t) for t in trials}
 
     def after(trial: Trial, record: Any) -> None:
-        live.add(1)
+        if unit == "gen":
+            live.add(1)
+        else:
+            now = _runs_counted(trial)
+            live.add(now - counted[id(trial)])
+            counted[id(trial)] = now
         chunk_ends = trial.done or trial.generation == starts[index[id(trial)]] + generations
         if trial.generation % SNAPSHOT_EVERY == 0 or chunk_ends:
             search = trial.search
@@ -100,6 +109,12 @@ def run_group(
             }
         )
     return out
+
+
+def _runs_counted(trial: Any) -> int:
+    """A trial's simulated runs so far, up to its budget (its last generation runs past)."""
+    budget = getattr(trial.config, "evaluations", None)
+    return int(trial.evaluations if budget is None else min(trial.evaluations, budget))
 
 
 class _LiveReport:
