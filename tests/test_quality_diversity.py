@@ -211,3 +211,94 @@ def test_the_naive_archive_keeps_its_stored_form():
     assert (
         qd("map-elites", task=FRESH, qd={"reevaluated": 2}).model_dump()["qd"]["reevaluated"] == 2
     )
+
+
+def _elites_by_id(trial):
+    """The result archive's elites the trial's user can be shown, by genome id."""
+    elites = trial.search.elites(trial.config.population)
+    return {
+        int(key): (genome, d_end)
+        for key, genome, d_end in zip(
+            elites["ids"], elites["genomes"], elites["d_end"], strict=True
+        )
+    }
+
+
+@pytest.mark.parametrize(
+    "search, overrides",
+    [
+        ("map-elites", {}),
+        ("cma-mae", {}),
+        ("local-competition", {}),
+        ("map-elites", {"query_strategy": "random"}),
+        ("map-elites", {"query_strategy": "committee", "committee_size": 3}),
+        ("map-elites", {"query_strategy": "uncertain-best", "user_model": "gp"}),
+        ("map-elites", {"user_model": "oracle"}),
+    ],
+)
+def test_under_qd_the_user_is_shown_the_result_archives_elites(search, overrides):
+    """Issue 43: the user is shown archive members, the pool the final robot comes
+    from, not the batch: the first pair and every policy after it, each as it was when
+    it entered the archive."""
+    trial = Trial(qd(search, "ppl", generations=10, query_interval=2, **overrides))
+    from_the_last_batch = 0
+    while not trial.done:
+        elites, last_batch = _elites_by_id(trial), set(trial.search.ids.tolist())
+        before = len(trial.shown.policies)
+        trial.step()
+        for policy in trial.shown.policies[before:]:
+            assert policy.key in elites, (trial.generation, policy.key)
+            genome, d_end = elites[policy.key]
+            assert np.array_equal(policy.genome, genome) and policy.d_end == d_end
+            from_the_last_batch += policy.key in last_batch
+    # generation 0's archive is empty: the first pair waits for two elites
+    assert trial.preferences.history[0].generation >= 1
+    assert len(trial.shown.policies) >= 4
+    assert from_the_last_batch < len(trial.shown.policies)  # elites outlive their batch
+    # what is kept beside the elites stays within the result archive
+    assert set(trial.search.kept) <= set(
+        np.asarray(trial.search.result_archive.data()["genome_id"]).tolist()
+    )
+
+
+def test_under_qd_and_fresh_starts_the_user_watches_an_elites_own_run():
+    trial = Trial(qd("map-elites", "ppl", generations=8, query_interval=2, task=FRESH))
+    while not trial.done:
+        elites = set(_elites_by_id(trial))
+        kept = dict(trial.search.kept)
+        before = len(trial.shown.policies)
+        trial.step()
+        for policy in trial.shown.policies[before:]:
+            assert policy.key in elites
+            assert policy.start_hips == kept[policy.key].start is not None
+            assert policy.d_end == float(kept[policy.key].seen.d_end[0])
+    assert len(trial.shown.policies) >= 2
+
+
+def test_a_qd_trial_without_a_user_keeps_nothing_beside_its_elites():
+    trial = Trial(qd("map-elites"))
+    for _ in range(3):
+        trial.step()
+    assert trial.search.kept == {}
+
+
+@pytest.mark.parametrize("search", QD_SEARCHES)
+@pytest.mark.bit_exact
+def test_a_qd_trial_with_a_user_repeats_and_resumes_bit_for_bit(search):
+    config = qd(search, "fs-ppl", generations=9, query_interval=2, checkpoint_every=3)
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert len(whole.preferences) >= 3
+    assert digest(whole) == digest(run_trial(config))
+    for generation in (3, 6):
+        assert digest(run_trial(config, resume_from=checkpoints[generation])) == digest(whole)
+
+
+def test_a_qd_search_pickled_before_it_kept_anything_still_loads():
+    import pickle
+
+    trial = Trial(qd("map-elites"))
+    trial.step()
+    state = pickle.loads(pickle.dumps(trial.search))
+    del state.__dict__["kept"]
+    assert pickle.loads(pickle.dumps(state)).kept == {}

@@ -221,7 +221,7 @@ class Trial(TrialUser):
                 # a stop outside a query round changes the handover's and the relay's
                 # qualities of every member, not only of this generation's newcomers
                 retrained = retrained or (answering and not self.user_answering)
-            if self.user_answering and generation % self.config.query_interval == 0:
+            if self.user_answering and self._round_due(generation):
                 self._query_round(generation)
                 retrained = True
         qualities, scores = self._qualities()
@@ -236,6 +236,8 @@ class Trial(TrialUser):
                 qualities[pending],
                 self.population.position_end[pending],
                 self.population.d_end[pending],
+                # the user is shown elites, each as it was when it entered the archive
+                kept=None if self.user is None else self._seen_members(pending),
             )
             if retrained:
                 self.search.requalify(qualities)

@@ -2,9 +2,11 @@
 
 :class:`PopulationBehaviors` holds what the current population's robots did, slot
 by slot as AFPO keeps them; :class:`ShownPolicies` the policies shown to the user,
-in the preference matrix's row order; :func:`fs_ppl_quality` folds fitness and the
-user model's score into FS-PPL's one objective (``TrialConfig.combine``). Both
-classes are pickled in every checkpoint (prefevo.run.trial keeps their former names).
+in the preference matrix's row order; :class:`QueryPool` the members a query round
+chooses from (a quality-diversity archive's elites, each with its :class:`SeenMember`);
+:func:`fs_ppl_quality` folds fitness and the user model's score into FS-PPL's one
+objective (``TrialConfig.combine``). The behaviours and the shown policies are pickled
+in every checkpoint (prefevo.run.trial keeps their former names).
 """
 
 from __future__ import annotations
@@ -44,6 +46,24 @@ class PopulationBehaviors:
     def as_behaviors(self) -> Behaviors:
         return Behaviors(**{name: getattr(self, name) for name in self.__dataclass_fields__})
 
+    def take(self, slots: np.ndarray | list[int]) -> PopulationBehaviors:
+        """A copy of the rows ``slots``."""
+        return PopulationBehaviors(
+            *(getattr(self, name)[slots].copy() for name in self.__dataclass_fields__)
+        )
+
+    @classmethod
+    def stack(cls, parts: list[PopulationBehaviors]) -> PopulationBehaviors:
+        """The rows of ``parts``, in order (none: no row)."""
+        if not parts:
+            return cls.empty(0)
+        return cls(
+            *(
+                np.concatenate([getattr(part, name) for part in parts])
+                for name in cls.__dataclass_fields__
+            )
+        )
+
     def policy(
         self,
         slot: int,
@@ -82,6 +102,55 @@ class ShownPolicies:
     def past(self, cleared_y: float) -> list[int]:
         """The rows of the policies that got past the barrier (max y above ``cleared_y``)."""
         return [row for row, policy in enumerate(self.policies) if policy.max_y > cleared_y]
+
+
+@dataclass(frozen=True)
+class SeenMember:
+    """What the user would be shown of one member, kept while it stays a candidate
+    (a quality-diversity archive's elite outlives the batch slot it was evaluated in)."""
+
+    seen: PopulationBehaviors
+    """Its row of what the user sees (TrialUser.seen), one row."""
+    start: tuple[float, float, float, float] | None
+    """Under fresh starts, the start of the run the user is shown; else None."""
+
+
+@dataclass(frozen=True)
+class QueryPool:
+    """The members a query round chooses from (section 2.2), row by row: the
+    population's slots (AFPO, CMA-ES), or a quality-diversity archive's elites."""
+
+    ids: np.ndarray
+    genomes: np.ndarray
+    seen: PopulationBehaviors
+    """What the user sees of each row (TrialUser.seen)."""
+    starts: np.ndarray | None = None
+    """Under fresh starts, per row the hips of the run the user is shown, ``(n, 4)``."""
+
+    def __len__(self) -> int:
+        return int(len(self.ids))
+
+    @classmethod
+    def of_members(
+        cls, ids: np.ndarray, genomes: np.ndarray, members: list[SeenMember]
+    ) -> QueryPool:
+        """The pool of members kept apart from the population's slots (``members``
+        aligned with ``ids`` and ``genomes``)."""
+        starts = [member.start for member in members]
+        return cls(
+            ids,
+            genomes,
+            PopulationBehaviors.stack([member.seen for member in members]),
+            None if not starts or starts[0] is None else np.array(starts, dtype=np.float64),
+        )
+
+    def policy(self, row: int) -> ShownPolicy:
+        """The member in ``row`` as the user sees it."""
+        start = None
+        if self.starts is not None:
+            a, b, c, d = (float(v) for v in self.starts[row])
+            start = (a, b, c, d)
+        return self.seen.policy(row, int(self.ids[row]), self.genomes[row], start)
 
 
 def fs_ppl_quality(

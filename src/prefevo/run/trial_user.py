@@ -1,6 +1,11 @@
 """The user's side of a trial: whether the user still answers, what it is shown, the
 user model's scores and the quality they make, and the query rounds (section 2.2).
 
+A query round chooses from a pool (:class:`prefevo.run.trial_state.QueryPool`): the
+population's slots under AFPO and CMA-ES, the result archive's elites under a
+quality-diversity search (its batch is new every generation; the elites are what the
+search keeps, and what the trial's final robot is chosen from).
+
 :class:`TrialUser` is the part of :class:`prefevo.run.trial.Trial` that talks to the
 user and its model; the trial's module keeps the loop (ask, tell, checkpoints). It
 holds no state of its own: every attribute it reads is the trial's, set up in
@@ -17,9 +22,12 @@ from prefevo.run.trial_setup import Search
 from prefevo.run.trial_state import (
     FreshStarts,
     PopulationBehaviors,
+    QueryPool,
+    SeenMember,
     ShownPolicies,
     fs_ppl_quality,
 )
+from prefevo.search.quality_diversity import QualityDiversity
 from prefevo.users.base import User
 from prefevo.users.ensemble import EnsembleUserModel
 from prefevo.users.gp import GaussianProcessUserModel
@@ -135,13 +143,52 @@ class TrialUser:
 
     # --- queries (section 2.2) --------------------------------------------------------
 
-    def _show(self, slot: int) -> int:
-        """Show the member in ``slot`` to the user: a new row of P."""
-        key, genome = int(self.search.ids[slot]), self.search.genomes[slot]
-        inputs = self._features(self.seen.as_behaviors().take([slot]))[0]
-        start = None if self.fresh is None else self.fresh.shown_start(slot)
-        self.shown.add(self.seen.policy(slot, key, genome, start), inputs)
-        return self.preferences.add(key)
+    def _query_pool(self) -> QueryPool:
+        """The members a query round chooses from: the population's slots, as the user
+        sees them; under a quality-diversity search the result archive's elites, the
+        pool the trial's final robot comes from (trial_setup.final_population; issue 43:
+        the user is shown archive members), each as it was seen when it entered."""
+        if not isinstance(self.search, QualityDiversity):
+            starts = None
+            if self.fresh is not None:
+                assert self.fresh.first_hips is not None  # set by every told generation
+                starts = self.fresh.first_hips
+            return QueryPool(self.search.ids, self.search.genomes, self.seen, starts)
+        elites = self.search.elites(self.config.population)
+        kept = self.search.kept
+        rows = [row for row, key in enumerate(elites["ids"]) if int(key) in kept]
+        return QueryPool.of_members(
+            elites["ids"][rows],
+            elites["genomes"][rows],
+            [kept[int(key)] for key in elites["ids"][rows]],
+        )
+
+    def _seen_members(self, slots: np.ndarray) -> list[SeenMember]:
+        """What the user would be shown of the members in ``slots``, to keep beside them
+        where they outlive their slots (a quality-diversity archive's elites)."""
+        return [
+            SeenMember(
+                self.seen.take([int(slot)]),
+                None if self.fresh is None else self.fresh.shown_start(int(slot)),
+            )
+            for slot in slots
+        ]
+
+    def _round_due(self, generation: int) -> bool:
+        """Whether this generation has a query round: every ``query_interval``-th
+        (section 2.2). A quality-diversity archive is empty at generation 0 (the batch
+        enters it after the round), so its first pair waits for two elites: until the
+        user has been shown one, every generation has a round."""
+        if generation % self.config.query_interval == 0:
+            return True
+        return isinstance(self.search, QualityDiversity) and len(self.preferences) == 0
+
+    def _show(self, pool: QueryPool, row: int) -> int:
+        """Show the member in ``row`` of ``pool`` to the user: a new row of P."""
+        inputs = self._features(pool.seen.as_behaviors().take([row]))[0]
+        policy = pool.policy(row)
+        self.shown.add(policy, inputs)
+        return self.preferences.add(policy.key)
 
     unanswered_pairs: tuple[tuple[int, int], ...] = ()
     """Pairs a crowd was shown and none of its members answered (a class default: a
@@ -204,31 +251,34 @@ class TrialUser:
             self.unanswered_pairs = (*self.unanswered_pairs, (first_row, second_row))
 
     def _query_round(self, generation: int) -> None:
+        pool = self._query_pool()
         if len(self.preferences) == 0:
+            if len(pool) < 2:
+                return  # a quality-diversity archive of one elite: the pair waits
             self._fit_scaling()
             # Section 2.2: two policies chosen at random are shown first.
-            first, second = self._query_rng.choice(self.config.population, 2, replace=False)
-            a, b = self._show(int(first)), self._show(int(second))
+            first, second = self._query_rng.choice(len(pool), 2, replace=False)
+            a, b = self._show(pool, int(first)), self._show(pool, int(second))
             self._ask(a, b, generation, trained_rows=0)
         else:
             shown = set(self.shown.ids)
-            unseen = np.array([int(i) not in shown for i in self.search.ids])
+            unseen = np.array([int(i) not in shown for i in pool.ids], dtype=bool)
             if not unseen.any():
                 return  # every member was shown already: nothing new to ask
             if self.committee is not None:
-                inputs = self._features(self.seen.as_behaviors())
-                new_row = self._show(self.committee.choose(inputs, unseen))
+                inputs = self._features(pool.seen.as_behaviors())
+                new_row = self._show(pool, self.committee.choose(inputs, unseen))
             elif self.config.query_strategy == "random":
-                new_row = self._show(RandomUnseen.pick(self._query_rng, unseen))
+                new_row = self._show(pool, RandomUnseen.pick(self._query_rng, unseen))
             elif self.config.query_strategy == "uncertain-best":
                 # (the config's: a model that knows its uncertainty)
                 assert isinstance(self.model, (GaussianProcessUserModel, EnsembleUserModel))
-                inputs = self._features(self.seen.as_behaviors())
+                inputs = self._features(pool.seen.as_behaviors())
                 predicted, std = self.model.predict(inputs), self.model.predict_std(inputs)
-                new_row = self._show(UncertainAmongBest.pick(predicted, std, unseen))
+                new_row = self._show(pool, UncertainAmongBest.pick(predicted, std, unseen))
             else:
-                predicted = self._predict(self.seen.as_behaviors())
-                new_row = self._show(HighestPredictedScore.pick(predicted, unseen))
+                predicted = self._predict(pool.seen.as_behaviors())
+                new_row = self._show(pool, HighestPredictedScore.pick(predicted, unseen))
             pairs = pairs_for_new_policy(
                 new_row, self.config.comparisons_per_policy, self._query_rng
             )
@@ -238,6 +288,9 @@ class TrialUser:
         self._train(self.config.train_after_round, len(self.preferences))
 
     def _fit_scaling(self) -> None:
+        """Fix the model's input scaling on the population as the user sees it (under
+        a quality-diversity search the batch, a fuller sample than an archive that may
+        hold two elites when its first pair is shown)."""
         if isinstance(self.model, OracleModel):
             return  # reads dEdge and dEnd, not the sensors
         inputs = self._features(self.seen.as_behaviors())

@@ -20,15 +20,22 @@ The first batch is the trial's own random genomes (the population AFPO starts fr
 Each elite keeps the genome id and the dEnd it had when it entered (pyribs' extra
 fields), so that the trial's final population is the result archive's ``population``
 best elites by quality and its final robot, as every trial's, the one of them nearest
-the light (TrialResult.final_best_genome). A retrained user model rescales the batch
-(:meth:`QualityDiversity.requalify`); the elites keep the quality they entered with, as
-pyribs' archives do. Every random draw comes from seeds spawned from the trial's search
-stream, so that the same seed gives the same bits, resumed or not (the scheduler is
-pickled with the trial's checkpoint).
+the light (TrialResult.final_best_genome). Where the trial has a user, the user is shown
+archive members (issue 43): a query round (section 2.2) chooses from those same elites,
+not from the batch, each shown as it was when it entered (what the trial hands
+:meth:`QualityDiversity.tell` to keep beside it, ``kept``, while it stays in the result
+archive); generation 0's round finds the archive empty (the batch enters it after the
+round), so the first pair waits for two elites (prefevo.run.trial_user). A retrained
+user model rescales the batch (:meth:`QualityDiversity.requalify`); the elites keep the
+quality they entered with, as pyribs' archives do. Every random draw comes from seeds
+spawned from the trial's search stream, so that the same seed gives the same bits,
+resumed or not (the scheduler, and what is kept beside the elites, are pickled with the
+trial's checkpoint).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -183,6 +190,14 @@ class QualityDiversity:
         self._next_id = 0
         self.generation = 0
         self._pending: np.ndarray | None = None
+        self.kept: dict[int, Any] = {}
+        """What the trial keeps beside each elite of the result archive, by genome id
+        (what its user would be shown of it: given to :meth:`tell` with the batch);
+        empty where the trial keeps nothing (no user)."""
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        # searches pickled before ``kept`` kept nothing beside their elites
+        self.__dict__.update({"kept": {}, **state})
 
     @property
     def pending(self) -> np.ndarray | None:
@@ -213,9 +228,17 @@ class QualityDiversity:
         self._pending = np.arange(n)
         return batch.copy()
 
-    def tell(self, qualities: np.ndarray, measures: np.ndarray, d_end: np.ndarray) -> None:
+    def tell(
+        self,
+        qualities: np.ndarray,
+        measures: np.ndarray,
+        d_end: np.ndarray,
+        kept: Sequence[Any] | None = None,
+    ) -> None:
         """The batch's qualities ``(n,)`` (higher is better), measures ``(n, 2)`` (the
-        torso's final (x, y)) and dEnds ``(n,)``, in the order ask() gave them."""
+        torso's final (x, y)) and dEnds ``(n,)``, in the order ask() gave them; ``kept``:
+        what to keep beside each of them while it is an elite of the result archive
+        (:attr:`kept`; None: nothing)."""
         if self._pending is None:
             raise AskTellError("tell() was called without calling ask()")
         n = len(self._pending)
@@ -228,6 +251,8 @@ class QualityDiversity:
             raise ValueError(
                 f"tell() expects finite measures of shape ({n}, 2), got {points.shape}"
             )
+        if kept is not None and len(kept) != n:
+            raise ValueError(f"tell() expects {n} kept values, got {len(kept)}")
         fields = {"d_end": ends, "genome_id": self.ids.copy()}
         if self.config.reevaluated:
             fields["evaluated_at"] = np.full(n, self.generation, dtype=np.int64)
@@ -245,9 +270,20 @@ class QualityDiversity:
             self._rebuild(values[new:], points[new:], {key: v[new:] for key, v in fields.items()})
         else:
             self.scheduler.tell(values, points, **fields)
+        if kept is not None:
+            self._keep(kept)
         self.qualities = values.copy()
         self._pending = None
         self.generation += 1
+
+    def _keep(self, kept: Sequence[Any]) -> None:
+        """Keep ``kept`` beside the batch's genomes, and forget what was kept beside
+        genomes no longer in the result archive: the elites are the only members ever
+        shown, and one that left the result archive never enters it again (a re-run
+        elite re-enters under its re-run's id, the batch's)."""
+        self.kept.update(zip((int(i) for i in self.ids), kept, strict=True))
+        present = {int(i) for i in np.asarray(self.result_archive.data()["genome_id"])}
+        self.kept = {key: value for key, value in self.kept.items() if key in present}
 
     def _elites_to_rerun(self) -> np.ndarray:
         """The genomes of the ``reevaluated`` elites run longest ago (ties: the lower
