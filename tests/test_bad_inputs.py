@@ -23,6 +23,7 @@ import pytest
 from prefevo.cli import main
 from prefevo.store import Store
 from prefevo.web.legacy import LEGACY_SCHEMA
+from prefevo.web.study_file import load_study
 from stored_trials import make_stored_trial
 
 # the bad databases, by the name of their file in the case folder
@@ -175,7 +176,27 @@ def _cases() -> list[tuple[str, list[str]]]:
         },
     }
     cases += list(searches.items())
+    for what, url in BAD_PUBLIC_URLS.items():  # checked before a store or a port is touched
+        cases.append((f"serve --public-url {what}", ["serve", "--db", "n.db", "--public-url", url]))
+        cases.append(
+            (f"study --public-url {what}", ["study", STUDY, "--db", "n.db", "--public-url", url])
+        )
     return cases
+
+
+# what a --public-url must not be (tests/test_web_proxy.py: what each says)
+BAD_PUBLIC_URLS = {
+    "without a scheme": "study.example.org",
+    "of another scheme": "ftp://study.example.org",
+    "without a host": "https://",
+    "with a path": "https://study.example.org/study",
+    "with a query": "https://study.example.org/?a=1",
+    "with a fragment": "https://study.example.org#top",
+    "with a user name": "https://me@study.example.org",
+    "with a port out of range": "https://study.example.org:70000",
+}
+STUDY = "study.toml"
+"""A valid study file, so that a study's only problem is the one its case gives."""
 
 
 # experiment files whose [trial] table sets the peers' searches wrongly
@@ -232,6 +253,13 @@ def files(tmp_path_factory) -> Path:
     os.chmod(root / "readonly.db", 0o444)
     np.save(root / "objects.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
     np.save(root / "short.npy", np.zeros(39))
+    (root / STUDY).write_text(
+        'name = "pilot"\nseed = 1\nassignment = "balanced"\ncompletion_code = "C0DE"\n'
+        'consent = "Agree."\ninstructions = "Choose."\n[[conditions]]\nname = "a"\n'
+        'variant = "ppl"\nuser_model = "mlp"\nworld = "v1"\ngenerations = 2\n'
+        "participants = 1\n"
+    )
+    assert load_study(root / STUDY).name == "pilot"
     for name, trial in BAD_SEARCH_TRIALS.items():
         (root / f"{name}.toml").write_text(
             f'name = "bad"\nworld = "v2"\nvariants = ["fs"]\ntrials = 1\n[trial]\n{trial}\n'

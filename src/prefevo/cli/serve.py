@@ -18,22 +18,20 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ipaddress
 import json
 import re
-import socket
 import sys
 from pathlib import Path
 from typing import Any
 
 from prefevo.cli.argtypes import add_engine_change_flag, add_world_options, world_fields
+from prefevo.cli.listen import access, add_listen_options, bind, link_base, warn_beyond_this_machine
 from prefevo.errors import UsageError
 from prefevo.vocabulary import DEFAULT_WORLD, PERSON_EXPERIMENT, PREFERENCE_VARIANTS
 from prefevo.web.db import DEFAULT_SESSION
 
 DEFAULT_DB = "prefevo-session.db"
 SESSION_NAME = re.compile(r"[\w.-]{1,64}", re.ASCII)
-DEFAULT_PORT = 8765
 
 
 def register(commands: Any) -> None:
@@ -78,16 +76,9 @@ def register(commands: Any) -> None:
         help="convert a session file of an earlier prefevo serve into the results "
         "store --db, then exit",
     )
-    serve.add_argument("--host", default="127.0.0.1", help="address to listen on")
-    serve.add_argument(
-        "--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}; 0 picks one"
-    )
-    serve.add_argument(
-        "--allow-host",
-        action="append",
-        default=[],
-        metavar="NAME",
-        help="another name this server may be reached by (Host header); repeatable",
+    add_listen_options(
+        serve,
+        allow_host_help="another name this server may be reached by (Host header); repeatable",
     )
     # Numbers are checked by TrialConfig, which lists every problem together.
     serve.add_argument("--seed", type=int, help="default 0")
@@ -228,49 +219,6 @@ def _path_problem(db: Path) -> str | None:
     return database_problem(db, "results", write=True)
 
 
-def url_host(host: str) -> str:
-    """The host as a link names it: the loopback address for "listen on every
-    address", an IPv6 address in brackets."""
-    try:
-        address = ipaddress.ip_address(host)
-    except ValueError:
-        return host
-    if address.is_unspecified:
-        return "127.0.0.1"
-    return f"[{host}]" if address.version == 6 else host
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``--host`` keeps the server to this machine."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
-
-
-def bind(host: str, port: int) -> socket.socket:
-    """A listening socket, so that the URL is printed only once the port is ours."""
-    if not 0 <= port <= 65535:
-        raise UsageError(f"--port must be in 0..65535, got {port}")
-    try:
-        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
-    except socket.gaierror as error:
-        raise UsageError(f"cannot resolve --host {host!r}: {error}") from None
-    family, _, _, _, address = infos[0]
-    sock = socket.socket(family, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    try:
-        sock.bind(address)
-    except OSError as error:
-        sock.close()
-        raise UsageError(f"cannot listen on {host}:{port}: {error.strerror}") from None
-    sock.listen(128)
-    sock.set_inheritable(True)
-    return sock
-
-
 def cmd_serve(args: argparse.Namespace) -> int:
     if args.experiment is not None and not args.experiment.strip():
         raise UsageError("--experiment must name an experiment, got an empty name")
@@ -289,7 +237,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from sklearn.exceptions import ConvergenceWarning
 
-    from prefevo.web.app import allowed_hosts, create_app, session_tokens
+    from prefevo.web.app import create_app, session_tokens
     from prefevo.web.db import SessionDBError
     from prefevo.web.session import Session
 
@@ -317,22 +265,15 @@ def cmd_serve(args: argparse.Namespace) -> int:
             except SessionDBError as error:
                 raise UsageError(str(error)) from None
             token, csrf_token = session_tokens(session)
+            hosts, public = access(args, port)
             app = create_app(
-                session,
-                token=token,
-                csrf_token=csrf_token,
-                hosts=allowed_hosts(args.host, port, args.allow_host),
-                port=port,
+                session, token=token, csrf_token=csrf_token, hosts=hosts, port=port, public=public
             )
             server = uvicorn.Server(
                 uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
             )
-            if not is_loopback(args.host):
-                sys.stderr.write(
-                    f"prefevo serve: warning: listening on {args.host}, beyond this machine; "
-                    "the token is all that keeps others out\n"
-                )
-            url = f"http://{url_host(args.host)}:{port}/?token={token}"
+            warn_beyond_this_machine("serve", args.host, "the token is all that keeps others out")
+            url = f"{link_base(args, port)}/?token={token}"
             print(
                 f"prefevo serve: session {args.session!r}, {config.variant}, trial "
                 f"{session.db.trial_id} of experiment {session.db.experiment!r} in the "

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from prefevo.cli.argtypes import add_engine_change_flag
-from prefevo.cli.serve import DEFAULT_PORT, bind, is_loopback, url_host
+from prefevo.cli.listen import access, add_listen_options, bind, link_base, warn_beyond_this_machine
 from prefevo.errors import UsageError
 
 TIDY_SECONDS = 60.0
@@ -39,17 +39,10 @@ def register(commands: Any) -> None:
     study.add_argument(
         "--db", required=True, metavar="STUDY.db", help="the results store that keeps the study"
     )
-    study.add_argument("--host", default="127.0.0.1", help="address to listen on")
-    study.add_argument(
-        "--port", type=int, default=DEFAULT_PORT, help=f"default {DEFAULT_PORT}; 0 picks one"
-    )
-    study.add_argument(
-        "--allow-host",
-        action="append",
-        default=[],
-        metavar="NAME",
-        help="another name this server may be reached by (Host header); repeatable; the "
-        "first names the printed links",
+    add_listen_options(
+        study,
+        allow_host_help="another name this server may be reached by (Host header); "
+        "repeatable; the first names the printed links (unless --public-url is given)",
     )
     add_engine_change_flag(study)
     study.set_defaults(handler=cmd_study)
@@ -76,7 +69,6 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     from sklearn.exceptions import ConvergenceWarning
 
-    from prefevo.web.app import allowed_hosts
     from prefevo.web.study import StudyServer
     from prefevo.web.study_app import create_study_app
 
@@ -85,11 +77,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     sock = bind(args.host, args.port)
     port = int(sock.getsockname()[1])
     try:
+        hosts, public = access(args, port)
         server = StudyServer(
             study,
             db,
-            hosts=allowed_hosts(args.host, port, args.allow_host),
+            hosts=hosts,
             port=port,
+            public=public,
             allow_engine_change=args.allow_engine_change,
         )
         stop = threading.Event()
@@ -101,12 +95,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             web = uvicorn.Server(
                 uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
             )
-            if not is_loopback(args.host):
-                sys.stderr.write(
-                    f"prefevo study: warning: listening on {args.host}, beyond this machine; "
-                    "the tokens are all that keep others out\n"
-                )
-            base = f"http://{(args.allow_host or [url_host(args.host)])[0]}:{port}"
+            warn_beyond_this_machine("study", args.host, "the tokens are all that keep others out")
+            base = link_base(args, port, args.allow_host)
             arrived = len(server.participants())
             print(
                 f"prefevo study: study {study.name!r}, {len(study.conditions)} conditions, "

@@ -19,7 +19,10 @@ only queues pairs and records answers (DESIGN.md: "the web app is only an adapte
 * :mod:`prefevo.web.views`: what the HTTP endpoints read of a session.
 * :mod:`prefevo.web.replay`: body poses of a policy for the browser's 3D replay.
 * :mod:`prefevo.web.app`: the HTTP API and the page (FastAPI), with its guards.
-* :mod:`prefevo.cli.serve`: the ``serve`` command.
+* :mod:`prefevo.web.access`: the ``Host`` and ``Origin`` values the guards accept
+  (``--allow-host``, ``--public-url`` behind a proxy), and ``Secure`` cookies.
+* :mod:`prefevo.cli.serve`: the ``serve`` command; :mod:`prefevo.cli.listen` the options
+  it shares with ``study``: where to listen, whom to answer, the links printed.
 
 A study (``prefevo study``: one server, one link, many participants, each a session):
 

@@ -10,7 +10,8 @@ Nobody but the person at this machine gets in:
   unguessable ones, and the same file served again keeps them, so that an open tab
   survives a restart of the server;
 * a request whose ``Host`` is not this server's (DNS rebinding) or whose ``Origin``
-  is another site's is refused;
+  is another site's is refused (:mod:`prefevo.web.access`: behind an HTTPS proxy,
+  ``--public-url`` adds the browsers' host and origin, and the cookies are ``Secure``);
 * requests that change state (POST) need the page's CSRF token in ``X-CSRF-Token``;
 * bodies are validated by pydantic models that forbid unknown fields; a bad request
   gets a 4xx with a clear message and changes nothing, never a traceback.
@@ -28,7 +29,7 @@ import hashlib
 import hmac
 import html
 import secrets
-from collections.abc import Awaitable, Callable, Iterable
+from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -40,6 +41,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from prefevo.web import views
+from prefevo.web.access import Access, PublicURL, allowed_hosts
 from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Conflict, InvalidAnswer, Session
 
@@ -111,15 +113,12 @@ def cookie_name(port: int) -> str:
     return f"prefevo-token-{port}"
 
 
-def allowed_hosts(host: str, port: int, extra: Iterable[str] = ()) -> set[str]:
-    """``Host`` header values this server answers to: the bind address, the loopback
-    names, and any names given; each with the port (and without it on port 80)."""
-    names = {host, "127.0.0.1", "localhost", "[::1]", *extra}
-    names = {f"[{n}]" if ":" in n and not n.startswith("[") else n for n in names}
-    found = {f"{n}:{port}".lower() for n in names}
-    if port == 80:
-        found |= {n.lower() for n in names}
-    return found
+def set_token_cookie(
+    response: Response, name: str, token: str, *, secure: bool, path: str = "/"
+) -> None:
+    """The cookie a token becomes: httponly, samesite=strict, and ``Secure`` where the
+    browsers reach the server by HTTPS (:attr:`prefevo.web.access.Access.secure`)."""
+    response.set_cookie(name, token, httponly=True, samesite="strict", path=path, secure=secure)
 
 
 def _error(status: int, message: str, **extra: Any) -> JSONResponse:
@@ -146,15 +145,17 @@ def create_app(
     hosts: set[str],
     port: int,
     member: int | None = None,
+    public: PublicURL | None = None,
 ) -> FastAPI:
     """The app for one running session. ``hosts``: accepted ``Host`` values (see
     :func:`allowed_hosts`); ``port`` names the cookie; ``member``: the crowd's person
-    whose token this app takes (:mod:`prefevo.web.crowd`), who sees their own answers."""
+    whose token this app takes (:mod:`prefevo.web.crowd`), who sees their own answers;
+    ``public``: the URL the browsers use behind a proxy (:class:`~prefevo.web.access.Access`)."""
     app = FastAPI(
         title="prefevo serve", docs_url=None, redoc_url=None, openapi_url=None, debug=False
     )
     cookie = cookie_name(port)
-    origins = {f"http://{h}" for h in hosts}
+    access = Access.of(hosts, public)
 
     def authenticated(request: Request) -> bool:
         given = [request.cookies.get(cookie, "")]
@@ -166,12 +167,9 @@ def create_app(
 
     @app.middleware("http")
     async def guard(request: Request, call_next: Callable[[Request], Awaitable[Response]]):
-        host = request.headers.get("host", "").lower()
-        if host not in hosts:
-            return _error(403, f"refused: Host {host!r} is not this server")
-        origin = request.headers.get("origin")
-        if origin is not None and origin.lower() not in origins:
-            return _error(403, f"refused: requests from {origin!r} are not allowed")
+        refused = access.refusal(request.headers.get("host", ""), request.headers.get("origin"))
+        if refused is not None:
+            return _error(403, refused)
         if request.headers.get("sec-fetch-site") == "cross-site":
             return _error(403, "refused: cross-site request")
         if not authenticated(request):
@@ -192,7 +190,7 @@ def create_app(
         if request.query_params.get("token") and request.url.path == "/":
             # first visit: trade the token in the URL for a cookie, then a clean URL
             response: Response = RedirectResponse("/", status_code=303)
-            response.set_cookie(cookie, token, httponly=True, samesite="strict", path="/")
+            set_token_cookie(response, cookie, token, secure=access.secure)
         else:
             response = await call_next(request)
         response.headers["Content-Security-Policy"] = CONTENT_SECURITY_POLICY
@@ -281,4 +279,5 @@ __all__ = [
     "create_app",
     "secret_tokens",
     "session_tokens",
+    "set_token_cookie",
 ]

@@ -32,6 +32,7 @@ from typing import Any
 
 from prefevo.config import stored_trial_config
 from prefevo.engine import current_engine
+from prefevo.web.access import Access, PublicURL
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
 from prefevo.web.compute import ComputeSlots
 from prefevo.web.crowd import CrowdSession
@@ -90,6 +91,9 @@ class StudyServer:
     Args:
         hosts, port: what each participant's app accepts (:func:`prefevo.web.app.allowed_hosts`)
             and the port that names its cookie.
+        public: the URL the participants' browsers use behind a reverse proxy
+            (``--public-url``): its host and origin are accepted too, its links printed
+            and shown (:class:`prefevo.web.access.Access`).
         clock: the time (seconds, as time.time), for the time limits.
         lookahead, threads: each participant's :class:`~prefevo.web.session.Session`'s.
         compute_slots: how many searches compute at once (default: the cores there are;
@@ -103,6 +107,7 @@ class StudyServer:
         *,
         hosts: set[str],
         port: int,
+        public: PublicURL | None = None,
         clock: Callable[[], float] = time.time,
         lookahead: bool = True,
         threads: int = THREADS_PER_PARTICIPANT,
@@ -113,6 +118,9 @@ class StudyServer:
         self.db_path = Path(db_path)
         self.hosts = hosts
         self.port = port
+        self.public = public
+        self.access = Access.of(hosts, public)
+        """Who the study's pages let in, and whether their cookies are Secure."""
         self.clock = clock
         self.lookahead = lookahead
         self.threads = threads
@@ -272,6 +280,7 @@ class StudyServer:
                     hosts=self.hosts,
                     port=self.port,
                     member=participant.member,
+                    public=self.public,
                 )
                 served.apps[participant.pseudonym] = app
         return app

@@ -47,6 +47,7 @@ from prefevo.web.app import (
     STATIC,
     TOKEN_HEADER,
     cookie_name,
+    set_token_cookie,
 )
 from prefevo.web.study import ParticipantState, StudyServer
 from prefevo.web.study_pages import (
@@ -141,19 +142,16 @@ def study_pages(server: StudyServer) -> FastAPI:
     pages = FastAPI(title="prefevo study", docs_url=None, redoc_url=None, openapi_url=None)
     study = server.study
     cookie, admin_cookie = cookie_name(server.port), admin_cookie_name(server.port)
-    origins = {f"http://{h}" for h in server.hosts}
+    access = server.access
     index = (STATIC / "index.html").read_text(encoding="utf-8")
     time_up = "Your time for this study is up. Your answers are kept; you can close this page."
 
     @pages.middleware("http")
     async def guard(request: Request, call_next: Callable[[Request], Awaitable[Response]]):
         path = request.url.path
-        host = request.headers.get("host", "").lower()
-        origin = request.headers.get("origin")
-        if host not in server.hosts:
-            response = refusal(path, 403, f"refused: Host {host!r} is not this server")
-        elif origin is not None and origin.lower() not in origins:
-            response = refusal(path, 403, f"refused: requests from {origin!r} are not allowed")
+        refused = access.refusal(request.headers.get("host", ""), request.headers.get("origin"))
+        if refused is not None:
+            response = refusal(path, 403, refused)
         elif request.headers.get("sec-fetch-site") == "cross-site" and not (
             # the study link is where a recruiting platform sends its participants
             path == "/study" and request.method == "GET"
@@ -241,7 +239,7 @@ def study_pages(server: StudyServer) -> FastAPI:
     def _enter(participant: Participant, to: str) -> Response:
         token, _ = server.tokens(participant)
         response = RedirectResponse(to, status_code=303)
-        response.set_cookie(cookie, token, httponly=True, samesite="strict", path="/")
+        set_token_cookie(response, cookie, token, secure=access.secure)
         return response
 
     def _full() -> Response:
@@ -264,9 +262,10 @@ def study_pages(server: StudyServer) -> FastAPI:
         if server.state(participant).timed_out:
             return refusal(request.url.path, 403, time_up, "Time is up")
         token, _ = server.tokens(participant)
-        link = f"{request.base_url}?token={token}"
+        # behind a proxy the request's own URL is the proxy's way in, not the browser's
+        link = f"{access.base(str(request.base_url).rstrip('/'))}/?token={token}"
         response = HTMLResponse(welcome_page(participant.pseudonym, link))
-        response.set_cookie(cookie, token, httponly=True, samesite="strict", path="/")
+        set_token_cookie(response, cookie, token, secure=access.secure)
         return response
 
     # --- a participant ----------------------------------------------------------------------
@@ -281,7 +280,7 @@ def study_pages(server: StudyServer) -> FastAPI:
         if request.query_params.get("token"):
             # first visit with their own link: the token becomes a cookie, the URL clean
             response = RedirectResponse("/", status_code=303)
-            response.set_cookie(cookie, token, httponly=True, samesite="strict", path="/")
+            set_token_cookie(response, cookie, token, secure=access.secure)
             return response
         state = server.state(participant)
         if state.timed_out:
@@ -352,9 +351,7 @@ def study_pages(server: StudyServer) -> FastAPI:
         if request.query_params.get("token"):
             response = RedirectResponse("/study/admin", status_code=303)
             token = request.query_params["token"]
-            response.set_cookie(
-                admin_cookie, token, httponly=True, samesite="strict", path="/study"
-            )
+            set_token_cookie(response, admin_cookie, token, secure=access.secure, path="/study")
             return response
         return HTMLResponse(admin_page(server.summary()))
 

@@ -41,12 +41,14 @@ const STATUS_TEXT = {
   evolving: "Thanks — the search is evolving robots with what it has learned…",
   // a crowd's member (prefevo study, crowd = k) who has answered the pair on screen
   waiting: "Thanks — waiting for the others of your group to answer this pair…",
+  // the page of prefevo serve and of a study's participant: words right for both
   offline:
     "Cannot reach the server. Your answers so far are kept; this page reconnects by " +
-    "itself once the server is back (run the same prefevo serve command again).",
+    "itself once the server is back (if it has stopped, whoever runs it starts the " +
+    "same command again: if that is not you, tell them).",
   unknown:
-    "The server no longer knows this page (was it started on another session file?): " +
-    "open the link that prefevo serve printed.",
+    "The server no longer knows this page: open your link again (the one you were " +
+    "given, or, if you run the server, the one it printed).",
   "done-asking":
     "No more questions: a robot you saw got past the barrier, so from here the fitness " +
     "function guides the search (the paper's FS-PPL). Watch the best robot at any time.",
