@@ -50,6 +50,12 @@ def test_the_final_population_is_the_best_elites_by_quality(search):
     # the record's best dEnd is the final population's, from which the final robot comes
     assert result.records[-1].best_d_end == result.best_d_end
     assert trial.search.filled_cells >= 1
+    # and the web page's best robot so far is that robot, not the batch's best
+    from prefevo.web.line import best_of
+
+    best = best_of(trial)
+    assert best is not None and best.key == result.records[-1].best_d_end_genome_id
+    assert best.d_end == result.best_d_end
 
 
 def test_map_elites_starts_from_the_population_afpo_starts_from():

@@ -213,14 +213,19 @@ class Line(threading.Thread):
 
 
 def best_of(trial: Trial) -> Best | None:
-    """The member of the population ending nearest the target (eq. 7), if evaluated."""
-    d_end = trial.population.d_end
-    if trial.generation == 0 or not np.isfinite(d_end).any():
+    """The member of the trial's final population as it stands (its population, or a
+    quality-diversity search's best elites: Trial.final_population) ending nearest the
+    target (eq. 7), if evaluated: the robot the trial would end with now."""
+    if trial.generation == 0:
         return None
-    slot = int(np.nanargmin(d_end))
+    final = trial.final_population()
+    d_end = final["d_end"]
+    if not np.isfinite(d_end).any():
+        return None
+    row = int(np.nanargmin(d_end))
     return Best(
-        key=int(trial.search.ids[slot]),
-        genome=trial.search.genomes[slot].copy(),
-        d_end=float(d_end[slot]),
+        key=int(final["ids"][row]),
+        genome=final["genomes"][row].copy(),
+        d_end=float(d_end[row]),
         generation=trial.generation - 1,
     )
