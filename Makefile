@@ -39,8 +39,9 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy src
 
+# on every core (pytest-xdist), a test file to a worker: a file's fixtures are made once
 pytest: $(STAMP)
-	$(BIN)/pytest -q
+	$(BIN)/pytest -q -n auto --dist loadfile
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_evaluate.py
@@ -66,7 +67,7 @@ test-latest:
 	$(LATEST)/bin/python -m pip install --quiet --upgrade --upgrade-strategy eager \
 		-e ".[$(ALL_EXTRAS)]"
 	$(LATEST)/bin/prefevo engine
-	PREFEVO_UNLOCKED=1 $(LATEST)/bin/pytest -q
+	PREFEVO_UNLOCKED=1 $(LATEST)/bin/pytest -q -n auto --dist loadfile
 
 # The engine-bound and bit-exact tests under every numpy SIMD level x OpenBLAS kernel
 # this processor can emulate, and which trials the kernel decides: a table
