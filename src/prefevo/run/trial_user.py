@@ -146,8 +146,8 @@ class TrialUser:
     def _query_pool(self) -> QueryPool:
         """The members a query round chooses from: the population's slots, as the user
         sees them; under a quality-diversity search the result archive's elites, the
-        pool the trial's final robot comes from (trial_setup.final_population; issue 43:
-        the user is shown archive members), each as it was seen when it entered."""
+        pool the trial's final robot comes from (trial_setup.final_population), each as
+        it was seen when it entered."""
         if not isinstance(self.search, QualityDiversity):
             starts = None
             if self.fresh is not None:

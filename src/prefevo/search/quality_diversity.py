@@ -21,7 +21,7 @@ Each elite keeps the genome id and the dEnd it had when it entered (pyribs' extr
 fields), so that the trial's final population is the result archive's ``population``
 best elites by quality and its final robot, as every trial's, the one of them nearest
 the light (TrialResult.final_best_genome). Where the trial has a user, the user is shown
-archive members (issue 43): a query round (section 2.2) chooses from those same elites,
+archive members: a query round (section 2.2) chooses from those same elites,
 not from the batch, each shown as it was when it entered (what the trial hands
 :meth:`QualityDiversity.tell` to keep beside it, ``kept``, while it stays in the result
 archive); generation 0's round finds the archive empty (the batch enters it after the
