@@ -22,7 +22,7 @@ from typing import Any
 
 from prefevo.config import TrialConfig, stored_trial_config
 from prefevo.run.experiment import ExperimentConfig, grid
-from prefevo.run.workers import LIVE_EVERY, executor, run_group
+from prefevo.run.workers import LIVE_EVERY, executor, run_group, work_of
 from prefevo.store import EngineMismatch, Store
 from prefevo.vocabulary import PERSON_USER
 
@@ -77,15 +77,6 @@ def progress_unit(configs: Sequence[TrialConfig]) -> str:
     """``"run"`` where every trial's budget is simulated runs, else ``"gen"``."""
     budgeted = configs and all(c.evaluations is not None for c in configs)
     return "run" if budgeted else "gen"
-
-
-def work_of(config: TrialConfig, unit: str, generations: int, evaluations: int) -> int:
-    """A trial's work after ``generations`` generations and ``evaluations`` runs, in
-    ``unit``: a trial's last generation runs past its budget, which the count leaves out."""
-    if unit == "gen":
-        return generations
-    assert config.evaluations is not None
-    return min(evaluations, config.evaluations)
 
 
 def planned_work(config: TrialConfig, unit: str, generations: int) -> int:

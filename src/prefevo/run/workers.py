@@ -68,15 +68,16 @@ def run_group(
     index = {id(t): i for i, t in enumerate(trials)}
 
     live = _LiveReport(ticket)
-    counted = {id(t): _runs_counted(t) for t in trials}
+
+    def done_work(trial: Trial) -> int:
+        return work_of(trial.config, unit, trial.generation, trial.evaluations)
+
+    counted = {id(t): done_work(t) for t in trials}
 
     def after(trial: Trial, record: Any) -> None:
-        if unit == "gen":
-            live.add(1)
-        else:
-            now = _runs_counted(trial)
-            live.add(now - counted[id(trial)])
-            counted[id(trial)] = now
+        now = done_work(trial)
+        live.add(now - counted[id(trial)])
+        counted[id(trial)] = now
         chunk_ends = trial.done or trial.generation == starts[index[id(trial)]] + generations
         if trial.generation % SNAPSHOT_EVERY == 0 or chunk_ends:
             search = trial.search
@@ -111,10 +112,14 @@ def run_group(
     return out
 
 
-def _runs_counted(trial: Any) -> int:
-    """A trial's simulated runs so far, up to its budget (its last generation runs past)."""
-    budget = getattr(trial.config, "evaluations", None)
-    return int(trial.evaluations if budget is None else min(trial.evaluations, budget))
+def work_of(config: Any, unit: str, generations: int, evaluations: int) -> int:
+    """A trial's work after ``generations`` generations and ``evaluations`` runs, in
+    ``unit`` (prefevo.run.driver.Progress): a trial's last generation runs past its
+    budget, which the count leaves out."""
+    if unit == "gen":
+        return generations
+    assert config.evaluations is not None
+    return int(min(evaluations, config.evaluations))
 
 
 class _LiveReport:
