@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import re
 import sqlite3
 import sys
@@ -713,6 +714,38 @@ def test_fs_ppl_stops_asking_once_a_robot_gets_past(tmp_path):
         assert session.pending is None and views.state(session)["generation"] == 8
     finally:
         session.close()
+
+
+def test_fs_ppl_waits_for_the_streak_its_config_names(tmp_path):
+    # every robot is past the barrier, but the person stops only after 1,000 looks in a
+    # row (stop_after_passes): the page goes on asking after the first answer
+    config = web_config(
+        "fs-ppl", task={"steps": 100, "cleared_y": -50.0}, generations=8, stop_after_passes=1000
+    )
+    session = Session(config, tmp_path / "s.db")
+    session.start()
+    try:
+        wait_pending(session, 0)
+        session.answer(0, "left", rid())
+        wait_pending(session, 1)
+        assert session.live.trial.user.passes_in_a_row >= 2
+    finally:
+        session.close()
+
+
+def test_a_persons_stop_streak_survives_a_checkpoint():
+    user = HumanUser(1.0, passes_needed=3)
+    user.observe(np.array([2.0]))
+    user.observe(np.array([2.0]))
+    restored = pickle.loads(pickle.dumps(user))
+    assert restored.active and restored.passes_in_a_row == 2 and restored.passes_needed == 3
+    restored.observe(np.array([2.0]))
+    assert not restored.active
+    # a session stored before the streak was kept: the paper's rule
+    old = HumanUser.__new__(HumanUser)
+    old.__setstate__({"stop_above_y": 1.0, "_stopped": False})
+    old.observe(np.array([2.0]))
+    assert not old.active
 
 
 def shown(key: int) -> ShownPolicy:

@@ -60,6 +60,46 @@ class PendingAnswer(Protocol):
         ...
 
 
+class StopsPastTheBarrier:
+    """Section 2.3's stop, for every user who can be FS-PPL's: a surrogate, a crowd of
+    them (who share one stop, since they watch the same robots) and a person.
+
+    The user stops answering for good once a look got past the barrier (a highest y
+    above ``stop_above_y``); beyond the paper, only once ``passes_needed`` looks in a
+    row did (the paper: 1). ``stop_above_y`` None: never stop (PPL). The attributes
+    are the instance's own, set where they were before this class held the rule, so
+    that checkpoints pickle as they did and those pickled earlier load unchanged.
+    """
+
+    stop_above_y: float | None = None
+    passes_needed = 1
+    passes_in_a_row = 0
+    """Class defaults: users pickled before the streak existed stop at the first pass."""
+    _stopped = False
+
+    def _set_stop(self, stop_above_y: float | None, passes_needed: int) -> None:
+        if passes_needed < 1:
+            raise ValueError(f"passes_needed must be at least 1, got {passes_needed!r}")
+        self.stop_above_y = stop_above_y
+        self.passes_needed = passes_needed
+
+    @property
+    def active(self) -> bool:
+        return not self._stopped
+
+    def observe(self, max_y: np.ndarray) -> None:
+        """One call is one look: the search calls this with the highest y of the
+        policies the stop rule counts, a generation's simulated policies ("any") or
+        one robot the user has just watched for the first time ("shown"). A look
+        passes if any of them got past."""
+        if self.stop_above_y is None:
+            return
+        passed = bool(np.any(np.asarray(max_y) > self.stop_above_y))
+        self.passes_in_a_row = self.passes_in_a_row + 1 if passed else 0
+        if self.passes_in_a_row >= self.passes_needed:
+            self._stopped = True
+
+
 class User(Protocol):
     """Anyone who compares policies: a surrogate user or a person."""
 

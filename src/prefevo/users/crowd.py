@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefevo.users.base import MemberAnswer, ShownPolicy
+from prefevo.users.base import MemberAnswer, ShownPolicy, StopsPastTheBarrier
 from prefevo.users.surrogate import fs_ppl_preference, ppl_preference
 from prefevo.vocabulary import Rule
 
@@ -87,7 +87,7 @@ class CrowdAnswers:
         return None
 
 
-class SurrogateCrowd:
+class SurrogateCrowd(StopsPastTheBarrier):
     """Surrogate users answering one trial together; see the module docstring."""
 
     def __init__(
@@ -102,12 +102,9 @@ class SurrogateCrowd:
             raise ValueError("a crowd needs at least one member")
         if needed is not None and not 1 <= needed <= len(members):
             raise ValueError(f"needed must be in [1, {len(members)}], got {needed!r}")
-        if passes_needed < 1:
-            raise ValueError(f"passes_needed must be at least 1, got {passes_needed!r}")
         self.members = list(members)
         self.needed = needed
-        self.stop_above_y = stop_above_y
-        self.passes_needed = passes_needed
+        self._set_stop(stop_above_y, passes_needed)
         self.passes_in_a_row = 0
         self._rng = np.random.default_rng(user_seed)
         self._member_rngs = [
@@ -116,19 +113,6 @@ class SurrogateCrowd:
         self._stopped = False
         self.pairs_asked = 0
         """Pairs every member was asked so far (their fatigue counts them)."""
-
-    @property
-    def active(self) -> bool:
-        return not self._stopped
-
-    def observe(self, max_y: np.ndarray) -> None:
-        """Section 2.3's stop, for the crowd as one (SurrogateUser.observe)."""
-        if self.stop_above_y is None:
-            return
-        passed = bool(np.any(np.asarray(max_y) > self.stop_above_y))
-        self.passes_in_a_row = self.passes_in_a_row + 1 if passed else 0
-        if self.passes_in_a_row >= self.passes_needed:
-            self._stopped = True
 
     def request(self, first: ShownPolicy, second: ShownPolicy) -> CrowdAnswers:
         if self._stopped:

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefevo.users.base import ShownPolicy
+from prefevo.users.base import ShownPolicy, StopsPastTheBarrier
 from prefevo.users.preferences import CANT_TELL, PREFER_FIRST, PREFER_SECOND
 from prefevo.vocabulary import Rule
 
@@ -82,12 +82,8 @@ class _CountdownAnswer:
         return None if self._left > 0 else self._answer
 
 
-class SurrogateUser:
+class SurrogateUser(StopsPastTheBarrier):
     """A program that answers like the paper's surrogate user; see the module docstring."""
-
-    passes_needed = 1
-    passes_in_a_row = 0
-    """Class defaults: users pickled before the streak existed stop at the first pass."""
 
     def __init__(
         self,
@@ -101,33 +97,10 @@ class SurrogateUser:
             raise ValueError(f"unknown surrogate rule {rule!r}")
         self.rule = rule
         self.config = config
-        self.stop_above_y = stop_above_y
-        if passes_needed < 1:
-            raise ValueError(f"passes_needed must be at least 1, got {passes_needed!r}")
-        self.passes_needed = passes_needed
+        self._set_stop(stop_above_y, passes_needed)
         self._rng = rng
         self._stopped = False
         self.answers_given = 0
-
-    @property
-    def active(self) -> bool:
-        return not self._stopped
-
-    def observe(self, max_y: np.ndarray) -> None:
-        """Section 2.3: stop for good once a policy has reached y above the barrier.
-
-        One call is one look: the search calls this with the highest y of the
-        policies the stop rule counts, a generation's simulated policies ("any") or
-        one robot the user has just watched for the first time ("shown"). A look
-        passes if any of them got past; the user stops after ``passes_needed``
-        passing looks in a row (the paper: 1).
-        """
-        if self.stop_above_y is None:
-            return
-        passed = bool(np.any(np.asarray(max_y) > self.stop_above_y))
-        self.passes_in_a_row = self.passes_in_a_row + 1 if passed else 0
-        if self.passes_in_a_row >= self.passes_needed:
-            self._stopped = True
 
     def judge(self, first: ShownPolicy, second: ShownPolicy) -> int:
         """The noiseless answer of the paper's rule for this pair."""

@@ -26,9 +26,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-import numpy as np
-
-from prefevo.users.base import MemberAnswer, PendingAnswer, ShownPolicy
+from prefevo.users.base import MemberAnswer, PendingAnswer, ShownPolicy, StopsPastTheBarrier
 
 
 class LineCancelled(Exception):
@@ -141,13 +139,15 @@ class HumanPending:
         return None
 
 
-class HumanUser:
+class HumanUser(StopsPastTheBarrier):
     """A person answering through the web page; see the module docstring.
 
     Args:
         stop_above_y: FS-PPL's stop (section 2.3): once a robot the person was shown
             got past the barrier (y above this), the page stops asking and the fitness
             function guides the rest of the search. None: never stop (PPL).
+        passes_needed: beyond the paper, stop only once this many looks in a row got
+            past (``TrialConfig.stop_after_passes``; 1 is the paper's rule).
         replay: answers to give back, in order, before asking the person anything.
         on_first_request: called once, before the first pair is answered or asked
             (a look-ahead puts the live search's current user model in place here).
@@ -158,8 +158,9 @@ class HumanUser:
         stop_above_y: float | None,
         replay: list[GivenAnswer] | None = None,
         on_first_request: Callable[[], None] | None = None,
+        passes_needed: int = 1,
     ) -> None:
-        self.stop_above_y = stop_above_y
+        self._set_stop(stop_above_y, passes_needed)
         self._stopped = False
         self._replay = list(replay or [])
         self._on_first_request = on_first_request
@@ -171,14 +172,6 @@ class HumanUser:
     @property
     def replaying(self) -> bool:
         return bool(self._replay)
-
-    @property
-    def active(self) -> bool:
-        return not self._stopped
-
-    def observe(self, max_y: np.ndarray) -> None:
-        if self.stop_above_y is not None and np.any(np.asarray(max_y) > self.stop_above_y):
-            self.stop()
 
     def stop(self) -> None:
         """Stop answering for good (FS-PPL's user once a robot got past the barrier;
@@ -205,15 +198,30 @@ class HumanUser:
 
     # A checkpoint pickles the trial and so its user: keep only what lasts.
     def __getstate__(self) -> dict[str, Any]:
-        return {"stop_above_y": self.stop_above_y, "_stopped": self._stopped}
+        return {
+            "stop_above_y": self.stop_above_y,
+            "_stopped": self._stopped,
+            "passes_needed": self.passes_needed,
+            "passes_in_a_row": self.passes_in_a_row,
+        }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["stop_above_y"])  # type: ignore[misc]
+        # sessions stored before the streak was kept: the paper's rule, no streak yet
+        self.__init__(  # type: ignore[misc]
+            state["stop_above_y"], passes_needed=int(state.get("passes_needed", 1))
+        )
         self._stopped = bool(state["_stopped"])
+        self.passes_in_a_row = int(state.get("passes_in_a_row", 0))
+
+    def carry_stop_from(self, earlier: object) -> None:
+        """Take the stop's state (stopped, the streak) of the user this one replaces."""
+        if isinstance(earlier, HumanUser):
+            self._stopped = earlier._stopped
+            self.passes_in_a_row = earlier.passes_in_a_row
 
     def __deepcopy__(self, memo: dict[int, Any]) -> HumanUser:
-        clone = HumanUser(self.stop_above_y)
-        clone._stopped = self._stopped
+        clone = HumanUser(self.stop_above_y, passes_needed=self.passes_needed)
+        clone.carry_stop_from(self)
         return clone
 
 

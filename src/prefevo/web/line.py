@@ -122,9 +122,8 @@ class Line(threading.Thread):
 
         cfg = session.config
         stop = cfg.task.cleared_y if variant(cfg.variant).user_stops_past_barrier else None
-        user = HumanUser(stop, replay, hook)
-        if isinstance(restored, HumanUser) and not restored.active:
-            user.stop()
+        user = HumanUser(stop, replay, hook, passes_needed=cfg.stop_after_passes)
+        user.carry_stop_from(restored)
         user.attach(self)
         trial.user = user
         # a look-ahead shares the cores with two others; the live line has them all
