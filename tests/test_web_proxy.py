@@ -216,6 +216,19 @@ def test_serve_prints_the_public_link_and_its_app_takes_the_public_origin(
     assert seen == [200, 403]
 
 
+def test_serve_prints_its_link_on_the_first_allowed_host(tmp_path, monkeypatch, capsys):
+    # --host 0.0.0.0 is where it listens, not a name another machine can open
+    import uvicorn
+
+    monkeypatch.setattr(uvicorn.Server, "run", lambda self, sockets=None: None)
+    argv = ["serve", "--db", str(tmp_path / "s.db"), "--port", "0", "--population", "4"]
+    argv += ["--generations", "2", "--host", "0.0.0.0", "--allow-host", "box.lan"]
+    assert main(argv) == 0
+    assert re.search(
+        r"Open this link in a browser:  http://box\.lan:\d+/\?token=\S+\n", capsys.readouterr().out
+    )
+
+
 def test_study_prints_its_links_on_the_public_url(tmp_path, monkeypatch, capsys):
     import uvicorn
 

@@ -52,7 +52,8 @@ def access(args: argparse.Namespace, port: int) -> tuple[set[str], PublicURL | N
 
 def link_base(args: argparse.Namespace, port: int, names: list[str] | None = None) -> str:
     """Where the printed links begin: ``--public-url``'s origin; else plain HTTP to the
-    first of ``names`` (a study's ``--allow-host``), or to ``--host``."""
+    first of ``names`` (``--allow-host``: the name others reach this machine by), or
+    to ``--host``."""
     if args.public_url is not None:
         return str(args.public_url.origin)
     return f"http://{url_host((names or [args.host])[0])}:{port}"

@@ -273,7 +273,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
                 uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
             )
             warn_beyond_this_machine("serve", args.host, "the token is all that keeps others out")
-            url = f"{link_base(args, port)}/?token={token}"
+            url = f"{link_base(args, port, args.allow_host)}/?token={token}"
             print(
                 f"prefevo serve: session {args.session!r}, {config.variant}, trial "
                 f"{session.db.trial_id} of experiment {session.db.experiment!r} in the "
