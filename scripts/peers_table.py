@@ -13,6 +13,11 @@ that predate it) and the median CPU a trial.
 
     python scripts/peers_table.py results/replication.db results/peers/*.db
     python scripts/peers_table.py results/replication.db results/peers/*.db --json
+    python scripts/peers_table.py STORES... --figure docs/measurements/peers.png
+
+``--figure`` also draws the table: a panel a group, each row's trials as dots at their
+held-out mean dEnd (a robust trial filled), its median as a bar, the group's FS median
+as a dashed line.
 """
 
 from __future__ import annotations
@@ -117,10 +122,58 @@ def markdown_line(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     )
 
 
+def draw(rows: list[dict[str, Any]], path: Path) -> None:
+    """The table as a picture (see the module docstring), written to ``path``."""
+    import numpy as np
+
+    from prefevo.analysis.plots import _matplotlib_figure
+
+    groups = list(dict.fromkeys(r["group"] for r in rows))
+    sizes = [sum(r["group"] == g for r in rows) for g in groups]
+    figure = _matplotlib_figure()(figsize=(8.5, 1.2 + 0.42 * sum(sizes)), layout="constrained")
+    panels = figure.subplots(len(groups), 1, sharex=True, height_ratios=sizes, squeeze=False)
+    spread = np.random.default_rng(0)  # the dots' vertical jitter only, fixed for the page
+    for axes, group in zip(panels[:, 0], groups, strict=True):
+        members = [r for r in rows if r["group"] == group]
+        axes.axvline(members[0]["held_out_median"], color="0.5", ls="--", lw=1, zorder=0)
+        axes.axvspan(0.5, 1.0, color="tab:green", alpha=0.12, lw=0, zorder=0)
+        for place, entry in enumerate(members):
+            y = len(members) - 1 - place
+            d_ends = np.array([t["held_out_mean_d_end"] for t in entry["trials"]])
+            robust = np.array([bool(t.get("robust")) for t in entry["trials"]])
+            jitter = y + spread.uniform(-0.18, 0.18, d_ends.size)
+            colour = "tab:blue" if place == 0 else "tab:orange"
+            axes.scatter(
+                d_ends[~robust], jitter[~robust], s=14, facecolors="none", edgecolors=colour, lw=0.9
+            )
+            axes.scatter(d_ends[robust], jitter[robust], s=14, color=colour)
+            median = entry["held_out_median"]
+            axes.plot([median, median], [y - 0.32, y + 0.32], color="k", lw=2)
+        axes.set_yticks(range(len(members)))
+        axes.set_yticklabels([f"{r['method']} ({r['n']})" for r in reversed(members)], fontsize=8)
+        axes.set_ylim(-0.6, len(members) - 0.4)
+        axes.set_title(group, fontsize=9, loc="left")
+        axes.set_xscale("log")
+        axes.grid(axis="x", color="0.9", lw=0.6)
+    axis = panels[-1, 0]
+    axis.set_xlabel("held-out mean dEnd of the final robot from 20 starts, m (log scale)")
+    figure.suptitle(
+        "Each dot a trial (filled: robust); bar: the row's median; dashed: its group's FS; "
+        "green: within 1 m of the light",
+        fontsize=8,
+    )
+    axis.set_xlim(0.8, None)
+    ticks = [1, 2, 3, 4, 5, 7, 10, 15]
+    axis.set_xticks(ticks)
+    axis.set_xticklabels([str(t) for t in ticks])
+    figure.savefig(path, dpi=110)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="results stores")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--figure", type=Path, metavar="PNG", help="also draw the table here")
     args = parser.parse_args()
     arms: dict[str, list[dict[str, Any]]] = {}
     for path in args.stores:
@@ -135,6 +188,8 @@ def main() -> int:
             sys.stderr.write(f"peers_table: error: {path}: {error}\n")
             return 2
     rows = table_rows(arms)
+    if args.figure is not None:
+        draw(rows, args.figure)
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0

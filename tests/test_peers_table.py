@@ -35,8 +35,10 @@ def test_the_peers_table_is_what_the_stores_give(tmp_path):
     assert done.returncode == 0, done.stderr
     entries = {entry["arm"]: entry for entry in json.loads(done.stdout)}
     rows = page_rows()
-    markdown = run("peers_table.py", *copies)
+    figure = tmp_path / "peers.png"  # the page's picture of the table, drawn beside it
+    markdown = run("peers_table.py", *copies, "--figure", figure)
     assert markdown.returncode == 0, markdown.stderr
+    assert figure.read_bytes().startswith(b"\x89PNG")
     printed = {
         re.search(r"`([^`]+)`", line).group(1): line
         for line in markdown.stdout.splitlines()
