@@ -6,10 +6,10 @@ stores given, in the order of :data:`ROWS`; arms the stores lack are left out, s
 table of the rows run so far prints as well as the whole one. Per row: the seeds, the
 median and range over its trials of the held-out mean dEnd (each trial's final robot
 from the 20 held-out starts), the trials robust at the light, a two-sided Mann-Whitney
-test against the FS row of its group, the exact start's median, the mean simulated runs
-a trial, the arena cells reached (of a 20 x 20 grid over the final (x, y) of every
-run: the median a trial, and in brackets by any of the row's trials; "-" for stores
-that predate it) and the median CPU a trial.
+test against the FS row of its group, the stored dEnd's median (the exact start's on
+v2), the mean simulated runs a trial, the arena cells reached (of a 20 x 20 grid over
+the final (x, y) of every run: the median a trial, and in brackets by any of the row's
+trials; "-" for stores that predate it) and the median CPU a trial.
 
     python scripts/peers_table.py results/replication.db results/peers/*.db
     python scripts/peers_table.py results/replication.db results/peers/*.db --json
@@ -74,7 +74,7 @@ ROWS: tuple[tuple[str, str, str], ...] = (
 
 HEADER = (
     "| group | method | seeds | held-out mean dEnd: median (range) | robust | p against FS "
-    "| exact start | runs a trial | cells reached: a trial (all) | CPU a trial "
+    "| stored dEnd | runs a trial | cells reached: a trial (all) | CPU a trial "
     "| arm in the stores |"
 )
 
