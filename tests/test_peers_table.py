@@ -95,3 +95,32 @@ def test_the_crowds_held_out_table_is_what_its_stores_give():
         assert row in page, row
     p = table["crowds-v2-fs-ppl-mlp/fs-ppl-mlp"]["against"]["p"]
     assert f"p = {p:.2f}" in page
+
+
+def test_the_plan_names_every_row_of_this_engine_and_its_seeds():
+    """scripts/peers_plan.py: the table's rows made here, each with its experiment file,
+    and the seeds the rule plans (v2-half27's rows go to 20 where their first ten differ
+    from FS at p < 0.1: novelty with fitness at 0.0091 does, CMA-MAE at 0.85 does not)."""
+    done = run("peers_plan.py")
+    assert done.returncode == 0, done.stderr
+    lines = {
+        cells[0]: cells
+        for line in done.stdout.splitlines()
+        if line.startswith("| ") and not line.startswith("| row ")
+        for cells in [[c.strip() for c in line.strip().strip("|").split("|")]]
+    }
+    assert "replication-v2" not in " ".join(lines)  # the grid's rows: another engine
+    planned = {name: int(cells[2]) for name, cells in lines.items()}
+    assert planned["v2-fs"] == 20 and planned["v2-novelty-4x"] == 10
+    assert planned["search-v2-half27-cmaes-k4-fs"] == 20
+    assert planned["v2-half27-k4-novelty-fitness"] == 20
+    assert planned["v2-half27-k4-cma-mae"] == 10
+    # the compact store's count is the table's seeds
+    table = {re.search(r"`([^`]+)`", "|".join(c)).group(1): c for c in page_rows()}
+    assert int(lines["v2-fs"][3]) == int(table["peers-v2-fs/fs"][2])
+
+
+def test_the_plan_refuses_a_row_it_does_not_know():
+    done = run("peers_plan.py", "--run", "v2-novelty-8x")
+    assert done.returncode == 2
+    assert "unknown row 'v2-novelty-8x'" in done.stderr and "Traceback" not in done.stderr
