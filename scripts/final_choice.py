@@ -16,6 +16,12 @@ light), and the median count of robust members a final population holds.
     python scripts/final_choice.py results/peers/v2-cma-mae.db results/replication.db
     python scripts/final_choice.py STORE... --experiment peers-v2-cma-mae --json
     python scripts/final_choice.py results/replication.db --arm replication-v2/fs
+    python scripts/final_choice.py results/peers/v2-half27-k4-cma-mae.db --validate 20
+
+``--validate K`` adds a choice a trial could make without the held-out starts: every
+member run from K validation starts (hips turned as the held-out starts are, drawn from
+a seed of their own, so none is a held-out start), the least mean dEnd taken, and
+judged from the held-out starts like the other two; its runs a trial are reported.
 """
 
 from __future__ import annotations
@@ -29,16 +35,38 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import stored_trial_config
-from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
+from prefevo.robot.evaluate import evaluate
+from prefevo.run.robustness import (
+    REACHED_WITHIN,
+    ROBUST_DEGREES,
+    ROBUST_SHARE,
+    ROBUSTNESS_SEED,
+    held_out_d_ends,
+    start_angles,
+)
 from prefevo.store import Store, StoreError
+
+VALIDATION_SEED = ROBUSTNESS_SEED + 1
+"""The validation starts' seed: not the held-out starts' (``ROBUSTNESS_SEED``), and no
+search's (a search's starts come from its trial's streams)."""
 
 
 def arm_name(row: Any) -> str:
     return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
 
 
-def trial_choice(store: Store, row: Any) -> dict[str, Any]:
-    """One finished trial's final population from the held-out starts."""
+def validation_d_ends(genomes: np.ndarray, config: Any, count: int) -> np.ndarray:
+    """``(n, count)``: each genome's dEnd from the ``count`` validation starts."""
+    angles = start_angles(count, ROBUST_DEGREES, seed=VALIDATION_SEED)
+    repeated = np.repeat(genomes, count, axis=0)
+    hips = np.tile(angles, (genomes.shape[0], 1))
+    behaviors = evaluate(repeated, config.task, config.robot, hip_angles=hips)
+    return np.asarray(behaviors.d_end).reshape(genomes.shape[0], count)
+
+
+def trial_choice(store: Store, row: Any, validate: int = 0) -> dict[str, Any]:
+    """One finished trial's final population from the held-out starts (and from
+    ``validate`` validation starts, where above 0)."""
     result = store.result(row.id)
     config = stored_trial_config(row.config_json)
     genomes = np.asarray(result["final_genomes"])
@@ -48,7 +76,7 @@ def trial_choice(store: Store, row: Any) -> dict[str, Any]:
     robust = (d_ends < REACHED_WITHIN).mean(axis=1) >= ROBUST_SHARE
     chosen = int(np.argmin(exact))  # the trial's final robot: least dEnd, exact start
     best = int(np.argmin(means))
-    return {
+    entry = {
         "trial": row.id,
         "replicate": row.replicate,
         "members": len(genomes),
@@ -57,10 +85,20 @@ def trial_choice(store: Store, row: Any) -> dict[str, Any]:
         "best_is_robust": bool(robust[best]),
         "robust_members": int(robust.sum()),
     }
+    if validate:
+        validated = int(np.argmin(validation_d_ends(genomes, config, validate).mean(axis=1)))
+        entry["validated_held_out"] = float(means[validated])
+        entry["validated_is_robust"] = bool(robust[validated])
+        entry["validation_runs"] = len(genomes) * validate
+    return entry
 
 
 def arms_of(
-    store: Store, experiments: list[str], first: int | None = None, only: list[str] | None = None
+    store: Store,
+    experiments: list[str],
+    first: int | None = None,
+    only: list[str] | None = None,
+    validate: int = 0,
 ) -> dict[str, list[dict[str, Any]]]:
     """``experiment/arm`` -> its finished trials' choices (the ``first`` replicates; the
     arms ``only`` names, if given)."""
@@ -71,12 +109,12 @@ def arms_of(
             if row.status != "done" or (first is not None and row.replicate >= first):
                 continue
             if only is None or arm in only:
-                arms.setdefault(arm, []).append(trial_choice(store, row))
+                arms.setdefault(arm, []).append(trial_choice(store, row, validate))
     return arms
 
 
 def summary(trials: list[dict[str, Any]]) -> dict[str, Any]:
-    return {
+    entry = {
         "n": len(trials),
         "chosen_median": float(np.median([t["chosen_held_out"] for t in trials])),
         "best_median": float(np.median([t["best_held_out"] for t in trials])),
@@ -84,6 +122,11 @@ def summary(trials: list[dict[str, Any]]) -> dict[str, Any]:
         "robust_members_median": float(np.median([t["robust_members"] for t in trials])),
         "trials": trials,
     }
+    if trials and "validated_held_out" in trials[0]:
+        entry["validated_median"] = float(np.median([t["validated_held_out"] for t in trials]))
+        entry["robust_validated"] = sum(t["validated_is_robust"] for t in trials)
+        entry["validation_runs"] = trials[0]["validation_runs"]
+    return entry
 
 
 def main() -> int:
@@ -92,10 +135,15 @@ def main() -> int:
     parser.add_argument("--experiment", action="append", help="only these (repeatable)")
     parser.add_argument("--arm", action="append", metavar="EXPERIMENT/ARM", help="only these")
     parser.add_argument("--first", type=int, metavar="N", help="only replicates 0 to N-1")
+    parser.add_argument(
+        "--validate", type=int, default=0, metavar="K", help="also choose by K validation starts"
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
     if args.first is not None and args.first < 1:
         parser.error(f"--first must be at least 1, got {args.first}")
+    if not 0 <= args.validate <= 1000:
+        parser.error(f"--validate must be in [0, 1000], got {args.validate}")
     arms: dict[str, list[dict[str, Any]]] = {}
     for path in args.stores:
         if not path.is_file():
@@ -106,7 +154,7 @@ def main() -> int:
                 wanted = [
                     n for n in store.experiments() if not args.experiment or n in args.experiment
                 ]
-                arms.update(arms_of(store, wanted, args.first, args.arm))
+                arms.update(arms_of(store, wanted, args.first, args.arm, args.validate))
         except StoreError as error:
             sys.stderr.write(f"final_choice: error: {path}: {error}\n")
             return 2
@@ -114,16 +162,22 @@ def main() -> int:
     if args.json:
         print(json.dumps(table, indent=1))
         return 0
+    validated = " validated choice, held-out: median (robust) |" if args.validate else ""
     print(
         "| arm | seeds | chosen robot, held-out: median | perfect choice, held-out: median "
-        "| trials whose perfect choice is robust | robust members a final population |"
+        f"| trials whose perfect choice is robust | robust members a final population |{validated}"
     )
-    print("|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|" + ("---|" if args.validate else ""))
     for arm, entry in table.items():
+        extra = (
+            f" {entry['validated_median']:.2f} m ({entry['robust_validated']}) |"
+            if args.validate
+            else ""
+        )
         print(
             f"| {arm} | {entry['n']} | {entry['chosen_median']:.2f} m "
             f"| {entry['best_median']:.2f} m | {entry['robust_best']} "
-            f"| {entry['robust_members_median']:.0f} |"
+            f"| {entry['robust_members_median']:.0f} |{extra}"
         )
     return 0
 
