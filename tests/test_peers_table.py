@@ -9,6 +9,8 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from test_scripts import RESULTS, run
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "measurements" / "peers.md"
@@ -57,7 +59,7 @@ def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
     """scripts/final_choice.py on a committed compact store: the chosen robot is the
     table's (the same held-out mean dEnd), the perfect choice no farther than it."""
     store = RESULTS / "peers" / "v2-cma-mae.db"
-    done = run("final_choice.py", store, "--first", "1", "--json")
+    done = run("final_choice.py", store, "--first", "1", "--json", "--validate", "3")
     assert done.returncode == 0, done.stderr
     (entry,) = json.loads(done.stdout).values()
     table = run("peers_table.py", store, "--json")
@@ -67,8 +69,24 @@ def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
     assert chosen == [t["held_out_mean_d_end"] for t in row["trials"][:1]]
     for trial in entry["trials"]:
         assert trial["best_held_out"] <= trial["chosen_held_out"]
-        assert trial["members"] == 30
+        assert trial["best_held_out"] <= trial["validated_held_out"]  # the perfect choice
+        assert trial["members"] == 30 and trial["validation_runs"] == 30 * 3
     assert run("final_choice.py", tmp_path / "nope.db").returncode == 2
+    refused = run("final_choice.py", store, "--validate", "-1")
+    assert refused.returncode == 2 and "--validate must be in" in refused.stderr
+
+
+def test_the_validation_starts_are_not_the_held_out_ones():
+    import sys
+
+    sys.path.insert(0, str(PAGE.parents[2] / "scripts"))
+    from final_choice import VALIDATION_SEED
+
+    from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS, start_angles
+
+    held_out = start_angles(ROBUST_STARTS, ROBUST_DEGREES)
+    validation = start_angles(ROBUST_STARTS, ROBUST_DEGREES, seed=VALIDATION_SEED)
+    assert not np.isin(validation, held_out).any()
 
 
 def test_the_crowds_held_out_table_is_what_its_stores_give():
