@@ -18,10 +18,12 @@ light), and the median count of robust members a final population holds.
     python scripts/final_choice.py results/replication.db --arm replication-v2/fs
     python scripts/final_choice.py results/peers/v2-half27-k4-cma-mae.db --validate 20
 
-``--validate K`` adds a choice a trial could make without the held-out starts: every
-member run from K validation starts (hips turned as the held-out starts are, drawn from
-a seed of their own, so none is a held-out start), the least mean dEnd taken, and
-judged from the held-out starts like the other two; its runs a trial are reported.
+``--validate K`` adds the choice a trial makes with ``final_choice_starts = K``
+(prefevo.run.final_choice): every member run from K validation starts (hips turned as
+the held-out starts are, from a seed of their own, so none is a held-out start), the
+least mean dEnd taken, and judged from the held-out starts like the other two; its runs
+a trial are reported. The perfect choice is chosen on the very draws it is judged by,
+so it flatters: the validated one is what a trial could have.
 """
 
 from __future__ import annotations
@@ -35,33 +37,13 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import stored_trial_config
-from prefevo.robot.evaluate import evaluate
-from prefevo.run.robustness import (
-    REACHED_WITHIN,
-    ROBUST_DEGREES,
-    ROBUST_SHARE,
-    ROBUSTNESS_SEED,
-    held_out_d_ends,
-    start_angles,
-)
+from prefevo.run.final_choice import final_robot_index, validation_d_ends
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
 from prefevo.store import Store, StoreError
-
-VALIDATION_SEED = ROBUSTNESS_SEED + 1
-"""The validation starts' seed: not the held-out starts' (``ROBUSTNESS_SEED``), and no
-search's (a search's starts come from its trial's streams)."""
 
 
 def arm_name(row: Any) -> str:
     return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
-
-
-def validation_d_ends(genomes: np.ndarray, config: Any, count: int) -> np.ndarray:
-    """``(n, count)``: each genome's dEnd from the ``count`` validation starts."""
-    angles = start_angles(count, ROBUST_DEGREES, seed=VALIDATION_SEED)
-    repeated = np.repeat(genomes, count, axis=0)
-    hips = np.tile(angles, (genomes.shape[0], 1))
-    behaviors = evaluate(repeated, config.task, config.robot, hip_angles=hips)
-    return np.asarray(behaviors.d_end).reshape(genomes.shape[0], count)
 
 
 def trial_choice(store: Store, row: Any, validate: int = 0) -> dict[str, Any]:
@@ -74,7 +56,7 @@ def trial_choice(store: Store, row: Any, validate: int = 0) -> dict[str, Any]:
     d_ends = held_out_d_ends(genomes, config.task, config.robot)
     means = d_ends.mean(axis=1)
     robust = (d_ends < REACHED_WITHIN).mean(axis=1) >= ROBUST_SHARE
-    chosen = int(np.argmin(exact))  # the trial's final robot: least dEnd, exact start
+    chosen = final_robot_index(result["summary"], exact)  # the trial's final robot
     best = int(np.argmin(means))
     entry = {
         "trial": row.id,
@@ -86,7 +68,8 @@ def trial_choice(store: Store, row: Any, validate: int = 0) -> dict[str, Any]:
         "robust_members": int(robust.sum()),
     }
     if validate:
-        validated = int(np.argmin(validation_d_ends(genomes, config, validate).mean(axis=1)))
+        validation = validation_d_ends(genomes, config.task, config.robot, validate)
+        validated = int(np.argmin(validation.mean(axis=1)))
         entry["validated_held_out"] = float(means[validated])
         entry["validated_is_robust"] = bool(robust[validated])
         entry["validation_runs"] = len(genomes) * validate

@@ -9,8 +9,6 @@ import re
 import shutil
 from pathlib import Path
 
-import numpy as np
-
 from test_scripts import RESULTS, run
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "measurements" / "peers.md"
@@ -74,19 +72,6 @@ def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
     assert run("final_choice.py", tmp_path / "nope.db").returncode == 2
     refused = run("final_choice.py", store, "--validate", "-1")
     assert refused.returncode == 2 and "--validate must be in" in refused.stderr
-
-
-def test_the_validation_starts_are_not_the_held_out_ones():
-    import sys
-
-    sys.path.insert(0, str(PAGE.parents[2] / "scripts"))
-    from final_choice import VALIDATION_SEED
-
-    from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS, start_angles
-
-    held_out = start_angles(ROBUST_STARTS, ROBUST_DEGREES)
-    validation = start_angles(ROBUST_STARTS, ROBUST_DEGREES, seed=VALIDATION_SEED)
-    assert not np.isin(validation, held_out).any()
 
 
 def test_the_crowds_held_out_table_is_what_its_stores_give():

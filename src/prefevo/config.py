@@ -144,6 +144,11 @@ class TrialConfig(BaseModel):
     searches that run different numbers a generation (docs/measurements/peers.md):
     AFPO with more objectives replaces fewer members, a quality-diversity batch is
     fixed. Counted as the ``evaluations`` of the trial's records."""
+    final_choice_starts: Annotated[int, Field(ge=0, le=1000)] = 0
+    """Beyond the paper: 0 (the paper's), the trial's final robot is the member of its
+    final population with the least stored dEnd; K, every member is run again from K
+    validation starts and the least mean dEnd is taken (prefevo.run.final_choice).
+    Costs K runs a member, at the trial's end, beside ``evaluations``."""
     search: SearchName = "afpo"
     """The search: the paper's Age-Fitness Pareto Optimization, or, beyond the paper,
     CMA-ES (prefevo.search.cmaes, extra ``search``) with the same qualities, users and
@@ -387,6 +392,8 @@ class TrialConfig(BaseModel):
             data.pop("qd", None)  # the quality-diversity settings are unused
         if isinstance(data, dict) and (data.get("qd") or {}).get("reevaluated") == 0:
             del data["qd"]["reevaluated"]  # the same for the naive archive
+        if isinstance(data, dict) and data.get("final_choice_starts") == 0:
+            del data["final_choice_starts"]  # the same for the paper's final choice
         if isinstance(data, dict) and data.get("evaluations", 0) is None:
             del data["evaluations"]  # the same for a budget of generations alone
         if isinstance(data, dict) and data.get("min_replaced", 0) is None:

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.engine import current_engine, deciding_for
+from prefevo.run.final_choice import final_robot_index
 from prefevo.run.robustness import (
     REACHED_WITHIN,
     ROBUST_DEGREES,
@@ -138,7 +139,9 @@ def trial_outcomes(
         robots: list[tuple[int, np.ndarray]] = []
         if row.generations_done not in have:
             result = store.result(row.id)
-            best = result["final_genomes"][int(np.argmin(result["final_d_end"]))]
+            best = result["final_genomes"][
+                final_robot_index(result["summary"], result["final_d_end"])
+            ]
             robots.append((row.generations_done, best))
         if every:
             robots += [

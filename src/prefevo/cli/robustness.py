@@ -105,12 +105,11 @@ def _weights_file(path: str, n_weights: int) -> list[tuple[str, Any]]:
 def _stored_best(
     path: str, experiment: str | None, reached_below: float | None = None
 ) -> list[tuple[str, Any, Any, Any]]:
-    """The final best robot (least dEnd) of every finished trial, in its own world;
+    """The final robot (prefevo.run.final_choice) of every finished trial, in its own world;
     with ``reached_below``, of the trials whose stored best dEnd is below it only."""
-    import numpy as np
-
     from prefevo.analysis.experiment_data import resolve_experiment
     from prefevo.config import stored_trial_config
+    from prefevo.run.final_choice import final_robot_index
     from prefevo.store import Store, StoreError
 
     try:
@@ -131,7 +130,9 @@ def _stored_best(
                     continue
                 config = stored_trial_config(row.config_json)
                 result = store.result(row.id)
-                best = result["final_genomes"][int(np.argmin(result["final_d_end"]))]
+                best = result["final_genomes"][
+                    final_robot_index(result["summary"], result["final_d_end"])
+                ]
                 oracle = " oracle" if row.user_model == "oracle" else ""
                 label = f"trial {row.id} {row.variant}{oracle}"
                 found.append((label, best, config.task, config.robot))

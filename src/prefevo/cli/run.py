@@ -72,6 +72,7 @@ def _trial_config_from_args(args: argparse.Namespace) -> Any:
         "evaluations",
         "stop_after_passes",
         "stop_at_generation",
+        "final_choice_starts",
         "fs_ppl_prefers",
     ):
         value = getattr(args, option)
@@ -336,6 +337,12 @@ def register(commands: Any) -> None:
         type=int,
         metavar="N",
         help="FS-PPL user stops after N looks in a row past the barrier (paper: 1)",
+    )
+    trial.add_argument(
+        "--final-choice-starts",
+        type=int,
+        metavar="K",
+        help="choose the final robot by K validation starts (default 0: the least stored dEnd)",
     )
     trial.add_argument(
         "--stop-at-generation",

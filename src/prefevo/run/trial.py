@@ -27,6 +27,7 @@ import numpy as np
 from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.run import checkpoints
+from prefevo.run.final_choice import validation_d_ends
 from prefevo.run.objectives import PAPER_OBJECTIVES, TrialObjectives
 from prefevo.run.trial_result import TrialResult
 from prefevo.run.trial_setup import (
@@ -303,6 +304,20 @@ class Trial(TrialUser):
     def result(self) -> TrialResult:
         ids = self.shown.ids
         final = self.final_population()
+        choice: dict[str, Any] = {}
+        cpu_choosing = 0.0
+        if self.config.final_choice_starts:
+            cpu = time.process_time()
+            starts = self.config.final_choice_starts
+            means = validation_d_ends(
+                final["genomes"], self.config.task, self.config.robot, starts, threads=self.threads
+            ).mean(axis=1)
+            cpu_choosing = time.process_time() - cpu
+            choice = {
+                "final_choice": int(np.argmin(means)),
+                "final_choice_d_end": [float(m) for m in means],
+                "final_choice_runs": len(means) * starts,
+            }
         return TrialResult(
             config=self.config,
             records=list(self.records),
@@ -314,11 +329,12 @@ class Trial(TrialUser):
             final_ids=final["ids"],
             final_d_end=final["d_end"],
             user_model=None if self.model is None else pickle.dumps(self.model),
-            cpu_seconds=self.cpu_seconds,
+            cpu_seconds=self.cpu_seconds + cpu_choosing,
             wall_seconds=self.wall_seconds,
             simulation_seconds=self.simulation_seconds,
             coverage=self.coverage.cells,
             archive_size=None if self.objectives is None else self.objectives.archive_size,
+            **choice,
         )
 
     def model_state(self) -> Any:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.run.final_choice import final_robot_index
 from prefevo.store.records import GenerationRecord
 
 
@@ -40,6 +41,18 @@ class TrialResult:
     final (x, y) reached, as flat indices; None where not recorded."""
     archive_size: int | None = None
     """Behaviours in novelty's archive at the end (None: no novelty objective)."""
+    final_choice: int | None = None
+    """The final robot's place in the final population where validation starts chose
+    it (``TrialConfig.final_choice_starts``); None: the least ``final_d_end``."""
+    final_choice_d_end: list[float] | None = None
+    """Each member's mean dEnd from the validation starts (None: no validation)."""
+    final_choice_runs: int = 0
+    """The runs the validated choice simulated, beside the search's ``evaluations``."""
+
+    @property
+    def final_index(self) -> int:
+        """The final robot's place in the final population (prefevo.run.final_choice)."""
+        return final_robot_index({"final_choice": self.final_choice}, self.final_d_end)
 
     @property
     def generations(self) -> int:
@@ -47,11 +60,12 @@ class TrialResult:
 
     @property
     def best_d_end(self) -> float:
-        return float(self.final_d_end.min())
+        """The final robot's stored dEnd (the least, unless validation chose)."""
+        return float(self.final_d_end[self.final_index])
 
     @property
     def final_best_genome(self) -> np.ndarray:
-        return self.final_genomes[int(np.argmin(self.final_d_end))]
+        return self.final_genomes[self.final_index]
 
     def summary(self) -> dict[str, Any]:
         """The JSON summary ``prefevo trial --json`` prints."""
@@ -70,4 +84,13 @@ class TrialResult:
             "simulation_seconds": self.simulation_seconds,
             **({} if self.coverage is None else {"coverage_cells": self.coverage}),
             **({} if self.archive_size is None else {"archive_size": self.archive_size}),
+            **(
+                {}
+                if self.final_choice is None
+                else {
+                    "final_choice": self.final_choice,
+                    "final_choice_d_end": self.final_choice_d_end,
+                    "final_choice_runs": self.final_choice_runs,
+                }
+            ),
         }
