@@ -64,6 +64,11 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ),
     ("v2-half27, 4 fresh starts", "novelty search", "peers-v2-half27-k4-novelty/fs"),
     ("v2-half27, 4 fresh starts", "CMA-MAE", "peers-v2-half27-k4-cma-mae/fs"),
+    (
+        "v2-half27, 4 fresh starts",
+        "CMA-MAE, its final robot chosen from 20 validation starts",
+        "peers-v2-half27-k4-cma-mae-validated/fs",
+    ),
     ("v2-half27, 4 fresh starts", "MAP-Elites, naive archive", "peers-v2-half27-k4-map-elites/fs"),
     (
         "v2-half27, 4 fresh starts",
