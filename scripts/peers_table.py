@@ -66,7 +66,7 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("v2-half27, 4 fresh starts", "CMA-MAE", "peers-v2-half27-k4-cma-mae/fs"),
     (
         "v2-half27, 4 fresh starts",
-        "CMA-MAE, its final robot chosen from 20 validation starts",
+        "CMA-MAE, its final robot chosen from 60 validation starts",
         "peers-v2-half27-k4-cma-mae-validated/fs",
     ),
     ("v2-half27, 4 fresh starts", "MAP-Elites, naive archive", "peers-v2-half27-k4-map-elites/fs"),
