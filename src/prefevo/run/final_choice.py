@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.run.robustness import ROBUST_DEGREES, ROBUSTNESS_SEED, start_angles
+from prefevo.run.robustness import ROBUSTNESS_SEED, held_out_d_ends
 
 if TYPE_CHECKING:
     from prefevo.robot.parameters import RobotParameters
@@ -41,14 +41,9 @@ def validation_d_ends(
     threads: int | None = None,
 ) -> np.ndarray:
     """``(n, count)``: each genome's dEnd (eq. 7) from the ``count`` validation starts."""
-    from prefevo.robot.evaluate import evaluate
-
-    genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
-    angles = start_angles(count, ROBUST_DEGREES, seed=VALIDATION_SEED)
-    repeated = np.repeat(genomes, count, axis=0)
-    hips = np.tile(angles, (genomes.shape[0], 1))
-    behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
-    return np.asarray(behaviors.d_end).reshape(genomes.shape[0], count)
+    return held_out_d_ends(
+        genomes, task, robot, starts=count, threads=threads, seed=VALIDATION_SEED
+    )
 
 
 def final_robot_index(summary: dict[str, Any], final_d_end: np.ndarray) -> int:

@@ -94,14 +94,16 @@ def held_out_d_ends(
     starts: int = ROBUST_STARTS,
     degrees: float = ROBUST_DEGREES,
     threads: int | None = None,
+    seed: int = ROBUSTNESS_SEED,
 ) -> np.ndarray:
     """``(n, starts)``: each genome's dEnd (eq. 7) from each of the ``starts`` perturbed
     starts (:func:`start_angles`): the held-out starts, drawn from a seed no search
-    uses, so that no selection ever looked at them."""
+    uses, so that no selection ever looked at them (another ``seed``: another set of
+    such starts, as prefevo.run.final_choice's validation starts)."""
     from prefevo.robot.evaluate import evaluate
 
     genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
-    angles = start_angles(starts, degrees)
+    angles = start_angles(starts, degrees, seed)
     repeated = np.repeat(genomes, starts, axis=0)
     hips = np.tile(angles, (genomes.shape[0], 1))
     behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
