@@ -23,6 +23,10 @@ final mean from the same 20 held-out starts, so that they compare with the store
     python scripts/search_rows.py results/search-k4/fs.db \
         --against search-v2-half27-cmaes-k4-fs/fs \
         --probe handover results/probes/handover/seed-*.json
+
+``--first EXPERIMENT/ARM=N`` judges an arm by its first N replicates only: the arm as
+it stood when a section was measured against it (search.md's sections were measured
+against FS's first ten seeds, before its store held twenty).
 """
 
 from __future__ import annotations
@@ -185,8 +189,21 @@ def main() -> int:
         help="an arm of find_reference.py --record files: its name, then the files "
         "(repeatable; after the stores, since it takes every name up to the next option)",
     )
+    parser.add_argument(
+        "--first",
+        action="append",
+        default=[],
+        metavar="EXPERIMENT/ARM=N",
+        help="judge this arm by its first N replicates only (repeatable)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     args = parser.parse_args()
+    first: dict[str, int] = {}
+    for given in args.first:
+        arm, _, count = given.rpartition("=")
+        if not arm or not count.isdigit() or int(count) < 1:
+            parser.error(f"--first {given}: give EXPERIMENT/ARM=N with N a whole number >= 1")
+        first[arm] = int(count)
     probes: dict[str, list[Path]] = {}
     for name, *files in args.probe:
         if not files:
@@ -222,6 +239,11 @@ def main() -> int:
     if args.experiment and wanted:
         sys.stderr.write(f"search_rows: error: no experiment {', '.join(sorted(wanted))}\n")
         return 2
+    for arm, count in first.items():
+        if arm not in arms:
+            sys.stderr.write(f"search_rows: error: --first {arm}: no finished arm {arm} there\n")
+            return 2
+        arms[arm] = arms[arm][:count]  # by replicate (rows_of sorts them)
     if args.against is not None and args.against not in arms:
         sys.stderr.write(f"search_rows: error: no finished arm {args.against} there\n")
         return 2

@@ -578,6 +578,36 @@ def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
     assert "give the arm's name, then its record files" in refused.stderr
 
 
+def test_search_rows_judges_an_arm_by_its_first_replicates_when_asked(tmp_path):
+    """--first ARM=N: the arm as it stood at N seeds (its first N replicates), in the
+    arm's own row and as the baseline of the others; bad forms refused in one line."""
+    fs = "search-v2-half27-cmaes-k4-fs/fs"
+    whole, (store, _) = search_rows(tmp_path, ["search-k4/fs.db", "search-relay/relay.db"])
+    cut, _ = search_rows(
+        tmp_path, ["search-k4/fs.db", "search-relay/relay.db"], "--first", f"{fs}=3",
+        "--against", fs,
+    )  # fmt: skip
+    assert cut[fs]["n"] == 3 and cut[fs]["trials"] == whole[fs]["trials"][:3]
+    relay = "search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"
+    assert cut[relay]["trials"] == whole[relay]["trials"]  # the other arms whole
+    from prefevo.analysis.stats import compare
+
+    expected = compare(
+        "fs", [t["held_out_mean_d_end"] for t in whole[fs]["trials"][:3]],
+        "relay", [t["held_out_mean_d_end"] for t in whole[relay]["trials"]],
+    )  # fmt: skip
+    assert cut[relay]["against"]["p"] == expected.p
+    for bad, says in [
+        (f"{fs}=0", "whole number >= 1"),
+        (f"{fs}", "whole number >= 1"),
+        ("nothing/fs=3", "no finished arm nothing/fs there"),
+    ]:
+        refused = run("search_rows.py", store, "--first", bad)
+        assert refused.returncode == 2 and says in refused.stderr, bad
+        assert [line for line in refused.stderr.splitlines() if "error:" in line] == [
+            refused.stderr.splitlines()[-1]]  # argparse's usage, then the one line  # fmt: skip
+
+
 def test_cmaes_means_judges_each_cma_es_trials_mean_from_the_held_out_starts(tmp_path):
     """scripts/cmaes_means.py: slot 0 of each CMA-ES trial's snapshot (its mean) at
     the generations asked, from the 20 held-out starts; AFPO's trials are left out;
