@@ -521,6 +521,10 @@ def search_rows(tmp_path, stores, *args):
     return json.loads(done.stdout), copies
 
 
+#: search.md's sections on four fresh starts were measured against FS's first ten seeds
+FS_AS_MEASURED = ("--first", "search-v2-half27-cmaes-k4-fs/fs=10")
+
+
 def held_out_medians(table):
     """Each arm's held-out median, to the 2 decimals docs/measurements/search.md quotes."""
     return {key: round(entry["held_out_median"], 2) for key, entry in table.items()}
@@ -559,6 +563,7 @@ def test_search_rows_takes_probes_run_outside_the_trial_as_an_arm(tmp_path):
         records[-1].write_text(json.dumps({"seed": seed, "checks": [final], "final": final}))
     table, (store,) = search_rows(
         tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
+        *FS_AS_MEASURED,
         "--probe", "handover", records[2], records[0], records[1],
     )  # fmt: skip
     probe = table["probe/handover"]
@@ -660,6 +665,7 @@ def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
     later = [RESULTS / "probes" / "handover" / f"seed-{s}.json" for s in range(11, 15)]
     table, _ = search_rows(
         tmp_path, ["search-k4/fs.db"], "--against", "search-v2-half27-cmaes-k4-fs/fs",
+        *FS_AS_MEASURED,
         "--probe", "handover", *records, "--probe", "fourteen", *records, *later,
     )  # fmt: skip
     fourteen = table["probe/fourteen"]
@@ -778,6 +784,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
         ["search-k4/fs.db", *relay],
         "--against",
         "search-v2-half27-cmaes-k4-fs/fs",
+        *FS_AS_MEASURED,
     )
     # docs/measurements/search.md, "The relay"
     at_light = {key: [t["held_out_at_light"] for t in e["trials"]] for key, e in table.items()}
@@ -920,7 +927,8 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
     table, _ = search_rows(
         tmp_path, ["search-k4/fs.db", "search-relay/relay-criterion-at150.db",
                    "search-relay/relay-at150.db"],
-        "--against", "search-v2-half27-cmaes-k4-fs/fs", "--probe", "handover", *records,
+        "--against", "search-v2-half27-cmaes-k4-fs/fs", *FS_AS_MEASURED,
+        "--probe", "handover", *records,
     )  # fmt: skip
     fs = [t["held_out_mean_d_end"] for t in table["search-v2-half27-cmaes-k4-fs/fs"]["trials"]]
     probes = table["probe/handover"]["trials"]
