@@ -112,17 +112,28 @@ def _against(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     return f"{test['p']:.2g} ({side})"
 
 
+def _coverage(entry: dict[str, Any]) -> str:
+    """The cells a trial reaches (median) and, in brackets, any trial of the row; where
+    only the newer trials kept the measure, the median of theirs and how many."""
+    cells, union = entry["coverage_median"], entry["coverage_union"]
+    if cells is None:
+        return "-"
+    if union is not None:
+        return f"{cells:.0f} ({union})"
+    kept = sum(t.get("coverage") is not None for t in entry["trials"])
+    return f"{cells:.0f} (the {kept} newer trials)"
+
+
 def markdown_line(entry: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     """One row of the page's table."""
     runs = entry["evaluations_mean"]
-    cells, union = entry["coverage_median"], entry["coverage_union"]
     cpu = entry["cpu_seconds_median"]
     return (
         f"| {entry['group']} | {entry['method']} | {entry['n']} | {_median_range(entry)} "
         f"| {entry['robust']} | {_against(entry, rows)} "
         f"| {entry['exact_start_median']:.2f} m "
         f"| {'-' if runs is None else f'{runs:,.0f}'} "
-        f"| {'-' if cells is None else f'{cells:.0f} ({union})'} "
+        f"| {_coverage(entry)} "
         f"| {'-' if cpu is None else f'{cpu:.0f} s'} | `{entry['arm']}` |"
     )
 

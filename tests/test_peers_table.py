@@ -5,11 +5,15 @@ rows are tied to theirs in tests/test_scripts.py)."""
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
+import sqlite3
 from pathlib import Path
 
-from test_scripts import RESULTS, run
+import pytest
+
+from test_scripts import RESULTS, SCRIPTS, run
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "measurements" / "peers.md"
 
@@ -53,11 +57,48 @@ def test_the_peers_table_is_what_the_stores_give(tmp_path):
         assert "| " + " | ".join(cells) + " |" == printed[arm], arm
 
 
+def test_a_row_whose_older_trials_lack_the_coverage_says_whose_it_is(monkeypatch):
+    """A row whose store predates the coverage measure for some trials (FS on v2-half27):
+    the median of the trials that kept it, and how many, never a union of some."""
+    import importlib
+
+    monkeypatch.syspath_prepend(str(SCRIPTS))  # the script imports search_rows beside it
+    _coverage = importlib.import_module("peers_table")._coverage
+
+    trials = [{"coverage": None}, {"coverage": [1, 2]}, {"coverage": [2, 3, 4]}]
+    entry = {"coverage_median": 2.5, "coverage_union": None, "trials": trials}
+    assert _coverage(entry) == "2 (the 2 newer trials)"  # f"{2.5:.0f}": round half even
+    assert _coverage({**entry, "coverage_union": 4}) == "2 (4)"
+    assert _coverage({**entry, "coverage_median": None}) == "-"
+
+
+def under_the_engine_of(store: Path) -> dict[str, str]:
+    """The environment that runs a script under the numpy SIMD level the store's trials
+    were made at (numpy can switch levels off, never on: tests/engines.py), so that a
+    re-run of its robots is the store's bit for bit on a processor above that level."""
+    from engines import SIMD_OFF
+    from prefevo.engine import numpy_simd
+
+    with sqlite3.connect(store) as db:
+        (engine_json,) = db.execute("SELECT engine_json FROM trials LIMIT 1").fetchone()
+    level, here = json.loads(engine_json)["simd"], numpy_simd()
+    if level not in SIMD_OFF or here not in SIMD_OFF or here < level:
+        pytest.skip(f"{store.name} was made at numpy SIMD {level}; this processor runs {here}")
+    env = {**os.environ}
+    env.pop("NPY_DISABLE_CPU_FEATURES", None)
+    if SIMD_OFF[level]:
+        env["NPY_DISABLE_CPU_FEATURES"] = SIMD_OFF[level]
+    return env
+
+
 def test_final_choice_runs_every_member_of_the_final_population(tmp_path):
     """scripts/final_choice.py on a committed compact store: the chosen robot is the
-    table's (the same held-out mean dEnd), the perfect choice no farther than it."""
+    table's (the same held-out mean dEnd, run under the store's engine), the perfect
+    choice no farther than it."""
     store = RESULTS / "peers" / "v2-cma-mae.db"
-    done = run("final_choice.py", store, "--first", "1", "--json", "--validate", "3")
+    env = under_the_engine_of(store)
+    arguments = [store, "--first", "1", "--json", "--validate", "3"]
+    done = run("final_choice.py", *arguments, env=env)
     assert done.returncode == 0, done.stderr
     (entry,) = json.loads(done.stdout).values()
     table = run("peers_table.py", store, "--json")

@@ -26,9 +26,12 @@ def full_store(tmp_path_factory):
     return path
 
 
-def run(name, *args):
+def run(name, *args, env=None):
     return subprocess.run(
-        [sys.executable, str(SCRIPTS / name), *map(str, args)], capture_output=True, text=True
+        [sys.executable, str(SCRIPTS / name), *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
     )
 
 
