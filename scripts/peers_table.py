@@ -45,6 +45,7 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("v2", "MAP-Elites", "peers-v2-map-elites/fs"),
     ("v2", "CMA-MAE", "peers-v2-cma-mae/fs"),
     ("v2", "novelty search with local competition", "peers-v2-local-competition/fs"),
+    ("v2", "fitness alone (FS), 4x the runs", "peers-v2-fs-4x/fs"),
     ("v2", "novelty search, 4x the runs", "peers-v2-novelty-4x/fs"),
     ("v2", "CMA-MAE, 4x the runs", "peers-v2-cma-mae-4x/fs"),
     (
