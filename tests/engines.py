@@ -35,16 +35,12 @@ import time
 import xml.etree.ElementTree as ElementTree
 from pathlib import Path
 
+from prefevo.engine import SIMD_OFF  # what switches numpy down to each level
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "tests" / "data"
 SELECTION = "engine_bound or bit_exact"
 
-#: What ``NPY_DISABLE_CPU_FEATURES`` switches off to leave numpy at each x86-64 level.
-SIMD_OFF = {
-    "X86_V4": "",
-    "X86_V3": "X86_V4 AVX512_ICL AVX512_SPR",
-    "X86_V2": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
-}
 #: OpenBLAS kernels that the machines here run (AVX2 Intel, AVX2 AMD, AVX-512, AVX).
 KERNELS = ("Haswell", "Zen", "SkylakeX", "Sandybridge")
 

@@ -3,7 +3,10 @@ or an extension under another engine is refused in one line unless asked for, an
 readers say which engine made the results."""
 
 import json
+import os
 import sqlite3
+import subprocess
+import sys
 
 import pytest
 
@@ -21,9 +24,12 @@ from prefevo.engine import (
     DECIDING,
     NOT_RECORDED,
     SHOWN_ONLY,
+    SIMD_OFF,
     current_engine,
+    emulating,
     engine_differences,
     engine_line,
+    mismatch_message,
 )
 from prefevo.run.driver import run_experiment
 from prefevo.run.experiment import experiment_from_dict
@@ -138,6 +144,38 @@ def test_extending_an_experiment_under_another_engine_is_refused(tmp_path):
         rows = store.trials("ext")
         assert [r.status for r in rows] == ["done", "done"]
         assert store.engine_of(rows[1].id) == current_engine()
+
+
+def test_a_refusal_for_a_lower_simd_level_names_the_setting_that_reaches_it():
+    """A store made at a lower numpy SIMD level than this processor's is one setting
+    away, and the refusal names it; a higher level, or another version as well, is not
+    (the environment that made it is the way on)."""
+    here = current_engine()
+    lower = {**here, "simd": "X86_V3"}
+    on_v4 = {**here, "simd": "X86_V4"}
+    setting = 'NPY_DISABLE_CPU_FEATURES="X86_V4 AVX512_ICL AVX512_SPR"'
+    assert emulating(lower, on_v4) == setting
+    assert setting in mismatch_message("trial 1", lower, on_v4)
+    assert "environment that made it" not in mismatch_message("trial 1", lower, on_v4)
+    assert emulating(on_v4, lower) == ""  # numpy switches levels off, never on
+    assert "environment that made it" in mismatch_message("trial 1", on_v4, lower)
+    other_mujoco = {**lower, "mujoco": OLD_MUJOCO}
+    assert "environment that made it" in mismatch_message("trial 1", other_mujoco, on_v4)
+
+
+def test_the_named_setting_holds_numpy_at_the_level_it_names():
+    """The setting a refusal names, run: numpy reports the lower level (on this
+    processor, one level below its own)."""
+    level = current_engine()["simd"]
+    below = [name for name in SIMD_OFF if name < level]
+    if level not in SIMD_OFF or not below:
+        pytest.skip(f"numpy SIMD {level}: no x86-64 level below it to switch down to")
+    recorded = {"simd": max(below)}
+    name, _, value = emulating(recorded, {"simd": level}).partition("=")
+    env = {**os.environ, name: value.strip('"')}
+    probe = "from prefevo.engine import numpy_simd; print(numpy_simd())"
+    done = subprocess.run([sys.executable, "-c", probe], env=env, capture_output=True, text=True)
+    assert done.stdout.strip() == max(below), done.stderr
 
 
 def test_a_store_from_before_the_record_says_so_and_is_migrated(tmp_path, capsys):

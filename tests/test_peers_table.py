@@ -74,20 +74,19 @@ def test_a_row_whose_older_trials_lack_the_coverage_says_whose_it_is(monkeypatch
 
 def under_the_engine_of(store: Path) -> dict[str, str]:
     """The environment that runs a script under the numpy SIMD level the store's trials
-    were made at (numpy can switch levels off, never on: tests/engines.py), so that a
-    re-run of its robots is the store's bit for bit on a processor above that level."""
-    from engines import SIMD_OFF
-    from prefevo.engine import numpy_simd
+    were made at (numpy can switch levels off, never on), so that a re-run of its robots
+    is the store's bit for bit on a processor at that level or above."""
+    from prefevo.engine import SIMD_OFF, current_engine, emulating
 
     with sqlite3.connect(store) as db:
         (engine_json,) = db.execute("SELECT engine_json FROM trials LIMIT 1").fetchone()
-    level, here = json.loads(engine_json)["simd"], numpy_simd()
-    if level not in SIMD_OFF or here not in SIMD_OFF or here < level:
-        pytest.skip(f"{store.name} was made at numpy SIMD {level}; this processor runs {here}")
+    recorded, here = json.loads(engine_json), current_engine()
     env = {**os.environ}
-    env.pop("NPY_DISABLE_CPU_FEATURES", None)
-    if SIMD_OFF[level]:
-        env["NPY_DISABLE_CPU_FEATURES"] = SIMD_OFF[level]
+    if recorded["simd"] == here["simd"]:
+        return env
+    if not emulating(recorded, here):
+        pytest.skip(f"{store.name} was made at numpy SIMD {recorded['simd']}: not this processor's")
+    env["NPY_DISABLE_CPU_FEATURES"] = SIMD_OFF[recorded["simd"]]
     return env
 
 

@@ -104,6 +104,25 @@ def current_engine() -> dict[str, str]:
     return engine
 
 
+#: What ``NPY_DISABLE_CPU_FEATURES`` switches off to hold numpy at each x86-64 level, on a
+#: processor at that level or above (numpy can switch levels off, never on).
+SIMD_OFF = {
+    "X86_V4": "",
+    "X86_V3": "X86_V4 AVX512_ICL AVX512_SPR",
+    "X86_V2": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR",
+}
+
+
+def emulating(recorded: Mapping[str, str | None], current: Mapping[str, str | None]) -> str:
+    """The setting that makes this processor run numpy at the ``recorded`` engine's SIMD
+    level, where that level is below this one (``NPY_DISABLE_CPU_FEATURES="..."``), else
+    the empty string: the one way on from a mismatch that keeps the bits."""
+    then, now = recorded.get("simd"), current.get("simd")
+    if then in SIMD_OFF and now in SIMD_OFF and then < now:
+        return f'NPY_DISABLE_CPU_FEATURES="{SIMD_OFF[then]}"'
+    return ""
+
+
 def numpy_simd() -> str:
     """The SIMD level numpy dispatches its loops to on this processor: the highest
     x86-64 level (``X86_V3``: AVX2 and FMA; ``X86_V4``: AVX-512) or, elsewhere, the
@@ -222,10 +241,17 @@ def mismatch_message(
     learning: bool = True,
 ) -> str:
     """The one line that refuses a resume: both engines, and the way on."""
-    changes = "; ".join(engine_differences(recorded, current, learning=learning))
+    differences = engine_differences(recorded, current, learning=learning)
+    setting = emulating(recorded, current)
+    only_simd = setting and all(d.startswith(ENGINE_LABELS["simd"]) for d in differences)
+    way_on = (
+        f"Run it with {setting} set, which holds this processor's numpy at the level that made it"
+        if only_simd
+        else "Run it in the environment that made it (make test installs the lock)"
+    )
     return (
         f"{what} was made under {engine_line(recorded)}, and this environment runs "
-        f"another engine ({changes}): its bits would not continue the same search. "
-        "Run it in the environment that made it (make test installs the lock), or pass "
-        "--allow-engine-change to go on anyway (the change is recorded in the store)"
+        f"another engine ({'; '.join(differences)}): its bits would not continue the same "
+        f"search. {way_on}, or pass --allow-engine-change to go on anyway (the change is "
+        "recorded in the store)"
     )
