@@ -6,7 +6,8 @@ robot gets by walking straight is against the barrier (the paper's Fig. 1), whic
 is what makes the task a benchmark for preference learning.
 
 - Observation ``(10,)`` float64 in [0, 1]: the controller's inputs, exactly as the
-  evolved controllers see them (touch x4, photosensors s1..s5, compass).
+  evolved controllers see them (touch x4, photosensors s1..s5, compass); in a world
+  whose robot has a clock or rangefinders, their inputs follow (``(10 + 2 + r,)``).
 - Action ``(4,)`` in [-1, 1]: what the controller's tanh outputs are, one per leg
   (front left, front right, back right, back left); each sets its servo's target to
   ``action * 45 deg`` (the world's motor range). Values outside are clipped.
@@ -42,7 +43,6 @@ from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.episodes import Episodes
 from prefevo.robot.parameters import DEFAULT_ROBOT, RobotParameters
-from prefevo.robot.readout import CLOCK_COLUMNS
 from prefevo.world import DEFAULT_WORLD, World, world_named
 
 RENDER_SIZE = 480
@@ -58,9 +58,11 @@ def resolve_world(world: str | World) -> World:
 
 def observation_space(robot: RobotParameters = DEFAULT_ROBOT) -> spaces.Box:
     """The controller's 10 inputs: binary touch, photosensors in (0, 1], compass in
-    [0, 1); and a clock's two, in +/- its amplitude, where the robot has one."""
+    [0, 1); a clock's two, in +/- its amplitude, where the robot has one; then its
+    rangefinders, in [0, 1]."""
     low, high = np.zeros(robot.n_inputs), np.ones(robot.n_inputs)
-    low[CLOCK_COLUMNS], high[CLOCK_COLUMNS] = -robot.clock_amplitude, robot.clock_amplitude
+    clock = robot.clock_columns
+    low[clock], high[clock] = -robot.clock_amplitude, robot.clock_amplitude
     return spaces.Box(low=low, high=high, dtype=np.float64)
 
 

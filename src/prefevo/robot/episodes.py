@@ -28,7 +28,7 @@ from prefevo.robot.measures import (
     photo_deviation,
 )
 from prefevo.robot.model import DEFAULT_ROBOT, RobotParameters, build_model
-from prefevo.robot.readout import CLOCK_COLUMNS, InputRow, Readout
+from prefevo.robot.readout import InputRow, Readout
 from prefevo.task import Task
 
 
@@ -67,9 +67,9 @@ class Episodes:
         self._motor_range = np.radians(robot.motor_range_deg)
         self._commands = np.empty((n, N_MOTORS))
         self.inputs = np.empty((n, robot.n_inputs))
-        """The controller's inputs after the last call, ``(n, 10)`` (``(n, 12)`` with a
-        clock; overwritten by the next)."""
-        self._row = InputRow.of(self.inputs)
+        """The controller's inputs after the last call, ``(n, robot.n_inputs)``: the
+        paper's 10, a clock's two, the rangefinders (overwritten by the next)."""
+        self._row = InputRow.of(self.inputs, robot)
         self.steps_done = 0
         """Control steps taken since the last reset."""
         self.photo_error = np.zeros(n)
@@ -105,7 +105,7 @@ class Episodes:
             self.batch.forward()
         self._readout.read_into(self._row)
         if self.robot.has_clock:
-            self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(0)
+            self.inputs[:, self.robot.clock_columns] = self.robot.clock(0)
         self.steps_done = 0
         self.photo_error = np.zeros(self.n)
         self.position_half = self.d_edge = None
@@ -127,7 +127,7 @@ class Episodes:
         self.batch.step(nstep=self.robot.substeps)
         self._readout.read_into(self._row)
         if self.robot.has_clock:
-            self.inputs[:, CLOCK_COLUMNS] = self.robot.clock(self.steps_done + 1)
+            self.inputs[:, self.robot.clock_columns] = self.robot.clock(self.steps_done + 1)
         # eq. 1: adding each step's term in turn is the order evaluate's sum runs in
         deviation = photo_deviation(self._row.photo, self._target_photo)
         self.steps_done += 1

@@ -38,7 +38,6 @@ from prefevo.robot.parameters import (
     RobotParameters,
 )
 from prefevo.robot.readout import (
-    CLOCK_COLUMNS,
     FEATURE_COLUMNS,
     LEG_FACINGS,
     PHOTO_COLUMNS,
@@ -333,7 +332,8 @@ def _kernel_loop(
 
     assert kernel is not None
     n = weights.shape[0]
-    params = np.zeros(k.N_PARAMS)
+    n_rays, n_boxes = readout.n_rays, readout.obstacle_slabs.shape[0]
+    params = np.zeros(k.params_size(n_rays, n_boxes))
     params[k.P_LIGHT_X], params[k.P_LIGHT_Y] = readout.light
     params[k.P_FALLOFF_SQ] = readout.light_falloff * readout.light_falloff
     params[k.P_TURN] = 2.0 * np.pi
@@ -346,6 +346,13 @@ def _kernel_loop(
     ids[k.I_TORSO] = readout.torso
     ids[k.I_TOUCH] = readout.touch_sensors.start
     ids[k.I_DIRECTIONAL] = robot.photo_directional
+    ids[k.I_CLOCKED] = robot.has_clock
+    ids[k.I_RAYS], ids[k.I_BOXES] = n_rays, n_boxes
+    if n_rays:
+        params[k.P_RAY_REACH], params[k.P_RAY_HEIGHT] = readout.ray_reach, readout.ray_height
+        rays = np.column_stack([readout.ray_directions, readout.ray_to_side])
+        params[k.P_RAYS : k.P_RAYS + 3 * n_rays] = rays.ravel()
+        params[k.P_RAYS + 3 * n_rays :] = readout.obstacle_slabs.ravel()
     loops = kernel.new_loops()
     weights = np.ascontiguousarray(weights)
     inputs = np.empty((n, robot.n_inputs))
@@ -401,7 +408,7 @@ def _numpy_loop(
     # for the last _WINDOW steps, and every buffer exists before the loop: a step
     # then allocates nothing, and eq. 1's sum is folded in once per window.
     history = np.empty((_WINDOW, n, robot.n_inputs))
-    rows = [InputRow.of(history[k]) for k in range(_WINDOW)]
+    rows = [InputRow.of(history[k], robot) for k in range(_WINDOW)]
     action = np.empty((n, N_MOTORS))
     products = np.empty((n, N_MOTORS, robot.n_inputs))
     clocked = robot.has_clock
@@ -412,7 +419,7 @@ def _numpy_loop(
     row = rows[0]
     readout.read_into(row)
     if clocked:
-        row.inputs[:, CLOCK_COLUMNS] = robot.clock(0)
+        row.inputs[:, robot.clock_columns] = robot.clock(0)
     max_y = readout.torso_y.copy()
     poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
@@ -426,7 +433,7 @@ def _numpy_loop(
         row = rows[slot]
         readout.read_into(row)
         if clocked:
-            row.inputs[:, CLOCK_COLUMNS] = robot.clock(step)
+            row.inputs[:, robot.clock_columns] = robot.clock(step)
         np.maximum(max_y, readout.torso_y, out=max_y)
         if step == first_summed - 1:
             unsummed = slot + 1  # the steps so far are not in eq. 1 (Task.fitness_steps)

@@ -50,9 +50,13 @@ P_LIGHT_X, P_LIGHT_Y, P_FALLOFF_SQ, P_TURN, P_MOTOR_RANGE, P_TOUCH_THRESHOLD = r
 P_TARGET_PHOTO = 6  # s^(r) of eq. 1, five values
 P_CORNERS = 11  # the legs' photosensor facings (PHOTO_LEG_FACINGS), four (x, y) pairs
 P_CLOCK_SIN, P_CLOCK_COS = 19, 20  # a clock's inputs at this step (RobotParameters.clock)
-N_PARAMS = P_CLOCK_COS + 1
-I_PHOTO_BODY, I_TORSO, I_TOUCH, I_DIRECTIONAL = range(4)
-N_IDS = 4
+P_RAY_REACH, P_RAY_HEIGHT = 21, 22  # the rangefinders' range and height (RobotParameters)
+P_RAYS = 23  # then each ray's (x, y) direction in the torso frame and its distance to
+# the torso's side, three values a ray, then each obstacle's five (sensors.obstacle_slabs)
+N_PARAMS = P_RAYS
+"""The parameters of a robot without rangefinders (:func:`params_size` with them)."""
+I_PHOTO_BODY, I_TORSO, I_TOUCH, I_DIRECTIONAL, I_CLOCKED, I_RAYS, I_BOXES = range(7)
+N_IDS = 7
 _LOOP_SLOTS = 11  # tanh's and arctan2's function and data pointers, then a call's arguments
 
 
@@ -188,6 +192,21 @@ if HAVE_NUMBA:
             loops[function], base + 32, base + 56, base + 64, loops[function + 1]
         )
 
+    @numba.njit(nogil=True, cache=True, inline="always", error_model="numpy")
+    def _slab(origin, direction, low, high):
+        """sensors._slab for one ray: where it enters and leaves ``low .. high``."""
+        first = (low - origin) / direction
+        second = (high - origin) / direction
+        if first < second:
+            enter, leave = first, second
+        else:
+            enter, leave = second, first
+        if direction == 0.0:  # along the slab: inside it everywhere or nowhere
+            inside = low <= origin and origin <= high
+            enter = -math.inf if inside else math.inf
+            leave = math.inf if inside else -math.inf
+        return enter, leave
+
     _READ = types.Array(types.float64, 3, "C", readonly=True)
     _SIGNATURE = types.void(
         _READ,  # xpos
@@ -211,7 +230,8 @@ if HAVE_NUMBA:
         accumulate,
     ):  # fmt: skip
         """Read every robot's sensors into ``inputs`` ``(n, 10)`` (``(n, 12)`` with a
-        clock, whose two values are this step's ``params[P_CLOCK_SIN:]``), add eq. 1's step to
+        clock, whose two values are this step's ``params[P_CLOCK_SIN:]``, and one more
+        column a rangefinder, ``ids[I_RAYS]`` of them), add eq. 1's step to
         ``error`` if ``accumulate``, raise ``max_y``, and write the motor targets for
         the next step into ``ctrl``. ``work`` holds ``11 n`` doubles of scratch.
 
@@ -273,8 +293,12 @@ if HAVE_NUMBA:
             loops, 2, address + 8 * heading_y, address + 8 * heading_x, address + 8 * heading, n
         )
         turn = params[P_TURN]
-        clocked = weights.shape[2] > 10
+        clocked = ids[I_CLOCKED] != 0
         clock_sin, clock_cos = params[P_CLOCK_SIN], params[P_CLOCK_COS]
+        n_rays, n_boxes = ids[I_RAYS], ids[I_BOXES]
+        first_ray = 12 if clocked else 10
+        reach, height = params[P_RAY_REACH], params[P_RAY_HEIGHT]
+        boxes = P_RAYS + 3 * n_rays
         for i in range(n):
             value = work[heading + i] / turn  # sensors.compass: in [-0.5, 0.5]
             if value < 0.0:  # np.remainder(value, 1.0)
@@ -292,11 +316,53 @@ if HAVE_NUMBA:
                     total = work[weighted + 4 * i + m] + weights[i, m, 10] * clock_sin
                     total = total + weights[i, m, 11] * clock_cos
                     work[weighted + 4 * i + m] = total
+            if n_rays > 0:  # sensors.rangefinders, each ray's input after the clock's
+                r00, r01 = xmat[i, torso, 0], xmat[i, torso, 1]
+                r10, r11 = xmat[i, torso, 3], xmat[i, torso, 4]
+                origin_x, origin_y = xpos[i, torso, 0], xpos[i, torso, 1]
+                ray_z = xpos[i, torso, 2] + height
+                below = ray_z >= 0.0
+                for r in range(n_rays):
+                    local_x, local_y = params[P_RAYS + 3 * r], params[P_RAYS + 3 * r + 1]
+                    world_x = r00 * local_x + r01 * local_y
+                    world_y = r10 * local_x + r11 * local_y
+                    length = math.sqrt(world_x * world_x + world_y * world_y)
+                    has_length = length > 0.0
+                    direction_x, direction_y = world_x / length, world_y / length
+                    nearest = math.inf
+                    for b in range(n_boxes):
+                        base = boxes + 5 * b
+                        enter_x, leave_x = _slab(
+                            origin_x, direction_x, params[base], params[base + 1]
+                        )
+                        enter_y, leave_y = _slab(
+                            origin_y, direction_y, params[base + 2], params[base + 3]
+                        )
+                        enter = enter_x if enter_x > enter_y else enter_y
+                        leave = leave_x if leave_x < leave_y else leave_y
+                        below_top = ray_z < params[base + 4] and below
+                        seen = leave >= enter and leave >= 0.0 and below_top and has_length
+                        hit = enter if enter > 0.0 else 0.0
+                        if seen and hit < nearest:
+                            nearest = hit
+                    gap = nearest - params[P_RAYS + 3 * r + 2]
+                    gap = 0.0 if gap < 0.0 else gap
+                    value = 1.0 - gap / reach
+                    value = 0.0 if value < 0.0 else value
+                    inputs[i, first_ray + r] = value
+                    for m in range(4):
+                        total = work[weighted + 4 * i + m] + weights[i, m, first_ray + r] * value
+                        work[weighted + 4 * i + m] = total
         _unary(loops, 0, address + 8 * weighted, address + 8 * action, 4 * n)  # np.tanh
         motor_range = params[P_MOTOR_RANGE]
         for i in range(n):
             for m in range(4):
                 ctrl[i, m] = work[action + 4 * i + m] * motor_range
+
+
+def params_size(n_rays: int, n_boxes: int) -> int:
+    """The parameters of a robot with ``n_rays`` rangefinders among ``n_boxes`` obstacles."""
+    return P_RAYS + 3 * n_rays + 5 * n_boxes
 
 
 def work_size(n: int) -> int:

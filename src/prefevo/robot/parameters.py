@@ -10,7 +10,15 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, SerializerFunctionWrapHandler, model_serializer
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    SerializerFunctionWrapHandler,
+    field_validator,
+    model_serializer,
+    model_validator,
+)
 
 #: Leg order used everywhere (touch sensors, photosensors 2-5, motors).
 LEG_NAMES = ("front_left", "front_right", "back_right", "back_left")
@@ -26,6 +34,8 @@ PAPER_INPUTS = 10
 #: Inputs a clock adds (RobotParameters.clock_hz): sin and cos of its phase.
 CLOCK_INPUTS = 2
 MOTORS = 4
+#: The most rangefinders a robot may carry (RobotParameters.rangefinder_angles_deg).
+MAX_RANGEFINDERS = 16
 
 
 _Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -93,6 +103,46 @@ class RobotParameters(BaseModel):
     the paper's network of 10 inputs."""
     clock_amplitude: Annotated[float, Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
     """The clock inputs' amplitude (with clock_hz > 0)."""
+    rangefinder_angles_deg: tuple[Annotated[float, Field(allow_inf_nan=False)], ...] = ()
+    """Rangefinders, a departure from the paper's robot (which senses touch, the light
+    and the compass, and so cannot sense the barrier): one ray a listed angle, in
+    degrees counter-clockwise from the torso's forward axis in its horizontal plane
+    (-180 .. 180; 25 is ahead and to the left). Each is one more controller input,
+    after the compass (and a clock's two), so the genome grows by four weights a ray.
+    A ray reads the obstacles only (:func:`prefevo.robot.sensors.rangefinders`): 0
+    where none is within :attr:`rangefinder_range` of the torso's side, 1 at contact.
+    Empty (the default) is the paper's robot."""
+    rangefinder_range: Annotated[float, Field(gt=0, le=50, allow_inf_nan=False)] = 2.5
+    """Metres, from the torso's side along the ray, beyond which a rangefinder reads 0."""
+    rangefinder_height: Annotated[float, Field(allow_inf_nan=False)] = 0.0
+    """Where the rays start above the torso's centre, metres (within its half height):
+    an obstacle whose top is below the rays is not seen."""
+
+    @field_validator("rangefinder_angles_deg")
+    @classmethod
+    def _distinct_angles(cls, angles: tuple[float, ...]) -> tuple[float, ...]:
+        if len(angles) > MAX_RANGEFINDERS:
+            raise ValueError(f"at most {MAX_RANGEFINDERS} rangefinders, got {len(angles)}")
+        outside = [a for a in angles if not -180.0 <= a <= 180.0]
+        if outside:
+            raise ValueError(f"angles must be within -180 .. 180 degrees, got {outside}")
+        seen: dict[float, float] = {}
+        for angle in angles:
+            direction = angle % 360.0  # -180 and 180 are one direction
+            if direction in seen:
+                raise ValueError(f"two rays at one angle: {seen[direction]!r} and {angle!r}")
+            seen[direction] = angle
+        return angles
+
+    @model_validator(mode="after")
+    def _rays_within_the_torso(self) -> RobotParameters:
+        half_height = self.torso_half[2]
+        if not -half_height <= self.rangefinder_height <= half_height:
+            raise ValueError(
+                f"rangefinder_height must be within the torso, -{half_height!r} .. "
+                f"{half_height!r} m of its centre, got {self.rangefinder_height!r}"
+            )
+        return self
 
     @model_serializer(mode="wrap")
     def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
@@ -105,6 +155,9 @@ class RobotParameters(BaseModel):
             data.pop("clock_amplitude", None)
         if isinstance(data, dict) and self.motor_timeconst == 0:
             data.pop("motor_timeconst", None)  # the same for the motors' lag
+        if isinstance(data, dict) and not self.rangefinder_angles_deg:
+            for key in ("rangefinder_angles_deg", "rangefinder_range", "rangefinder_height"):
+                data.pop(key, None)  # and for the rangefinders
         return data
 
     @property
@@ -113,9 +166,27 @@ class RobotParameters(BaseModel):
         return self.clock_hz > 0
 
     @property
+    def n_rangefinders(self) -> int:
+        """The rays the robot senses obstacles by (0: the paper's robot)."""
+        return len(self.rangefinder_angles_deg)
+
+    @property
+    def clock_columns(self) -> slice:
+        """The clock's inputs among the controller's (empty without one)."""
+        return slice(PAPER_INPUTS, PAPER_INPUTS + (CLOCK_INPUTS if self.has_clock else 0))
+
+    @property
+    def rangefinder_columns(self) -> slice:
+        """The rangefinders' inputs among the controller's: after the compass and a
+        clock's two (empty without rays)."""
+        start = self.clock_columns.stop
+        return slice(start, start + self.n_rangefinders)
+
+    @property
     def n_inputs(self) -> int:
-        """The controller's inputs: 10, the paper's, or 12 with a clock."""
-        return PAPER_INPUTS + (CLOCK_INPUTS if self.has_clock else 0)
+        """The controller's inputs: 10, the paper's; 2 more with a clock; one more a
+        rangefinder."""
+        return self.rangefinder_columns.stop
 
     @property
     def n_weights(self) -> int:

@@ -67,6 +67,17 @@ class Readout:
         self.forward = xmat[:, torso, 1:5:3]
         self.rotation = rotation_xy(xmat[:, torso, :])
         self.contact_force = self.sensordata[:, touch]
+        # rangefinders (RobotParameters.rangefinder_angles_deg): their rays in the torso
+        # frame and the obstacles they see, fixed for the batch
+        self.torso_xyz = xpos[:, torso, :]
+        self.n_rays = robot.n_rangefinders
+        self.ray_directions, self.ray_to_side = sensors.rangefinder_geometry(
+            robot.rangefinder_angles_deg, (robot.torso_half[0], robot.torso_half[1])
+        )
+        self.obstacle_slabs = sensors.obstacle_slabs(
+            [(*box.x_range, *box.y_range, 2.0 * box.half_size[2]) for box in task.obstacles]
+        )
+        self.ray_reach, self.ray_height = robot.rangefinder_range, robot.rangefinder_height
         n = batch.nsim
         self._photo_scratch = np.empty(self.photo_xy.shape)
         self._compass_scratch = np.empty(n)
@@ -87,6 +98,17 @@ class Readout:
     def touch(self) -> np.ndarray:
         return sensors.touch(self.contact_force)
 
+    def ranges(self) -> np.ndarray:
+        return sensors.rangefinders(
+            self.torso_xyz,
+            self.rotation,
+            self.ray_directions,
+            self.ray_to_side,
+            self.obstacle_slabs,
+            self.ray_reach,
+            self.ray_height,
+        )
+
     def read_into(self, row: InputRow) -> None:
         """Write every sensor into a controller-input row (the methods' values)."""
         sensors.touch(self.contact_force, out=row.touch)
@@ -106,6 +128,8 @@ class Readout:
             )
             np.multiply(row.photo, gain, out=row.photo)
         sensors.compass(self.forward, out=row.compass, scratch=self._compass_scratch)
+        if self.n_rays:
+            np.copyto(row.ranges, self.ranges())
 
     def pose(self) -> np.ndarray:
         assert self.xquat is not None, "made with poses=True"
@@ -151,21 +175,24 @@ def _consecutive(ids: list[int]) -> slice:
 
 
 class InputRow(NamedTuple):
-    """One step's controller inputs ``(n, 10)`` (``(n, 12)`` with a clock, whose
-    columns the step loop writes) and views of their sensor columns."""
+    """One step's controller inputs ``(n, RobotParameters.n_inputs)`` and views of their
+    sensor columns: the paper's 10, then a clock's two (which the step loop writes),
+    then the rangefinders (``ranges``, empty without them)."""
 
     inputs: np.ndarray
     touch: np.ndarray
     photo: np.ndarray
     compass: np.ndarray
+    ranges: np.ndarray
 
     @classmethod
-    def of(cls, inputs: np.ndarray) -> InputRow:
+    def of(cls, inputs: np.ndarray, robot: RobotParameters = DEFAULT_ROBOT) -> InputRow:
         return cls(
             inputs,
             inputs[:, : PHOTO_COLUMNS.start],
             inputs[:, PHOTO_COLUMNS],
             inputs[:, COMPASS_COLUMN],
+            inputs[:, robot.rangefinder_columns],
         )
 
 
@@ -180,11 +207,13 @@ CLOCK_COLUMNS = slice(COMPASS_COLUMN + 1, COMPASS_COLUMN + 3)
 
 @dataclass(frozen=True)
 class Readings:
-    """Sensor values of ``n`` robots: touch ``(n, 4)``, photo ``(n, 5)``, compass ``(n,)``."""
+    """Sensor values of ``n`` robots: touch ``(n, 4)``, photo ``(n, 5)``, compass ``(n,)``
+    and rangefinders ``(n, r)`` (``r = 0`` for the paper's robot)."""
 
     touch: np.ndarray
     photo: np.ndarray
     compass: np.ndarray
+    ranges: np.ndarray
 
 
 def sense_at(
@@ -218,4 +247,9 @@ def sense_at(
     if settle_steps:
         batch.step(nstep=settle_steps)
         batch.forward()
-    return Readings(touch=readout.touch(), photo=readout.photo(), compass=readout.compass())
+    return Readings(
+        touch=readout.touch(),
+        photo=readout.photo(),
+        compass=readout.compass(),
+        ranges=readout.ranges(),
+    )

@@ -8,6 +8,8 @@ the other robots in the batch (bit-identical results whatever the batch size).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 N_TOUCH = 4
@@ -144,3 +146,103 @@ def compass(
     np.less(value, 1.0, out=below_one, casting="unsafe")
     np.multiply(value, below_one, out=value)
     return value
+
+
+def rangefinder_geometry(
+    angles_deg: tuple[float, ...], torso_half_xy: tuple[float, float]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rays of rangefinders at ``angles_deg`` (counter-clockwise from the torso's
+    forward axis): their directions in the torso frame ``(r, 2)`` (x right, y forward,
+    unit length), and each ray's distance from the torso's centre to its side
+    ``(r,)``, which a reading counts from, so that a robot touching an obstacle reads 1.
+    Computed once, in Python's ``math``, for both step loops."""
+    half_x, half_y = torso_half_xy
+    directions = np.empty((len(angles_deg), 2))
+    to_side = np.empty(len(angles_deg))
+    for k, angle in enumerate(angles_deg):
+        radians = math.radians(angle)
+        local_x, local_y = -math.sin(radians), math.cos(radians)
+        directions[k] = (local_x, local_y)
+        across = half_x / abs(local_x) if local_x != 0.0 else math.inf
+        along = half_y / abs(local_y) if local_y != 0.0 else math.inf
+        to_side[k] = min(across, along)
+    return directions, to_side
+
+
+def obstacle_slabs(boxes: list[tuple[float, float, float, float, float]]) -> np.ndarray:
+    """Obstacles as rangefinders see them, ``(b, 5)`` rows of x low, x high, y low, y
+    high and top (each box rests on the floor)."""
+    return np.array(boxes, dtype=np.float64).reshape(-1, 5)
+
+
+def _slab(
+    origin: np.ndarray, direction: np.ndarray, low: float, high: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Where a ray enters and leaves the slab ``low .. high`` of one axis, in its own
+    length: the scalar branches of the compiled step as numpy ``where``s. A ray along
+    the slab is inside it everywhere or nowhere."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        first = np.divide(np.subtract(low, origin), direction)
+        second = np.divide(np.subtract(high, origin), direction)
+    ascending = first < second
+    enter = np.where(ascending, first, second)
+    leave = np.where(ascending, second, first)
+    along = direction == 0.0
+    inside = (low <= origin) & (origin <= high)
+    enter = np.where(along, np.where(inside, -np.inf, np.inf), enter)
+    leave = np.where(along, np.where(inside, np.inf, -np.inf), leave)
+    return enter, leave
+
+
+def rangefinders(
+    torso_xyz: np.ndarray,
+    rotation: np.ndarray,
+    directions: np.ndarray,
+    to_side: np.ndarray,
+    slabs: np.ndarray,
+    reach: float,
+    height: float,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """Rangefinder readings, ``(n, 3), (n, 2, 2) -> (n, r)``: each ray in the horizontal
+    plane through the torso's centre raised by ``height``, its direction the torso
+    frame's ``directions`` turned by ``rotation`` (as :func:`photo_facings`) and
+    normalised. A ray sees only the obstacles (``slabs``, :func:`obstacle_slabs`) whose
+    top is above it: never the floor, the robot's own legs or the light, however the
+    torso pitches. With ``d`` the distance from the torso's side (``to_side``) to the
+    nearest box along the ray, a reading is ``clip(1 - d / reach, 0, 1)``: 1 at
+    contact, 0 where nothing is within ``reach`` (and for a torso on its end, whose
+    ray has no horizontal part). Each operation is the compiled step's, in its order.
+    """
+    world_x = np.add(
+        rotation[:, 0, 0, None] * directions[None, :, 0],
+        rotation[:, 0, 1, None] * directions[None, :, 1],
+    )
+    world_y = np.add(
+        rotation[:, 1, 0, None] * directions[None, :, 0],
+        rotation[:, 1, 1, None] * directions[None, :, 1],
+    )
+    length = np.sqrt(world_x * world_x + world_y * world_y)
+    has_length = length > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        direction_x, direction_y = world_x / length, world_y / length
+    origin_x, origin_y = torso_xyz[:, 0, None], torso_xyz[:, 1, None]
+    ray_z = torso_xyz[:, 2] + height
+    nearest = np.full(world_x.shape, np.inf)
+    for low_x, high_x, low_y, high_y, top in slabs:
+        enter_x, leave_x = _slab(origin_x, direction_x, low_x, high_x)
+        enter_y, leave_y = _slab(origin_y, direction_y, low_y, high_y)
+        enter = np.where(enter_x > enter_y, enter_x, enter_y)
+        leave = np.where(leave_x < leave_y, leave_x, leave_y)
+        below_top = ((ray_z < top) & (ray_z >= 0.0))[:, None]
+        seen = (leave >= enter) & (leave >= 0.0) & below_top & has_length
+        hit = np.where(enter > 0.0, enter, 0.0)
+        nearest = np.where(seen & (hit < nearest), hit, nearest)
+    gap = np.subtract(nearest, to_side[None, :])
+    gap = np.where(gap < 0.0, 0.0, gap)
+    value = np.subtract(1.0, gap / reach)
+    value = np.where(value < 0.0, 0.0, value)
+    if out is None:
+        return value
+    np.copyto(out, value)
+    return out

@@ -1,0 +1,268 @@
+"""Rangefinders (RobotParameters.rangefinder_angles_deg): the readings against geometry,
+both step loops against a plain per-robot loop, and the robot's stored form."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from prefevo.robot import evaluate as evaluate_module
+from prefevo.robot import sensors
+from prefevo.robot.controller import motor_outputs, motor_outputs_reference, random_genomes
+from prefevo.robot.episodes import Episodes
+from prefevo.robot.evaluate import evaluate
+from prefevo.robot.measures import end_state_photo, fitness_from_photo_error
+from prefevo.robot.model import build_model
+from prefevo.robot.parameters import LEG_NAMES, PHOTO_BODIES, RobotParameters
+from prefevo.robot.readout import sense_at
+from prefevo.task import Box, Task, paper_task
+
+RAYS = RobotParameters(rangefinder_angles_deg=(25.0, -25.0, 90.0), rangefinder_range=4.0)
+"""Three rays; at 4 m the paper's barrier (front face 2.9 m ahead) is in range at the start."""
+HALF = 0.35  # the torso's half width and length (RobotParameters.torso_half)
+
+
+def _one_barrier(y: float = 3.0, top: float = 1.0) -> Task:
+    return paper_task().model_copy(
+        update={"obstacles": (Box(center=(0.0, y), half_size=(4.5, 0.1, top / 2)),)}
+    )
+
+
+def test_a_ray_straight_ahead_reads_the_gap_to_the_barrier(task):
+    robot = RobotParameters(rangefinder_angles_deg=(0.0,), rangefinder_range=2.5)
+    # torso centre at y; the barrier's near face at 2.9; the torso's front at y + 0.35
+    readings = sense_at(task, [[0.0, y, 0.0, 0.0] for y in (0.0, 1.0, 2.0, 2.55)], robot)
+    gaps = 2.9 - (np.array([0.0, 1.0, 2.0, 2.55]) + HALF)
+    expected = np.clip(1.0 - gaps / 2.5, 0.0, 1.0)
+    np.testing.assert_allclose(readings.ranges[:, 0], expected, atol=1e-9)
+    assert readings.ranges[0, 0] == 0.0 and readings.ranges[3, 0] == 1.0  # out of range; contact
+
+
+def test_a_ray_at_an_angle_reads_along_its_slant(task):
+    robot = RobotParameters(rangefinder_angles_deg=(25.0, -25.0), rangefinder_range=2.5)
+    readings = sense_at(task, [[1.0, 1.2, 0.0, 0.0]], robot)
+    slant = (2.9 - 1.2) / math.cos(math.radians(25.0))  # to the barrier's face
+    to_side = HALF / math.cos(math.radians(25.0))  # the ray leaves the torso's front
+    np.testing.assert_allclose(readings.ranges[0], 1.0 - (slant - to_side) / 2.5, atol=1e-9)
+
+
+def test_a_turned_robot_sees_the_barrier_with_its_side_ray(task):
+    robot = RobotParameters(rangefinder_angles_deg=(0.0, 90.0, -90.0), rangefinder_range=2.5)
+    # heading 90 (counter-clockwise from +y): forward is -x; the ray at -90 deg points +y
+    readings = sense_at(task, [[0.0, 1.5, 0.0, 90.0]], robot)
+    ahead, left, right = readings.ranges[0]
+    assert ahead == 0.0 and left == 0.0  # along the barrier, and away from it
+    np.testing.assert_allclose(right, 1.0 - (2.9 - 1.5 - HALF) / 2.5, atol=1e-9)
+
+
+def test_no_reading_where_there_is_nothing_to_see(task):
+    # beside the barrier's end, facing past it; behind it; over it; and with no obstacle
+    readings = sense_at(
+        task, [[6.0, 2.0, 0.0, 0.0], [0.0, 3.8, 0.0, 0.0], [0.0, 1.5, 1.0, 0.0]], RAYS
+    )
+    assert (readings.ranges[:2] == 0.0).all()
+    assert (readings.ranges[2] == 0.0).all()  # lifted 1 m: the rays pass above the top
+    empty = paper_task().model_copy(update={"obstacles": ()})
+    assert (sense_at(empty, [[0.0, 2.5, 0.0, 0.0]], RAYS).ranges == 0.0).all()
+
+
+def test_the_floor_the_legs_and_the_light_are_not_seen():
+    # a settled robot just short of the light, in a world without obstacles
+    empty = paper_task().model_copy(update={"obstacles": (), "target": (0.0, 0.8)})
+    readings = sense_at(empty, [[0.0, 0.0, 0.0, 0.0]], RAYS, settle_steps=100)
+    assert readings.ranges.shape == (1, 3) and (readings.ranges == 0.0).all()
+
+
+def test_a_pitched_torso_reads_in_the_horizontal_plane():
+    directions, to_side = sensors.rangefinder_geometry((0.0, 30.0), (HALF, HALF))
+    slabs = sensors.obstacle_slabs([(-4.5, 4.5, 2.9, 3.1, 1.0)])
+    torso = np.array([[0.0, 1.0, 0.655]] * 2)
+    pitch = math.radians(35.0)  # nose down: the forward axis keeps cos(pitch) of its length
+    rotation = np.array([[[1.0, 0.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, math.cos(pitch)]]])
+    level, pitched = sensors.rangefinders(torso, rotation, directions, to_side, slabs, 2.5, 0.0)
+    # the forward ray stays on its line; an oblique one turns with the torso, as a
+    # sensor fixed to it would (its horizontal part is the projection)
+    assert pitched[0] == level[0] == pytest.approx(1.0 - (1.9 - HALF) / 2.5, abs=1e-12)
+    world_x, world_y = -math.sin(math.radians(30.0)), math.cos(math.radians(30.0)) * math.cos(pitch)
+    slant = 1.9 / (world_y / math.hypot(world_x, world_y))
+    assert pitched[1] == pytest.approx(1.0 - (slant - to_side[1]) / 2.5, abs=1e-12)
+    assert pitched[1] < level[1]
+
+
+def test_a_low_obstacle_below_the_rays_is_not_seen():
+    low = _one_barrier(y=2.0, top=0.3)  # the rays run at the torso's centre, about 0.66 m
+    high = _one_barrier(y=2.0, top=1.0)
+    placement = [[0.0, 0.5, 0.0, 0.0]]
+    assert (sense_at(low, placement, RAYS).ranges[0, :2] == 0.0).all()
+    assert (sense_at(high, placement, RAYS).ranges[0, :2] > 0.0).all()
+
+
+def _plain_ranges(data, torso: int, robot: RobotParameters, task: Task) -> list[float]:
+    """Each ray against each box in Python floats: the slab method written out."""
+    r = data.xmat[torso]  # row-major
+    x, y, z = data.xpos[torso]
+    ray_z = z + robot.rangefinder_height
+    values = []
+    for angle in robot.rangefinder_angles_deg:
+        local_x, local_y = -math.sin(math.radians(angle)), math.cos(math.radians(angle))
+        across = HALF / abs(local_x) if local_x != 0.0 else math.inf
+        along = HALF / abs(local_y) if local_y != 0.0 else math.inf
+        to_side = min(across, along)
+        world_x, world_y = r[0] * local_x + r[1] * local_y, r[3] * local_x + r[4] * local_y
+        length = math.sqrt(world_x * world_x + world_y * world_y)
+        dx, dy = world_x / length, world_y / length
+        nearest = math.inf
+        for box in task.obstacles:
+            spans = []
+            for origin, d, (low, high) in ((x, dx, box.x_range), (y, dy, box.y_range)):
+                if d == 0.0:
+                    inside = low <= origin <= high
+                    spans.append((-math.inf, math.inf) if inside else (math.inf, -math.inf))
+                else:
+                    a, b = (low - origin) / d, (high - origin) / d
+                    spans.append((a, b) if a < b else (b, a))
+            enter, leave = max(spans[0][0], spans[1][0]), min(spans[0][1], spans[1][1])
+            if leave >= enter and leave >= 0.0 and 0.0 <= ray_z < 2.0 * box.half_size[2]:
+                nearest = min(nearest, max(enter, 0.0))
+        values.append(max(1.0 - max(nearest - to_side, 0.0) / robot.rangefinder_range, 0.0))
+    return values
+
+
+def _evaluate_plainly(genome, task: Task, robot: RobotParameters) -> dict[str, np.ndarray]:
+    """One robot of the paper's isotropic kind with rays, on its own MjData."""
+    model = build_model(task, robot)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    bodies = [model.body(name).id for name in PHOTO_BODIES]
+    torso = model.body("torso").id
+    touch_adr = [model.sensor(f"{name}_touch").adr[0] for name in LEG_NAMES]
+    weights = genome.reshape(1, 4, robot.n_inputs)
+    target_photo = end_state_photo(task, robot)
+
+    def read(step: int) -> np.ndarray:
+        touch = sensors.touch(data.sensordata[touch_adr])
+        light = sensors.photo(data.xpos[None, bodies, :2].copy(), task.target, task.light_falloff)
+        heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
+        clock = list(robot.clock(step)) if robot.has_clock else []
+        rays = _plain_ranges(data, torso, robot, task)
+        return np.concatenate([touch, light[0], heading, clock, rays])
+
+    motor_range = np.radians(robot.motor_range_deg)
+    inputs, error = read(0), np.zeros(1)
+    ranges = [inputs[robot.rangefinder_columns]]
+    for step in range(1, task.steps + 1):
+        data.ctrl[:] = motor_outputs_reference(weights, inputs[None])[0] * motor_range
+        mujoco.mj_step(model, data)
+        inputs = read(step)
+        ranges.append(inputs[robot.rangefinder_columns])
+        error = error + np.abs(inputs[4:9] - target_photo).sum()
+    return {
+        "position_end": data.xpos[torso, :2].copy(),
+        "sensors_end": inputs[4:10],
+        "fitness": fitness_from_photo_error(error, task.fitness_count)[0],
+        "ranges": np.array(ranges),
+    }
+
+
+@pytest.fixture(params=["compiled", "numpy"])
+def engine_path(request, monkeypatch):
+    if request.param == "numpy":
+        monkeypatch.setattr(evaluate_module, "_kernel", lambda: None)
+    elif evaluate_module._kernel() is None:
+        pytest.skip("the compiled step is not available here")
+    return request.param
+
+
+CLOCKED_RAYS = RAYS.model_copy(update={"clock_hz": 1.0})
+
+
+@pytest.mark.bit_exact
+@pytest.mark.parametrize("robot", [RAYS, CLOCKED_RAYS], ids=["rays", "clock-and-rays"])
+def test_both_engine_paths_are_the_plain_loop_bit_for_bit(short_task, engine_path, robot):
+    task = short_task.model_copy(update={"steps": 150, "start": (1.0, 1.2)})
+    genomes = random_genomes(np.random.default_rng(21), 3, robot.n_weights) * 2
+    behaviors = evaluate(genomes, task, robot, threads=2)
+    for i, genome in enumerate(genomes):
+        expected = _evaluate_plainly(genome, task, robot)
+        assert (expected["ranges"] > 0.0).any()  # the barrier is seen on the way
+        for field in ("position_end", "sensors_end", "fitness"):
+            assert getattr(behaviors, field)[i].tobytes() == expected[field].tobytes(), (i, field)
+
+
+def test_the_readings_steer_the_robot(short_task):
+    task = short_task.model_copy(update={"steps": 150, "start": (1.0, 1.2)})
+    genomes = random_genomes(np.random.default_rng(22), 2, RAYS.n_weights) * 2
+    blind = genomes.reshape(2, 4, RAYS.n_inputs).copy()
+    blind[:, :, RAYS.rangefinder_columns] = 0.0
+    seeing, unseeing = evaluate(genomes, task, RAYS), evaluate(blind.reshape(2, -1), task, RAYS)
+    assert not np.array_equal(seeing.d_end, unseeing.d_end)
+    paper = evaluate(blind[:, :, :10].reshape(2, -1), task)  # zero ray weights: the paper's
+    assert paper.d_end.tobytes() == unseeing.d_end.tobytes()
+
+
+def test_episodes_with_rays_are_evaluate_bit_for_bit(short_task):
+    task = short_task.model_copy(update={"start": (1.0, 1.2)})
+    genomes = random_genomes(np.random.default_rng(23), 2, RAYS.n_weights)
+    behaviors = evaluate(genomes, task, RAYS)
+    episodes = Episodes(task, RAYS, n=2)
+    episodes.reset()
+    assert episodes.inputs.shape == (2, 13)
+    while not episodes.done:
+        episodes.step(motor_outputs(genomes.reshape(2, 4, 13), episodes.inputs))
+    assert episodes.d_end().tobytes() == behaviors.d_end.tobytes()
+
+
+def test_the_gym_observation_holds_the_rays():
+    pytest.importorskip("gymnasium")
+    from prefevo.envs.quadruped import observation_space
+
+    space = observation_space(CLOCKED_RAYS)
+    assert space.shape == (15,)
+    assert (space.low[12:] == 0.0).all() and (space.high[12:] == 1.0).all()
+    assert space.low[10] == -CLOCKED_RAYS.clock_amplitude
+
+
+def test_a_trial_of_a_robot_with_rays_evolves_four_weights_a_ray():
+    from prefevo.config import trial_config
+    from prefevo.run.lockstep import run_trial
+
+    config = trial_config(
+        {
+            "variant": "fs",
+            "seed": 3,
+            "generations": 2,
+            "population": 4,
+            "robot": RAYS.model_dump(),
+            "task": {"steps": 40},
+        }  # fmt: skip
+    )
+    assert config.robot == RAYS
+    assert run_trial(config).final_genomes.shape == (4, 4 * 13)
+
+
+def test_the_paper_robot_keeps_its_stored_form():
+    assert "rangefinder_angles_deg" not in RobotParameters().model_dump()
+    assert "rangefinder_range" not in RobotParameters(rangefinder_range=3.0).model_dump()
+    assert RobotParameters.model_validate(RAYS.model_dump()) == RAYS
+    assert RAYS.n_inputs == 13 and RAYS.n_weights == 52
+    assert CLOCKED_RAYS.rangefinder_columns == slice(12, 15)
+
+
+@pytest.mark.parametrize(
+    "fields, message",
+    [
+        ({"rangefinder_angles_deg": (200.0,)}, "within -180 .. 180"),
+        ({"rangefinder_angles_deg": (10.0, 10.0)}, "two rays at one angle"),
+        ({"rangefinder_angles_deg": (-180.0, 180.0)}, "two rays at one angle"),
+        ({"rangefinder_angles_deg": tuple(range(17))}, "at most 16"),
+        ({"rangefinder_angles_deg": (0.0,), "rangefinder_range": 0.0}, "greater than 0"),
+        ({"rangefinder_angles_deg": (0.0,), "rangefinder_range": -1.0}, "greater than 0"),
+        ({"rangefinder_angles_deg": (0.0,), "rangefinder_height": 0.2}, "within the torso"),
+        ({"rangefinder_angles_deg": (float("nan"),)}, "finite"),
+    ],
+)
+def test_bad_rangefinders_are_refused(fields, message):
+    with pytest.raises(ValidationError, match=message):
+        RobotParameters(**fields)
