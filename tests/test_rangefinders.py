@@ -266,3 +266,58 @@ def test_the_paper_robot_keeps_its_stored_form():
 def test_bad_rangefinders_are_refused(fields, message):
     with pytest.raises(ValidationError, match=message):
         RobotParameters(**fields)
+
+
+def _exits(capsys, *argv: str) -> tuple[int, list[str]]:
+    from prefevo.cli import main
+
+    try:
+        code = main(list(argv))
+    except SystemExit as stop:
+        code = int(stop.code or 0)
+    return code, capsys.readouterr().err.strip().splitlines()
+
+
+BAD_RAYS = {
+    "an angle outside +-180": ("rangefinder_angles_deg = [200.0]", "within -180 .. 180"),
+    "two rays at one angle": ("rangefinder_angles_deg = [10.0, 10.0]", "two rays at one angle"),
+    "a range of 0": ("rangefinder_angles_deg = [0.0]\nrangefinder_range = 0", "greater than 0"),
+    "a ray above the torso": (
+        "rangefinder_angles_deg = [0.0]\nrangefinder_height = 0.5",
+        "within the torso",
+    ),
+}
+
+
+@pytest.mark.parametrize("what", sorted(BAD_RAYS))
+def test_a_bad_rangefinder_in_a_world_file_is_one_line_and_exit_2(what, tmp_path, capsys):
+    robot, says = BAD_RAYS[what]
+    world = tmp_path / "world.toml"
+    world.write_text(f'name = "rays"\ndescription = "bad"\nbase = "v2"\n\n[robot]\n{robot}\n')
+    out = tmp_path / "t.db"
+    code, lines = _exits(
+        capsys, "trial", "--variant", "fs", "--world-file", str(world), "--seed", "1",
+        "--generations", "2", "--out", str(out),
+    )  # fmt: skip
+    assert code == 2 and len(lines) == 1 and says in lines[0], lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["world.toml"]  # nothing written
+
+
+def test_a_rangefinder_experiment_is_not_resumed_under_a_robot_without(tmp_path, capsys):
+    rays = tmp_path / "rays.toml"
+    rays.write_text(
+        'name = "probe"\nseed = 1\nworld = "v2"\nvariants = ["fs"]\ngenerations = 2\n'
+        "chunk = 1\n\n[robot]\nphoto_directional = true\n"
+        "rangefinder_angles_deg = [25.0, -25.0]\n\n[trial]\npopulation = 4\n\n[task]\nsteps = 40\n"
+    )
+    without = tmp_path / "without.toml"
+    without.write_text(rays.read_text().replace("rangefinder_angles_deg = [25.0, -25.0]\n", ""))
+    out = tmp_path / "r.db"
+    common = ["--trials", "1", "--workers", "1", "--quiet", "--out", str(out)]
+    assert _exits(capsys, "experiment", str(rays), *common)[0] == 0
+    before = out.read_bytes()
+    code, lines = _exits(capsys, "experiment", str(without), *common)
+    assert code == 2 and len(lines) == 1, lines
+    assert "robot.rangefinder_angles_deg" in lines[0] and "another configuration" in lines[0]
+    assert out.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.db", "rays.toml", "without.toml"]

@@ -177,9 +177,11 @@ class Store(StoreReader):
             with self.transaction() as db:
                 db.execute("INSERT INTO experiments VALUES (?, ?, ?)", (name, text, time.time()))
         elif row[0] != text:
+            differing = ", ".join(_differing_fields(json.loads(row[0]), json.loads(text))[:4])
             raise StoreError(
                 f"experiment {name!r} in {str(self.path)!r} was run with another "
-                "configuration; use another --out database or another experiment name"
+                f"configuration ({differing} differ); use another --out database or "
+                "another experiment name"
             )
 
     def add_trials(self, experiment: str, trials: Sequence[dict[str, Any]]) -> None:
@@ -453,3 +455,21 @@ def _env_params() -> dict[str, str]:
         "mujoco": env["mujoco_version"],
         "machine": env["machine"],
     }
+
+
+def _differing_fields(stored: Any, given: Any, prefix: str = "") -> list[str]:
+    """The dotted paths at which two JSON configurations differ (for a refusal that
+    says what changed, e.g. ``robot.rangefinder_angles_deg``)."""
+    if isinstance(stored, dict) and isinstance(given, dict):
+        found: list[str] = []
+        for key in sorted(set(stored) | set(given)):
+            if stored.get(key, _ABSENT) != given.get(key, _ABSENT):
+                if key in stored and key in given:
+                    found += _differing_fields(stored[key], given[key], f"{prefix}{key}.")
+                else:
+                    found.append(f"{prefix}{key}")
+        return found
+    return [prefix.rstrip(".") or "the configuration"]
+
+
+_ABSENT = object()
