@@ -147,6 +147,9 @@ def test_bench_json_keys(capsys):
         "ceiling_steps_per_s_256",
         "ratio_vs_ceiling_256",
         "ratio_vs_ceiling_128_1thread",
+        "v2_steps_per_s_256",
+        "v2_rangefinders_steps_per_s_256",
+        "rangefinder_cost_ratio",
     ):
         assert result[key] > 0
 

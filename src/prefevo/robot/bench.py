@@ -20,6 +20,10 @@ are measured in one run on the same model and genomes, best of ``repeats``:
    a lockstep batch of ``lockstep`` robots (16 trials' generations in one call; the
    plain ``ceiling_steps_per_s`` and ``ratio_vs_ceiling``), both on every thread,
    and at ``single`` robots on one thread (one lockstep group per worker process).
+5. ``rangefinders``: the engine at ``lockstep`` robots in world v2, with and without
+   six rangefinders over +-90 degrees (RobotParameters.rangefinder_angles_deg; the
+   same genomes, the rays' weights added), side by side in the same rounds:
+   ``rangefinder_cost_ratio`` is the time with rays over the time without.
 """
 
 from __future__ import annotations
@@ -37,6 +41,9 @@ from prefevo.robot.evaluate import _recorded_controls, default_threads, evaluate
 from prefevo.robot.model import build_model
 from prefevo.robot.parameters import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES
 from prefevo.task import Task, paper_task
+
+RAYS_FOR_THE_COST = (18.0, -18.0, 54.0, -54.0, 90.0, -90.0)
+"""The rangefinders the benchmark prices: the widest arm of the candidate worlds."""
 
 
 def _bare_loop(model: mujoco.MjModel, controls: np.ndarray, substeps: int) -> None:
@@ -173,6 +180,25 @@ def run_benchmark(
         "idle": lambda: _bare_loop(model, idle_controls, substeps),
         "naive": lambda: _naive_loop(model, genomes, steps, substeps, task.target),
     }
+    from prefevo.world import world_named
+
+    v2 = world_named("v2")
+    v2_task = v2.task.model_copy(update={"steps": steps})
+    with_rays = v2.robot.model_copy(
+        update={"rangefinder_angles_deg": RAYS_FOR_THE_COST, "rangefinder_range": 4.0}
+    )
+    plain = random_genomes(np.random.default_rng(2), lockstep)
+    seeing = np.concatenate(
+        [
+            plain.reshape(lockstep, N_MOTORS, -1),
+            random_genomes(
+                np.random.default_rng(3), lockstep, N_MOTORS * len(RAYS_FOR_THE_COST)
+            ).reshape(lockstep, N_MOTORS, -1),
+        ],
+        axis=2,
+    ).reshape(lockstep, -1)
+    runs["v2"] = lambda: evaluate(plain, v2_task, v2.robot, threads=threads)
+    runs["v2_rangefinders"] = lambda: evaluate(seeing, v2_task, with_rays, threads=threads)
     ceilings = []
     for suffix, (n, nthread) in sizes.items():
         these = random_genomes(np.random.default_rng(1), n)
@@ -202,6 +228,9 @@ def run_benchmark(
         result["engine_steps_per_s" + suffix] = n * steps / times["engine" + suffix]
         result["ceiling_steps_per_s" + suffix] = n * steps / times["ceiling" + suffix]
         result["ratio_vs_ceiling" + suffix] = times["ceiling" + suffix] / times["engine" + suffix]
+    result[f"v2_steps_per_s_{lockstep}"] = lockstep * steps / times["v2"]
+    result[f"v2_rangefinders_steps_per_s_{lockstep}"] = lockstep * steps / times["v2_rangefinders"]
+    result["rangefinder_cost_ratio"] = times["v2_rangefinders"] / times["v2"]
     result["ceiling_steps_per_s"] = result[f"ceiling_steps_per_s_{lockstep}"]
     result["ratio_vs_ceiling"] = result[f"ratio_vs_ceiling_{lockstep}"]
     return result
