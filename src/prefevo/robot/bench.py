@@ -22,7 +22,7 @@ are measured in one run on the same model and genomes, best of ``repeats``:
    and at ``single`` robots on one thread (one lockstep group per worker process).
 5. ``rangefinders``: the engine at ``lockstep`` robots in world v2, with and without
    six rangefinders over +-90 degrees (RobotParameters.rangefinder_angles_deg; the
-   same genomes, the rays' weights added), side by side in the same rounds:
+   same genomes, the rays' weights 0, so the same walk), side by side in the same rounds:
    ``rangefinder_cost_ratio`` is the time with rays over the time without.
 """
 
@@ -188,12 +188,11 @@ def run_benchmark(
         update={"rangefinder_angles_deg": RAYS_FOR_THE_COST, "rangefinder_range": 4.0}
     )
     plain = random_genomes(np.random.default_rng(2), lockstep)
+    # the rays' weights 0: the same walk, so that the ratio is the sensing alone
     seeing = np.concatenate(
         [
             plain.reshape(lockstep, N_MOTORS, -1),
-            random_genomes(
-                np.random.default_rng(3), lockstep, N_MOTORS * len(RAYS_FOR_THE_COST)
-            ).reshape(lockstep, N_MOTORS, -1),
+            np.zeros((lockstep, N_MOTORS, len(RAYS_FOR_THE_COST))),
         ],
         axis=2,
     ).reshape(lockstep, -1)
