@@ -321,3 +321,35 @@ def test_a_rangefinder_experiment_is_not_resumed_under_a_robot_without(tmp_path,
     assert "robot.rangefinder_angles_deg" in lines[0] and "another configuration" in lines[0]
     assert out.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.db", "rays.toml", "without.toml"]
+
+
+@pytest.mark.bit_exact
+def test_a_trial_with_rays_resumes_from_its_checkpoint_bit_for_bit():
+    import json
+
+    from prefevo.config import trial_config
+    from prefevo.run.lockstep import run_trial
+    from test_trial import digest
+
+    config = trial_config(
+        {
+            "variant": "fs-ppl",
+            "user_model": "oracle",
+            "seed": 4,
+            "generations": 6,
+            "population": 6,
+            "search": "cma-es",
+            "checkpoint_every": 3,
+            "latency": 5,
+            "train_after_round": 5,
+            "query_interval": 2,
+            "robot": json.loads(json.dumps(CLOCKED_RAYS.model_dump(mode="json"))),
+            "task": {"steps": 60, "start": [1.0, 1.2]},
+        }  # fmt: skip
+    )
+    assert config.robot == CLOCKED_RAYS  # through JSON, as a store keeps it
+    checkpoints = {}
+    whole = run_trial(config, on_checkpoint=lambda g, blob: checkpoints.setdefault(g, blob))
+    assert whole.final_genomes.shape == (6, 4 * 15)
+    resumed = run_trial(config, resume_from=checkpoints[min(checkpoints)])
+    assert digest(resumed) == digest(whole)
