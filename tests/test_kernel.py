@@ -71,7 +71,7 @@ def test_one_step_equals_the_numpy_formulas_bit_for_bit(directional):
     params[: kernel.P_TARGET_PHOTO] = [0.0, 6.0, 4.0, 2.0 * np.pi, np.radians(45.0), 1e-6]
     params[kernel.P_TARGET_PHOTO : kernel.P_CORNERS] = target
     params[kernel.P_CORNERS : kernel.P_CORNERS + 8] = np.ravel(PHOTO_LEG_FACINGS)
-    ids = np.array([1, 1, 2, int(directional), 0, 0, 0], dtype=np.int64)
+    ids = np.array([1, 1, 2, int(directional), 0, 0, 0, 0], dtype=np.int64)
     fused = kernel.fused_kernel()
     inputs, work = np.empty((n, 10)), np.empty(kernel.work_size(n))
     error, max_y = rng.uniform(0.0, 5.0, n), rng.uniform(-8.0, 8.0, n)
@@ -102,7 +102,7 @@ def test_no_accumulation_at_step_zero():
     error = np.zeros(n)
     params = np.zeros(kernel.N_PARAMS)
     params[: kernel.P_TARGET_PHOTO] = [0.0, 6.0, 4.0, 2.0 * np.pi, 1.0, 1e-6]
-    ids = np.array([1, 1, 2, 0, 0, 0, 0], dtype=np.int64)
+    ids = np.array([1, 1, 2, 0, 0, 0, 0, 0], dtype=np.int64)
     inputs, work = np.empty((n, 10)), np.empty(kernel.work_size(n))
     fused.step(xpos, xmat, sensordata, np.ones((n, 4, 10)), params, ids, fused.new_loops(),
                inputs, work, error, np.zeros(n), np.zeros((n, 4)), False)  # fmt: skip
@@ -110,9 +110,9 @@ def test_no_accumulation_at_step_zero():
 
 
 @needs_kernel
-@pytest.mark.parametrize("clocked", [False, True])
+@pytest.mark.parametrize("clocked, products", [(False, False), (True, False), (True, True)])
 @pytest.mark.bit_exact
-def test_rangefinders_equal_the_numpy_formulas_bit_for_bit(clocked):
+def test_rangefinders_equal_the_numpy_formulas_bit_for_bit(clocked, products):
     rng = np.random.default_rng(11)
     n = 4000
     xpos, xmat, sensordata = _fake_state(rng, n)
@@ -127,7 +127,7 @@ def test_rangefinders_equal_the_numpy_formulas_bit_for_bit(clocked):
     )
     reach, height = 2.5, 0.05
     r, b = len(angles), slabs.shape[0]
-    columns = 10 + 2 * clocked + r
+    columns = 10 + 2 * clocked + r + 2 * r * products
     weights = rng.normal(0.0, 3.0, size=(n, 4, columns))
     target = rng.uniform(0.0, 1.0, 5)
     params = np.zeros(kernel.params_size(r, b))
@@ -138,7 +138,7 @@ def test_rangefinders_equal_the_numpy_formulas_bit_for_bit(clocked):
     params[kernel.P_RAY_REACH], params[kernel.P_RAY_HEIGHT] = reach, height
     params[kernel.P_RAYS : kernel.P_RAYS + 3 * r] = np.column_stack([directions, to_side]).ravel()
     params[kernel.P_RAYS + 3 * r :] = slabs.ravel()
-    ids = np.array([1, 1, 2, 0, int(clocked), r, b], dtype=np.int64)
+    ids = np.array([1, 1, 2, 0, int(clocked), r, b, int(products)], dtype=np.int64)
     fused = kernel.fused_kernel()
     inputs, work = np.empty((n, columns)), np.empty(kernel.work_size(n))
     ctrl = np.zeros((n, 4))
@@ -149,7 +149,8 @@ def test_rangefinders_equal_the_numpy_formulas_bit_for_bit(clocked):
     ranges = sensors.rangefinders(xpos[:, 1, :], rotation, directions, to_side, slabs, reach,
                                   height)  # fmt: skip
     clock = np.tile([0.7, -1.3], (n, 1))[:, : 2 * clocked]
-    expected_inputs = np.column_stack([paper_inputs, clock, ranges])
+    rhythm = np.stack([ranges * 0.7, ranges * -1.3], axis=2).reshape(n, -1)[:, : 2 * r * products]
+    expected_inputs = np.column_stack([paper_inputs, clock, ranges, rhythm])
     assert inputs.tobytes() == expected_inputs.tobytes()
     expected_ctrl = motor_outputs(weights, expected_inputs) * np.radians(45.0)
     assert ctrl.tobytes() == expected_ctrl.tobytes()

@@ -147,7 +147,10 @@ def _evaluate_plainly(genome, task: Task, robot: RobotParameters) -> dict[str, n
         heading = sensors.compass(data.xmat[None, torso, [1, 4]].copy())
         clock = list(robot.clock(step)) if robot.has_clock else []
         rays = _plain_ranges(data, torso, robot, task)
-        return np.concatenate([touch, light[0], heading, clock, rays])
+        rhythm = (
+            [ray * c for ray in rays for c in clock] if robot.rangefinder_clock_products else []
+        )
+        return np.concatenate([touch, light[0], heading, clock, rays, rhythm])
 
     motor_range = np.radians(robot.motor_range_deg)
     inputs, error = read(0), np.zeros(1)
@@ -176,10 +179,14 @@ def engine_path(request, monkeypatch):
 
 
 CLOCKED_RAYS = RAYS.model_copy(update={"clock_hz": 1.0})
+RHYTHM = RobotParameters(**{**CLOCKED_RAYS.model_dump(), "rangefinder_clock_products": True})
+"""The rhythm the rays modulate: 10 + 2 + 3 + 6 inputs."""
 
 
 @pytest.mark.bit_exact
-@pytest.mark.parametrize("robot", [RAYS, CLOCKED_RAYS], ids=["rays", "clock-and-rays"])
+@pytest.mark.parametrize(
+    "robot", [RAYS, CLOCKED_RAYS, RHYTHM], ids=["rays", "clock-and-rays", "rhythm"]
+)
 def test_both_engine_paths_are_the_plain_loop_bit_for_bit(short_task, engine_path, robot):
     task = short_task.model_copy(update={"steps": 150, "start": (1.0, 1.2)})
     genomes = random_genomes(np.random.default_rng(21), 3, robot.n_weights) * 2
@@ -240,6 +247,18 @@ def test_a_trial_of_a_robot_with_rays_evolves_four_weights_a_ray():
     )
     assert config.robot == RAYS
     assert run_trial(config).final_genomes.shape == (4, 4 * 13)
+
+
+def test_the_rhythm_the_rays_modulate_has_two_inputs_a_ray_after_them(short_task):
+    assert RHYTHM.n_inputs == 21 and RHYTHM.product_columns == slice(15, 21)
+    assert "rangefinder_clock_products" not in CLOCKED_RAYS.model_dump()
+    episodes = Episodes(short_task.model_copy(update={"start": (1.0, 2.0)}), RHYTHM, n=1)
+    inputs = episodes.reset()
+    clock, ranges = inputs[0, RHYTHM.clock_columns], inputs[0, RHYTHM.rangefinder_columns]
+    assert (ranges[:2] > 0.0).all()  # 0.55 m from the barrier: the rays at +-25 see it
+    np.testing.assert_array_equal(inputs[0, 15:], np.outer(ranges, clock).ravel())
+    with pytest.raises(ValidationError, match="needs a clock"):
+        RobotParameters(rangefinder_angles_deg=(0.0,), rangefinder_clock_products=True)
 
 
 def test_the_paper_robot_keeps_its_stored_form():
@@ -353,3 +372,112 @@ def test_a_trial_with_rays_resumes_from_its_checkpoint_bit_for_bit():
     assert whole.final_genomes.shape == (6, 4 * 15)
     resumed = run_trial(config, resume_from=checkpoints[min(checkpoints)])
     assert digest(resumed) == digest(whole)
+
+
+# MuJoCo's own rangefinder, for the viewer and the instrument that measures it
+# (scripts/native_rangefinders.py): never in the model prefevo simulates.
+
+SIX = RAYS.model_copy(update={"rangefinder_angles_deg": (18.0, -18.0, 54.0, -54.0, 90.0, -90.0)})
+SIMULATED_MJCF = {
+    "v1": "2eb4e9c79d47f6d06f7f00264993e89f88b809d33b22ec4379e9c46d5473a328",
+    "v2": "43023a8498375064ce29ebe6c9c9dc8d7c5c0f04338cd12ce33c66a55ccef329",
+}
+"""The simulated MJCF's digests before MuJoCo's rangefinders could be added: the
+compiled-model cache and every stored result's model keep them."""
+
+
+@pytest.mark.parametrize("name", sorted(SIMULATED_MJCF))
+def test_the_simulated_mjcf_is_unchanged_with_rays_or_without(name):
+    import hashlib
+
+    from prefevo.robot.model import build_mjcf
+    from prefevo.world import world_named
+
+    world = world_named(name)
+    with_rays = world.robot.model_copy(
+        update={"rangefinder_angles_deg": SIX.rangefinder_angles_deg, "rangefinder_range": 4.0}
+    )
+    for robot in (world.robot, with_rays):
+        xml = build_mjcf(world.task, robot)
+        assert hashlib.sha256(xml.encode()).hexdigest() == SIMULATED_MJCF[name]
+        assert build_mjcf(world.task, robot, native_rangefinders=False) == xml
+        assert build_model(world.task, robot).nsensor == 4
+    # a robot without rays has no rangefinder to add
+    assert build_mjcf(world.task, world.robot, native_rangefinders=True) == build_mjcf(
+        world.task, world.robot
+    )
+
+
+def _native_model(task: Task, robot: RobotParameters) -> mujoco.MjModel:
+    from prefevo.robot.model import build_mjcf
+
+    return mujoco.MjModel.from_xml_string(build_mjcf(task, robot, native_rangefinders=True))
+
+
+def test_native_rangefinders_come_after_the_touch_sensors_and_leave_the_physics(task):
+    native, simulated = _native_model(task, SIX), build_model(task, SIX)
+    assert native.nsensor == 4 + 6 and list(native.sensor_adr) == list(range(10))
+    assert [native.sensor(i).name for i in range(4)] == [f"{n}_touch" for n in LEG_NAMES]
+    assert [native.sensor(4 + k).name for k in range(6)] == [f"ray_{k}" for k in range(6)]
+    assert (native.sensor_cutoff[4:] == SIX.rangefinder_range).all()
+    controls = np.random.default_rng(5).uniform(-0.8, 0.8, size=(300, 4))
+    datas = [mujoco.MjData(native), mujoco.MjData(simulated)]
+    for model, data in zip((native, simulated), datas, strict=True):
+        mujoco.mj_forward(model, data)
+    for ctrl in controls:
+        for model, data in zip((native, simulated), datas, strict=True):
+            data.ctrl[:] = ctrl
+            mujoco.mj_step(model, data)
+        assert datas[0].qpos.tobytes() == datas[1].qpos.tobytes()
+        assert datas[0].sensordata[:4].tobytes() == datas[1].sensordata[:4].tobytes()
+
+
+def _placed(model: mujoco.MjModel, x: float, y: float, heading_deg: float, pitch_deg=0.0):
+    """A robot's data placed by hand: torso at (x, y) at its standing height, turned by
+    ``heading_deg`` about +z, then pitched nose down by ``pitch_deg``."""
+    data = mujoco.MjData(model)
+    yaw, pitch = math.radians(heading_deg) / 2.0, math.radians(pitch_deg) / 2.0
+    turn = np.array([math.cos(yaw), 0.0, 0.0, math.sin(yaw)])
+    nose_down = np.array([math.cos(pitch), -math.sin(pitch), 0.0, 0.0])  # about torso x
+    quat = np.empty(4)
+    mujoco.mju_mulQuat(quat, turn, nose_down)
+    data.qpos[:7] = [x, y, model.body("torso").pos[2], *quat]
+    mujoco.mj_forward(model, data)
+    return data
+
+
+def test_a_native_rangefinder_on_a_level_torso_reads_the_analytic_gap(task):
+    robot = RobotParameters(rangefinder_angles_deg=(0.0, 25.0, 90.0), rangefinder_range=2.5)
+    model = _native_model(task, robot)
+    for y in (0.0, 1.0, 2.0):
+        data = _placed(model, 1.0, y, 0.0)
+        analytic = sense_at(task, [[1.0, y, 0.0, 0.0]], robot).ranges[0]
+        distance = data.sensordata[4:]
+        native = np.where(distance < 0.0, 0.0, np.clip(1.0 - distance / 2.5, 0.0, 1.0))
+        np.testing.assert_allclose(native, analytic, atol=1e-9)
+    # the barrier's face 2.9 m ahead, beyond range: the cutoff clips the distance
+    assert data.sensordata[4] == pytest.approx(2.9 - 2.0 - HALF)
+    assert _placed(model, 1.0, 0.0, 0.0).sensordata[4] == 2.5  # 2.55 m away: clipped
+    assert _placed(model, 1.0, 0.0, 0.0).sensordata[6] == -1.0  # the left ray: nothing
+
+
+def test_a_pitched_native_rangefinder_reads_the_floor_where_the_rays_do_not():
+    empty = paper_task().model_copy(update={"obstacles": ()})
+    robot = RobotParameters(rangefinder_angles_deg=(0.0,), rangefinder_range=4.0)
+    model = _native_model(empty, robot)
+    data = _placed(model, 0.0, 0.0, 0.0, pitch_deg=15.0)
+    site = model.site("ray_0").id
+    floor_at = data.site_xpos[site][2] / math.sin(math.radians(15.0))  # down the slope
+    assert data.sensordata[4] == pytest.approx(floor_at, rel=1e-9) and floor_at < 4.0
+    torso = model.body("torso").id
+    from prefevo.robot.readout import rotation_xy
+
+    rays = sensors.rangefinders(
+        data.xpos[None, torso].copy(),
+        rotation_xy(data.xmat[torso][None]),
+        *sensors.rangefinder_geometry((0.0,), (HALF, HALF)),
+        sensors.obstacle_slabs([]),
+        4.0,
+        0.0,
+    )
+    assert rays[0, 0] == 0.0  # the rays read the obstacles only

@@ -28,7 +28,7 @@ from prefevo.robot.measures import (
     photo_deviation,
 )
 from prefevo.robot.model import DEFAULT_ROBOT, RobotParameters, build_model
-from prefevo.robot.readout import InputRow, Readout
+from prefevo.robot.readout import InputRow, Readout, rhythm_products
 from prefevo.task import Task
 
 
@@ -106,6 +106,7 @@ class Episodes:
         self._readout.read_into(self._row)
         if self.robot.has_clock:
             self.inputs[:, self.robot.clock_columns] = self.robot.clock(0)
+            rhythm_products(self._row, self.robot, self.robot.clock(0))
         self.steps_done = 0
         self.photo_error = np.zeros(self.n)
         self.position_half = self.d_edge = None
@@ -127,7 +128,9 @@ class Episodes:
         self.batch.step(nstep=self.robot.substeps)
         self._readout.read_into(self._row)
         if self.robot.has_clock:
-            self.inputs[:, self.robot.clock_columns] = self.robot.clock(self.steps_done + 1)
+            clock = self.robot.clock(self.steps_done + 1)
+            self.inputs[:, self.robot.clock_columns] = clock
+            rhythm_products(self._row, self.robot, clock)
         # eq. 1: adding each step's term in turn is the order evaluate's sum runs in
         deviation = photo_deviation(self._row.photo, self._target_photo)
         self.steps_done += 1

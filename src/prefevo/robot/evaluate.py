@@ -43,6 +43,7 @@ from prefevo.robot.readout import (
     PHOTO_COLUMNS,
     InputRow,
     Readout,
+    rhythm_products,
 )
 from prefevo.task import Task
 
@@ -348,6 +349,7 @@ def _kernel_loop(
     ids[k.I_DIRECTIONAL] = robot.photo_directional
     ids[k.I_CLOCKED] = robot.has_clock
     ids[k.I_RAYS], ids[k.I_BOXES] = n_rays, n_boxes
+    ids[k.I_PRODUCTS] = robot.rangefinder_clock_products
     if n_rays:
         params[k.P_RAY_REACH], params[k.P_RAY_HEIGHT] = readout.ray_reach, readout.ray_height
         rays = np.column_stack([readout.ray_directions, readout.ray_to_side])
@@ -420,6 +422,7 @@ def _numpy_loop(
     readout.read_into(row)
     if clocked:
         row.inputs[:, robot.clock_columns] = robot.clock(0)
+        rhythm_products(row, robot, robot.clock(0))
     max_y = readout.torso_y.copy()
     poses = [] if pose_every is None else [readout.pose()]
     position_half = sensors_half = None
@@ -434,6 +437,7 @@ def _numpy_loop(
         readout.read_into(row)
         if clocked:
             row.inputs[:, robot.clock_columns] = robot.clock(step)
+            rhythm_products(row, robot, robot.clock(step))
         np.maximum(max_y, readout.torso_y, out=max_y)
         if step == first_summed - 1:
             unsummed = slot + 1  # the steps so far are not in eq. 1 (Task.fitness_steps)

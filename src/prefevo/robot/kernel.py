@@ -56,7 +56,8 @@ P_RAYS = 23  # then each ray's (x, y) direction in the torso frame and its dista
 N_PARAMS = P_RAYS
 """The parameters of a robot without rangefinders (:func:`params_size` with them)."""
 I_PHOTO_BODY, I_TORSO, I_TOUCH, I_DIRECTIONAL, I_CLOCKED, I_RAYS, I_BOXES = range(7)
-N_IDS = 7
+I_PRODUCTS = 7  # the readings' products with the clock (rangefinder_clock_products)
+N_IDS = 8
 _LOOP_SLOTS = 11  # tanh's and arctan2's function and data pointers, then a call's arguments
 
 
@@ -299,6 +300,7 @@ if HAVE_NUMBA:
         first_ray = 12 if clocked else 10
         reach, height = params[P_RAY_REACH], params[P_RAY_HEIGHT]
         boxes = P_RAYS + 3 * n_rays
+        products = ids[I_PRODUCTS] != 0
         for i in range(n):
             value = work[heading + i] / turn  # sensors.compass: in [-0.5, 0.5]
             if value < 0.0:  # np.remainder(value, 1.0)
@@ -353,6 +355,18 @@ if HAVE_NUMBA:
                     for m in range(4):
                         total = work[weighted + 4 * i + m] + weights[i, m, first_ray + r] * value
                         work[weighted + 4 * i + m] = total
+                if products:  # readout.rhythm_products, after every ray's input
+                    first_product = first_ray + n_rays
+                    for r in range(n_rays):
+                        value = inputs[i, first_ray + r]
+                        column = first_product + 2 * r
+                        inputs[i, column] = value * clock_sin
+                        inputs[i, column + 1] = value * clock_cos
+                    for column in range(first_product, first_product + 2 * n_rays):
+                        value = inputs[i, column]
+                        for m in range(4):
+                            total = work[weighted + 4 * i + m] + weights[i, m, column] * value
+                            work[weighted + 4 * i + m] = total
         _unary(loops, 0, address + 8 * weighted, address + 8 * action, 4 * n)  # np.tanh
         motor_range = params[P_MOTOR_RANGE]
         for i in range(n):

@@ -118,6 +118,12 @@ class RobotParameters(BaseModel):
     """Where the rays start above the torso's centre, metres (within its half height):
     an obstacle whose top is below the rays is not seen."""
 
+    rangefinder_clock_products: bool = False
+    """A rhythm the rays modulate, a second controller class beyond the paper's: each
+    reading's products with the clock's two inputs, two more inputs a ray after the
+    rangefinders (``r_k sin``, ``r_k cos`` for ray k in turn), so that a reading can
+    change a leg's stride and not only its target. Needs a clock and rays."""
+
     @field_validator("rangefinder_angles_deg")
     @classmethod
     def _distinct_angles(cls, angles: tuple[float, ...]) -> tuple[float, ...]:
@@ -142,6 +148,10 @@ class RobotParameters(BaseModel):
                 f"rangefinder_height must be within the torso, -{half_height!r} .. "
                 f"{half_height!r} m of its centre, got {self.rangefinder_height!r}"
             )
+        if self.rangefinder_clock_products and not (self.has_clock and self.n_rangefinders):
+            raise ValueError(
+                "rangefinder_clock_products needs a clock (clock_hz > 0) and rangefinders"
+            )
         return self
 
     @model_serializer(mode="wrap")
@@ -158,6 +168,8 @@ class RobotParameters(BaseModel):
         if isinstance(data, dict) and not self.rangefinder_angles_deg:
             for key in ("rangefinder_angles_deg", "rangefinder_range", "rangefinder_height"):
                 data.pop(key, None)  # and for the rangefinders
+        if isinstance(data, dict) and not self.rangefinder_clock_products:
+            data.pop("rangefinder_clock_products", None)
         return data
 
     @property
@@ -183,10 +195,19 @@ class RobotParameters(BaseModel):
         return slice(start, start + self.n_rangefinders)
 
     @property
+    def product_columns(self) -> slice:
+        """The readings' products with the clock (:attr:`rangefinder_clock_products`),
+        after the rangefinders (empty without them)."""
+        start = self.rangefinder_columns.stop
+        return slice(
+            start, start + (2 * self.n_rangefinders if self.rangefinder_clock_products else 0)
+        )
+
+    @property
     def n_inputs(self) -> int:
         """The controller's inputs: 10, the paper's; 2 more with a clock; one more a
-        rangefinder."""
-        return self.rangefinder_columns.stop
+        rangefinder; two more a rangefinder with its products with the clock."""
+        return self.product_columns.stop
 
     @property
     def n_weights(self) -> int:

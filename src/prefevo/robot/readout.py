@@ -196,6 +196,17 @@ class InputRow(NamedTuple):
         )
 
 
+def rhythm_products(row: InputRow, robot: RobotParameters, clock: tuple[float, float]) -> None:
+    """Write each reading's products with the clock into ``row`` (a robot with
+    RobotParameters.rangefinder_clock_products; nothing otherwise): ray k's
+    ``r_k sin`` and ``r_k cos`` in turn, as the compiled step writes them."""
+    if not robot.rangefinder_clock_products:
+        return
+    products = row.inputs[:, robot.product_columns]
+    np.multiply(row.ranges, clock[0], out=products[:, 0::2])
+    np.multiply(row.ranges, clock[1], out=products[:, 1::2])
+
+
 PHOTO_COLUMNS = slice(sensors.N_TOUCH, sensors.N_TOUCH + sensors.N_PHOTO)
 """The photosensors' columns among the controller's inputs (touch x4, photo x5, compass)."""
 COMPASS_COLUMN = PHOTO_COLUMNS.stop
