@@ -20,6 +20,7 @@ from prefevo.robot.parameters import (
     LEG_NAMES,
     RobotParameters,
 )
+from prefevo.robot.sensors import rangefinder_geometry
 from prefevo.task import Task
 
 
@@ -34,8 +35,19 @@ def leg_axis(corner: tuple[float, float]) -> tuple[float, float, float]:
     return (-cy / norm, cx / norm, 0.0)
 
 
-def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
-    """The MJCF XML of the floor, the task's obstacles, the light and the robot."""
+def build_mjcf(
+    task: Task, robot: RobotParameters = DEFAULT_ROBOT, native_rangefinders: bool = False
+) -> str:
+    """The MJCF XML of the floor, the task's obstacles, the light and the robot.
+
+    With ``native_rangefinders`` and a robot with rays, the torso also carries MuJoCo's
+    own ``rangefinder`` sensor for each ray (:func:`native_rangefinder_sites`), after
+    the touch sensors, whose addresses stay where they are. The model prefevo
+    simulates (:func:`build_model`) carries none: its rays are read analytically from
+    the obstacle boxes (:func:`prefevo.robot.sensors.rangefinders`), which MuJoCo's
+    sensor does not do (docs/measurements/rangefinders.md); without rays, or without
+    ``native_rangefinders``, the XML is the simulated one, character for character.
+    """
     hx, hy, hz = robot.torso_half
     standing_height = robot.leg_length + robot.foot_radius + 0.005
     heading = task.start_heading_rad
@@ -77,6 +89,18 @@ def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
     touches = "\n".join(
         f'    <touch name="{name}_touch" site="{name}_touch"/>' for name in LEG_NAMES
     )
+    ray_sites = ray_sensors = ""
+    if native_rangefinders and robot.n_rangefinders:
+        sites = native_rangefinder_sites(robot)
+        ray_sites = "".join(
+            f'\n      <site name="{name}" type="sphere" pos="{px!r} {py!r} {pz!r}" '
+            f'zaxis="{zx!r} {zy!r} 0" size="0.02" rgba="0.9 0.2 0.2 1"/>'
+            for name, (px, py, pz), (zx, zy) in sites
+        )
+        ray_sensors = "".join(
+            f'\n    <rangefinder name="{name}" site="{name}" cutoff="{robot.rangefinder_range!r}"/>'
+            for name, _, _ in sites
+        )
     tx, ty = task.target
     return f"""<mujoco model="prefevo_quadruped">
   <compiler angle="degree"/>
@@ -94,7 +118,7 @@ def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
       <freejoint name="root"/>
       <geom name="torso" type="box" size="{hx!r} {hy!r} {hz!r}" mass="{robot.torso_mass!r}"
             rgba="0.2 0.4 0.8 1"/>
-      <site name="heading" type="box" pos="0 {hy!r} 0" size="0.05 0.05 0.05"/>
+      <site name="heading" type="box" pos="0 {hy!r} 0" size="0.05 0.05 0.05"/>{ray_sites}
 {"".join(legs)}
     </body>
   </worldbody>
@@ -102,10 +126,36 @@ def build_mjcf(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> str:
 {actuators}
   </actuator>
   <sensor>
-{touches}
+{touches}{ray_sensors}
   </sensor>
 </mujoco>
 """
+
+
+def native_rangefinder_sites(
+    robot: RobotParameters,
+) -> list[tuple[str, tuple[float, float, float], tuple[float, float]]]:
+    """Where MuJoCo's own rangefinders sit on the torso, one a ray: ``(name, pos,
+    zaxis)`` in the torso frame. Each site is at the ray's point on the torso's side
+    (its direction times ``to_side``, :func:`prefevo.robot.sensors.rangefinder_geometry`)
+    at ``rangefinder_height``, and its z axis, along which the sensor measures, is the
+    ray's direction in the torso's plane. Named ``ray_0``, ``ray_1``, ... in the
+    order of ``rangefinder_angles_deg``."""
+    directions, to_side = rangefinder_geometry(
+        robot.rangefinder_angles_deg, (robot.torso_half[0], robot.torso_half[1])
+    )
+    return [
+        (
+            f"ray_{k}",
+            (
+                float(directions[k, 0] * to_side[k]),
+                float(directions[k, 1] * to_side[k]),
+                float(robot.rangefinder_height),
+            ),
+            (float(directions[k, 0]), float(directions[k, 1])),
+        )
+        for k in range(robot.n_rangefinders)
+    ]
 
 
 @lru_cache(maxsize=16)
