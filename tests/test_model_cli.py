@@ -10,11 +10,12 @@ from prefevo.cli.model import keyframe_interval
 from prefevo.config import trial_config
 from prefevo.robot.evaluate import _recorded_controls, evaluate
 from prefevo.robot.model import build_model
+from prefevo.robot.parameters import LEG_NAMES
 from prefevo.robot.reference import reference_genome
 from prefevo.run.driver import register_single_trial
 from prefevo.store import Store
 from prefevo.task import load_task, paper_task
-from prefevo.world import world_named
+from prefevo.world import load_world, world_named
 from stored_trials import make_stored_trial
 
 
@@ -49,6 +50,32 @@ def test_model_file_simulates_like_prefevo(tmp_path, capsys):
     simulated = build_model(world.task, world.robot)
     assert from_file.nkey == 0 and from_file.opt.timestep == simulated.opt.timestep
     assert np.array_equal(from_file.body_mass, simulated.body_mass)
+
+
+def test_a_world_with_rays_is_written_with_mujocos_rangefinders(tmp_path, capsys):
+    world_file = tmp_path / "rays.toml"
+    world_file.write_text(
+        'name = "rays"\nbase = "v2"\n\n[robot]\n'
+        "rangefinder_angles_deg = [25.0, -25.0, 90.0]\nrangefinder_range = 4.0\n"
+    )
+    out = tmp_path / "rays.xml"
+    assert main(["model", "--world-file", str(world_file), "--xml", str(out)]) == 0
+    assert "MuJoCo's rangefinder on each of its 3 rays" in capsys.readouterr().out
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.nsensor == 4 + 3
+    names = [model.sensor(i).name for i in range(model.nsensor)]
+    assert names == [f"{leg}_touch" for leg in LEG_NAMES] + ["ray_0", "ray_1", "ray_2"]
+    assert (model.sensor_type[4:] == mujoco.mjtSensor.mjSENS_RANGEFINDER).all()
+    assert (model.sensor_cutoff[4:] == 4.0).all()
+    # the walk on the file's model is the simulated one, bit for bit
+    world = load_world(world_file)
+    genome = np.concatenate([reference_genome().reshape(4, 10), np.zeros((4, 3))], axis=1)
+    _, controls = _recorded_controls(genome.ravel(), world.task, world.robot)
+    poses = evaluate(genome.ravel(), world.task, world.robot, pose_every=1).poses
+    assert np.array_equal(torso_path_of_file(out, controls[0]), poses[0, :, 0, :3])
+    plain = tmp_path / "plain.xml"  # a world without rays: no rangefinder
+    assert main(["model", "--world", "v2", "--xml", str(plain)]) == 0
+    assert mujoco.MjModel.from_xml_path(str(plain)).nsensor == 4
 
 
 def test_model_of_another_task(tmp_path):

@@ -9,7 +9,13 @@ through the walk. The keyframes are the simulated state itself (qpos, qvel and t
 motor targets of the next step), replayed with :class:`prefevo.robot.episodes.Episodes`,
 not a second model of the motion.
 
-Only a ``<visual>`` headlight and the keyframes are added to the simulated MJCF; the
+Only a ``<visual>`` headlight and the keyframes are added to the simulated MJCF, and,
+where the world's robot has rangefinders, MuJoCo's own ``rangefinder`` on each ray (a
+site on the torso's side, its z axis along the ray: ``build_mjcf(...,
+native_rangefinders=True)``), so that the viewer draws the rays. Those sensors are
+the viewer's, not the controller's: the robot reads its rays analytically from the
+obstacle boxes, in the horizontal plane, where MuJoCo's sensor, fixed to the torso,
+also reads the floor when the torso pitches (docs/measurements/rangefinders.md). The
 physics are the same, bit for bit (tests/test_model_cli.py steps the file's model).
 Registered by :mod:`prefevo.cli`; nothing heavy is imported until the command runs.
 """
@@ -56,13 +62,14 @@ class Keyframe:
 
 
 def viewer_mjcf(task: Task, robot: RobotParameters, keyframes: Sequence[Keyframe] = ()) -> str:
-    """The simulated MJCF with a headlight and, if given, ``keyframes``.
+    """The simulated MJCF with a headlight, MuJoCo's own rangefinders where the robot
+    has rays, and, if given, ``keyframes``.
 
     Numbers are written with ``repr`` so that MuJoCo reads back the same doubles.
     """
     from prefevo.robot.model import build_mjcf
 
-    xml = build_mjcf(task, robot)
+    xml = build_mjcf(task, robot, native_rangefinders=True)
     end = xml.rindex("</mujoco>")
     keys = ""
     if keyframes:
@@ -140,6 +147,8 @@ def cmd_model(args: argparse.Namespace) -> int:
         keys = replay_keyframes(genome, task, robot, keyframe_interval(task.steps))
         xml = viewer_mjcf(task, robot, keys)
         what += f", {len(keys)} keyframes"
+    if robot.n_rangefinders:
+        what += f", MuJoCo's rangefinder on each of its {robot.n_rangefinders} rays"
     try:
         Path(args.xml).parent.mkdir(parents=True, exist_ok=True)
         Path(args.xml).write_text(xml, encoding="utf-8")
