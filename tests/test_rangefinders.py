@@ -481,3 +481,28 @@ def test_a_pitched_native_rangefinder_reads_the_floor_where_the_rays_do_not():
         0.0,
     )
     assert rays[0, 0] == 0.0  # the rays read the obstacles only
+
+
+def test_the_3d_page_gets_the_rays_and_their_readings_frame_by_frame(short_task):
+    from prefevo.web.replay import frame_ranges, pose_every, scene, simulate
+
+    task = short_task.model_copy(update={"start": (1.0, 1.2)})
+    rays = scene(task, RAYS)["robot"]["rangefinders"]
+    assert len(rays) == 3 and rays[0]["direction"] == pytest.approx([-0.4226, 0.9063], abs=1e-4)
+    assert rays[0]["from"][1] == pytest.approx(HALF)  # leaves the torso's front
+    genome = random_genomes(np.random.default_rng(24), 1, RAYS.n_weights)
+    (shown,) = simulate(genome, task, RAYS)
+    assert len(shown["ranges"]) == shown["frames"] and len(shown["ranges"][0]) == 3
+    # the drawn readings are the controller's, from the poses instead of the bits
+    every = pose_every(task)
+    behaviors = evaluate(genome, task, RAYS, pose_every=every)
+    episodes = Episodes(task, RAYS, n=1)
+    read = [episodes.reset()[0, RAYS.rangefinder_columns].copy()]
+    while not episodes.done:
+        episodes.step(motor_outputs(genome.reshape(1, 4, -1), episodes.inputs))
+        if episodes.steps_done % every == 0:
+            read.append(episodes.inputs[0, RAYS.rangefinder_columns].copy())
+    drawn = frame_ranges(behaviors.poses[0], task, RAYS)
+    np.testing.assert_allclose(drawn, np.array(read), atol=1e-9)
+    assert (drawn > 0.0).any()
+    assert "ranges" not in simulate(genome[:, :40], task, RobotParameters())[0]

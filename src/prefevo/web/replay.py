@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from prefevo.robot import sensors
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_CORNERS, LEG_NAMES, RobotParameters, leg_axis
 from prefevo.task import Task
@@ -49,15 +50,56 @@ def scene(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> dict[str, Any]:
                 {"name": name, "corner": list(corner), "axis": list(leg_axis(corner))}
                 for name, corner in zip(LEG_NAMES, LEG_CORNERS, strict=True)
             ],
+            "rangefinders": _rays(robot),
+            "rangefinder_range": robot.rangefinder_range,
         },
         "bodies": list(BODY_NAMES),
     }
 
 
+def _rays(robot: RobotParameters) -> list[dict[str, list[float]]]:
+    """Each rangefinder in the torso frame: where it leaves the torso's side and its
+    unit direction (x right, y forward), for the 3D view to draw."""
+    directions, to_side = sensors.rangefinder_geometry(
+        robot.rangefinder_angles_deg, (robot.torso_half[0], robot.torso_half[1])
+    )
+    return [
+        {
+            "from": [float(d[0] * side), float(d[1] * side), robot.rangefinder_height],
+            "direction": [float(d[0]), float(d[1])],
+        }
+        for d, side in zip(directions, to_side, strict=True)
+    ]
+
+
+def frame_ranges(poses: np.ndarray, task: Task, robot: RobotParameters) -> np.ndarray:
+    """The rangefinders' readings at each frame, ``(frames, 5, 7) -> (frames, r)``, from
+    the torso's pose (its rotation from the quaternion: what is drawn, not the bits
+    the controller read)."""
+    torso = poses[:, 0, :]
+    w, x, y, z = (torso[:, k] for k in range(3, 7))
+    rotation = np.empty((len(torso), 2, 2))  # the upper-left block of the rotation matrix
+    rotation[:, 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    rotation[:, 0, 1] = 2.0 * (x * y - w * z)
+    rotation[:, 1, 0] = 2.0 * (x * y + w * z)
+    rotation[:, 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    directions, to_side = sensors.rangefinder_geometry(
+        robot.rangefinder_angles_deg, (robot.torso_half[0], robot.torso_half[1])
+    )
+    slabs = sensors.obstacle_slabs(
+        [(*box.x_range, *box.y_range, 2.0 * box.half_size[2]) for box in task.obstacles]
+    )
+    return sensors.rangefinders(
+        torso[:, :3], rotation, directions, to_side, slabs,
+        robot.rangefinder_range, robot.rangefinder_height,
+    )  # fmt: skip
+
+
 def replay(poses: np.ndarray, every: int, task: Task, robot: RobotParameters) -> dict[str, Any]:
-    """One policy's replay from its ``(frames, 5, 7)`` poses (x, y, z, qw, qx, qy, qz)."""
+    """One policy's replay from its ``(frames, 5, 7)`` poses (x, y, z, qw, qx, qy, qz),
+    with the rangefinders' readings at each frame where the robot has them."""
     frames = int(poses.shape[0])
-    return {
+    result: dict[str, Any] = {
         "frames": frames,
         "pose_every": every,
         "frame_seconds": robot.timestep * robot.substeps * every,
@@ -65,6 +107,10 @@ def replay(poses: np.ndarray, every: int, task: Task, robot: RobotParameters) ->
         # 4 decimals: 0.1 mm and 1e-4 of a unit quaternion, far below what is seen
         "poses": np.round(poses.reshape(frames, -1).astype(np.float64), 4).tolist(),
     }
+    if robot.n_rangefinders:
+        ranges = frame_ranges(poses.astype(np.float64), task, robot)
+        result["ranges"] = np.round(ranges, 3).tolist()
+    return result
 
 
 def simulate(

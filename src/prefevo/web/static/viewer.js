@@ -105,10 +105,36 @@ export class RobotView {
       this.scene.add(leg);
       this.bodies.push(leg);
     }
+    // rangefinders: a line from the torso's side along each ray, as long as the ray
+    // reaches (to the obstacle it reads, red, or to its range, faint)
+    this.rays = [];
+    this.rayRange = robot.rangefinder_range || 0;
+    for (const ray of robot.rangefinders || []) {
+      const geometry = new THREE.BufferGeometry();
+      geometry.setAttribute("position", new THREE.Float32BufferAttribute(new Float32Array(6), 3));
+      const material = new THREE.LineBasicMaterial({ color: 0xbbbbbb, transparent: true });
+      const line = new THREE.Line(geometry, material);
+      line.userData = ray;
+      torso.add(line);
+      this.rays.push(line);
+      this._setRay(line, 0);
+    }
     for (const body of this.bodies) body.visible = false; // until a replay is given
     this._qa = new THREE.Quaternion();
     this._qb = new THREE.Quaternion();
     this._camTarget = new THREE.Vector3();
+  }
+
+  /** Draw one ray for its reading (0: nothing within range; 1: contact). */
+  _setRay(line, reading) {
+    const { from, direction } = line.userData;
+    const length = reading > 0 ? (1 - reading) * this.rayRange : this.rayRange;
+    const position = line.geometry.attributes.position;
+    position.setXYZ(0, from[0], from[1], from[2]);
+    position.setXYZ(1, from[0] + direction[0] * length, from[1] + direction[1] * length, from[2]);
+    position.needsUpdate = true;
+    line.material.color.setHex(reading > 0 ? 0xd62828 : 0xbbbbbb);
+    line.material.opacity = reading > 0 ? 1.0 : 0.5;
   }
 
   _resize() {
@@ -152,6 +178,10 @@ export class RobotView {
       this._qa.set(a[o + 4], a[o + 5], a[o + 6], a[o + 3]);
       this._qb.set(b[o + 4], b[o + 5], b[o + 6], b[o + 3]);
       mesh.quaternion.slerpQuaternions(this._qa, this._qb, f);
+    }
+    if (replay.ranges) {
+      const readings = replay.ranges[f < 0.5 ? i : j];
+      this.rays.forEach((line, k) => this._setRay(line, readings[k]));
     }
     const torso = this.bodies[0].position;
     this._camTarget.set(torso.x, torso.y, 0.2);
