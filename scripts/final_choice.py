@@ -1,7 +1,7 @@
 """Is a robust walk anywhere in what a search ended with? The final choice's what-if.
 
 A trial's outcome is one robot: the member of its final population nearest the light
-from the exact start (prefevo.analysis.held_out). Where that robot fails held-out,
+from the exact start (prefevo.analysis.report.held_out). Where that robot fails held-out,
 either the search found no robust walk, or it found one and the exact start chose
 another. This instrument tells which: every member of each finished trial's final
 population (a quality-diversity search's: the archive's best elites by quality) is

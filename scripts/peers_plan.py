@@ -35,8 +35,8 @@ from pathlib import Path
 from peers_table import ROWS
 from search_rows import rows_of
 
-from prefevo.analysis.held_out import StoreSaver
-from prefevo.analysis.stats import compare
+from prefevo.analysis.report.held_out import StoreSaver
+from prefevo.analysis.report.stats import compare
 from prefevo.store import Store, StoreError
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -30,7 +30,7 @@ from typing import Any
 
 from search_rows import rows_of, summary
 
-from prefevo.analysis.held_out import StoreSaver
+from prefevo.analysis.report.held_out import StoreSaver
 from prefevo.store import Store, StoreError
 
 # (group, method, arm); a group's first row is the FS row its others are tested against
@@ -143,7 +143,7 @@ def draw(rows: list[dict[str, Any]], path: Path) -> None:
     """The table as a picture (see the module docstring), written to ``path``."""
     import numpy as np
 
-    from prefevo.analysis.plots import _matplotlib_figure
+    from prefevo.analysis.report.plots import _matplotlib_figure
 
     groups = list(dict.fromkeys(r["group"] for r in rows))
     sizes = [sum(r["group"] == g for r in rows) for g in groups]

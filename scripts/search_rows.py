@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.held_out import StoreSaver, trial_outcomes
-from prefevo.analysis.stats import compare
+from prefevo.analysis.report.held_out import StoreSaver, trial_outcomes
+from prefevo.analysis.report.stats import compare
 from prefevo.run.robustness import ROBUST_SHARE, ROBUST_STARTS
 from prefevo.store import Store, StoreError
 

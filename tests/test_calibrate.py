@@ -6,10 +6,11 @@ import json
 import numpy as np
 import pytest
 
+from prefevo.analysis.report.calibration import measure
 from prefevo.cli import main
 from prefevo.errors import ConfigError
 from prefevo.robot.evaluate import Behaviors
-from prefevo.run.calibrate import CalibrationPlan, held_out_spearman, measure, run_calibration
+from prefevo.run.calibrate import CalibrationPlan, held_out_spearman, run_calibration
 from prefevo.run.experiment import experiment_from_dict, grid
 from prefevo.store import Store
 from prefevo.world import load_world, world_from_dict, world_named
@@ -27,7 +28,8 @@ def calibrated(tmp_path_factory):
     plan = CalibrationPlan(world=world_from_dict(SHORT), seeds=2, budgets=(3, 5), **QUICK_LEARNING)
     db = tmp_path_factory.mktemp("calibration") / "c.db"
     with Store(db) as store:
-        table = run_calibration(plan, store, workers=1)
+        run_calibration(plan, store, workers=1)
+        table = measure(plan, store)
     return plan, db, table
 
 
@@ -74,9 +76,11 @@ def test_an_added_arm_runs_alone_and_leaves_the_other_arms_as_they_are(
     more = CalibrationPlan(**short, **{option: True})
     assert more.name == plain.name
     with Store(tmp_path / "c.db") as store:
-        table = run_calibration(plain, store, workers=1)
+        run_calibration(plain, store, workers=1)
+        table = measure(plain, store)
         before = {r.id: store.generations(r.id) for r in store.trials(plain.name)}
-        with_arm = run_calibration(more, store, workers=1)
+        run_calibration(more, store, workers=1)
+        with_arm = measure(more, store)
         # adding the arm runs only its own trials; the others are read as they were
         assert {r.id: store.generations(r.id) for r in store.trials(plain.name)} == before
         extra = store.trials(f"{plain.name}-{suffix}")

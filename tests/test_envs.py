@@ -262,7 +262,7 @@ def test_gymnasium_is_optional_and_registration_works_by_module_name():
 
 
 def test_render_rgb_array():
-    from prefevo.analysis.show import available_gl_backend
+    from prefevo.analysis.explain.show import available_gl_backend
 
     backend = available_gl_backend()
     if backend is None:

@@ -10,9 +10,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from prefevo.analysis import explain, explain_output, regression
-from prefevo.analysis.explain import HALF_AND_END_NAMES, HALF_NAMES
-from prefevo.analysis.expressions import (
+from prefevo.analysis.explain import output as explain_output
+from prefevo.analysis.explain import procedure as explain
+from prefevo.analysis.explain import regression
+from prefevo.analysis.explain.expressions import (
     display_number,
     evaluate_expression,
     round_constants,
@@ -20,13 +21,14 @@ from prefevo.analysis.expressions import (
     size,
     to_string,
 )
-from prefevo.analysis.regression import (
+from prefevo.analysis.explain.procedure import HALF_AND_END_NAMES, HALF_NAMES
+from prefevo.analysis.explain.regression import (
     FrontModel,
     RegressionConfig,
     pareto_front,
     symbolic_regression,
 )
-from prefevo.analysis.stored import read_trial
+from prefevo.analysis.explain.stored import read_trial
 from prefevo.cli import main
 from prefevo.config import trial_config
 from prefevo.run.driver import register_single_trial

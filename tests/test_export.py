@@ -5,7 +5,7 @@ import sys
 
 import pytest
 
-from prefevo.analysis import export
+from prefevo.analysis.report import export
 from prefevo.cli import main
 from prefevo.run.driver import run_experiment
 from prefevo.run.experiment import experiment_from_dict

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from prefevo.analysis.held_out import trial_outcomes
+from prefevo.analysis.report.held_out import trial_outcomes
 from prefevo.errors import ConfigError
 from prefevo.run.driver import register_single_trial
 from prefevo.run.final_choice import VALIDATION_SEED, final_robot_index, validation_d_ends

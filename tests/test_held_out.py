@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from prefevo.analysis import held_out as held_out_module
-from prefevo.analysis.held_out import StoreSaver, trial_outcomes
+from prefevo.analysis.report import held_out as held_out_module
+from prefevo.analysis.report.held_out import StoreSaver, trial_outcomes
 from prefevo.cli import main
 from prefevo.config import stored_trial_config
 from prefevo.engine import current_engine, deciding_for

@@ -4,7 +4,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from prefevo.analysis.show import population_at
+from prefevo.analysis.explain.show import population_at
 from prefevo.cli import main
 from prefevo.cli.model import keyframe_interval
 from prefevo.config import trial_config

@@ -76,7 +76,7 @@ def test_oracle_has_no_committee():
 
 
 def test_explain_refuses_an_oracle_trial(tmp_path):
-    from prefevo.analysis.explain import load_user_model
+    from prefevo.analysis.explain.procedure import load_user_model
     from prefevo.run.driver import register_single_trial, run_stored_trial
     from prefevo.store import Store, StoreError
 

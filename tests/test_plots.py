@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from prefevo.analysis import experiment_data, plots
+from prefevo.analysis.report import experiment_data, plots
 from prefevo.cli import main
 from prefevo.store import Store
 from test_stats import (  # the hand-made stores shared by the analysis tests

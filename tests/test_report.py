@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import document, experiment_data, report
-from prefevo.analysis.experiment_data import Cell
+from prefevo.analysis.report import document, experiment_data
+from prefevo.analysis.report import write as report
+from prefevo.analysis.report.experiment_data import Cell
 from prefevo.cli import main
 from prefevo.cli import report as report_cli
 from prefevo.run.driver import run_experiment
@@ -50,7 +51,7 @@ def oracle_db(tmp_path_factory):
 
 @pytest.fixture
 def fake_show(monkeypatch):
-    """A stand-in prefevo.analysis.show that records which trials it drew."""
+    """A stand-in prefevo.analysis.explain.show that records which trials it drew."""
     drawn = []
 
     def save_paths_figure(store, trial_id, path, generation=None):
@@ -58,9 +59,9 @@ def fake_show(monkeypatch):
         Path(path).write_bytes(b"\x89PNG\r\n\x1a\nfake")
         return Path(path)
 
-    module = types.ModuleType("prefevo.analysis.show")
+    module = types.ModuleType("prefevo.analysis.explain.show")
     module.save_paths_figure = save_paths_figure
-    monkeypatch.setitem(sys.modules, "prefevo.analysis.show", module)
+    monkeypatch.setitem(sys.modules, "prefevo.analysis.explain.show", module)
     return drawn
 
 
@@ -92,7 +93,7 @@ def test_report_of_a_real_experiment(real_db, tmp_path):
     assert md.count("| reached robustly |") == 3 and "Every trial that ran was made under" in md
     for image in _images(md):  # every picture is where the report says, relative
         assert (out / image).is_file(), image
-    if files.pictures_unavailable is None:  # prefevo.analysis.show is installed
+    if files.pictures_unavailable is None:  # prefevo.analysis.explain.show is installed
         assert len(files.pictures) == 7  # FS once, PPL and FS-PPL per condition
         assert all(p.path is not None and p.path.stat().st_size > 0 for p in files.pictures)
         assert "the one with the median final distance" in md
@@ -501,7 +502,7 @@ def test_pick_trial_median_of_three():
 
 
 def test_pictures_unavailable_without_the_show_module(hand_db, tmp_path, monkeypatch):
-    monkeypatch.setitem(sys.modules, "prefevo.analysis.show", None)  # import fails
+    monkeypatch.setitem(sys.modules, "prefevo.analysis.explain.show", None)  # import fails
     with Store(hand_db, readonly=True) as store:
         files = report.write_report(store, tmp_path / "rep")
     assert files.pictures == [] and files.pictures_unavailable
@@ -509,13 +510,13 @@ def test_pictures_unavailable_without_the_show_module(hand_db, tmp_path, monkeyp
 
 
 def test_a_failing_picture_does_not_lose_the_report(hand_db, tmp_path, monkeypatch):
-    module = types.ModuleType("prefevo.analysis.show")
+    module = types.ModuleType("prefevo.analysis.explain.show")
 
     def broken(store, trial_id, path, generation=None):
         raise RuntimeError("no renderer")
 
     module.save_paths_figure = broken
-    monkeypatch.setitem(sys.modules, "prefevo.analysis.show", module)
+    monkeypatch.setitem(sys.modules, "prefevo.analysis.explain.show", module)
     with Store(hand_db, readonly=True) as store:
         files = report.write_report(store, tmp_path / "rep")
     assert "picture failed (RuntimeError: no renderer)" in files.markdown.read_text()

@@ -80,7 +80,7 @@ def test_model_agreement_reports_each_learned_cell(full_store):
 
 
 def test_a_compact_store_is_refused_in_one_line(full_store, tmp_path):
-    from prefevo.analysis.export import export_compact_store
+    from prefevo.analysis.report.export import export_compact_store
 
     with Store(full_store, readonly=True) as store:
         export_compact_store(store, tmp_path / "compact.db")
@@ -598,7 +598,7 @@ def test_search_rows_judges_an_arm_by_its_first_replicates_when_asked(tmp_path):
     assert cut[fs]["n"] == 3 and cut[fs]["trials"] == whole[fs]["trials"][:3]
     relay = "search-v2-half27-cmaes-k4-relay/fs-ppl-oracle"
     assert cut[relay]["trials"] == whole[relay]["trials"]  # the other arms whole
-    from prefevo.analysis.stats import compare
+    from prefevo.analysis.report.stats import compare
 
     expected = compare(
         "fs", [t["held_out_mean_d_end"] for t in whole[fs]["trials"][:3]],
@@ -662,7 +662,7 @@ def test_the_probes_handover_table_is_what_its_records_give(tmp_path):
 
     import numpy as np
 
-    from prefevo.analysis.stats import compare
+    from prefevo.analysis.report.stats import compare
 
     records = [RESULTS / "probes" / "handover" / f"seed-{s}.json" for s in range(1, 11)]
     later = [RESULTS / "probes" / "handover" / f"seed-{s}.json" for s in range(11, 15)]
@@ -779,7 +779,7 @@ def test_the_relay_rows_and_their_curves_are_what_their_stores_give(tmp_path):
 
     import numpy as np
 
-    from prefevo.analysis.stats import compare
+    from prefevo.analysis.report.stats import compare
 
     relay = sorted(f"search-relay/{p.name}" for p in (RESULTS / "search-relay").glob("*.db"))
     table, copies = search_rows(
@@ -924,7 +924,7 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
 
     import numpy as np
 
-    from prefevo.analysis.stats import compare
+    from prefevo.analysis.report.stats import compare
 
     records = sorted((RESULTS / "probes" / "handover").glob("seed-*.json"))
     table, _ = search_rows(

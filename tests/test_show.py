@@ -6,10 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from prefevo.analysis import show, video
-from prefevo.analysis.population import population_at, simulate_population
-from prefevo.analysis.stored import read_trial
-from prefevo.analysis.video_render import NO_GL
+from prefevo.analysis.explain import show, video
+from prefevo.analysis.explain.population import population_at, simulate_population
+from prefevo.analysis.explain.stored import read_trial
+from prefevo.analysis.explain.video_render import NO_GL
 from prefevo.cli import main
 from prefevo.config import stored_trial_config, trial_config
 from prefevo.errors import UsageError

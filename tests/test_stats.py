@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from prefevo.analysis import experiment_data, stats
+from prefevo.analysis.report import experiment_data, stats
 from prefevo.config import trial_config
 from prefevo.run.trial_result import TrialResult
 from prefevo.store import Store, StoreError
@@ -156,7 +156,7 @@ def test_reading_a_database_imports_neither_scikit_learn_nor_mujoco(hand):
     code = (
         "import sys\n"
         "from prefevo.store import Store\n"
-        "from prefevo.analysis import experiment_data\n"
+        "from prefevo.analysis.report import experiment_data\n"
         f"with Store({str(hand.path)!r}, readonly=True) as store:\n"
         "    experiment_data.condition_table(experiment_data.load(store), 'mlp')\n"
         "print(sorted(m for m in ('sklearn', 'mujoco') if m in sys.modules))\n"

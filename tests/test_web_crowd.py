@@ -16,7 +16,7 @@ import pytest
 pytest.importorskip("fastapi")
 pytest.importorskip("httpx")
 
-from prefevo.analysis.export import export_tables  # noqa: E402
+from prefevo.analysis.report.export import export_tables  # noqa: E402
 from prefevo.cli import main  # noqa: E402
 from prefevo.store import Store  # noqa: E402
 from prefevo.web import views  # noqa: E402

@@ -22,8 +22,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
     on one page: the study first, the live run labelled as the machinery at work."""
     import time
 
-    from prefevo.analysis.demo_page import DemoPart, premise_test, summary_lines, write_demo_page
-    from prefevo.analysis.report import render_report
+    from prefevo.analysis.report.demo_page import (
+        DemoPart,
+        premise_test,
+        summary_lines,
+        write_demo_page,
+    )
+    from prefevo.analysis.report.write import render_report
     from prefevo.cli.report import open_read_only, robust_count_bar
 
     out = Path(args.out)
@@ -59,7 +64,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if code not in (0, 1):  # 1: some trial failed; the report shows which
         return code
     minutes = (time.monotonic() - started) / 60
-    from prefevo.analysis.held_out import StoreSaver
+    from prefevo.analysis.report.held_out import StoreSaver
 
     # the live run keeps its snapshots: its held-out curve, every 25 generations, is drawn
     with StoreSaver(db) as saver, open_read_only(str(db)) as store, robust_count_bar() as bar:

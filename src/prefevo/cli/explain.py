@@ -27,7 +27,9 @@ def _open(path: str) -> Any:
 
 
 def cmd_explain(args: argparse.Namespace) -> int:
-    from prefevo.analysis import explain, explain_output, regression
+    from prefevo.analysis.explain import output as explain_output
+    from prefevo.analysis.explain import procedure as explain
+    from prefevo.analysis.explain import regression
     from prefevo.store import StoreError
 
     try:
@@ -122,8 +124,8 @@ def _say_engine(store: Any, trial_id: int) -> None:
 
 def _say_held_out(store: Any, trial_id: int) -> None:
     """A finished trial's outcome where selection never looked, beside its exact start
-    (:mod:`prefevo.analysis.held_out`; the stored one, else computed here)."""
-    from prefevo.analysis.held_out import trial_outcomes
+    (:mod:`prefevo.analysis.report.held_out`; the stored one, else computed here)."""
+    from prefevo.analysis.report.held_out import trial_outcomes
     from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS
 
     row = store.trial(trial_id)
@@ -141,7 +143,7 @@ def _say_held_out(store: Any, trial_id: int) -> None:
 
 
 def cmd_show(args: argparse.Namespace) -> int:
-    from prefevo.analysis import show, video
+    from prefevo.analysis.explain import show, video
     from prefevo.store import StoreError
 
     out = Path(args.out) if args.out else Path(".")

@@ -42,7 +42,7 @@ MOST_KEYFRAMES = 500
 step at T = 1000, 25 a simulated second, the video's rate), plus the start."""
 
 # The world has no lamp of its own: a brighter headlight shows it in daylight (as the
-# video does, prefevo.analysis.show). Visual settings do not touch the physics.
+# video does, prefevo.analysis.explain.show). Visual settings do not touch the physics.
 _VISUAL = """  <visual>
     <headlight ambient="0.45 0.45 0.45" diffuse="0.6 0.6 0.6"/>
   </visual>
@@ -172,7 +172,7 @@ def _best_of_trial(
     path: str, trial_id: int, generation: int | None
 ) -> tuple[Task, RobotParameters, np.ndarray, str]:
     """The trial's task and robot, and its population's genome of smallest dEnd."""
-    from prefevo.analysis.show import population_at
+    from prefevo.analysis.explain.show import population_at
     from prefevo.cli.report import open_read_only
     from prefevo.robot.evaluate import evaluate
 

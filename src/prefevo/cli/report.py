@@ -23,8 +23,9 @@ from prefevo.errors import UsageError
 from prefevo.store.files import require_output_folder
 
 DEFAULT_REACHED_BELOW = 1.0
-"""prefevo.analysis.experiment_data.DEFAULT_REACHED_BELOW, repeated so that building the command
-line imports none of the analysis modules (test_report checks that the two agree)."""
+"""prefevo.analysis.report.experiment_data.DEFAULT_REACHED_BELOW, repeated so that building
+the command line imports none of the analysis modules (test_report checks that the two
+agree)."""
 
 JSON_SHAPE = """\
 --json prints (null where a value does not exist, e.g. the s.e.m. of one trial):
@@ -102,7 +103,7 @@ def open_read_only(path: str, out: str | None = None) -> Iterator[Any]:
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from prefevo.analysis.plots import save_figures
+    from prefevo.analysis.report.plots import save_figures
 
     with open_read_only(args.database, args.out) as store:
         written = save_figures(store, args.out, args.experiment)
@@ -128,7 +129,7 @@ def cmd_report(args: argparse.Namespace) -> int:
                 f"--json writes no files: {' and '.join(given)} cannot be used with it"
             )
         return _report_json(args)
-    from prefevo.analysis.report import write_report
+    from prefevo.analysis.report.write import write_report
 
     # the saver first: it writes what was computed once the reader has closed
     with (
@@ -137,7 +138,7 @@ def cmd_report(args: argparse.Namespace) -> int:
         robust_count_bar() as bar,
     ):
         if is_study_report(args, store):
-            from prefevo.analysis.study_report import write_study_report
+            from prefevo.analysis.study.report import write_study_report
 
             markdown, page = write_study_report(
                 store,
@@ -172,7 +173,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 def held_out_saver(args: argparse.Namespace) -> Iterator[tuple[dict[str, Any], Any]]:
     """The held-out outcome's options for ``load`` from ``--recompute`` and ``--every``,
     with a saver that keeps what is computed in the store (:class:`StoreSaver`)."""
-    from prefevo.analysis.held_out import StoreSaver
+    from prefevo.analysis.report.held_out import StoreSaver
 
     with StoreSaver(args.database) as saver:
         yield {"recompute": args.recompute, "every": args.every, "save": saver}, saver
@@ -213,8 +214,8 @@ def is_study_report(args: argparse.Namespace, store: Any) -> bool:
     """Whether the report is a study's: the experiment is one (``prefevo study``), or
     ``--study`` asks for it (a UsageError where it is not one); a study's report takes
     neither ``--paths-trial`` nor ``--every``."""
-    from prefevo.analysis.experiment_data import resolve_experiment
-    from prefevo.analysis.study_data import stored_study
+    from prefevo.analysis.report.experiment_data import resolve_experiment
+    from prefevo.analysis.study.data import stored_study
 
     name = resolve_experiment(store, args.experiment)
     if stored_study(store, name) is None:
@@ -239,7 +240,7 @@ def is_study_report(args: argparse.Namespace, store: Any) -> bool:
 
 def _report_json(args: argparse.Namespace) -> int:
     """``prefevo report --json``: the report's numbers on stdout, no files."""
-    from prefevo.analysis.experiment_data import load, report_numbers
+    from prefevo.analysis.report.experiment_data import load, report_numbers
 
     with (
         held_out_saver(args) as (options, saver),
@@ -247,8 +248,8 @@ def _report_json(args: argparse.Namespace) -> int:
         robust_count_bar() as bar,
     ):
         if is_study_report(args, store):
-            from prefevo.analysis.study_json import study_numbers
-            from prefevo.analysis.study_results import load_study
+            from prefevo.analysis.study.as_json import study_numbers
+            from prefevo.analysis.study.results import load_study
 
             study = load_study(
                 store,
@@ -275,9 +276,9 @@ def _report_json(args: argparse.Namespace) -> int:
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from prefevo.analysis.experiment_data import resolve_experiment
-    from prefevo.analysis.export import export_tables
-    from prefevo.analysis.trial_engines import engine_counts, engines_sentence
+    from prefevo.analysis.report.experiment_data import resolve_experiment
+    from prefevo.analysis.report.export import export_tables
+    from prefevo.analysis.report.trial_engines import engine_counts, engines_sentence
 
     with open_read_only(args.database, args.out) as store:
         written = export_tables(store, args.out, args.format, args.experiment)

@@ -107,7 +107,7 @@ def _stored_best(
 ) -> list[tuple[str, Any, Any, Any]]:
     """The final robot (prefevo.run.final_choice) of every finished trial, in its own world;
     with ``reached_below``, of the trials whose stored best dEnd is below it only."""
-    from prefevo.analysis.experiment_data import resolve_experiment
+    from prefevo.analysis.report.experiment_data import resolve_experiment
     from prefevo.config import stored_trial_config
     from prefevo.run.final_choice import final_robot_index
     from prefevo.store import Store, StoreError

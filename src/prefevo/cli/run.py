@@ -233,7 +233,8 @@ def cmd_experiment(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from prefevo.run.calibrate import CalibrationPlan, format_table, run_calibration
+    from prefevo.analysis.report.calibration import format_table, measure
+    from prefevo.run.calibrate import CalibrationPlan, run_calibration
 
     world = chosen_world(args)
     plan = CalibrationPlan(
@@ -268,12 +269,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             bar.refresh()
 
         try:
-            table = run_calibration(
+            run_calibration(
                 plan, store, workers=args.workers or _default_workers(), on_progress=on_progress
             )
         finally:
             for bar in bars.values():
                 bar.close()
+        table = measure(plan, store)
     print(format_table(table))
     if args.json_out:
         Path(args.json_out).write_text(json.dumps(table, indent=1, sort_keys=True) + "\n")

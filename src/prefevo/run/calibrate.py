@@ -23,6 +23,10 @@ user model (prefevo.users.oracle), over many seeds, on the experiment machinery
   6-3-1 model with the compass learns markedly better).
 * the shipped reference (round the barrier) and barrier (fitness-only) controllers'
   fitness in this world.
+
+This module runs the trials and measures what needs a simulation or a fit
+(learnability, the controllers); the table, which reads the held-out outcomes and
+tests them as the report does, is :mod:`prefevo.analysis.report.calibration`.
 """
 
 from __future__ import annotations
@@ -39,7 +43,6 @@ from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.robot.reference import barrier_genome, reference_genome
 from prefevo.run.driver import Progress, run_experiment
 from prefevo.run.experiment import ExperimentConfig, experiment_from_dict
-from prefevo.run.robustness import reached_robustly
 from prefevo.store import Store, StoreError
 from prefevo.users.model import UserModelConfig, features
 from prefevo.users.preferences import pairs_for_new_policy, scores
@@ -125,8 +128,10 @@ def run_calibration(
     workers: int = 2,
     scheduler: str | None = None,
     on_progress: Callable[[str, Progress], None] | None = None,
-) -> dict[str, Any]:
-    """Run (or resume) the calibration's trials, then measure; returns the table's data.
+) -> None:
+    """Run (or resume) the calibration's trials; the table is measured on them by
+    :func:`prefevo.analysis.report.calibration.measure` (the analysis sits above the
+    runners: tests/test_packages.py).
 
     ``on_progress(experiment_name, progress)`` follows each experiment in turn."""
     for experiment in plan.experiments():
@@ -136,91 +141,6 @@ def run_calibration(
         )
         if progress.failed:
             raise StoreError(f"{progress.failed} calibration trials failed; see `prefevo report`")
-    return measure(plan, store)
-
-
-def measure(plan: CalibrationPlan, store: Store) -> dict[str, Any]:
-    """The calibration's table from its stored trials."""
-    rows = [
-        r
-        for experiment in plan.experiments()
-        for r in store.trials(experiment.name)
-        if r.status == "done"
-    ]
-    arms: dict[str, list[list[dict[str, Any]]]] = {}
-    arm_rows: dict[str, list[Any]] = {}
-    for row in rows:
-        arm = row.variant if row.variant == "fs" else f"{row.variant} ({row.user_model})"
-        arms.setdefault(arm, []).append(store.generations(row.id))
-        arm_rows.setdefault(arm, []).append(row)
-    # the held-out outcome and the robust count, at the last budget (the trials' end):
-    # the final best robots from the held-out starts, stored in the calibration's store
-    from prefevo.analysis.held_out import trial_outcomes
-
-    outcomes = trial_outcomes(store, rows, save=store.save_held_out)
-    search = {}
-    for arm, records in sorted(arms.items()):
-        per_budget = {}
-        for budget in plan.budgets:
-            final = np.array([trial[budget - 1]["best_d_end"] for trial in records])
-            edge = np.array([trial[budget - 1]["best_d_edge"] for trial in records])
-            per_budget[str(budget)] = {
-                "n": int(final.size),
-                "reached": float(np.mean(final < plan.reached_below)),
-                "median_d_end": float(np.median(final)),
-                "min_d_end": float(final.min()),
-                # where the search got at T/2: near the edge means the user's teaching
-                # worked and the second half is what fails
-                "median_d_edge": float(np.median(edge)),
-                "final_d_end": [float(x) for x in final],
-            }
-        finals = [outcomes[row.id].final for row in arm_rows[arm]]
-        last = per_budget[str(max(plan.budgets))]
-        last["reached_robustly"] = float(np.mean([reached_robustly(f.share) for f in finals]))
-        held_out = [f.mean_d_end for f in finals]
-        last["held_out_d_end"] = held_out
-        last["held_out_median_d_end"] = float(np.median(held_out))
-        last["held_out_share"] = float(np.mean([f.share for f in finals]))
-        search[arm] = per_budget
-    oracle_rows = [r for r in rows if r.variant == "fs-ppl" and r.user_model == "oracle"]
-    from prefevo.analysis.experiment_data import mixed_engines_line
-
-    return {
-        "world": plan.world.model_dump(mode="json"),
-        "experiment": plan.name,
-        "trial": dict(plan.trial),
-        "seeds": plan.seeds,
-        "reached_below": plan.reached_below,
-        "search": search,
-        "premise": premise_verdict(search, plan.budgets),
-        "mixed_engines": mixed_engines_line(store, rows),
-        "learnability": learnability(plan, store, oracle_rows),
-        "controllers": controller_fitness(plan.world),
-    }
-
-
-def premise_verdict(search: dict[str, Any], budgets: tuple[int, ...]) -> dict[str, Any] | None:
-    """Whether the trials hold the paper's premise where selection never looked: oracle
-    FS-PPL's held-out outcomes against FS's at the last budget (two-sided Mann-Whitney;
-    "holds" where oracle FS-PPL ends nearer the light with p < 0.05, "reversed" where
-    FS does), or None where either arm is missing."""
-    from prefevo.analysis.stats import compare
-
-    last = str(max(budgets))
-    fs, oracle = search.get("fs", {}).get(last), search.get("fs-ppl (oracle)", {}).get(last)
-    if not fs or not oracle:
-        return None
-    a, b = np.array(oracle["held_out_d_end"]), np.array(fs["held_out_d_end"])
-    p = compare("FS-PPL (oracle)", a, "FS", b).p if a.size and b.size else 1.0
-    nearer = float(np.median(a)) < float(np.median(b))
-    verdict = "holds" if p < 0.05 and nearer else "reversed" if p < 0.05 else "not shown"
-    return {
-        "budget": int(last),
-        "fs_held_out_median": float(np.median(b)),
-        "oracle_held_out_median": float(np.median(a)),
-        "p": p,
-        "verdict": verdict,
-    }
 
 
 def _loop_policies(plan: CalibrationPlan, store: Store, rows: list[Any]) -> np.ndarray:
@@ -348,52 +268,3 @@ def controller_fitness(world: World) -> dict[str, dict[str, float]]:
         }
         for i, label in enumerate(("reference", "barrier"))
     }
-
-
-def format_table(table: dict[str, Any]) -> str:
-    """The calibration as text: one block per measure."""
-    budgets = list(next(iter(table["search"].values())).keys()) if table["search"] else []
-    lines = [line for line in [table.get("mixed_engines")] if line]
-    lines += [
-        f"world {table['world']['name']}: {table['world']['description']}",
-        f"{table['seeds']} seeds; reached = best dEnd < {table['reached_below']} m; "
-        "robustly = the final best robot from 80% of 20 starts at 0.5 deg of hip noise",
-        "",
-        f"{'search':24s}" + "".join(f"  {'g' + b:>6s} reached  median" for b in budgets),
-    ]
-    for arm, per_budget in table["search"].items():
-        cells = "".join(
-            f"  {'':6s} {v['reached']:7.0%}  {v['median_d_end']:6.2f}" for v in per_budget.values()
-        )
-        last = per_budget[budgets[-1]]
-        if "reached_robustly" in last:
-            cells += f"  robustly {last['reached_robustly']:.0%}"
-        if "held_out_median_d_end" in last:
-            cells += f"  held-out median {last['held_out_median_d_end']:.2f}"
-        lines.append(f"{arm:24s}{cells}")
-    premise = table.get("premise")
-    if premise:
-        lines.append(
-            f"premise on held-out outcomes (g{premise['budget']}): oracle FS-PPL median "
-            f"{premise['oracle_held_out_median']:.2f} m vs FS {premise['fs_held_out_median']:.2f}"
-            f" m, Mann-Whitney p = {premise['p']:.2g}: {premise['verdict']}"
-        )
-    learn = table["learnability"]
-    if learn:
-        shown = [k for k in learn["mlp"]]
-        lines += [
-            "",
-            f"learnability: held-out Spearman with -dEdge, {learn['policies']} loop policies",
-            f"{'model':24s}" + "".join(f"  m={m:>4s}" for m in shown),
-        ]
-        for condition in LEARNABILITY_CONDITIONS:
-            lines.append(
-                f"{condition:24s}" + "".join(f"  {learn[condition][m]:6.3f}" for m in shown)
-            )
-    lines += ["", "controllers in this world:"]
-    for label, c in table["controllers"].items():
-        lines.append(
-            f"  {label:10s} fitness {c['fitness']:.4f}  dEnd {c['d_end']:.2f}  "
-            f"max y {c['max_y']:.2f}"
-        )
-    return "\n".join(lines)

@@ -2,7 +2,7 @@
 
 :class:`StoreReader` holds the queries; :class:`prefevo.store.Store` (the one class
 to open: ``Store(path, readonly=True)`` to read) adds the connection and the writes.
-A reader gets plain rows and arrays; :mod:`prefevo.analysis.stored` makes a typed
+A reader gets plain rows and arrays; :mod:`prefevo.analysis.explain.stored` makes a typed
 trial of them.
 """
 
@@ -191,7 +191,7 @@ class StoreReader:
         return "held_out" in self.tables()
 
     def held_out_rows(self, trial_ids: Sequence[int] | None = None) -> list[dict[str, Any]]:
-        """The stored held-out runs (:mod:`prefevo.analysis.held_out`) of the trials
+        """The stored held-out runs (:mod:`prefevo.analysis.report.held_out`) of the trials
         (every trial's where None): ``trial_id``, ``generation``, ``starts``,
         ``degrees``, ``mean_d_end``, ``share``, ``d_ends`` (an array), ``engine``
         (the engine it was computed under) and ``computed``; an older store has none."""

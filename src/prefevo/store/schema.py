@@ -20,7 +20,7 @@ ran (:mod:`prefevo.engine`), and ``engine_changes_json``, each resume forced und
 another engine (``--allow-engine-change``).
 
 Schema version 4 adds the table ``held_out``: a trial's outcome where selection never
-looked (:mod:`prefevo.analysis.held_out`): the best robot of a generation (the trial's
+looked (:mod:`prefevo.analysis.report.held_out`): the best robot of a generation (the trial's
 final population at ``generation = generations_done``, and every so many generations
 for the held-out Fig. 3 curve) run from the held-out starts, its mean dEnd, the share
 of those starts that end at the light, the dEnds themselves, and the engine it was
@@ -28,7 +28,7 @@ computed under. Readers compute it once and store it; ``--recompute`` replaces i
 
 Schema version 5 adds the column ``member`` to ``preferences``: the crowd member who
 gave the answer, where several users answer one trial (``TrialConfig.crowd``,
-:mod:`prefevo.users.crowd`; a study's crowd of people, :mod:`prefevo.web.crowd`); NULL
+:mod:`prefevo.users.crowd`; a study's crowd of people, :mod:`prefevo.web.study.crowd`); NULL
 for a trial's one user, as every earlier row is. ``web_answers`` gets the same column
 (each question is answered once per member among the answers that stand), and the
 table ``web_members`` keeps what each person of a crowd is tagged with (their

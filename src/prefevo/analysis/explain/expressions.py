@@ -3,7 +3,7 @@
 An expression is a small tuple tree: ``("c", value)``, ``("v", name)``,
 ``("neg", e)`` or ``(op, left, right)`` with op in + - * / (section 4.1 allows only
 these four operators). The regression's trees are converted to these
-(:func:`prefevo.analysis.regression.from_operon`) and simplified so that the front
+(:func:`prefevo.analysis.explain.regression.from_operon`) and simplified so that the front
 reads like Table 1 ("0.83 - s5"). Every rewrite is an algebraic identity.
 """
 

@@ -13,8 +13,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from prefevo.analysis.explain import HALF_NAMES, SENSOR_MEANINGS, Explanation
-from prefevo.analysis.regression import FrontModel, ProgressPoint
+from prefevo.analysis.explain.procedure import HALF_NAMES, SENSOR_MEANINGS, Explanation
+from prefevo.analysis.explain.regression import FrontModel, ProgressPoint
 from prefevo.errors import UsageError
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefevo.analysis.stored import read_trial
+from prefevo.analysis.explain.stored import read_trial
 from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import Behaviors, evaluate
 from prefevo.store import Store, StoreError

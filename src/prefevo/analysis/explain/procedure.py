@@ -6,8 +6,8 @@ sensor values at T/2 and the model's output o, and gives the 200 tuples
 ``(s1, ..., s6, o)`` to symbolic regression with only + - * / allowed; the Pareto
 front of error against size (Fig. 4b, Table 1) then says which sensor combinations
 the model rewards. :func:`explain_trial` does all of it on a stored trial; the
-regression itself is :mod:`prefevo.analysis.regression`, the tables, CSVs and
-figures :mod:`prefevo.analysis.explain_output`.
+regression itself is :mod:`prefevo.analysis.explain.regression`, the tables, CSVs and
+figures :mod:`prefevo.analysis.explain.output`.
 
 Sensor names (ours, in ``prefevo.robot.parameters.PHOTO_BODIES`` order; the paper labels
 its legs differently): s1 torso, s2 front_left, s3 front_right, s4 back_right,
@@ -23,15 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.population import resimulate
-from prefevo.analysis.regression import (
+from prefevo.analysis.explain.population import resimulate
+from prefevo.analysis.explain.regression import (
     DEFAULT_REGRESSION,
     ProgressPoint,
     Regression,
     RegressionConfig,
     symbolic_regression,
 )
-from prefevo.analysis.stored import StoredTrial, read_trial
+from prefevo.analysis.explain.stored import StoredTrial, read_trial
 from prefevo.run import checkpoints
 from prefevo.store import Store, StoreError
 from prefevo.users.model import features

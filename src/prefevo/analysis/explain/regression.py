@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.expressions import (
+from prefevo.analysis.explain.expressions import (
     PRECEDENCE,
     Expr,
     display_number,

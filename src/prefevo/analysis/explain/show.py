@@ -9,8 +9,8 @@ circles that leg in Fig. 1b when it reads Table 1 (section 4.1).
 
 Simulations are deterministic, so a figure of the final population shows exactly
 the paths the trial's stored ``final_d_end`` came from. The video of ``show
---video`` is :mod:`prefevo.analysis.video`; loading and re-simulating a population
-is :mod:`prefevo.analysis.population`.
+--video`` is :mod:`prefevo.analysis.explain.video`; loading and re-simulating a population
+is :mod:`prefevo.analysis.explain.population`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.population import Population, population_at, simulate_population
-from prefevo.analysis.video import available_gl_backend
+from prefevo.analysis.explain.population import Population, population_at, simulate_population
+from prefevo.analysis.explain.video import available_gl_backend
 from prefevo.errors import UsageError
 from prefevo.robot.evaluate import Behaviors
 from prefevo.store import Store

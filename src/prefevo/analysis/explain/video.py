@@ -3,7 +3,7 @@
 :func:`save_video` simulates here and renders elsewhere: MuJoCo picks its OpenGL
 backend when it is first imported (``MUJOCO_GL``), which has happened long before
 a command runs, so the frames are rendered in a fresh Python process
-(:mod:`prefevo.analysis.video_render`) started with ``MUJOCO_GL=egl`` (or
+(:mod:`prefevo.analysis.explain.video_render`) started with ``MUJOCO_GL=egl`` (or
 ``osmesa``). The parent hands it the recorded poses, so the video shows what was
 simulated without a second controller loop.
 """
@@ -18,8 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from prefevo.analysis.population import population_at, simulate_population
-from prefevo.analysis.video_render import NO_GL
+from prefevo.analysis.explain.population import population_at, simulate_population
+from prefevo.analysis.explain.video_render import NO_GL
 from prefevo.errors import UsageError
 from prefevo.robot.model import build_mjcf, leg_axis
 from prefevo.robot.parameters import LEG_CORNERS
@@ -138,7 +138,13 @@ def save_video(
         )
         for name in candidates:
             done = subprocess.run(
-                [sys.executable, "-m", "prefevo.analysis.video_render", str(job), str(path)],
+                [
+                    sys.executable,
+                    "-m",
+                    "prefevo.analysis.explain.video_render",
+                    str(job),
+                    str(path),
+                ],
                 env=_gl_environment(name),
                 capture_output=True,
                 text=True,

@@ -1,7 +1,7 @@
 """The render process of ``show --video``: recorded poses in, MP4 frames out.
 
-Run as ``python -m prefevo.analysis.video_render JOB.npz OUT.mp4`` by
-:func:`prefevo.analysis.video.save_video`, with ``MUJOCO_GL`` naming the OpenGL
+Run as ``python -m prefevo.analysis.explain.video_render JOB.npz OUT.mp4`` by
+:func:`prefevo.analysis.explain.video.save_video`, with ``MUJOCO_GL`` naming the OpenGL
 backend to try: MuJoCo fixes its backend when it is first imported, so each
 backend needs a fresh process. This module imports nothing of prefevo, so the
 process starts light.

@@ -1,7 +1,7 @@
 """The numbers of the report's tables as a JSON-ready dict (``prefevo report --json``).
 
 Scripts and notebooks read these instead of the report's text: the same cells and
-tests as the tables (:mod:`prefevo.analysis.condition_tables`), with null where a
+tests as the tables (:mod:`prefevo.analysis.report.condition_tables`), with null where a
 value does not exist, so that the output is strict JSON.
 """
 
@@ -10,9 +10,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from prefevo.analysis.condition_tables import VariantRow, condition_table
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW, ExperimentData
-from prefevo.analysis.stats import Comparison
+from prefevo.analysis.report.condition_tables import VariantRow, condition_table
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW, ExperimentData
+from prefevo.analysis.report.stats import Comparison
 from prefevo.engine import engine_line
 from prefevo.run.robustness import ROBUST_DEGREES, ROBUST_STARTS
 
@@ -82,9 +82,9 @@ def report_numbers(
 
     ``{"experiment", "reached_below", "engines", "conditions": [{"condition", "variants",
     "tests"}]}``: ``engines`` lists ``{"engine", "trials"}``, the engines that made the
-    trials (:func:`prefevo.analysis.trial_engines.engine_counts`); ``mixed_engines`` is
+    trials (:func:`prefevo.analysis.report.trial_engines.engine_counts`); ``mixed_engines`` is
     the line that says they were more than one
-    (:func:`prefevo.analysis.trial_engines.mixed_engines_line`), or null.
+    (:func:`prefevo.analysis.report.trial_engines.mixed_engines_line`), or null.
     per condition of the report (null for an FS-only experiment), ``variants`` maps
     each cell key ("fs", "ppl", "fs-ppl" and, where the oracle ran, "ppl-oracle",
     "fs-ppl-oracle") to ``{"n", "mean", "sem", "reached", "reached_robustly", "answers_median",

@@ -5,8 +5,8 @@ saw), the held-out outcome where it was loaded, how many trials reached the targ
 and a person's budget; then two-sided Mann-Whitney tests between the pairs of cells
 the condition compares. The tests are on the held-out outcome only where it is known
 for every finished trial, so that no pair is tested on a part of its trials. The
-report renders these tables as text (:mod:`prefevo.analysis.report_tables`) and
-``prefevo report --json`` as numbers (:mod:`prefevo.analysis.report_json`).
+report renders these tables as text (:mod:`prefevo.analysis.report.tables`) and
+``prefevo report --json`` as numbers (:mod:`prefevo.analysis.report.as_json`).
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW, Cell, ExperimentData
-from prefevo.analysis.stats import Comparison, Summary, compare, summarize
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW, Cell, ExperimentData
+from prefevo.analysis.report.stats import Comparison, Summary, compare, summarize
 from prefevo.run.robustness import ROBUST_SHARE
 from prefevo.vocabulary import ORACLE
 

@@ -1,6 +1,6 @@
 """The report's content as one document, from which both its Markdown and HTML are written.
 
-What the report says, section by section (see :mod:`prefevo.analysis.report`): the
+What the report says, section by section (see :mod:`prefevo.analysis.report.write`): the
 results per user-model condition with their figures and tables, the pictures of robot
 paths, the trials by status with the failed ones' errors, the engines, versions and
 machines, and the configuration. It reads the store only for what the loaded data
@@ -19,18 +19,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from prefevo import __version__
-from prefevo.analysis.condition_tables import condition_table
-from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_cells import (
+from prefevo.analysis.report.condition_tables import condition_table
+from prefevo.analysis.report.document import Document
+from prefevo.analysis.report.experiment_cells import (
     CONDITION_TITLES,
     STATUSES,
     ExperimentData,
     held_out_view,
 )
-from prefevo.analysis.plots import FigureFiles
-from prefevo.analysis.report_pictures import Picture
-from prefevo.analysis.report_tables import add_comparisons, table_rows
-from prefevo.analysis.trial_engines import engines_sentence
+from prefevo.analysis.report.pictures import Picture
+from prefevo.analysis.report.plots import FigureFiles
+from prefevo.analysis.report.tables import add_comparisons, table_rows
+from prefevo.analysis.report.trial_engines import engines_sentence
 from prefevo.engine import engine_line
 from prefevo.store import TrialRow
 

@@ -5,7 +5,7 @@ committed study (the Fig. 3 grid in ``results/``, 20 trials per cell) is the
 project's result; the live run (the demo preset, four trials per cell) shows the
 machinery at work: progress, a resumable store, a report. Four replicates cannot
 show an effect, so the live run's tables count what each trial reached and leave out
-the tests (:func:`prefevo.analysis.report.render_report`, ``compare_variants``).
+the tests (:func:`prefevo.analysis.report.write.render_report`, ``compare_variants``).
 """
 
 from __future__ import annotations
@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_cells import VARIANT_LABELS, ExperimentData
-from prefevo.analysis.report import RenderedReport, write_document
-from prefevo.analysis.report_json import report_numbers
+from prefevo.analysis.report.as_json import report_numbers
+from prefevo.analysis.report.document import Document
+from prefevo.analysis.report.experiment_cells import VARIANT_LABELS, ExperimentData
+from prefevo.analysis.report.write import RenderedReport, write_document
 from prefevo.vocabulary import ORACLE
 
 STUDY_ORDER = ("fs", "ppl", "fs-ppl", "ppl-oracle", "fs-ppl-oracle")

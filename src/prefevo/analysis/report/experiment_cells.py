@@ -3,7 +3,7 @@
 A cell is one variant's trials in one user-model condition; an experiment's data is
 its cells with the conditions it has a figure and a table for. The names and orders
 here are shared by the figures, the tables, the report and the JSON, so that each
-shows the same cells in the same order; :mod:`prefevo.analysis.experiment_data`
+shows the same cells in the same order; :mod:`prefevo.analysis.report.experiment_data`
 fills them from a store.
 
 FS uses no user model, so it runs once per replicate and its trials belong to
@@ -85,17 +85,17 @@ class Cell:
     """(len(done),) the answers (preferences) each done trial asked of its user."""
     robust: np.ndarray | None = None
     """(len(done),) for each done trial, the share of the held-out starts from which
-    its final best robot ends at the light (:mod:`prefevo.analysis.held_out`); None
+    its final best robot ends at the light (:mod:`prefevo.analysis.report.held_out`); None
     where the held-out outcome was not loaded (``load(..., robust=True)``)."""
     held_out: np.ndarray | None = None
     """(len(done),) each done trial's outcome: its final best robot's mean dEnd from
     the held-out starts (NaN where not computed); None where not loaded."""
     held_out_curves: list[list[Any]] = field(default_factory=list)
-    """Per done trial, its held-out curve (:class:`prefevo.analysis.held_out.HeldOut`
+    """Per done trial, its held-out curve (:class:`prefevo.analysis.report.held_out.HeldOut`
     per ``every`` generations), where loaded with ``every``."""
     name: str | None = None
     """A name of its own, in place of the variant's as its label and key: a study's
-    condition (:mod:`prefevo.analysis.study_data`), whose cells are not Fig. 3's."""
+    condition (:mod:`prefevo.analysis.study.data`), whose cells are not Fig. 3's."""
 
     @property
     def held_out_known(self) -> np.ndarray:
@@ -159,7 +159,7 @@ class ExperimentData:
     """The engines the held-out outcomes were computed under (empty: not loaded)."""
     mixed_engines: str | None = None
     """One line where the trials were made under more than one engine
-    (:func:`prefevo.analysis.trial_engines.mixed_engines_line`), else None."""
+    (:func:`prefevo.analysis.report.trial_engines.mixed_engines_line`), else None."""
 
     def cell(self, variant: str, condition: str | None) -> Cell:
         """The variant's trials in a condition (FS ignores the condition)."""

@@ -6,10 +6,10 @@ value at its last generation. Only finished trials (status ``done``) count: the
 store may be read while the experiment driver is still writing, and a running
 trial's curve is not yet comparable with the others.
 
-The cells and their orders are :mod:`prefevo.analysis.experiment_cells`, the engines
-that made the trials :mod:`prefevo.analysis.trial_engines`, a condition's table
-:mod:`prefevo.analysis.condition_tables` and its numbers as JSON
-:mod:`prefevo.analysis.report_json`. The names the tests reach through this module
+The cells and their orders are :mod:`prefevo.analysis.report.experiment_cells`, the engines
+that made the trials :mod:`prefevo.analysis.report.trial_engines`, a condition's table
+:mod:`prefevo.analysis.report.condition_tables` and its numbers as JSON
+:mod:`prefevo.analysis.report.as_json`. The names the tests reach through this module
 (``condition_table``, ``report_numbers``, the orders and titles) are imported here
 too, so that ``experiment_data.load`` and what is done with its data sit side by side.
 """
@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.analysis.condition_tables import condition_table as condition_table
-from prefevo.analysis.experiment_cells import (
+from prefevo.analysis.report.as_json import report_numbers as report_numbers
+from prefevo.analysis.report.condition_tables import condition_table as condition_table
+from prefevo.analysis.report.experiment_cells import (
     CONDITION_ORDER,
     MIN_TIMED_ANSWERS,
     VARIANT_ORDER,
@@ -30,11 +31,10 @@ from prefevo.analysis.experiment_cells import (
     ExperimentData,
     _order,
 )
-from prefevo.analysis.experiment_cells import CONDITION_TITLES as CONDITION_TITLES
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW as DEFAULT_REACHED_BELOW
-from prefevo.analysis.experiment_cells import PAPER_CONDITION_ORDER as PAPER_CONDITION_ORDER
-from prefevo.analysis.report_json import report_numbers as report_numbers
-from prefevo.analysis.trial_engines import (
+from prefevo.analysis.report.experiment_cells import CONDITION_TITLES as CONDITION_TITLES
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW as DEFAULT_REACHED_BELOW
+from prefevo.analysis.report.experiment_cells import PAPER_CONDITION_ORDER as PAPER_CONDITION_ORDER
+from prefevo.analysis.report.trial_engines import (
     engine_counts,
     engines_of_outcomes,
     mixed_engines_line,
@@ -91,7 +91,7 @@ def load(
     """Read an experiment's trials and the curves of its finished ones.
 
     ``robust``: also each finished trial's held-out outcome and robust count
-    (:func:`prefevo.analysis.held_out.trial_outcomes`: what the store holds, the rest
+    (:func:`prefevo.analysis.report.held_out.trial_outcomes`: what the store holds, the rest
     computed unless ``compute`` is false, all of it anew with ``recompute``; the
     held-out curve every ``every`` generations; ``save`` keeps what was computed;
     ``on_robust_progress(done, total)``). Computing loads MuJoCo and takes about a
@@ -132,7 +132,7 @@ def load(
         )
         cell.answers = np.array([answers.get(r.id, 0) for r in cell.done], dtype=np.int64)
     if robust:
-        from prefevo.analysis.held_out import trial_outcomes
+        from prefevo.analysis.report.held_out import trial_outcomes
 
         outcomes = trial_outcomes(
             store,

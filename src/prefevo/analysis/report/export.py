@@ -35,7 +35,7 @@ from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from prefevo.analysis.experiment_data import resolve_experiment
+from prefevo.analysis.report.experiment_data import resolve_experiment
 from prefevo.engine import engine_line
 from prefevo.extras import optional_import
 from prefevo.store import GENERATION_FIELDS, Store, StoreError, TrialRow
@@ -113,7 +113,7 @@ ANSWER_COLUMNS: tuple[tuple[str, str], ...] = _TRIAL_KEY_COLUMNS + (
 )
 """Times are the server's clock, seconds since the epoch; ``seconds`` is how long the
 pair was on the page before the answer; ``member``: the crowd's person who gave it
-(prefevo.web.crowd), empty for a session's one person."""
+(prefevo.web.study.crowd), empty for a session's one person."""
 TABLES: dict[str, tuple[tuple[str, str], ...]] = {
     "trials": TRIAL_COLUMNS,
     "generations": GENERATION_COLUMNS,

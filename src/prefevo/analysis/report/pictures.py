@@ -2,7 +2,7 @@
 
 Which trial stands for a cell is chosen by its final distance (the median, or the
 best) and ties by trial id, so that a report written again pictures the same trials.
-Drawing needs :mod:`prefevo.analysis.show` (MuJoCo and matplotlib); where it cannot
+Drawing needs :mod:`prefevo.analysis.explain.show` (MuJoCo and matplotlib); where it cannot
 be imported, or one picture fails, the report says so instead of failing.
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from prefevo.analysis.experiment_cells import Cell, ExperimentData
+from prefevo.analysis.report.experiment_cells import Cell, ExperimentData
 from prefevo.store import TrialRow
 
 if TYPE_CHECKING:
@@ -52,9 +52,9 @@ def path_pictures(
 ) -> tuple[list[Picture], str | None]:
     """Draw one trial's robot paths per cell; returns them, or why they are unavailable."""
     try:
-        from prefevo.analysis.show import save_paths_figure
+        from prefevo.analysis.explain.show import save_paths_figure
     except ImportError as error:
-        return [], f"prefevo.analysis.show cannot be imported ({error})"
+        return [], f"prefevo.analysis.explain.show cannot be imported ({error})"
     pictures = []
     for cell in data.all_cells():
         chosen = pick_trial(cell, pick)

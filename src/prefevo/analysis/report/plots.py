@@ -24,9 +24,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.experiment_cells import CONDITION_TITLES, ExperimentData, held_out_view
-from prefevo.analysis.experiment_data import load
-from prefevo.analysis.stats import curve_band
+from prefevo.analysis.report.experiment_cells import CONDITION_TITLES, ExperimentData, held_out_view
+from prefevo.analysis.report.experiment_data import load
+from prefevo.analysis.report.stats import curve_band
 from prefevo.extras import optional_import
 
 if TYPE_CHECKING:

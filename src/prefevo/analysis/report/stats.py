@@ -2,7 +2,7 @@
 
 Pure numbers on arrays of final distances and curves: summaries (mean, SEM, median),
 Fig. 3's mean +/- SEM bands, and the Mann-Whitney U test with Cliff's delta between
-two groups of trials. :mod:`prefevo.analysis.experiment_data` reads an experiment's
+two groups of trials. :mod:`prefevo.analysis.report.experiment_data` reads an experiment's
 trials into the groups these take.
 
 Everything here is numpy; :func:`compare` imports scipy (extra ``plot``) when called.

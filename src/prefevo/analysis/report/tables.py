@@ -1,7 +1,7 @@
 """The report's tables as text: a condition's cells and its tests, row by row.
 
 The same header and rows make the Markdown and the HTML table
-(:class:`prefevo.analysis.document.Document`), so numbers are formatted once, here: a
+(:class:`prefevo.analysis.report.document.Document`), so numbers are formatted once, here: a
 value that does not exist (the s.e.m. of one trial, anything of none) reads "n/a".
 """
 
@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import math
 
-from prefevo.analysis.condition_tables import ConditionTable
-from prefevo.analysis.document import Document
-from prefevo.analysis.stats import delta_magnitude
+from prefevo.analysis.report.condition_tables import ConditionTable
+from prefevo.analysis.report.document import Document
+from prefevo.analysis.report.stats import delta_magnitude
 
 # --- numbers as text ---------------------------------------------------------------------
 

@@ -6,7 +6,7 @@ the share of trials that reached the target (final best dEnd below a threshold,
 about one body length), and pairwise two-sided Mann-Whitney U tests with Cliff's
 delta as the effect size. It also lists the experiment's configuration, the
 versions and machines that ran its trials, trial counts by status, failed trials'
-errors and, where :mod:`prefevo.analysis.show` is installed, a top-down picture of
+errors and, where :mod:`prefevo.analysis.explain.show` is installed, a top-down picture of
 the robot paths of one finished trial per variant and condition (issue 6).
 
 Where the experiment ran the oracle user model, each condition's figure and table
@@ -14,14 +14,14 @@ also show PPL (oracle) and FS-PPL (oracle), each under its variant, and the test
 add FS-PPL vs FS-PPL (oracle), the learning gap, and FS-PPL (oracle) vs FS,
 whether the world holds the paper's premise. The tables' numbers as a JSON-ready
 dict (``prefevo report --json``) are
-:func:`prefevo.analysis.report_json.report_numbers`.
+:func:`prefevo.analysis.report.as_json.report_numbers`.
 
 Only finished trials count; the store is opened read-only, so a report may be
 written while the experiment still runs. Both files are rendered from one
-:class:`prefevo.analysis.document.Document`, built by
-:mod:`prefevo.analysis.report_document` (its tables' text by
-:mod:`prefevo.analysis.report_tables`, its pictures by
-:mod:`prefevo.analysis.report_pictures`); this module loads the data, draws the
+:class:`prefevo.analysis.report.document.Document`, built by
+:mod:`prefevo.analysis.report.content` (its tables' text by
+:mod:`prefevo.analysis.report.tables`, its pictures by
+:mod:`prefevo.analysis.report.pictures`); this module loads the data, draws the
 figures and writes the files.
 """
 
@@ -32,13 +32,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW, ExperimentData
-from prefevo.analysis.experiment_data import load
-from prefevo.analysis.plots import FigureFiles, save_figures
-from prefevo.analysis.report_document import build_document
-from prefevo.analysis.report_pictures import PICKS, Picture, path_pictures
-from prefevo.analysis.report_pictures import pick_trial as pick_trial
+from prefevo.analysis.report.content import build_document
+from prefevo.analysis.report.document import Document
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW, ExperimentData
+from prefevo.analysis.report.experiment_data import load
+from prefevo.analysis.report.pictures import PICKS, Picture, path_pictures
+from prefevo.analysis.report.pictures import pick_trial as pick_trial
+from prefevo.analysis.report.plots import FigureFiles, save_figures
 
 if TYPE_CHECKING:
     from prefevo.store import Store
@@ -115,7 +115,7 @@ def render_report(
     """Write the figures under ``files_dir`` and return the report's document, with
     image paths relative to ``page_dir`` (default ``files_dir``): so that one page can
     hold several reports (``prefevo demo``). ``held_out``: the held-out outcome's
-    options of :func:`prefevo.analysis.experiment_data.load` (``recompute``, ``every``,
+    options of :func:`prefevo.analysis.report.experiment_data.load` (``recompute``, ``every``,
     ``save``). Raises as :func:`write_report`."""
     if not math.isfinite(reached_below) or reached_below <= 0:
         raise ValueError(f"the reached-target threshold must be > 0, got {reached_below!r}")

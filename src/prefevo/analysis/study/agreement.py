@@ -27,7 +27,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from prefevo.analysis.study_data import WebAnswer
+from prefevo.analysis.study.data import WebAnswer
 
 if TYPE_CHECKING:
     from prefevo.store import Store

@@ -1,19 +1,19 @@
 """The numbers of a study's report as a JSON-ready dict (``prefevo report STUDY.db --json``).
 
-The same numbers as the report's tables (:mod:`prefevo.analysis.study_report`): per
+The same numbers as the report's tables (:mod:`prefevo.analysis.study.report`): per
 participant, per condition, and the tests between conditions, with null where a
 value does not exist, so that the output is strict JSON. A condition's numbers are
-those of a cell of the experiment report (:func:`prefevo.analysis.report_json.row_numbers`).
+those of a cell of the experiment report (:func:`prefevo.analysis.report.as_json.row_numbers`).
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW
-from prefevo.analysis.report_json import experiment_numbers, row_numbers, test_numbers
-from prefevo.analysis.study_agreement import Agreement
-from prefevo.analysis.study_results import ParticipantRow, StudyData
+from prefevo.analysis.report.as_json import experiment_numbers, row_numbers, test_numbers
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW
+from prefevo.analysis.study.agreement import Agreement
+from prefevo.analysis.study.results import ParticipantRow, StudyData
 
 STATES = ("answering", "done", "left")
 

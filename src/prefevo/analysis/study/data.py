@@ -1,7 +1,7 @@
 """A study's participants and answers, read from a results store without writing.
 
 ``prefevo study`` keeps a study as an experiment of the store named after it
-(:mod:`prefevo.web.study_store` writes it): its configuration is ``{"kind":
+(:mod:`prefevo.web.study.store` writes it): its configuration is ``{"kind":
 STUDY_KIND, "study": the study file}``; each participant is a trial whose user is a
 person, tagged in ``web_meta`` with the study, their condition, pseudonym, platform id
 and the time they agreed. The participants of a crowd condition share one trial
@@ -9,7 +9,7 @@ and the time they agreed. The participants of a crowd condition share one trial
 ``web_members``; their answers in ``web_answers`` carry the member.
 
 The names those tables use are repeated here (tests/test_study_report.py checks that
-they agree with :mod:`prefevo.web.study_store`'s), because importing that module loads
+they agree with :mod:`prefevo.web.study.store`'s), because importing that module loads
 the whole search: a report of a store that holds no study should not pay for it.
 """
 
@@ -22,11 +22,11 @@ if TYPE_CHECKING:
     from prefevo.store import Store
 
 STUDY_KIND = "a study (prefevo study): one person's trial per participant"
-"""prefevo.web.study_store.STUDY_KIND: the configuration's ``kind`` of a study."""
+"""prefevo.web.study.store.STUDY_KIND: the configuration's ``kind`` of a study."""
 STUDY_KEY, CONDITION_KEY, PSEUDONYM_KEY = "study", "condition", "pseudonym"
 PLATFORM_KEY, CONSENTED_KEY = "platform_id", "consented_at"
 LEFT_AFTER_MINUTES = 10.0
-"""prefevo.web.study.LEFT_AFTER_MINUTES: a participant silent this long has left."""
+"""prefevo.web.study.server.LEFT_AFTER_MINUTES: a participant silent this long has left."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +105,7 @@ def _columns(store: Store, table: str) -> set[str]:
 
 def study_participants(store: Store, study: str) -> list[StudyParticipant]:
     """Every participant of ``study``, in the order they agreed (as
-    :meth:`prefevo.web.study_store.StudyStore.participants` lists them)."""
+    :meth:`prefevo.web.study.store.StudyStore.participants` lists them)."""
     tables = store.tables()
     if "web_meta" not in tables:
         return []
@@ -181,7 +181,7 @@ def participant_state(
     now: float,
 ) -> str:
     """``done``, ``left`` or ``answering``, as the researcher's page says
-    (:meth:`prefevo.web.study.StudyServer.state`), from the store alone: a participant
+    (:meth:`prefevo.web.study.server.StudyServer.state`), from the store alone: a participant
     who sent a request but no answer in the last minutes looks silent here."""
     if done:
         return "done"

@@ -1,13 +1,13 @@
 """A study's report (``prefevo report STUDY.db``): its participants and its conditions.
 
 Written as ``report.md`` and ``report.html`` from one
-:class:`~prefevo.analysis.document.Document`, as the experiment report is. Its
+:class:`~prefevo.analysis.report.document.Document`, as the experiment report is. Its
 sections: each participant (their answers, minutes, state, trial, and how their
 answers agree with the surrogate's rule and with the rest of their crowd), each
 crowd's agreement among its members, each condition's trials in the experiment
 report's table with its Mann-Whitney tests, the engines, and the study file as
-stored. The numbers are :mod:`prefevo.analysis.study_results`'s; as JSON,
-:func:`prefevo.analysis.study_json.study_numbers`.
+stored. The numbers are :mod:`prefevo.analysis.study.results`'s; as JSON,
+:func:`prefevo.analysis.study.as_json.study_numbers`.
 """
 
 from __future__ import annotations
@@ -19,14 +19,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from prefevo import __version__
-from prefevo.analysis.document import Document
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW
-from prefevo.analysis.report import write_document
-from prefevo.analysis.report_tables import add_comparisons, table_rows
-from prefevo.analysis.study_agreement import Agreement
-from prefevo.analysis.study_json import RULE_EQUATIONS, STATES
-from prefevo.analysis.study_results import StudyData, load_study
-from prefevo.analysis.trial_engines import engines_sentence
+from prefevo.analysis.report.document import Document
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW
+from prefevo.analysis.report.tables import add_comparisons, table_rows
+from prefevo.analysis.report.trial_engines import engines_sentence
+from prefevo.analysis.report.write import write_document
+from prefevo.analysis.study.agreement import Agreement
+from prefevo.analysis.study.as_json import RULE_EQUATIONS, STATES
+from prefevo.analysis.study.results import StudyData, load_study
 from prefevo.engine import engine_line
 
 if TYPE_CHECKING:

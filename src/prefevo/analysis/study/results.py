@@ -5,13 +5,13 @@ undid, the minutes the pairs they answered were on their screen (``web_answers``
 ``answered_at - shown_at``, the viewing time the page measured, summed over every
 answer, undone ones too), their state, their trial's generations and final best dEnd
 (a crowd's members share theirs), and how their answers agree with the surrogate's
-rule and with the other members of their crowd (:mod:`prefevo.analysis.study_agreement`).
+rule and with the other members of their crowd (:mod:`prefevo.analysis.study.agreement`).
 
 Per condition of the study file, its trials are one cell of a table
-(:func:`prefevo.analysis.condition_tables.cells_table`), so that the study's table
+(:func:`prefevo.analysis.report.condition_tables.cells_table`), so that the study's table
 and its tests are the experiment report's: the held-out outcome of each finished
-trial (:func:`prefevo.analysis.held_out.trial_outcomes`, through
-:func:`prefevo.analysis.experiment_data.load`, which stores it) and two-sided
+trial (:func:`prefevo.analysis.report.held_out.trial_outcomes`, through
+:func:`prefevo.analysis.report.experiment_data.load`, which stores it) and two-sided
 Mann-Whitney tests between every two conditions. A crowd's trial is one trial of its
 condition, whatever the number of its members.
 """
@@ -26,10 +26,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from prefevo.analysis.condition_tables import ConditionTable, cells_table
-from prefevo.analysis.experiment_cells import DEFAULT_REACHED_BELOW, Cell, ExperimentData
-from prefevo.analysis.experiment_data import load, resolve_experiment
-from prefevo.analysis.study_agreement import (
+from prefevo.analysis.report.condition_tables import ConditionTable, cells_table
+from prefevo.analysis.report.experiment_cells import DEFAULT_REACHED_BELOW, Cell, ExperimentData
+from prefevo.analysis.report.experiment_data import load, resolve_experiment
+from prefevo.analysis.study.agreement import (
     Agreement,
     member_agreement,
     rule_agreement,
@@ -37,7 +37,7 @@ from prefevo.analysis.study_agreement import (
     standing,
     surrogate_rule,
 )
-from prefevo.analysis.study_data import (
+from prefevo.analysis.study.data import (
     StudyFile,
     StudyParticipant,
     WebAnswer,
@@ -126,7 +126,7 @@ def load_study(
     """Read the study ``experiment`` (default: the store's only experiment).
 
     ``robust``, ``recompute``, ``save``, ``on_robust_progress``: the held-out outcome's,
-    as :func:`prefevo.analysis.experiment_data.load` takes them. ``now``: the time the
+    as :func:`prefevo.analysis.report.experiment_data.load` takes them. ``now``: the time the
     participants' states are judged at (default: now). Raises StoreError where the
     experiment is no study.
     """
