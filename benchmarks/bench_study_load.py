@@ -7,7 +7,7 @@ Starts `prefevo study` on a study of two conditions (PPL and FS-PPL with the 6-3
 network, world v1, the given trial size) in a fresh store, on a free port, in a
 process of its own; then as many scripted participants as asked answer through HTTP
 from this process, a thread and an httpx client each, doing what a participant's
-page does (prefevo.web.study_load: the study link, consent, the page, polling
+page does (prefevo.web.study.load: the study link, consent, the page, polling
 /api/state every 0.2 s and the banner's /study/me.json, each pair answered at once)
 until their trials have run their generations. Prints the requests, the failures and
 the p50, p95 and slowest response overall and per endpoint. The defaults are the
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import httpx
 
-from prefevo.web.study_load import run_participants, summary
+from prefevo.web.study.load import run_participants, summary
 
 
 def study_toml(participants: int, generations: int, population: int, interval: int, steps: int):

@@ -14,10 +14,10 @@ from fastapi.testclient import TestClient
 
 from prefevo.web import views
 from prefevo.web.app import allowed_hosts, cookie_name
-from prefevo.web.study import StudyServer
-from prefevo.web.study_app import create_study_app
-from prefevo.web.study_file import StudyConfig, study_from_dict
-from prefevo.web.study_store import Participant
+from prefevo.web.study.app import create_study_app
+from prefevo.web.study.file import StudyConfig, study_from_dict
+from prefevo.web.study.server import StudyServer
+from prefevo.web.study.store import Participant
 from web_helpers import BASE, PORT, rid
 
 WAIT = 60.0

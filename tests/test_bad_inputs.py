@@ -23,7 +23,7 @@ import pytest
 from prefevo.cli import main
 from prefevo.store import Store
 from prefevo.web.legacy import LEGACY_SCHEMA
-from prefevo.web.study_file import load_study
+from prefevo.web.study.file import load_study
 from stored_trials import make_stored_trial
 
 # the bad databases, by the name of their file in the case folder

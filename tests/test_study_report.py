@@ -15,13 +15,14 @@ pytest.importorskip("fastapi")
 pytest.importorskip("httpx")
 scipy_stats = pytest.importorskip("scipy.stats")
 
-from prefevo.analysis import study_data  # noqa: E402
-from prefevo.analysis.study_json import study_numbers  # noqa: E402
-from prefevo.analysis.study_results import load_study  # noqa: E402
+from prefevo.analysis.study import data as study_data  # noqa: E402
+from prefevo.analysis.study.as_json import study_numbers  # noqa: E402
+from prefevo.analysis.study.results import load_study  # noqa: E402
 from prefevo.cli import main  # noqa: E402
 from prefevo.store import Store  # noqa: E402
-from prefevo.web import study as web_study  # noqa: E402
-from prefevo.web import study_store, views  # noqa: E402
+from prefevo.web import views  # noqa: E402
+from prefevo.web.study import server as web_study  # noqa: E402
+from prefevo.web.study import store as study_store  # noqa: E402
 from study_helpers import WAIT, Person, condition, fresh_client, small_study, study_server  # noqa: E402
 from web_helpers import rid  # noqa: E402
 

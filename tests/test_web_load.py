@@ -16,7 +16,7 @@ pytest.importorskip("fastapi")
 pytest.importorskip("httpx")
 
 from prefevo.web.compute import ComputeSlots  # noqa: E402
-from prefevo.web.study_load import run_participants, summary  # noqa: E402
+from prefevo.web.study.load import run_participants, summary  # noqa: E402
 from study_helpers import (  # noqa: E402
     WAIT,
     Person,

@@ -153,8 +153,8 @@ def consent(client: TestClient, origin: str):
 
 
 def test_a_study_behind_the_proxy_takes_the_consent_with_a_secure_cookie(tmp_path):
-    from prefevo.web.study import StudyServer
-    from prefevo.web.study_app import create_study_app
+    from prefevo.web.study.app import create_study_app
+    from prefevo.web.study.server import StudyServer
 
     for public in (None, public_url(PUBLIC)):
         server = StudyServer(

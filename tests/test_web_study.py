@@ -20,9 +20,9 @@ from fastapi.testclient import TestClient  # noqa: E402
 
 from prefevo.cli import main  # noqa: E402
 from prefevo.web.app import create_app  # noqa: E402
-from prefevo.web.study_app import create_study_app, study_pages  # noqa: E402
-from prefevo.web.study_file import assign, tie_order  # noqa: E402
-from prefevo.web.study_pages import COLUMNS  # noqa: E402
+from prefevo.web.study.app import create_study_app, study_pages  # noqa: E402
+from prefevo.web.study.file import assign, tie_order  # noqa: E402
+from prefevo.web.study.pages import COLUMNS  # noqa: E402
 from study_helpers import (  # noqa: E402
     CODE,
     COOKIE,

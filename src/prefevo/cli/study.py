@@ -1,9 +1,9 @@
 """``prefevo study STUDY.toml --db STUDY.db``: one server, one link, many participants.
 
-The study file (:mod:`prefevo.web.study_file`) names the conditions, the texts and
+The study file (:mod:`prefevo.web.study.file`) names the conditions, the texts and
 how a participant finishes; each participant who agrees gets a pseudonym, a token and
 a trial of their condition in the results store ``--db``, stored as a ``prefevo
-serve`` session is (:mod:`prefevo.web.study_store`). Prints the study link and the
+serve`` session is (:mod:`prefevo.web.study.store`). Prints the study link and the
 researcher's link; the same command resumes every participant. The study file and
 the store are checked before anything is written; FastAPI and uvicorn are imported
 inside the handler only.
@@ -50,8 +50,8 @@ def register(commands: Any) -> None:
 
 def cmd_study(args: argparse.Namespace) -> int:
     from prefevo.store.files import database_problem
-    from prefevo.web.study_file import load_study
-    from prefevo.web.study_store import stored_study_problem
+    from prefevo.web.study.file import load_study
+    from prefevo.web.study.store import stored_study_problem
 
     study = load_study(args.study_file)
     db = Path(args.db)
@@ -69,8 +69,8 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     from sklearn.exceptions import ConvergenceWarning
 
-    from prefevo.web.study import StudyServer
-    from prefevo.web.study_app import create_study_app
+    from prefevo.web.study.app import create_study_app
+    from prefevo.web.study.server import StudyServer
 
     # the models train in short bursts that never "converge": not news for the console
     warnings.filterwarnings("ignore", category=ConvergenceWarning)

@@ -24,15 +24,33 @@ only queues pairs and records answers (DESIGN.md: "the web app is only an adapte
 * :mod:`prefevo.cli.serve`: the ``serve`` command; :mod:`prefevo.cli.listen` the options
   it shares with ``study``: where to listen, whom to answer, the links printed.
 
-A study (``prefevo study``: one server, one link, many participants, each a session):
+A study (``prefevo study``: one server, one link, many participants, each a session,
+crowds among them) is the sub-package :mod:`prefevo.web.study`; :mod:`prefevo.cli.study`
+is its command.
 
-* :mod:`prefevo.web.study_file`: the study file, its assignment rule and seeds.
-* :mod:`prefevo.web.study_store`: the study and its participants in a results store.
-* :mod:`prefevo.web.study`: the participants' tokens, states and trials, opened on demand.
-* :mod:`prefevo.web.study_app`: its HTTP side, each participant's requests sent by
-  token to their own app; :mod:`prefevo.web.study_pages` its pages and CSV.
-* :mod:`prefevo.cli.study`: the ``study`` command.
+What it may import: what runs trials (:mod:`prefevo.run`) and what is below it (users,
+robot, store, the shared modules); never :mod:`prefevo.web.study`, which builds on it,
+nor :mod:`prefevo.analysis` or :mod:`prefevo.cli` (tests/test_packages.py checks the
+order). FastAPI and uvicorn are the ``web`` extra; only the apps (:mod:`prefevo.web.app`
+and the study's) and :mod:`prefevo.cli`'s handlers import them.
 
-FastAPI and uvicorn are the ``web`` extra; only :mod:`app` and :mod:`cli`'s handler
-import them.
+The study's modules that were here before its sub-package are found at their old paths
+too, with a FutureWarning naming the new place (:data:`MOVED`); ``prefevo.web.study``,
+once the module of the study's server, is the package and gives the names it had.
 """
+
+from __future__ import annotations
+
+from prefevo import moved_modules
+
+MOVED = {
+    "study_app": "prefevo.web.study.app",
+    "study_store": "prefevo.web.study.store",
+    "study_file": "prefevo.web.study.file",
+    "study_pages": "prefevo.web.study.pages",
+    "study_load": "prefevo.web.study.load",
+    "crowd": "prefevo.web.study.crowd",
+}
+"""Former module of this package (its name here) -> where it lives now."""
+
+moved_modules(__name__, MOVED)

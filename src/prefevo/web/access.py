@@ -2,7 +2,7 @@
 ``Origin`` values they accept, and whether their cookies are ``Secure``.
 
 One place for both commands (and both apps, :mod:`prefevo.web.app` and
-:mod:`prefevo.web.study_app`): the names the server listens on and may be reached by
+:mod:`prefevo.web.study.app`): the names the server listens on and may be reached by
 (:func:`allowed_hosts`), and the URL its participants' browsers use when it runs
 behind a reverse proxy (:class:`PublicURL`, ``--public-url``), make one
 :class:`Access`. Plain Python: the command line parses ``--public-url`` with it before

@@ -42,7 +42,6 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from prefevo.web import views
 from prefevo.web.access import Access, PublicURL, allowed_hosts
-from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Conflict, InvalidAnswer, Session
 
 STATIC = Path(__file__).parent / "static"
@@ -149,7 +148,7 @@ def create_app(
 ) -> FastAPI:
     """The app for one running session. ``hosts``: accepted ``Host`` values (see
     :func:`allowed_hosts`); ``port`` names the cookie; ``member``: the crowd's person
-    whose token this app takes (:mod:`prefevo.web.crowd`), who sees their own answers;
+    whose token this app takes (:mod:`prefevo.web.study.crowd`), who sees their own answers;
     ``public``: the URL the browsers use behind a proxy (:class:`~prefevo.web.access.Access`)."""
     app = FastAPI(
         title="prefevo serve", docs_url=None, redoc_url=None, openapi_url=None, debug=False
@@ -250,16 +249,10 @@ def create_app(
 
     @app.post("/api/answer")
     def post_answer(body: AnswerIn) -> dict[str, Any]:
-        seconds = body.viewed_ms / 1000
-        if member is None:
-            stored, duplicate = session.answer(
-                body.question, body.choice, body.request_id, viewed_seconds=seconds
-            )
-        else:
-            assert isinstance(session, CrowdSession)
-            stored, duplicate = session.answer(
-                body.question, body.choice, body.request_id, seconds, member=member
-            )
+        # a crowd's member answers as themselves (prefevo.web.study.crowd)
+        stored, duplicate = session.answer(
+            body.question, body.choice, body.request_id, body.viewed_ms / 1000, member=member
+        )
         return {"stored": True, "duplicate": duplicate, "answer": stored.as_dict()}
 
     @app.post("/api/undo")

@@ -44,7 +44,7 @@ class GivenAnswer:
     first_key: int
     second_key: int
     answer: int | list[MemberAnswer]
-    """The person's answer, or a crowd's (prefevo.web.crowd): every answer to the pair."""
+    """The person's answer, or a crowd's (prefevo.web.study.crowd): every answer to the pair."""
     generation: int
 
 

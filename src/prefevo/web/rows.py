@@ -29,7 +29,7 @@ class StoredAnswer:
     undone_at: float | None
     undo_request_id: str | None
     member: int | None = None
-    """The crowd's person who gave it (prefevo.web.crowd); None: a session's one person."""
+    """The crowd's person who gave it (prefevo.web.study.crowd); None: a session's one person."""
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)

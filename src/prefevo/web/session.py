@@ -303,6 +303,7 @@ class Session:
         choice: Choice,
         request_id: str,
         viewed_seconds: float = 0.0,
+        member: int | None = None,
     ) -> tuple[StoredAnswer, bool]:
         """Store the answer to the pair on screen and give it to the search.
 
@@ -313,8 +314,12 @@ class Session:
         stored before (then nothing changes, whatever ``viewed_seconds`` is). Raises
         Conflict if ``question`` is not the pair on screen or the request id was used
         for another answer, InvalidAnswer if ``viewed_seconds`` is negative, not finite,
-        or longer than the pair has been on offer.
+        or longer than the pair has been on offer. ``member`` is a crowd's
+        (:class:`prefevo.web.study.crowd.CrowdSession`): a person's own session takes
+        none, a Conflict.
         """
+        if member is not None:
+            raise Conflict(f"this trial has no crowd: no member {member} answers it")
         check_viewed(viewed_seconds)
         with self.cond:
             earlier = self.db.answer_by_request(request_id)
@@ -392,7 +397,7 @@ class Session:
 
     def waiting_for_others(self, member: int | None) -> bool:
         """Whether ``member`` answered the pair on screen, which waits for others' answers
-        (a crowd's, prefevo.web.crowd); a lone person never waits for anybody."""
+        (a crowd's, prefevo.web.study.crowd); a lone person never waits for anybody."""
         return False
 
     def wait_for(self, predicate: Callable[[Session], bool], timeout: float) -> bool:

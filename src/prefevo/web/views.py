@@ -15,7 +15,7 @@ if TYPE_CHECKING:
 
 def state(session: Session, member: int | None = None) -> dict[str, Any]:
     """The live panel: answers given, generation, best distance, its history. For a
-    crowd's ``member`` (prefevo.web.crowd): their own answers, and ``waiting`` while
+    crowd's ``member`` (prefevo.web.study.crowd): their own answers, and ``waiting`` while
     the pair they answered waits for the others'."""
     with session.cond:
         live = session.live

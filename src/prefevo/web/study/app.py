@@ -28,7 +28,6 @@ from __future__ import annotations
 import re
 import secrets
 from collections.abc import Awaitable, Callable
-from pathlib import Path
 from typing import Annotated, Literal
 from urllib.parse import parse_qs
 
@@ -49,8 +48,7 @@ from prefevo.web.app import (
     cookie_name,
     set_token_cookie,
 )
-from prefevo.web.study import ParticipantState, StudyServer
-from prefevo.web.study_pages import (
+from prefevo.web.study.pages import (
     admin_page,
     consent_page,
     done_page,
@@ -59,9 +57,10 @@ from prefevo.web.study_pages import (
     trial_page,
     welcome_page,
 )
-from prefevo.web.study_store import Participant
+from prefevo.web.study.server import ParticipantState, StudyServer
+from prefevo.web.study.store import Participant
 
-STUDY_STATIC = Path(__file__).parent / "static" / "study"
+STUDY_STATIC = STATIC / "study"  # web/static/study: the package data stays in one place
 PLATFORM_ID = r"^[A-Za-z0-9_.:@-]{1,128}$"
 ARRIVAL_ID = r"^[A-Za-z0-9_-]{16,64}$"
 

@@ -66,7 +66,7 @@ class ConditionConfig(BaseModel):
     participants: Annotated[int, Field(ge=1, le=10_000)]
     """The most participants this condition takes."""
     crowd: Annotated[int, Field(ge=1, le=10_000)] | None = None
-    """Its participants share one trial, a crowd (prefevo.web.crowd): each pair is shown
+    """Its participants share one trial, a crowd (prefevo.web.study.crowd): each pair is shown
     to every one of them present and closes after this many answers, or once
     ``crowd_timeout_seconds`` have passed since its first. None: a trial each."""
     crowd_timeout_seconds: Annotated[float, Field(gt=0, le=86_400, allow_inf_nan=False)] | None = (

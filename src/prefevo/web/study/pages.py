@@ -15,7 +15,7 @@ import re
 from datetime import UTC, datetime
 from typing import Any
 
-from prefevo.web.study_file import StudyConfig
+from prefevo.web.study.file import StudyConfig
 
 #: The participants' columns, in the CSV and the researcher's table.
 COLUMNS = (

@@ -1,9 +1,9 @@
 """A study's server side: many participants, each with their own token and trial, in
 one results store (``prefevo study``).
 
-:class:`StudyServer` keeps the study's participants (:mod:`prefevo.web.study_store`),
+:class:`StudyServer` keeps the study's participants (:mod:`prefevo.web.study.store`),
 finds the one a token belongs to, takes new arrivals (assigned by the study's rule,
-:func:`prefevo.web.study_file.assign`), and opens each participant's trial as a
+:func:`prefevo.web.study.file.assign`), and opens each participant's trial as a
 :class:`~prefevo.web.session.Session` with its own app (:func:`prefevo.web.app.create_app`)
 only when that participant makes a request: a restarted server resumes every
 participant from the store, and a participant who stays away costs nothing.
@@ -35,10 +35,10 @@ from prefevo.engine import current_engine
 from prefevo.web.access import Access, PublicURL
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
 from prefevo.web.compute import ComputeSlots
-from prefevo.web.crowd import CrowdSession
 from prefevo.web.session import Session
-from prefevo.web.study_file import StudyConfig, assign
-from prefevo.web.study_store import Participant, Progress, StudyStore
+from prefevo.web.study.crowd import CrowdSession
+from prefevo.web.study.file import StudyConfig, assign
+from prefevo.web.study.store import Participant, Progress, StudyStore
 
 LEFT_AFTER_MINUTES = 10.0
 """A participant with no request for this long has left (their page polls every few

@@ -15,7 +15,7 @@ consent sent twice makes one participant) and when they agreed, beside the sessi
 own salt and secret (its token survives a restart). All of it is written in one
 transaction, with the trial and the checkpoint it starts from.
 
-The participants of a **crowd** condition (``crowd = k``, :mod:`prefevo.web.crowd`)
+The participants of a **crowd** condition (``crowd = k``, :mod:`prefevo.web.study.crowd`)
 share one trial, the session ``STUDY.crowd.CONDITION``, made when the first of them
 agrees (its ``web_meta`` tags it with the study, the condition and ``crowd``, the
 answers a pair needs). Each of them is a member of it, numbered from 0 as they
@@ -36,7 +36,7 @@ from prefevo.vocabulary import PERSON_USER
 from prefevo.web.db import Checkpoint, SessionDB, SessionDBError
 from prefevo.web.human import HumanUser
 from prefevo.web.session_file import SECRET_KEY, new_meta, owner_only_file
-from prefevo.web.study_file import ConditionConfig, StudyConfig, condition_trial, participant_seed
+from prefevo.web.study.file import ConditionConfig, StudyConfig, condition_trial, participant_seed
 
 STUDY_KIND = "a study (prefevo study): one person's trial per participant"
 
@@ -65,7 +65,7 @@ class Participant:
     web_secret: str
     """What the participant's tokens are derived from (never shown)."""
     member: int | None = None
-    """Their number in their condition's crowd (prefevo.web.crowd); None: a trial of
+    """Their number in their condition's crowd (prefevo.web.study.crowd); None: a trial of
     their own."""
 
     def session_name(self, study: str) -> str:
