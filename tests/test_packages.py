@@ -1,10 +1,16 @@
 """The package's layout: every command in cli/, what runs trials in run/, the store in
-store/; no import circle; and a checkpoint pickled before the move still resumes."""
+store/; the packages in layers, no import running up or sideways and no circle; the old
+module paths that moved still import; and a checkpoint pickled before the move still
+resumes."""
 
 from __future__ import annotations
 
 import ast
+import functools
+import importlib
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,6 +30,7 @@ its checkpoint pickled by prefevo before its modules were grouped into packages 
 (it names prefevo.trial_state, prefevo.records, ...)."""
 
 
+@functools.cache
 def module_names() -> dict[str, Path]:
     names = {}
     for path in PACKAGE.rglob("*.py"):
@@ -36,7 +43,13 @@ def module_names() -> dict[str, Path]:
 
 def import_graph() -> dict[str, set[str]]:
     """Module -> the prefevo modules it imports, anywhere in it (at the top, inside a
-    function, under TYPE_CHECKING): a circle through a lazy import is a circle too."""
+    function, under TYPE_CHECKING): a circle through a lazy import is a circle too.
+    A fresh copy each time, the tests add faults to it."""
+    return {module: set(targets) for module, targets in _import_graph().items()}
+
+
+@functools.cache
+def _import_graph() -> dict[str, set[str]]:
     names = module_names()
 
     def resolve(name: str) -> str | None:
@@ -96,6 +109,240 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_circle():
     assert cycles(import_graph()) == []
+
+
+# --- the layers ---------------------------------------------------------------------------
+
+LAYERS: tuple[tuple[str, ...], ...] = (
+    ("__main__",),  # python -m prefevo
+    ("cli",),
+    ("web.study", "analysis.study"),
+    ("web", "analysis.report"),
+    ("analysis.explain",),
+    ("analysis",),  # its __init__: the table of the modules that moved
+    ("run", "envs"),
+    ("users", "config"),
+    ("world", "store"),
+    ("engine",),
+    ("robot", "search"),
+    ("task", "variants"),
+    ("prefevo", "errors", "extras", "vocabulary", "data", "presets"),
+)
+"""The packages (and the modules at the top, each on its own) from the highest down, as
+they are: a package imports only from packages on lower lines, never from its own line
+or above. Measured, not wished for: web and analysis share no import (APART); envs sits
+beside run (nothing imports it); the store is above the robot (it records the engine,
+and engine.py reads which control step the robot compiled); config and world are above
+the robot (they hold its parameters), the task below it; search is beside the robot,
+knowing nothing of MuJoCo."""
+
+APART = (("web", "analysis"),)
+"""Trees of packages that share no import either way, whatever their lines."""
+
+KNOWN_UPWARD = {
+    ("prefevo.robot.bench", "prefevo.world"): "the benchmark of evaluate reads world v2 by "
+    "name (lazily, inside run_benchmark); world.py holds the robot's parameters",
+}
+"""Imports that run up, each with its reason, left out of the checks until moved: one
+that is gone fails :func:`test_the_known_upward_imports_are_still_there`, so the list
+only shrinks."""
+
+
+def package_of(module: str) -> str:
+    """``prefevo.analysis.report.write`` -> ``analysis.report``; a module at the top is a
+    package of its own (``prefevo.world`` -> ``world``, ``prefevo`` -> ``prefevo``)."""
+    path = module_names()[module]
+    parts = path.relative_to(PACKAGE).parts
+    if len(parts) == 1 and parts[0] != "__init__.py":
+        return module.removeprefix("prefevo.") if module != "prefevo" else "prefevo"
+    return ".".join(parts[:-1]) or "prefevo"
+
+
+def package_graph(
+    graph: dict[str, set[str]], known: dict[tuple[str, str], str] = KNOWN_UPWARD
+) -> dict[str, dict[str, set[str]]]:
+    """Package -> the packages it imports -> the module imports that make each edge."""
+    out: dict[str, dict[str, set[str]]] = {}
+    for module, targets in graph.items():
+        edges = out.setdefault(package_of(module), {})
+        for target in targets:
+            if (module, target) in known or package_of(target) == package_of(module):
+                continue
+            edges.setdefault(package_of(target), set()).add(f"{module} -> {target}")
+    return out
+
+
+def layer_problems(
+    packages: dict[str, dict[str, set[str]]],
+    layers: tuple[tuple[str, ...], ...] = LAYERS,
+    apart: tuple[tuple[str, str], ...] = APART,
+) -> list[str]:
+    """Every import between packages that the layers do not allow, one line each."""
+    line = {name: index for index, names in enumerate(layers) for name in names}
+    problems = [f"{name}: on no line of LAYERS" for name in sorted(set(packages) - set(line))]
+
+    def under(package: str, tree: str) -> bool:
+        return package == tree or package.startswith(f"{tree}.")
+
+    for package, edges in sorted(packages.items()):
+        for target, imports in sorted(edges.items()):
+            how = "; ".join(sorted(imports))
+            if package not in line or target not in line:
+                continue
+            if any(
+                (under(package, a) and under(target, b)) or (under(package, b) and under(target, a))
+                for a, b in apart
+            ):
+                problems.append(f"{package} imports {target}, which it is apart from: {how}")
+            elif line[target] <= line[package]:
+                where = "its own line" if line[target] == line[package] else "a higher line"
+                problems.append(f"{package} imports {target}, on {where}: {how}")
+    return problems
+
+
+def test_every_import_runs_down_the_layers():
+    assert layer_problems(package_graph(import_graph())) == []
+
+
+def test_no_circle_between_packages():
+    packages = package_graph(import_graph())
+    assert cycles({p: set(edges) for p, edges in packages.items()}) == []
+
+
+def test_the_known_upward_imports_are_still_there():
+    graph = import_graph()
+    assert [edge for edge in KNOWN_UPWARD if edge[1] not in graph.get(edge[0], set())] == []
+
+
+def test_the_layer_check_finds_an_import_up_sideways_or_apart():
+    """The checks above on a graph with the faults put in: each is found, with the
+    import that makes it."""
+    graph = import_graph()
+    faults = {
+        "prefevo.store.reader": "prefevo.analysis.report.stats",  # up
+        "prefevo.users.base": "prefevo.config",  # along its own line
+        "prefevo.web.session": "prefevo.analysis.report.stats",  # web and analysis apart
+        "prefevo.analysis.explain.show": "prefevo.analysis.report.plots",  # up, inside
+    }
+    for module, target in faults.items():
+        graph[module] = graph[module] | {target}
+    problems = layer_problems(package_graph(graph))
+    assert len(problems) == len(faults)
+    for (module, target), problem in zip(sorted(faults.items()), problems, strict=True):
+        assert f"{module} -> {target}" in problem
+    # a circle between packages, through modules that are no circle themselves
+    graph = import_graph()
+    graph["prefevo.store.files"] = graph["prefevo.store.files"] | {"prefevo.run.trial"}
+    packages = package_graph(graph)
+    assert ["run", "store"] in cycles({p: set(edges) for p, edges in packages.items()})
+    # and a package nobody placed
+    assert layer_problems({"newcomer": {}}) == ["newcomer: on no line of LAYERS"]
+
+
+def test_each_new_package_says_what_it_holds_and_what_it_may_import():
+    for name in (
+        "analysis",
+        "analysis.report",
+        "analysis.explain",
+        "analysis.study",
+        "web",
+        "web.study",
+        "search",
+    ):
+        init = PACKAGE.joinpath(*name.split("."), "__init__.py")
+        doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8")))
+        assert doc and "import" in doc, name
+
+
+# --- the old paths --------------------------------------------------------------------------
+
+
+def moved() -> dict[str, str]:
+    from prefevo import analysis, web
+
+    return {
+        **{f"prefevo.analysis.{old}": new for old, new in analysis.MOVED.items()},
+        **{f"prefevo.web.{old}": new for old, new in web.MOVED.items()},
+    }
+
+
+def test_every_moved_module_is_where_the_table_says_and_not_at_its_old_place():
+    names = module_names()
+    for old, new in moved().items():
+        assert new in names and old not in names, (old, new)
+
+
+@pytest.mark.parametrize("old", sorted(moved()))
+def test_a_moved_module_imports_at_its_old_path_with_a_warning_naming_the_new(old, monkeypatch):
+    new = moved()[old]
+    if new.startswith("prefevo.web"):
+        pytest.importorskip("fastapi")
+    monkeypatch.delitem(sys.modules, old, raising=False)
+    with pytest.warns(FutureWarning, match=f"{old} moved to {new}"):
+        module = importlib.import_module(old)
+    assert module is importlib.import_module(new)
+    assert module.__name__ == module.__spec__.name == new  # it keeps its own spec
+    monkeypatch.delitem(sys.modules, old)
+
+
+@pytest.mark.parametrize(
+    ("package", "module"),
+    [
+        ("prefevo.analysis.report", "prefevo.analysis.report.write"),
+        ("prefevo.analysis.explain", "prefevo.analysis.explain.procedure"),
+        ("prefevo.web.study", "prefevo.web.study.server"),
+    ],
+)
+def test_a_package_in_a_modules_place_gives_the_names_it_had(package, module):
+    if package.startswith("prefevo.web"):
+        pytest.importorskip("fastapi")
+    given = importlib.import_module(package)
+    inside = importlib.import_module(module)
+    assert given.__all__ and all(getattr(given, n) is getattr(inside, n) for n in given.__all__)
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        given.nothing  # noqa: B018
+
+
+def test_the_old_paths_a_notebook_has_still_import():
+    pytest.importorskip("fastapi")
+    code = (
+        "from prefevo.analysis.report import write_report, render_report\n"
+        "from prefevo.analysis.explain import explain_trial, load_user_model\n"
+        "from prefevo.web.app import create_app\n"
+        "from prefevo.web.study import StudyServer\n"
+        "from prefevo.analysis.held_out import trial_outcomes\n"
+        "from prefevo.analysis import stats\n"
+        "print(write_report.__module__, explain_trial.__module__, StudyServer.__module__,"
+        " trial_outcomes.__module__, stats.__name__)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == [
+        "prefevo.analysis.report.write",
+        "prefevo.analysis.explain.procedure",
+        "prefevo.web.study.server",
+        "prefevo.analysis.report.held_out",
+        "prefevo.analysis.report.stats",
+    ]
+    # the warnings name the new places, at the notebook's line
+    assert (
+        "<string>:5: FutureWarning: prefevo.analysis.held_out moved to "
+        "prefevo.analysis.report.held_out" in done.stderr
+    )
+
+
+def test_a_light_module_of_a_package_that_took_a_modules_place_stays_light():
+    code = (
+        "import sys\n"
+        "import prefevo.analysis.report.experiment_cells, prefevo.analysis.explain.expressions\n"
+        "import prefevo.web.study.file\n"
+        "heavy = ('prefevo.analysis.report.write', 'prefevo.analysis.explain.procedure',"
+        " 'prefevo.web.study.server', 'fastapi', 'mujoco', 'sklearn')\n"
+        "print([name for name in heavy if name in sys.modules])\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
 
 
 def test_the_circle_finder_finds_a_circle():
