@@ -17,7 +17,8 @@ complete) are not planned here.
 none yet) with ``prefevo experiment FILE --out FULL --trials PLANNED``, which resumes
 where it stopped; then ``--ingest``: the held-out outcomes of its finished trials are
 computed into the full store and the compact store is exported from it (``prefevo
-export --format store``). Stopped at any point, the same command goes on.
+export --format store``, then ``prefevo compact``, as results/ is committed). Stopped at
+any point, the same command goes on.
 """
 
 from __future__ import annotations
@@ -218,6 +219,10 @@ def ingest(row: Row) -> int:
         if done.returncode != 0:
             return done.returncode
         (exported,) = Path(folder).glob("*.db")
+        command = [sys.executable, "-m", "prefevo", "compact", str(exported)]
+        done = subprocess.run(command, cwd=ROOT, check=False)
+        if done.returncode != 0:
+            return done.returncode
         row.compact.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(exported, row.compact)
     count = done_trials(row.compact, row.experiment)

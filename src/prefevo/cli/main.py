@@ -53,6 +53,7 @@ COMMAND_MODULES = (
     "prefevo.cli.demo",  # demo
     "prefevo.cli.robustness",  # robustness
     "prefevo.cli.report",  # plot, report, export
+    "prefevo.cli.compact",  # compact
     "prefevo.cli.explain",  # explain, show
     "prefevo.cli.serve",  # serve
     "prefevo.cli.study",  # study

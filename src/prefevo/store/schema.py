@@ -1,5 +1,6 @@
 """The results store's tables, the migration of an older store to them, and how values
-are kept in them (arrays as .npy bytes, no pickles).
+are kept in them (arrays as .npy bytes, deflated in a tightened compact store:
+:mod:`prefevo.store.compact`; no pickles).
 
 Schema version 2 is version 1 and three tables that only ``prefevo serve`` writes,
 for the trials whose user is a person (:data:`PERSON_USER` in ``trials.user_model``):
@@ -44,6 +45,7 @@ from __future__ import annotations
 
 import io
 import sqlite3
+import zlib
 from typing import Any
 
 import numpy as np
@@ -240,7 +242,28 @@ def array_to_blob(array: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
+#: How an array's .npy bytes begin; bytes that begin otherwise are the same .npy bytes
+#: deflated (zlib), as a tightened compact store keeps them (:mod:`prefevo.store.compact`).
+NPY_MAGIC = b"\x93NUMPY"
+
+
+def deflate_blob(blob: bytes) -> bytes:
+    """An array's .npy bytes deflated (zlib, level 9), or as they are where that saves
+    nothing (already deflated, or too short to gain); :func:`blob_to_array` reads both."""
+    blob = bytes(blob)
+    if not blob.startswith(NPY_MAGIC):
+        return blob
+    deflated = zlib.compress(blob, 9)
+    return deflated if len(deflated) < len(blob) else blob
+
+
 def blob_to_array(blob: bytes) -> np.ndarray:
+    blob = bytes(blob)
+    if not blob.startswith(NPY_MAGIC):
+        try:
+            blob = zlib.decompress(blob)
+        except zlib.error as error:
+            raise ValueError(f"neither an array's .npy bytes nor deflated ones ({error})") from None
     return np.load(io.BytesIO(blob), allow_pickle=False)
 
 

@@ -1,0 +1,163 @@
+"""``prefevo compact``: a compact store tightened in place keeps every row and value, is
+left as it is once tight, refuses a full store, and goes on extending."""
+
+from __future__ import annotations
+
+import shutil
+import sqlite3
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from prefevo.cli import main
+from prefevo.run.driver import run_experiment
+from prefevo.run.experiment import experiment_from_dict
+from prefevo.store import Store, StoreError
+from prefevo.store import compact as compact_module
+from prefevo.store.compact import ARRAY_COLUMNS, WITHOUT_ROWID_TABLES, tighten
+from prefevo.store.schema import NPY_MAGIC, array_to_blob, blob_to_array, deflate_blob
+from stored_trials import small_experiment
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+
+SMALL = small_experiment("t", generations=3)
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory):
+    """A real experiment (7 trials of 3 generations) and its compact store."""
+    folder = tmp_path_factory.mktemp("compact")
+    full = folder / "r.db"
+    with Store(full) as store:
+        run_experiment(experiment_from_dict(SMALL), store, workers=1)
+    assert main(["export", str(full), "--format", "store", "--out", str(folder / "c")]) == 0
+    return full, folder / "c" / "r.db"
+
+
+def everything(path):
+    """What the store's reader gives of every trial."""
+    with Store(path, readonly=True) as store:
+        out = []
+        for row in store.trials():
+            result = store.result(row.id) if row.status == "done" else None
+            out.append((row, store.generations(row.id), store.preferences(row.id), result))
+        return out, store.held_out_rows()
+
+
+def same(a, b):
+    """Equal, arrays bit for bit."""
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b, strict=True))
+    return a == b
+
+
+def definitions(path):
+    db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+    try:
+        return dict(db.execute("SELECT name, sql FROM sqlite_master WHERE sql IS NOT NULL"))
+    finally:
+        db.close()
+
+
+def test_an_array_reads_back_deflated_or_not():
+    genomes = np.repeat(np.arange(40.0)[None], 30, axis=0)
+    blob = array_to_blob(genomes)
+    deflated = deflate_blob(blob)
+    assert len(deflated) < len(blob) and not deflated.startswith(NPY_MAGIC)
+    assert deflate_blob(deflated) == deflated  # already deflated: as it is
+    for stored in (blob, deflated):
+        assert same(blob_to_array(stored), genomes)
+    with pytest.raises(ValueError, match="neither an array's .npy bytes"):
+        blob_to_array(b"not an array")
+
+
+def test_a_tightened_store_keeps_every_row_and_the_report(stores, tmp_path, capsys):
+    _, compact = stores
+    loose, tight = tmp_path / "loose" / "r.db", tmp_path / "tight" / "r.db"
+    for path in (loose, tight):
+        path.parent.mkdir()
+        shutil.copy(compact, path)
+    before = everything(loose)
+    capsys.readouterr()
+    assert main(["compact", str(tight)]) == 0
+    line = capsys.readouterr().out
+    assert "generations, preferences without rowid" in line and "arrays deflated" in line
+    assert tight.stat().st_size < loose.stat().st_size
+    assert same(everything(tight), before)
+    old, new = definitions(loose), definitions(tight)
+    for table in WITHOUT_ROWID_TABLES:
+        assert new.pop(table) == old.pop(table) + " WITHOUT ROWID"
+    assert new == old
+    # tight: left as it is, byte for byte, with nothing beside it
+    data = tight.read_bytes()
+    assert main(["compact", str(tight)]) == 0
+    assert "already tight" in capsys.readouterr().out and tight.read_bytes() == data
+    assert [p.name for p in tight.parent.iterdir()] == ["r.db"]
+    reports = []  # the report computes the held-out outcomes and keeps them: in both
+    for path in (loose, tight):
+        assert main(["report", str(path), "--experiment", "t", "--json"]) == 0
+        reports.append(capsys.readouterr().out)
+    assert reports[0] == reports[1] and '"conditions"' in reports[0]
+
+
+def test_a_tightened_store_goes_on(stores, tmp_path, capsys):
+    """More replicates extend a tightened store as they do a compact one; tightened
+    again, the new rows are deflated too."""
+    _, compact = stores
+    tight = tmp_path / "r.db"
+    shutil.copy(compact, tight)
+    tighten(tight)
+    with Store(tight) as store:
+        progress = run_experiment(experiment_from_dict({**SMALL, "trials": 2}), store, workers=1)
+        assert progress.done == 14 and progress.failed == 0
+    assert tighten(tight).deflated == 7 * len(ARRAY_COLUMNS["results"])
+    assert main(["report", str(tight), "--experiment", "t", "--json"]) == 0
+
+
+def test_a_full_store_and_other_files_are_refused(stores, tmp_path, capsys):
+    full, _ = stores
+    data = full.read_bytes()
+    assert main(["compact", str(full)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is a full store, not a compact one" in err
+    assert full.read_bytes() == data
+    (tmp_path / "x.txt").write_text("x")
+    for path in (tmp_path / "none.db", tmp_path / "x.txt"):
+        assert main(["compact", str(path)]) == 2
+        assert capsys.readouterr().err.startswith("prefevo compact: error:")
+
+
+def test_a_row_that_would_differ_leaves_the_store_as_it_was(stores, tmp_path, monkeypatch):
+    _, compact = stores
+    store = tmp_path / "r.db"
+    shutil.copy(compact, store)
+    data = store.read_bytes()
+
+    def wrong(blob):
+        array = blob_to_array(blob)
+        return deflate_blob(array_to_blob(array + 1)) if array.dtype.kind == "f" else blob
+
+    monkeypatch.setattr(compact_module, "deflate_blob", wrong)
+    with pytest.raises(StoreError, match="a row of results differs"):
+        tighten(store)
+    assert store.read_bytes() == data
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["r.db"]
+
+
+def test_a_version_1_store_keeps_its_tables(tmp_path):
+    """results/paper.db, loosened again: tightened, its tables keep their definitions
+    (tests/test_store.py reads its generations table as the first schema's)."""
+    loose = tmp_path / "paper.db"
+    shutil.copy(RESULTS / "paper.db", loose)
+    db = sqlite3.connect(loose)
+    db.execute("PRAGMA page_size = 4096")
+    db.execute("VACUUM")
+    db.close()
+    assert tighten(loose).rebuilt == ()
+    assert definitions(loose) == definitions(RESULTS / "paper.db")
