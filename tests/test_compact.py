@@ -1,5 +1,6 @@
 """``prefevo compact``: a compact store tightened in place keeps every row and value, is
-left as it is once tight, refuses a full store, and goes on extending."""
+left as it is once tight, refuses a full store, and goes on extending; the committed
+stores are tightened, and ``results/`` stays within its bound."""
 
 from __future__ import annotations
 
@@ -15,12 +16,14 @@ from prefevo.run.driver import run_experiment
 from prefevo.run.experiment import experiment_from_dict
 from prefevo.store import Store, StoreError
 from prefevo.store import compact as compact_module
-from prefevo.store.compact import ARRAY_COLUMNS, WITHOUT_ROWID_TABLES, tighten
+from prefevo.store.compact import ARRAY_COLUMNS, PAGE_SIZE, WITHOUT_ROWID_TABLES, tighten
 from prefevo.store.schema import NPY_MAGIC, array_to_blob, blob_to_array, deflate_blob
 from stored_trials import small_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
+RESULTS_BOUND = 40 * 2**20
+"""The most the files under results/ may hold together (bytes)."""
 
 SMALL = small_experiment("t", generations=3)
 
@@ -161,3 +164,38 @@ def test_a_version_1_store_keeps_its_tables(tmp_path):
     db.close()
     assert tighten(loose).rebuilt == ()
     assert definitions(loose) == definitions(RESULTS / "paper.db")
+
+
+def committed_stores():
+    return sorted(RESULTS.rglob("*.db"))
+
+
+@pytest.mark.parametrize("path", committed_stores(), ids=lambda p: str(p.relative_to(RESULTS)))
+def test_the_committed_stores_are_tightened(path):
+    """Every store under results/ is as ``prefevo compact`` leaves it (docs/replication.md
+    says how they are made)."""
+    db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+    try:
+        meta = dict(db.execute("SELECT key, value FROM meta"))
+        assert "compact_of" in meta
+        assert db.execute("PRAGMA page_size").fetchone()[0] == PAGE_SIZE
+        assert db.execute("PRAGMA freelist_count").fetchone()[0] == 0
+        tables = dict(db.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table'"))
+        for table in WITHOUT_ROWID_TABLES:
+            rowid = not tables[table].endswith("WITHOUT ROWID")
+            assert rowid == (meta["schema_version"] == "1"), table
+        for table, columns in ARRAY_COLUMNS.items():
+            for column in columns if table in tables else ():
+                sql = f"SELECT {column} FROM {table} WHERE {column} IS NOT NULL"
+                loose = [b for (b,) in db.execute(sql) if bytes(b).startswith(NPY_MAGIC)]
+                assert all(deflate_blob(b) == bytes(b) for b in loose), (table, column)
+    finally:
+        db.close()
+
+
+def test_the_committed_results_are_within_bounds():
+    held = sum(p.stat().st_size for p in RESULTS.rglob("*") if p.is_file())
+    assert held < RESULTS_BOUND, (
+        f"results/ holds {held / 2**20:.1f} MB, over {RESULTS_BOUND / 2**20:.0f} MB: "
+        "tighten new stores with prefevo compact (docs/replication.md)"
+    )
