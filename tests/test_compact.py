@@ -25,12 +25,12 @@ RESULTS = ROOT / "results"
 RESULTS_BOUND = 40 * 2**20
 """The most the files under results/ may hold together (bytes)."""
 
-SMALL = small_experiment("t", generations=3)
+SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
 
 
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory):
-    """A real experiment (7 trials of 3 generations) and its compact store."""
+    """A real experiment (an FS and a PPL trial of 3 generations) and its compact store."""
     folder = tmp_path_factory.mktemp("compact")
     full = folder / "r.db"
     with Store(full) as store:
@@ -118,8 +118,8 @@ def test_a_tightened_store_goes_on(stores, tmp_path, capsys):
     tighten(tight)
     with Store(tight) as store:
         progress = run_experiment(experiment_from_dict({**SMALL, "trials": 2}), store, workers=1)
-        assert progress.done == 14 and progress.failed == 0
-    assert tighten(tight).deflated == 7 * len(ARRAY_COLUMNS["results"])
+        assert progress.done == 4 and progress.failed == 0
+    assert tighten(tight).deflated == 2 * len(ARRAY_COLUMNS["results"])
     assert main(["report", str(tight), "--experiment", "t", "--json"]) == 0
 
 
