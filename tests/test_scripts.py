@@ -104,6 +104,76 @@ def test_second_half_follows_each_trials_best_robot(full_store):
     assert lines[-1].startswith("median walked towards the light in the 2nd half:")
 
 
+def test_native_rangefinders_counts_every_ray_step_of_the_engines_walks(full_store, tmp_path):
+    """scripts/native_rangefinders.py: the stored final robots and a given genome walk
+    as the engine walks them, and every ray-step is counted once by what MuJoCo's
+    sensor hits, its ray cast as the sensor casts it."""
+    import json
+
+    import numpy as np
+
+    from prefevo.robot.reference import reference_genome
+
+    np.save(tmp_path / "reference.npy", reference_genome())
+    out = tmp_path / "native.json"
+    done = run(
+        "native_rangefinders.py", full_store, "--robots", "2", "--starts", "2",
+        "--steps", "60", "--genome", tmp_path / "reference.npy", "--json", out,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    assert result["angles_deg"] == [18.0, -18.0, 54.0, -54.0, 90.0, -90.0]
+    assert result["range_m"] == 4.0 and result["steps"] == 60
+    groups = result["groups"]
+    assert [group["walks"] for group in groups.values()] == [4, 2]
+    for group in groups.values():
+        assert group["walks_as_the_engine"] == group["walks"]
+        assert group["ray_cast_unlike_the_sensor"] == 0
+        by = group["by_what_the_native_ray_hits"]
+        assert group["ray_steps"] == group["walks"] * 60 * 6
+        assert sum(row["ray_steps"] for row in by.values()) == group["ray_steps"]
+        bins = group["barrier_readings_differ_by_at_most"]
+        assert sum(bins.values()) == by["barrier"]["ray_steps"] > 0  # 2.9 m ahead
+        assert group["not_the_barrier"] == sum(
+            by[cause]["ray_steps"] for cause in ("floor", "legs", "light")
+        )
+    assert "walks as the engine's, bit for bit: 4 of 4" in done.stdout
+    refused = run("native_rangefinders.py", tmp_path / "none.db")
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1, refused.stderr
+    assert "Traceback" not in refused.stderr
+
+
+def test_the_native_rangefinders_page_quotes_its_counts():
+    """docs/measurements/rangefinders.md's table is what its JSON of counts holds."""
+    import json
+
+    root = SCRIPTS.parent
+    result = json.loads((root / "docs/measurements/rangefinders/native.json").read_text())
+    page = (root / "docs/measurements/rangefinders.md").read_text()
+    assert result["angles_deg"] == [18.0, -18.0, 54.0, -54.0, 90.0, -90.0]
+    assert result["starts"] == 21 and result["steps"] == 1000 and result["range_m"] == 4.0
+    robots, reference = result["groups"].values()
+    assert robots["trials"] == list(range(1, 21)) and robots["walks"] == 420
+    for group in (robots, reference):
+        assert group["walks_as_the_engine"] == group["walks"]
+        assert group["ray_cast_unlike_the_sensor"] == 0
+        by, total = group["by_what_the_native_ray_hits"], group["ray_steps"]
+        assert by["legs"]["ray_steps"] == 0
+        for cause in ("barrier", "floor", "nothing"):
+            assert f"{100 * by[cause]['ray_steps'] / total:.2f} %" in page, cause
+        assert f"{100 * group['not_the_barrier'] / total:.2f} %" in page
+        floor = group["walks_meeting"]["floor"]
+        assert f"{floor} of {group['walks']}" in page
+    assert (
+        f"{100 * reference['by_what_the_native_ray_hits']['light']['ray_steps'] / 126000:.2f} %"
+        in page
+    )
+    seen = robots["by_what_the_native_ray_hits"]["floor"][
+        "where_the_analytic_ray_reads_the_barrier"
+    ]
+    assert f"{seen:,}" in page and f"{robots['ray_steps']:,}" in page
+
+
 def test_learnability_gives_the_noisy_oracles_accuracy(full_store):
     done = run(
         "learnability.py", full_store, "--experiment", "t", "--policies", "60",
