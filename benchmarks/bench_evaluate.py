@@ -18,6 +18,7 @@ import subprocess
 import sys
 
 from prefevo.robot.bench import run_benchmark
+from prefevo.world import world_named
 
 _MEMORY_PROBE = """
 import numpy as np
@@ -51,7 +52,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args()
-    result = run_benchmark(population=args.population, repeats=args.repeats)
+    v2 = world_named("v2")
+    result = run_benchmark(
+        population=args.population, repeats=args.repeats, sensing_world=(v2.task, v2.robot)
+    )
     result["extra_memory_mb"] = extra_memory_mb(args.population)
     if args.json:
         print(json.dumps(result))

@@ -139,10 +139,7 @@ knowing nothing of MuJoCo."""
 APART = (("web", "analysis"),)
 """Trees of packages that share no import either way, whatever their lines."""
 
-KNOWN_UPWARD = {
-    ("prefevo.robot.bench", "prefevo.world"): "the benchmark of evaluate reads world v2 by "
-    "name (lazily, inside run_benchmark); world.py holds the robot's parameters",
-}
+KNOWN_UPWARD: dict[tuple[str, str], str] = {}
 """Imports that run up, each with its reason, left out of the checks until moved: one
 that is gone fails :func:`test_the_known_upward_imports_are_still_there`, so the list
 only shrinks."""

@@ -120,7 +120,15 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     if args.population < 1 or args.steps < 2 or args.steps % 2:
         raise UsageError("--population must be >= 1 and --steps an even number >= 2")
-    result = run_benchmark(population=args.population, steps=args.steps, repeats=args.repeats)
+    from prefevo.world import world_named
+
+    v2 = world_named("v2")
+    result = run_benchmark(
+        population=args.population,
+        steps=args.steps,
+        repeats=args.repeats,
+        sensing_world=(v2.task, v2.robot),
+    )
     if args.json:
         print(json.dumps(result, sort_keys=True))
     else:

@@ -20,7 +20,8 @@ are measured in one run on the same model and genomes, best of ``repeats``:
    a lockstep batch of ``lockstep`` robots (16 trials' generations in one call; the
    plain ``ceiling_steps_per_s`` and ``ratio_vs_ceiling``), both on every thread,
    and at ``single`` robots on one thread (one lockstep group per worker process).
-5. ``rangefinders``: the engine at ``lockstep`` robots in world v2, with and without
+5. ``rangefinders``: the engine at ``lockstep`` robots in world v2 (as ``prefevo bench``
+   runs it: ``sensing_world``), with and without
    six rangefinders over +-90 degrees (RobotParameters.rangefinder_angles_deg; the
    same genomes, the rays' weights 0, so the same walk), side by side in the same rounds:
    ``rangefinder_cost_ratio`` is the time with rays over the time without.
@@ -39,7 +40,7 @@ from prefevo.robot import sensors
 from prefevo.robot.controller import N_MOTORS, random_genomes
 from prefevo.robot.evaluate import _recorded_controls, default_threads, evaluate
 from prefevo.robot.model import build_model
-from prefevo.robot.parameters import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES
+from prefevo.robot.parameters import DEFAULT_ROBOT, LEG_NAMES, PHOTO_BODIES, RobotParameters
 from prefevo.task import Task, paper_task
 
 RAYS_FOR_THE_COST = (18.0, -18.0, 54.0, -54.0, 90.0, -90.0)
@@ -157,11 +158,14 @@ def run_benchmark(
     small: int = 16,
     lockstep: int = 256,
     single: int = 128,
+    sensing_world: tuple[Task, RobotParameters] | None = None,
 ) -> dict:
     """Robot-steps per second of the engine, the bare and naive loops and the ceiling.
 
     The loops run on ``population`` robots; engine and ceiling also on ``small`` and
     ``lockstep`` robots on every thread and on ``single`` robots on one thread.
+    ``sensing_world``: the task and robot the rangefinders are priced in (``prefevo
+    bench`` gives world v2's; default the paper's).
     """
     task = paper_task().model_copy(update={"steps": steps})
     model = build_model(task)
@@ -180,11 +184,9 @@ def run_benchmark(
         "idle": lambda: _bare_loop(model, idle_controls, substeps),
         "naive": lambda: _naive_loop(model, genomes, steps, substeps, task.target),
     }
-    from prefevo.world import world_named
-
-    v2 = world_named("v2")
-    v2_task = v2.task.model_copy(update={"steps": steps})
-    with_rays = v2.robot.model_copy(
+    world_task, world_robot = sensing_world or (task, DEFAULT_ROBOT)
+    v2_task = world_task.model_copy(update={"steps": steps})
+    with_rays = world_robot.model_copy(
         update={"rangefinder_angles_deg": RAYS_FOR_THE_COST, "rangefinder_range": 4.0}
     )
     plain = random_genomes(np.random.default_rng(2), lockstep)
@@ -196,7 +198,7 @@ def run_benchmark(
         ],
         axis=2,
     ).reshape(lockstep, -1)
-    runs["v2"] = lambda: evaluate(plain, v2_task, v2.robot, threads=threads)
+    runs["v2"] = lambda: evaluate(plain, v2_task, world_robot, threads=threads)
     runs["v2_rangefinders"] = lambda: evaluate(seeing, v2_task, with_rays, threads=threads)
     ceilings = []
     for suffix, (n, nthread) in sizes.items():
