@@ -1050,3 +1050,34 @@ def test_twenty_seeds_of_the_probes_and_the_trial_are_one_search(tmp_path):
     robust = [t["seed"] for t in probes if t["robust"]] + [
         m["replicate"] for m in trial_means if m["means"]["300"]["at_light"] >= 16]  # fmt: skip
     assert robust == [1, 19]
+
+
+def test_blind_rays_compares_a_controller_seeing_and_blinded(tmp_path):
+    """scripts/blind_rays.py: the held-out outcome with the rays and with their weights 0;
+    a world without rays and a genome of another robot are refused in one line."""
+    import json
+
+    import numpy as np
+
+    world = tmp_path / "rays.toml"
+    world.write_text(
+        'name = "rays"\nbase = "v2"\n\n[robot]\nrangefinder_angles_deg = [25.0, -25.0]\n'
+        "rangefinder_range = 4.0\n\n[task]\nsteps = 60\n"
+    )
+    genome = np.random.default_rng(1).uniform(-1, 1, 4 * 12)
+    np.save(tmp_path / "g.npy", genome)
+    done = run(
+        "blind_rays.py", "--world-file", world, tmp_path / "g.npy", "--json", tmp_path / "o.json"
+    )
+    assert done.returncode == 0, done.stderr
+    (row,) = json.loads((tmp_path / "o.json").read_text())
+    for key in ("seeing_0.5deg", "blinded_0.5deg", "seeing_2deg", "blinded_2deg"):
+        assert 0 <= row[key]["at_the_light"] <= 20 and row[key]["mean_d_end"] > 0
+    assert row["seeing_0.5deg"]["mean_d_end"] != row["blinded_0.5deg"]["mean_d_end"]
+    plain = tmp_path / "plain.toml"
+    plain.write_text('name = "plain"\nbase = "v2"\n')
+    for refused in (
+        run("blind_rays.py", "--world-file", plain, tmp_path / "g.npy"),
+        run("blind_rays.py", "--world-file", world, tmp_path / "o.json"),
+    ):
+        assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
