@@ -6,6 +6,8 @@
 * :mod:`~prefevo.search.novelty`: novelty search's archive and score (Lehman and
   Stanley 2011).
 * :mod:`~prefevo.search.cmaes`: CMA-ES behind the same seam (extra ``search``).
+* :mod:`~prefevo.search.nsga2`: NSGA-II (Deb et al. 2002) on several objectives with no
+  age, AFPO's mutation, :mod:`~prefevo.search.pareto`'s sorting and crowding.
 * :mod:`~prefevo.search.quality_diversity`: MAP-Elites, CMA-MAE and novelty search with
   local competition on pyribs (extra ``qd``), over the arena's grid of cells
   (:mod:`~prefevo.search.arena`, also the yardstick of coverage).

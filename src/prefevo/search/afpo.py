@@ -15,9 +15,10 @@ Ages (paper): every genome of the first generation has age 1. Each generation,
 every survivor ages by one; an offspring takes its parent's new age (the age of
 its oldest ancestor); the injected newcomer has age 1.
 
-Mutation: each weight of an offspring is perturbed, with probability
-``mutation_rate``, by Gaussian noise of standard deviation ``mutation_sigma``; at
-least one weight always changes, so an offspring is never a copy of its parent.
+Mutation (:func:`gaussian_mutation`, NSGA-II's too): each weight of an offspring is
+perturbed, with probability ``mutation_rate``, by Gaussian noise of standard deviation
+``mutation_sigma``; at least one weight always changes, so an offspring is never a copy
+of its parent.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from prefevo.search.pareto import afpo_objectives, non_dominated
+from prefevo.search.pareto import afpo_objectives, crowding_distance, non_dominated
 
 GenomeFactory = Callable[[np.random.Generator, int], np.ndarray]
 
@@ -52,21 +53,28 @@ def requalified(
     return values
 
 
-def crowding_distance(objectives: np.ndarray) -> np.ndarray:
-    """NSGA-II's crowding distance (Deb et al. 2002) of points ``(n, m)`` of one front:
-    per objective, the gap between a point's two neighbours in that objective's order
-    over the objective's range, summed; each objective's extremes get infinity."""
-    points = np.asarray(objectives, dtype=np.float64)
-    n, m = points.shape
-    distance = np.zeros(n)
-    for column in range(m):
-        order = np.argsort(points[:, column], kind="stable")
-        values = points[order, column]
-        span = values[-1] - values[0]
-        distance[order[0]] = distance[order[-1]] = np.inf
-        if n > 2 and span > 0.0:
-            distance[order[1:-1]] += (values[2:] - values[:-2]) / span
-    return distance
+def check_mutation(rate: float, sigma: float) -> None:
+    """Refuse a mutation setting that cannot perturb (shared by every search that mutates
+    by :func:`gaussian_mutation`)."""
+    if not 0.0 < rate <= 1.0:
+        raise ValueError(f"mutation_rate must be in (0, 1], got {rate!r}")
+    if not (sigma > 0.0 and np.isfinite(sigma)):
+        raise ValueError(f"mutation_sigma must be positive, got {sigma!r}")
+
+
+def gaussian_mutation(
+    parents: np.ndarray, rng: np.random.Generator, rate: float, sigma: float
+) -> np.ndarray:
+    """Offspring ``(k, d)`` of ``parents`` ``(k, d)``: each weight perturbed, with
+    probability ``rate``, by Gaussian noise of standard deviation ``sigma``, and at least
+    one weight of each always (an offspring is never a copy of its parent). AFPO's
+    operator, and NSGA-II's (prefevo.search.nsga2)."""
+    k, d = parents.shape
+    mask = rng.random((k, d)) < rate
+    forced = rng.integers(0, d, size=k)
+    mask[np.arange(k), forced] = True  # at least one weight changes
+    noise = rng.normal(0.0, sigma, size=(k, d))
+    return parents + np.where(mask, noise, 0.0)
 
 
 @dataclass(frozen=True)
@@ -94,10 +102,7 @@ class SearchConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.population, int) or self.population < 2:
             raise ValueError(f"population must be an integer >= 2, got {self.population!r}")
-        if not 0.0 < self.mutation_rate <= 1.0:
-            raise ValueError(f"mutation_rate must be in (0, 1], got {self.mutation_rate!r}")
-        if not (self.mutation_sigma > 0.0 and np.isfinite(self.mutation_sigma)):
-            raise ValueError(f"mutation_sigma must be positive, got {self.mutation_sigma!r}")
+        check_mutation(self.mutation_rate, self.mutation_sigma)
         if not isinstance(self.objectives, int) or self.objectives < 1:
             raise ValueError(f"objectives must be an integer >= 1, got {self.objectives!r}")
         if not isinstance(self.min_replaced, int) or not 1 <= self.min_replaced < self.population:
@@ -228,12 +233,9 @@ class AgeFitnessPareto:
         return np.sort(np.concatenate([np.flatnonzero(~on_front), crowded]))
 
     def _mutate(self, parents: np.ndarray) -> np.ndarray:
-        k, d = parents.shape
-        mask = self._rng.random((k, d)) < self.config.mutation_rate
-        forced = self._rng.integers(0, d, size=k)
-        mask[np.arange(k), forced] = True  # at least one weight changes
-        noise = self._rng.normal(0.0, self.config.mutation_sigma, size=(k, d))
-        return parents + np.where(mask, noise, 0.0)
+        return gaussian_mutation(
+            parents, self._rng, self.config.mutation_rate, self.config.mutation_sigma
+        )
 
     # --- checkpointing -----------------------------------------------------------------
 
