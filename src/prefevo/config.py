@@ -155,17 +155,23 @@ class TrialConfig(BaseModel):
     query schedule; its population is the distribution's mean and ``population - 1``
     samples a generation. ``map-elites``, ``cma-mae`` and ``local-competition``:
     quality-diversity on pyribs (prefevo.search.quality_diversity, extra ``qd``) with
-    the variant's quality as the objective; ``population`` is the batch a generation."""
+    the variant's quality as the objective; ``population`` is the batch a generation.
+    ``nsga2``: NSGA-II (prefevo.search.nsga2) on ``objectives`` (at least two) with no
+    age, ``population`` parents and as many offspring a generation (the trial keeps
+    twice ``population`` members, and its final population is the parents survival
+    keeps), AFPO's mutation; under fresh starts the parents run again from each
+    generation's starts with the offspring (Mouret and Doncieux 2012)."""
     qd: QualityDiversitySettings = QualityDiversitySettings()
     """The quality-diversity searches' settings (ignored by afpo and cma-es)."""
     cma_sigma: PositiveFloat = 1.0
-    """CMA-ES's initial step size (ignored by AFPO)."""
+    """CMA-ES's initial step size (ignored by the other searches)."""
     objectives: tuple[Objective, ...] = ("quality",)
     """AFPO's objectives beside age (eq. 3), beyond the paper: ``quality`` (the
     variant's, eq. 2: the paper's one), ``fitness`` (eq. 1), ``user`` (the user model's
     score, clipped to [0, 1]), ``novelty`` (prefevo.search.novelty). ``["novelty"]`` with
-    fs is novelty search; ``["fitness", "novelty"]`` Mouret and Doncieux's; with fs-ppl,
-    ``["fitness", "novelty", "user"]`` the paper's future work (section 4)."""
+    fs is novelty search; ``["fitness", "novelty"]`` Mouret and Doncieux's (their own
+    recipe, NSGA-II with no age: ``search = "nsga2"``, which needs two at least); with
+    fs-ppl, ``["fitness", "novelty", "user"]`` the paper's future work (section 4)."""
     novelty: NoveltySettings = NoveltySettings()
     """Novelty's descriptor and archive (used where ``objectives`` has novelty)."""
     min_replaced: Annotated[int, Field(ge=1)] | None = None
@@ -298,10 +304,20 @@ class TrialConfig(BaseModel):
             raise ValueError("objectives must name at least one objective, each once")
         if "user" in self.objectives and self.variant == "fs":
             raise ValueError("objectives: 'user' needs a variant with a user (ppl or fs-ppl)")
-        if self.search != "afpo" and self.objectives != ("quality",):
+        if self.search not in ("afpo", "nsga2") and self.objectives != ("quality",):
             raise ValueError(
-                f"objectives = {list(self.objectives)} need search = 'afpo' "
+                f"objectives = {list(self.objectives)} need search = 'afpo' or 'nsga2' "
                 f"({self.search!r} takes the variant's one quality)"
+            )
+        if self.search == "nsga2" and len(self.objectives) < 2:
+            raise ValueError(
+                f"search = 'nsga2' needs at least two objectives, got {list(self.objectives)} "
+                '(NSGA-II has no age beside them: e.g. objectives = ["fitness", "novelty"])'
+            )
+        if self.search == "nsga2" and self.min_replaced is not None:
+            raise ValueError(
+                "min_replaced is AFPO's: search = 'nsga2' makes population offspring a "
+                "generation into the slots its survival frees"
             )
         if self.novelty != NoveltySettings() and "novelty" not in self.objectives:
             raise ValueError("novelty settings need 'novelty' in objectives: they set nothing else")
@@ -388,8 +404,10 @@ class TrialConfig(BaseModel):
             data.pop("novelty", None)  # whose novelty settings are unused
         if isinstance(data, dict) and data.get("novelty") == NoveltySettings().model_dump():
             data.pop("novelty", None)
-        if isinstance(data, dict) and data.get("search") in ("afpo", "cma-es"):
+        if isinstance(data, dict) and data.get("search") in ("afpo", "cma-es", "nsga2"):
             data.pop("qd", None)  # the quality-diversity settings are unused
+        if isinstance(data, dict) and data.get("search") == "nsga2":
+            data.pop("cma_sigma", None)  # CMA-ES's step size is unused too
         if isinstance(data, dict) and (data.get("qd") or {}).get("reevaluated") == 0:
             del data["qd"]["reevaluated"]  # the same for the naive archive
         if isinstance(data, dict) and data.get("final_choice_starts") == 0:

@@ -60,17 +60,25 @@ StopRule = Literal["shown", "any"]
 STOP_RULES: tuple[StopRule, ...] = ("shown", "any")
 """When FS-PPL's surrogate stops: a robot it was shown got past the barrier, or any."""
 
-SearchName = Literal["afpo", "cma-es", "map-elites", "cma-mae", "local-competition"]
-SEARCHES: tuple[SearchName, ...] = ("afpo", "cma-es", "map-elites", "cma-mae", "local-competition")
+SearchName = Literal["afpo", "cma-es", "map-elites", "cma-mae", "local-competition", "nsga2"]
+SEARCHES: tuple[SearchName, ...] = (
+    "afpo",
+    "cma-es",
+    "map-elites",
+    "cma-mae",
+    "local-competition",
+    "nsga2",
+)
 """The searches (TrialConfig.search): the paper's AFPO; CMA-ES (extra ``search``); the
-quality-diversity searches on pyribs (extra ``qd``, prefevo.search.quality_diversity)."""
+quality-diversity searches on pyribs (extra ``qd``, prefevo.search.quality_diversity);
+NSGA-II on the trial's objectives, no age (prefevo.search.nsga2)."""
 QD_SEARCHES: tuple[SearchName, ...] = ("map-elites", "cma-mae", "local-competition")
 
 Objective = Literal["quality", "fitness", "user", "novelty"]
 OBJECTIVES: tuple[Objective, ...] = ("quality", "fitness", "user", "novelty")
-"""AFPO's quality objectives beside age (TrialConfig.objectives): the variant's quality
-(eq. 2, the paper's one), fitness (eq. 1), the user model's score, novelty (Lehman and
-Stanley's, prefevo.search.novelty)."""
+"""AFPO's quality objectives beside age, NSGA-II's without it (TrialConfig.objectives):
+the variant's quality (eq. 2, the paper's one), fitness (eq. 1), the user model's score,
+novelty (Lehman and Stanley's, prefevo.search.novelty)."""
 
 Descriptor = Literal["end", "half_and_end"]
 DESCRIPTORS: tuple[Descriptor, ...] = ("end", "half_and_end")

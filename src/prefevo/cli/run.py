@@ -363,7 +363,8 @@ def register(commands: Any) -> None:
         "--objectives",
         type=lambda text: text.split(","),
         metavar="A,B",
-        help=f"AFPO's objectives beside age, of {', '.join(OBJECTIVES)} (default: quality)",
+        help=f"AFPO's objectives beside age (NSGA-II's: two at least), of {', '.join(OBJECTIVES)} "
+        "(default: quality)",
     )
     trial.add_argument("--evaluations", type=int, help="also stop after this many runs")
     trial.add_argument("--noise", type=float, help="surrogate: chance of the worse answer")

@@ -37,6 +37,7 @@ from prefevo.run.trial_setup import (
     make_search,
     make_surrogate,
     make_user_model,
+    member_slots,
 )
 from prefevo.run.trial_state import (
     FreshStarts,
@@ -46,6 +47,7 @@ from prefevo.run.trial_state import (
 from prefevo.run.trial_user import TrialUser
 from prefevo.search.afpo import AgeFitnessPareto
 from prefevo.search.arena import ArenaGrid, Coverage
+from prefevo.search.nsga2 import NSGA2
 from prefevo.search.quality_diversity import QualityDiversity
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import User
@@ -107,7 +109,7 @@ class Trial(TrialUser):
         """Where AFPO's objectives are not the paper's: their matrix and novelty's archive."""
         self.coverage = Coverage(ArenaGrid(config.task.arena()))
         """The arena's cells any evaluation's final (x, y) reached."""
-        self.population = PopulationBehaviors.empty(config.population)
+        self.population = PopulationBehaviors.empty(member_slots(config))
         self.preferences = PreferenceMatrix()
         self.shown = ShownPolicies()
         self.records: list[GenerationRecord] = []
@@ -123,7 +125,7 @@ class Trial(TrialUser):
         self._asked: int | None = None
         """Genomes handed out by ask() and not yet told (None between generations)."""
         self.fresh: FreshStarts | None = (
-            FreshStarts.start(config.seed, config.task, config.population)
+            FreshStarts.start(config.seed, config.task, member_slots(config))
             if config.task.fresh_starts
             else None
         )
@@ -173,8 +175,10 @@ class Trial(TrialUser):
         if self.fresh is not None:
             # fresh starts: every member alive (at an epoch's first generation) or the
             # newcomers, each once per start: rows of the same member are consecutive
+            # (NSGA-II: its parents too, each epoch; Mouret and Doncieux's noisy setting)
             assert self.search.pending is not None
-            slots = self.fresh.slots(self.generation, self.search.pending, self.config.population)
+            members = member_slots(self.config)
+            slots = self.fresh.slots(self.generation, self.search.pending, members)
             self.fresh.asked = slots
             genomes = np.repeat(self.search.genomes[slots], self.fresh.runs, axis=0)
             self.asked_starts = self.fresh.angles(self.config.task, self.generation, len(slots))
@@ -229,7 +233,8 @@ class Trial(TrialUser):
         if self.objectives is not None:
             # novelty moves with the population and the archive: every member anew
             told = self.objectives.matrix(self.population, pending, qualities, scores)
-            assert isinstance(self.search, AgeFitnessPareto)  # the config's: objectives need it
+            # the config's: objectives need AFPO or NSGA-II
+            assert isinstance(self.search, AgeFitnessPareto | NSGA2)
             self.search.tell(told[pending])
             self.search.requalify(told)
         elif isinstance(self.search, QualityDiversity):

@@ -18,6 +18,7 @@ from prefevo.run.objectives import min_replaced
 from prefevo.run.trial_state import PopulationBehaviors
 from prefevo.search.afpo import AgeFitnessPareto, SearchConfig
 from prefevo.search.cmaes import CMAConfig, CovarianceMatrixAdaptation
+from prefevo.search.nsga2 import NSGA2, NSGA2Config
 from prefevo.search.quality_diversity import QDConfig, QualityDiversity
 from prefevo.users.crowd import CrowdMemberTraits, SurrogateCrowd
 from prefevo.users.model import ORACLE, UserModelConfig
@@ -28,8 +29,16 @@ from prefevo.users.surrogate import SurrogateConfig, SurrogateUser
 from prefevo.variants import Variant
 from prefevo.vocabulary import QD_SEARCHES
 
-Search = AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity
+Search = AgeFitnessPareto | CovarianceMatrixAdaptation | QualityDiversity | NSGA2
 """Every search behind the trial's ask/tell seam."""
+
+
+def member_slots(config: TrialConfig) -> int:
+    """The members a trial keeps behaviours of, slot by slot as its search holds them:
+    ``population``, or NSGA-II's parents and offspring together (twice it)."""
+    if config.search == "nsga2":
+        return NSGA2Config(config.population, objectives=len(config.objectives)).slots
+    return config.population
 
 
 def require_extras(config: TrialConfig) -> None:
@@ -66,6 +75,17 @@ def make_search(config: TrialConfig, search_rng: np.random.Generator) -> Search:
     if config.search == "cma-es":
         return CovarianceMatrixAdaptation(
             CMAConfig(config.population, config.cma_sigma), search_rng, config.robot.n_weights
+        )
+    if config.search == "nsga2":
+        return NSGA2(
+            NSGA2Config(
+                config.population,
+                objectives=len(config.objectives),
+                mutation_rate=config.mutation_rate,
+                mutation_sigma=config.mutation_sigma,
+            ),
+            search_rng,
+            partial(random_genomes, n_weights=config.robot.n_weights),
         )
     return AgeFitnessPareto(
         SearchConfig(
@@ -149,8 +169,10 @@ def final_population(
     search: Search, population: PopulationBehaviors, size: int
 ) -> dict[str, np.ndarray]:
     """The trial's final population: its search's members with their dEnds, or a
-    quality-diversity search's ``size`` best elites by quality. The final robot is, as
-    for every trial, the one of them nearest the light (TrialResult.final_best_genome)."""
+    quality-diversity search's ``size`` best elites by quality, or the parents NSGA-II's
+    survival keeps of its parents and offspring (``size`` of them, in slot order). The
+    final robot is, as for every trial, the one of them nearest the light
+    (TrialResult.final_best_genome)."""
     if isinstance(search, QualityDiversity):
         pool = search.elites(size)
         return {
@@ -160,10 +182,11 @@ def final_population(
             "ids": pool["ids"],
             "d_end": pool["d_end"],
         }
+    kept = search.survivors() if isinstance(search, NSGA2) else slice(None)
     return {
-        "genomes": search.genomes.copy(),
-        "ages": search.ages.copy(),
-        "qualities": search.qualities.copy(),
-        "ids": search.ids.copy(),
-        "d_end": population.d_end.copy(),
+        "genomes": search.genomes[kept].copy(),
+        "ages": search.ages[kept].copy(),
+        "qualities": search.qualities[kept].copy(),
+        "ids": search.ids[kept].copy(),
+        "d_end": population.d_end[kept].copy(),
     }
