@@ -4,6 +4,8 @@ Import after ``pytest.importorskip("fastapi")``: the app needs the ``web`` extra
 
 from __future__ import annotations
 
+import atexit
+import functools
 import re
 import sqlite3
 import time
@@ -12,6 +14,7 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
+from prefevo.run.offload import WorkerPool
 from prefevo.web import views
 from prefevo.web.app import allowed_hosts, cookie_name
 from prefevo.web.study.app import create_study_app
@@ -108,9 +111,19 @@ class Clock:
         self.offset += minutes * 60
 
 
+@functools.cache
+def shared_workers() -> WorkerPool:
+    """The worker processes every test's study server hands its simulations and fits
+    to, as a server hands them to its own: spawned once for the tests, not per server."""
+    pool = WorkerPool(2)
+    atexit.register(pool.close)
+    return pool
+
+
 def study_server(
     db: Path, study: StudyConfig, clock: Clock | None = None, **options: Any
 ) -> StudyServer:
+    options.setdefault("work", shared_workers())
     return StudyServer(
         study,
         db,

@@ -18,7 +18,7 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from prefevo.cli.argtypes import add_engine_change_flag
+from prefevo.cli.argtypes import add_engine_change_flag, non_negative_int
 from prefevo.cli.listen import access, add_listen_options, bind, link_base, warn_beyond_this_machine
 from prefevo.errors import UsageError
 
@@ -43,6 +43,14 @@ def register(commands: Any) -> None:
         study,
         allow_host_help="another name this server may be reached by (Host header); "
         "repeatable; the first names the printed links (unless --public-url is given)",
+    )
+    study.add_argument(
+        "--workers",
+        type=non_negative_int,
+        default=None,
+        metavar="N",
+        help="worker processes that run every trial's simulations and fits, so that no "
+        "request waits on them (default: one per core; 0: in the server's own process)",
     )
     add_engine_change_flag(study)
     study.set_defaults(handler=cmd_study)
@@ -69,6 +77,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     from sklearn.exceptions import ConvergenceWarning
 
+    from prefevo.run.offload import IN_PROCESS, Work, WorkerPool
     from prefevo.web.study.app import create_study_app
     from prefevo.web.study.server import StudyServer
 
@@ -76,6 +85,9 @@ def cmd_study(args: argparse.Namespace) -> int:
     warnings.filterwarnings("ignore", category=ConvergenceWarning)
     sock = bind(args.host, args.port)
     port = int(sock.getsockname()[1])
+    work: Work | None = None  # the server's own pool, one worker per core
+    if args.workers is not None:
+        work = IN_PROCESS if args.workers == 0 else WorkerPool(args.workers)
     try:
         hosts, public = access(args, port)
         server = StudyServer(
@@ -85,6 +97,7 @@ def cmd_study(args: argparse.Namespace) -> int:
             port=port,
             public=public,
             allow_engine_change=args.allow_engine_change,
+            work=work,
         )
         stop = threading.Event()
         tidying = threading.Thread(
@@ -123,6 +136,8 @@ def cmd_study(args: argparse.Namespace) -> int:
             server.close()
     finally:
         sock.close()
+        if isinstance(work, WorkerPool):
+            work.close()
     return 0
 
 

@@ -8,5 +8,7 @@ experiment grid and its driver, the calibration, and the robustness instrument.
 :mod:`~prefevo.run.driver`, which runs an :mod:`~prefevo.run.experiment` into a store;
 :mod:`~prefevo.run.calibrate` measures a world's premise on it;
 :mod:`~prefevo.run.robustness` measures whether a walk belongs to its controller;
-:mod:`~prefevo.run.checkpoints` reads checkpoints pickled by any version.
+:mod:`~prefevo.run.checkpoints` reads checkpoints pickled by any version;
+:mod:`~prefevo.run.offload` is where a trial's simulations and fits run (its caller's
+thread, or worker processes a server shares among its trials).
 """

@@ -25,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from prefevo.config import TrialConfig
-from prefevo.robot.evaluate import Behaviors, evaluate
+from prefevo.robot.evaluate import Behaviors, evaluate  # noqa: F401 (read here by tests)
 from prefevo.run import checkpoints
 from prefevo.run.final_choice import validation_d_ends
 from prefevo.run.objectives import PAPER_OBJECTIVES, TrialObjectives
+from prefevo.run.offload import IN_PROCESS, Work, simulate_generation
 from prefevo.run.trial_result import TrialResult
 from prefevo.run.trial_setup import (
     Search,
@@ -92,6 +93,10 @@ def preference_row(ids: list[int], preference: Preference) -> dict[str, int]:
 
 class Trial(TrialUser):
     """A running trial; see the module docstring (its user's side: TrialUser)."""
+
+    work: Work = IN_PROCESS
+    """Where its simulations and its user model's fits run (prefevo.run.offload): in
+    the caller's thread, unless it is given worker processes. Never checkpointed."""
 
     def __init__(self, config: TrialConfig, user: User | None = None, threads: int = 1) -> None:
         self.config = config
@@ -293,16 +298,15 @@ class Trial(TrialUser):
     def step(self) -> GenerationRecord:
         """Run one generation alone (:meth:`ask`, simulate, :meth:`tell`)."""
         genomes = self.ask()
-        cpu, wall = time.process_time(), time.perf_counter()
-        behaviors = evaluate(
+        behaviors, cpu, wall = self.work.run(
+            simulate_generation,
             genomes,
             self.config.task,
             self.config.robot,
-            threads=self.threads,
-            hip_angles=self.asked_starts,
+            self.threads,
+            self.asked_starts,
         )
-        spent = (time.process_time() - cpu, time.perf_counter() - wall)
-        return self.tell(behaviors, spent)
+        return self.tell(behaviors, (cpu, wall))
 
     # --- results and checkpoints ------------------------------------------------------
 
@@ -359,7 +363,9 @@ class Trial(TrialUser):
         state = {
             "format": CHECKPOINT_FORMAT,
             "config": self.config.model_dump(mode="json"),
-            "trial": {k: v for k, v in self.__dict__.items() if k not in ("config", "variant")},
+            "trial": {
+                k: v for k, v in self.__dict__.items() if k not in ("config", "variant", "work")
+            },
         }
         return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
 

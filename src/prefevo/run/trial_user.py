@@ -18,6 +18,7 @@ import numpy as np
 
 from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import Behaviors
+from prefevo.run.offload import Work, adopt, train_models
 from prefevo.run.trial_setup import Search
 from prefevo.run.trial_state import (
     FreshStarts,
@@ -58,6 +59,7 @@ class TrialUser:
     user_stopped_at: int | None
     model: LearnedModel | OracleModel | None
     committee: QueryByCommittee | None
+    work: Work
     _query_rng: np.random.Generator
 
     @property
@@ -225,9 +227,12 @@ class TrialUser:
             )
             return
         x = np.array(self.shown.inputs[:rows])
-        self.model.train(x, c, iterations)
+        # where the trial's work runs (prefevo.run.offload): the models trained there
+        # come back, and their state becomes this trial's own models'
+        model, committee = self.work.run(train_models, self.model, self.committee, x, c, iterations)
+        adopt(self.model, model)
         if self.committee is not None:
-            self.committee.train(x, c, iterations)
+            adopt(self.committee, committee)
 
     def _ask(self, first_row: int, second_row: int, generation: int, trained_rows: int) -> None:
         assert self.user is not None

@@ -11,12 +11,9 @@ their progress between chunks) or a Dask distributed cluster.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import ctypes
 import math
 import multiprocessing
 import os
-import signal
-import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
@@ -26,6 +23,7 @@ from typing import Any
 
 from prefevo.config import stored_trial_config
 from prefevo.errors import ConfigError
+from prefevo.run.offload import die_with_parent
 
 SNAPSHOT_EVERY = 5
 """Generations between two stored population snapshots (what ``prefevo explain`` samples)."""
@@ -163,31 +161,7 @@ def _init_local_worker(parent: int, live: Any) -> None:
     """Worker initializer of the local pool: die with the driver, report progress."""
     global _LIVE
     _LIVE = live
-    _die_with_parent(parent)
-
-
-def _die_with_parent(parent: int) -> None:
-    """Worker initializer: end this worker when the driver ends, even by SIGKILL.
-
-    Otherwise a killed driver leaves its workers finishing their chunks for nobody,
-    holding the cores the resumed run needs.
-    """
-    try:  # Linux: the kernel signals us when the parent dies
-        libc = ctypes.CDLL(None, use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:  # the parent died before prctl took effect
-        os._exit(1)
-
-    def watch() -> None:  # elsewhere: poll for the parent
-        while True:
-            time.sleep(1.0)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="die-with-parent").start()
+    die_with_parent(parent)
 
 
 @dataclass

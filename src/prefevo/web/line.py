@@ -22,6 +22,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from prefevo.config import TrialConfig
+from prefevo.run.offload import Work
 from prefevo.run.trial import Trial
 from prefevo.store.records import GenerationRecord
 from prefevo.users.base import PendingAnswer, ShownPolicy
@@ -42,6 +43,8 @@ class LineOwner(Protocol):
     cond: threading.Condition
     compute: ComputeSlots | None
     """Turns at the processor shared with the server's other searches (None: none)."""
+    work: Work
+    """Where the trial's simulations and fits run (prefevo.run.offload)."""
 
     def on_question(self, line: Line, first: ShownPolicy, second: ShownPolicy) -> PendingAnswer:
         """The search asks the person to compare a pair."""
@@ -128,6 +131,7 @@ class Line(threading.Thread):
         trial.user = user
         # a look-ahead shares the cores with two others; the live line has them all
         trial.threads = session.threads if live else 1
+        trial.work = session.work
 
     # --- LineHandle ---------------------------------------------------------------
 

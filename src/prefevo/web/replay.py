@@ -17,6 +17,7 @@ import numpy as np
 from prefevo.robot import sensors
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_CORNERS, LEG_NAMES, RobotParameters, leg_axis
+from prefevo.run.offload import IN_PROCESS, Work
 from prefevo.task import Task
 
 #: Bodies of a pose row, in ``Behaviors.poses`` order.
@@ -135,15 +136,21 @@ class ReplayCache:
 
     Simulations are deterministic, so a key's replay never goes stale. ``robot``: the
     trial's (its world's), so that a replay is the walk the search evaluated. The oldest
-    entries are dropped beyond ``capacity``.
+    entries are dropped beyond ``capacity``. ``work``: where the simulations run
+    (:mod:`prefevo.run.offload`).
     """
 
     def __init__(
-        self, task: Task, robot: RobotParameters = DEFAULT_ROBOT, capacity: int = 512
+        self,
+        task: Task,
+        robot: RobotParameters = DEFAULT_ROBOT,
+        capacity: int = 512,
+        work: Work = IN_PROCESS,
     ) -> None:
         self.task = task
         self.robot = robot
         self.capacity = capacity
+        self.work = work
         self._items: OrderedDict[int, dict[str, Any]] = OrderedDict()
         self._lock = threading.Lock()
 
@@ -187,8 +194,8 @@ class ReplayCache:
             rows = [j for j, start in enumerate(starts) if (start is not None) == own_start]
             if rows:
                 hips = np.array([starts[j] for j in rows]) if own_start else None
-                batch = simulate(
-                    np.stack([genomes[j] for j in rows]), self.task, self.robot, starts=hips
+                batch = self.work.run(
+                    simulate, np.stack([genomes[j] for j in rows]), self.task, self.robot, hips
                 )
                 out.update(zip(rows, batch, strict=True))
         return [out[j] for j in range(len(genomes))]

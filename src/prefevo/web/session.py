@@ -51,6 +51,7 @@ from typing import Any
 
 from prefevo.config import TrialConfig
 from prefevo.robot.evaluate import default_threads
+from prefevo.run.offload import IN_PROCESS, Work
 from prefevo.run.trial import Trial
 from prefevo.run.workers import SNAPSHOT_EVERY
 from prefevo.store import Store
@@ -102,23 +103,28 @@ class Session:
         allow_engine_change: bool = False,
         compute: ComputeSlots | None = None,
         store: Store | None = None,
+        work: Work = IN_PROCESS,
     ) -> None:
         """``allow_engine_change``: a session stored under another engine goes on under
         this one, the change recorded (:class:`prefevo.store.EngineMismatch` without).
         ``compute``: turns at the processor its lines share with other sessions'
         (:mod:`prefevo.web.compute`; None: its lines compute whenever they can).
-        ``store``: an open store of ``db_path`` to share (a study's), left open."""
+        ``store``: an open store of ``db_path`` to share (a study's), left open.
+        ``work``: where its lines' simulations and fits, and its replays, run
+        (:mod:`prefevo.run.offload`: by default in their own threads; a study's server
+        gives its worker processes)."""
         if not variant(config.variant).uses_user:
             raise ValueError(f"the {config.variant} variant asks no one; use ppl or fs-ppl")
         self.config = config
         self.lookahead = lookahead
         self.threads = default_threads() if threads is None else threads
         self.compute = compute
+        self.work = work
         self.db = SessionDB(db_path, name, allow_engine_change=allow_engine_change, store=store)
         self.lock = threading.RLock()
         self.cond = threading.Condition(self.lock)
         # the trial's robot (v2's photosensors are directional): the walks evaluated
-        self.replays = ReplayCache(config.task, config.robot)
+        self.replays = ReplayCache(config.task, config.robot, work=work)
         self.scene = scene(config.task, config.robot)
         self.pending: Pending | None = None
         self.live: Line | None = None

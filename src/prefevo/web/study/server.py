@@ -32,6 +32,7 @@ from typing import Any
 
 from prefevo.config import stored_trial_config
 from prefevo.engine import current_engine
+from prefevo.run.offload import Work, WorkerPool
 from prefevo.web.access import Access, PublicURL
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
 from prefevo.web.compute import ComputeSlots
@@ -98,6 +99,10 @@ class StudyServer:
         lookahead, threads: each participant's :class:`~prefevo.web.session.Session`'s.
         compute_slots: how many searches compute at once (default: the cores there are;
             :mod:`prefevo.web.compute`).
+        work: where every trial's simulations and fits, and the replays, run
+            (:mod:`prefevo.run.offload`). Default: a :class:`~prefevo.run.offload.WorkerPool`
+            of the cores there are, made for this server and closed with it, so that no
+            request waits on a fit or a simulation for the interpreter's lock.
     """
 
     def __init__(
@@ -113,6 +118,7 @@ class StudyServer:
         threads: int = THREADS_PER_PARTICIPANT,
         allow_engine_change: bool = False,
         compute_slots: int | None = None,
+        work: Work | None = None,
     ) -> None:
         self.study = study
         self.db_path = Path(db_path)
@@ -127,7 +133,16 @@ class StudyServer:
         self.allow_engine_change = allow_engine_change
         self.compute = ComputeSlots(compute_slots)
         """Every participant's search takes turns at the processor (prefevo.web.compute)."""
-        self.store = StudyStore(self.db_path, study, allow_engine_change)
+        self._pool: WorkerPool | None = None
+        """The workers this server made (and closes)."""
+        if work is None:
+            work = self._pool = WorkerPool()
+        self.work: Work = work
+        try:
+            self.store = StudyStore(self.db_path, study, allow_engine_change)
+        except BaseException:
+            self._close_pool()
+            raise
         # the engine's versions, read now: their imports take seconds, which the first
         # participants' requests would otherwise wait for together
         current_engine()
@@ -304,6 +319,7 @@ class StudyServer:
             "threads": self.threads,
             "allow_engine_change": self.allow_engine_change,
             "compute": self.compute,
+            "work": self.work,
             "store": self.store.store,  # one connection: no file check or migration per trial
         }
         condition = self.study.condition(participant.condition)
@@ -368,6 +384,11 @@ class StudyServer:
         for one in served:
             one.session.close()
         self.store.close()
+        self._close_pool()
+
+    def _close_pool(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
 
     # --- the researcher's view ---------------------------------------------------------------
 
