@@ -99,13 +99,14 @@ def toml_text(raw: dict, table: str = "") -> str:
 
 
 class Clock:
-    """The server's clock: now, moved on by the tests (no test waits for time to pass)."""
+    """The server's monotonic clock: now, moved on by the tests (no test waits for time
+    to pass)."""
 
     def __init__(self) -> None:
         self.offset = 0.0
 
     def __call__(self) -> float:
-        return time.time() + self.offset
+        return time.monotonic() + self.offset
 
     def advance(self, minutes: float) -> None:
         self.offset += minutes * 60

@@ -337,3 +337,82 @@ def test_a_study_of_three_conditions_one_a_crowd_with_twelve_participants(tmp_pa
     for name in ("solo-ppl", "solo-fs-ppl", "crowd"):
         assert name in text
     assert all(p.participant.pseudonym in text for p in people)
+
+
+# --- a member who leaves, replaced; the clock --------------------------------------------
+
+
+def test_a_member_past_the_time_limit_is_replaced_by_the_next_arrival(tmp_path):
+    """A crowd of two, a time limit of 40 minutes on the server's monotonic clock: A
+    arrives, B 30 minutes later, and 15 minutes after that A has left (45 minutes) and B
+    has not (15): the study, full until then, takes C, who takes A's place in the same
+    trial (tagged with A's pseudonym); the next arrival is turned away."""
+    clock = Clock()
+    db = tmp_path / "replace.db"
+    study = small_study(conditions=[crowd_condition(2, participants=2)], time_limit_minutes=40)
+    server = study_server(db, study, clock)
+    a, b, c, d = (Member(fresh_client(server), server) for _ in range(4))
+    try:
+        first = a.agree("PIDA")
+        assert a.answer(a.next_question()).status_code == 200
+        clock.advance(30)
+        second = b.agree("PIDB")
+        assert c.arrive("PIDC").status_code == 409  # full: both places taken
+        clock.advance(15)
+        rows = {r["pseudonym"]: r for r in server.rows()}
+        assert rows[first.pseudonym]["timed_out"] and not rows[second.pseudonym]["timed_out"]
+        third = c.agree("PIDC")
+        assert (third.trial_id, third.member) == (first.trial_id, 2)
+        assert third.replaces == first.pseudonym and second.replaces is None
+        assert d.arrive("PIDD").status_code == 409  # A's place is taken now
+        question = c.next_question()
+        assert c.answer(question).status_code == 200  # C answers the crowd's pair
+        assert server.rows()[-1]["replaces"] == first.pseudonym
+    finally:
+        close([a, b, c, d], server)
+    server = study_server(db, study, clock)  # the store keeps who took whose place
+    try:
+        again = {p.pseudonym: p for p in server.participants()}
+        assert again[third.pseudonym].replaces == first.pseudonym
+        assert server.is_full()
+    finally:
+        server.close()
+
+
+def test_every_timeout_reads_the_monotonic_clock_not_the_wall_clock(tmp_path, monkeypatch):
+    """The wall clock set a day on (or back) moves no timeout: a participant's time
+    limit, their silence and a crowd's open pair follow the server's monotonic clock."""
+    import time
+
+    clock = Clock()
+    db = tmp_path / "clock.db"
+    study = small_study(
+        conditions=[crowd_condition(2, participants=2, crowd_timeout_seconds=30)],
+        time_limit_minutes=40,
+    )
+    server = study_server(db, study, clock)
+    first, second = (Member(fresh_client(server), server) for _ in range(2))
+    real = time.time
+    try:
+        first.agree("PIDW1")
+        second.agree("PIDW2")
+        question = first.next_question()
+        assert first.answer(question).status_code == 200
+        for jump in (86_400.0, -86_400.0):  # a day on, a day back: nothing times out
+            monkeypatch.setattr(time, "time", lambda jump=jump: real() + jump)
+            row = server.rows()[0]
+            assert row["state"] == "answering" and not row["timed_out"]
+            assert server.session_of(first.participant).open is not None  # the pair waits
+        monkeypatch.setattr(time, "time", real)
+        clock.advance(0.6)  # 36 s on the monotonic clock: the pair's timeout has run out
+        session = server.session_of(first.participant)
+        assert session.wait_for(
+            lambda s: s.pending is not None and s.pending.question == question + 1, WAIT
+        )
+        monkeypatch.setattr(time, "time", lambda: real() - 86_400.0)
+        clock.advance(41)  # and past the time limit, whatever the wall clock says
+        assert all(r["timed_out"] for r in server.rows())
+        assert first.client.get("/").status_code == 403
+    finally:
+        monkeypatch.setattr(time, "time", real)
+        close([first, second], server)

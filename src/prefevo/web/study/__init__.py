@@ -8,6 +8,7 @@ pseudonym, a token and a trial of their own in one results store; crowds among t
   opened on demand as a session of :mod:`prefevo.web`.
 * :mod:`~prefevo.web.study.crowd`: a crowd of people answering one trial (a
   condition's ``crowd = k``), a session whose pairs several members answer.
+* :mod:`~prefevo.web.study.clock`: the one monotonic clock every timeout reads.
 * :mod:`~prefevo.web.study.app`: its HTTP side, each participant's requests sent by
   token to their own app (:func:`prefevo.web.app.create_app`);
   :mod:`~prefevo.web.study.pages` its pages and CSV.

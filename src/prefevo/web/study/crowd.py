@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import sqlite3
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from prefevo.web.human import GivenAnswer
 from prefevo.web.line import Asked, Line
 from prefevo.web.pending import Choice, Conflict, Pending, answer_row, check_viewed
 from prefevo.web.session import Session
+from prefevo.web.study.clock import StudyClock
 
 
 @dataclass
@@ -59,7 +59,7 @@ class CrowdQuestion:
     timeout: float
     answers: list[MemberAnswer] = field(default_factory=list)
     first_at: float | None = None
-    """When its first answer came (the server's clock)."""
+    """When its first answer came (the server's monotonic clock, StudyClock)."""
     closed: bool = False
 
     def members(self) -> set[int]:
@@ -108,7 +108,8 @@ class CrowdSession(Session):
     Args:
         needed: the answers that close a pair (the condition's ``crowd = k``).
         timeout_seconds: how long an open pair waits for more once it has its first.
-        clock: the server's time (as time.time), for the timeouts.
+        clock: the server's clock (:class:`~prefevo.web.study.clock.StudyClock`,
+            monotonic), which the timeouts read.
     """
 
     def __init__(
@@ -118,14 +119,14 @@ class CrowdSession(Session):
         *,
         needed: int,
         timeout_seconds: float,
-        clock: Callable[[], float] = time.time,
+        clock: StudyClock | None = None,
         **options: Any,
     ) -> None:
         if needed < 1 or not timeout_seconds > 0:
             raise ValueError("a crowd needs at least 1 answer a pair and a timeout above 0")
         self.needed = needed
         self.timeout = timeout_seconds
-        self.clock = clock
+        self.clock = StudyClock() if clock is None else clock
         self.open: CrowdQuestion | None = None
         """The pair before the crowd (with :attr:`pending`), or None."""
         self._reopen: CrowdQuestion | None = None
@@ -149,8 +150,8 @@ class CrowdSession(Session):
             held = CrowdQuestion(
                 number, last[0].first_key, last[0].second_key, self.needed, self.timeout
             )
-            for answer in last:
-                held.add(_member(answer), answer.answer, answer.answered_at)
+            for answer in last:  # stored with the wall clock's time: on the timeouts' clock
+                held.add(_member(answer), answer.answer, self.clock.at(answer.answered_at))
             if not held.close_if_due(self.clock()):
                 given.pop()  # still open: before the crowd again, with what it has
                 self._reopen = held

@@ -30,6 +30,7 @@ COLUMNS = (
     "generations",
     "trial_id",
     "member",
+    "replaces",
     "consented_at",
 )
 STYLE = '<link rel="stylesheet" href="/study/static/study.css">'

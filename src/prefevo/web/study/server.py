@@ -15,6 +15,14 @@ A participant's **state**: ``done`` once their trial has run its generations;
 ``left`` once they are past the study's time limit (``timed_out``) or have sent no
 request for :data:`LEFT_AFTER_MINUTES`; ``answering`` otherwise. Their **minutes**
 run from their consent to the end of their trial, or to now.
+
+**Replacement.** A crowd's member past the time limit leaves their place to the next
+arrival of their condition: the condition counts them no more when the next arrival is
+assigned, and the one who takes their place is tagged with their pseudonym
+(``replaces``). A lone participant keeps their place (their trial is theirs).
+
+Every timeout (the time limit, the silence, a crowd's open pair) reads one monotonic
+clock, :class:`~prefevo.web.study.clock.StudyClock`; the store keeps wall-clock times.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from prefevo.web.access import Access, PublicURL
 from prefevo.web.app import SAFE_METHODS, create_app, secret_tokens
 from prefevo.web.compute import ComputeSlots
 from prefevo.web.session import Session
+from prefevo.web.study.clock import StudyClock
 from prefevo.web.study.crowd import CrowdSession
 from prefevo.web.study.file import StudyConfig, assign
 from prefevo.web.study.store import Participant, Progress, StudyStore
@@ -95,7 +104,8 @@ class StudyServer:
         public: the URL the participants' browsers use behind a reverse proxy
             (``--public-url``): its host and origin are accepted too, its links printed
             and shown (:class:`prefevo.web.access.Access`).
-        clock: the time (seconds, as time.time), for the time limits.
+        clock: the monotonic clock every timeout reads (seconds, as time.monotonic;
+            :class:`~prefevo.web.study.clock.StudyClock`).
         lookahead, threads: each participant's :class:`~prefevo.web.session.Session`'s.
         compute_slots: how many searches compute at once (default: the cores there are;
             :mod:`prefevo.web.compute`).
@@ -113,7 +123,7 @@ class StudyServer:
         hosts: set[str],
         port: int,
         public: PublicURL | None = None,
-        clock: Callable[[], float] = time.time,
+        clock: Callable[[], float] = time.monotonic,
         lookahead: bool = True,
         threads: int = THREADS_PER_PARTICIPANT,
         allow_engine_change: bool = False,
@@ -127,7 +137,8 @@ class StudyServer:
         self.public = public
         self.access = Access.of(hosts, public)
         """Who the study's pages let in, and whether their cookies are Secure."""
-        self.clock = clock
+        self.clock = StudyClock(clock)
+        """Every timeout's clock; its stamps are the times the store keeps."""
         self.lookahead = lookahead
         self.threads = threads
         self.allow_engine_change = allow_engine_change
@@ -193,8 +204,10 @@ class StudyServer:
             return list(self._participants.values())
 
     def is_full(self) -> bool:
+        """Whether no condition takes another arrival (a crowd's leaver's place is free)."""
         with self._lock:
-            return len(self._participants) >= self.study.capacity
+            counts, _ = self._places()
+            return assign(self.study, counts, len(self._participants)) is None
 
     # --- arrivals ------------------------------------------------------------------------
 
@@ -206,19 +219,41 @@ class StudyServer:
             for index, key in ((self._by_arrival, arrival), (self._by_platform, platform_id)):
                 if key is not None and key in index:
                     return self._participants[index[key]]
-            counts = {c.name: 0 for c in self.study.conditions}
-            for participant in self._participants.values():
-                counts[participant.condition] += 1
+            counts, freed = self._places()
             condition = assign(self.study, counts, len(self._participants))
             if condition is None:
                 return None
+            place = sum(p.condition == condition.name for p in self._participants.values())
+            leaver = freed[condition.name][0] if freed[condition.name] else None
             pseudonym = self._new_pseudonym()
             participant = self.store.add_participant(
-                condition, counts[condition.name], pseudonym, platform_id, arrival, self.clock()
+                condition,
+                place,
+                pseudonym,
+                platform_id,
+                arrival,
+                self.clock.stamp(),
+                replaces=None if leaver is None else leaver.pseudonym,
             )
             self._index(participant)
             self._seen[pseudonym] = self.clock()
             return participant
+
+    def _places(self) -> tuple[dict[str, int], dict[str, list[Participant]]]:
+        """Each condition's places taken, and the crowd members whose place is free
+        (past the time limit and not replaced yet), in the order they arrived (lock held)."""
+        progress = self.store.progress()
+        replaced = {p.replaces for p in self._participants.values() if p.replaces is not None}
+        counts = {c.name: 0 for c in self.study.conditions}
+        freed: dict[str, list[Participant]] = {c.name: [] for c in self.study.conditions}
+        for participant in self._participants.values():
+            counts[participant.condition] += 1
+            if participant.member is None or participant.pseudonym in replaced:
+                continue
+            if self.state(participant, self.store.progress_in(progress, participant)).timed_out:
+                counts[participant.condition] -= 1
+                freed[participant.condition].append(participant)
+        return counts, freed
 
     def _new_pseudonym(self) -> str:
         while True:
@@ -232,16 +267,19 @@ class StudyServer:
     def state(self, participant: Participant, progress: Progress | None = None) -> ParticipantState:
         if progress is None:
             progress = self.store.progress_of(participant)
-        now = self.clock()
+        clock, now = self.clock, self.clock()
         done = progress.status == "done"
-        end = progress.finished_at if done and progress.finished_at is not None else now
-        minutes = max(0.0, end - participant.consented_at) / 60
+        if done and progress.finished_at is not None:
+            seconds = progress.finished_at - participant.consented_at  # both as stored
+        else:
+            seconds = clock.since(participant.consented_at)
+        minutes = max(0.0, seconds) / 60
         limit = self.study.time_limit_minutes
         timed_out = not done and limit is not None and minutes > limit
         seen = max(
-            self._seen.get(participant.pseudonym, 0.0),
-            participant.consented_at,
-            progress.last_answer_at or 0.0,
+            self._seen.get(participant.pseudonym, -float("inf")),
+            clock.at(participant.consented_at),
+            -float("inf") if progress.last_answer_at is None else clock.at(progress.last_answer_at),
         )
         silent = (now - seen) / 60 > LEFT_AFTER_MINUTES
         state = "done" if done else "left" if timed_out or silent else "answering"
@@ -302,7 +340,7 @@ class StudyServer:
 
     def _past_time_limit(self, participant: Participant) -> bool:
         limit = self.study.time_limit_minutes
-        return limit is not None and (self.clock() - participant.consented_at) / 60 > limit
+        return limit is not None and self.clock.since(participant.consented_at) / 60 > limit
 
     def release(self, participant: Participant) -> None:
         """A request :meth:`acquire` let through has been answered."""
@@ -413,6 +451,7 @@ class StudyServer:
                     "generations": condition.generations,
                     "trial_id": participant.trial_id,
                     "member": participant.member,
+                    "replaces": participant.replaces,
                     "consented_at": participant.consented_at,
                 }
             )

@@ -21,7 +21,8 @@ agrees (its ``web_meta`` tags it with the study, the condition and ``crowd``, th
 answers a pair needs). Each of them is a member of it, numbered from 0 as they
 arrive, with the same tags as a lone participant's (and their own secret) in the
 store's ``web_members`` table, written in one transaction; their answers are the
-trial's, each with its member.
+trial's, each with its member. A member who took the place of one past the time limit
+is tagged ``replaces`` with the leaver's pseudonym.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ STUDY_KEY, CONDITION_KEY, PSEUDONYM_KEY = "study", "condition", "pseudonym"
 PLATFORM_KEY, ARRIVAL_KEY, CONSENTED_KEY = "platform_id", "arrival", "consented_at"
 CROWD_KEY = "crowd"
 """The ``web_meta`` key of a crowd's trial: the answers a pair needs."""
+REPLACES_KEY = "replaces"
+"""The tag of a crowd member who took the place of one who left: the leaver's pseudonym."""
 
 
 def admin_secret_key(study: str) -> str:
@@ -67,6 +70,8 @@ class Participant:
     member: int | None = None
     """Their number in their condition's crowd (prefevo.web.study.crowd); None: a trial of
     their own."""
+    replaces: str | None = None
+    """The pseudonym of the crowd member whose place they took (who left); None: none."""
 
     def session_name(self, study: str) -> str:
         """The session of their trial (a crowd's is shared by its members)."""
@@ -202,6 +207,7 @@ class StudyStore:
                 consented_at=float(meta[CONSENTED_KEY]),
                 web_secret=meta[SECRET_KEY],
                 member=member,
+                replaces=meta.get(REPLACES_KEY),
             )
             for (trial_id, member), meta in tags.items()
             if PSEUDONYM_KEY in meta  # not a crowd's own trial, whose members are people
@@ -216,9 +222,11 @@ class StudyStore:
         platform_id: str | None,
         arrival: str,
         consented_at: float,
+        replaces: str | None = None,
     ) -> Participant:
         """Store a new participant of ``condition``, the ``place``-th (from 0) there:
-        their trial, its tags and its first checkpoint, in one transaction."""
+        their trial, its tags and its first checkpoint, in one transaction; a crowd's
+        member who ``replaces`` one who left, tagged with the leaver's pseudonym."""
         study = self.study
         meta = {
             **new_meta(),
@@ -231,7 +239,11 @@ class StudyStore:
         if platform_id is not None:
             meta[PLATFORM_KEY] = platform_id
         if condition.crowd is not None:
+            if replaces is not None:
+                meta[REPLACES_KEY] = replaces
             return self._add_member(condition, meta)
+        if replaces is not None:
+            raise ValueError("only a crowd's member takes the place of one who left")
         config = condition_trial(study, condition, participant_seed(study.seed, place))
         db = SessionDB(self.path, session_name(study.name, pseudonym), store=self.store)
         try:
@@ -289,6 +301,7 @@ class StudyStore:
             float(tags[CONSENTED_KEY]),
             tags[SECRET_KEY],
             int(member),
+            tags.get(REPLACES_KEY),
         )
 
     def progress(self, trial_id: int | None = None) -> dict[tuple[int, int | None], Progress]:
