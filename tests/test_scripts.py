@@ -1081,3 +1081,71 @@ def test_blind_rays_compares_a_controller_seeing_and_blinded(tmp_path):
         run("blind_rays.py", "--world-file", world, tmp_path / "o.json"),
     ):
         assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+
+
+def _what_it_takes_rows(cells_per_row: int, marker: str) -> list[list[str]]:
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
+    table = [[cell.strip() for cell in line.strip("|").split("|")]
+             for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
+    return [cells for cells in table if len(cells) == cells_per_row and marker in cells[-1]]
+
+
+def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
+    """what-it-takes.md, "A robot that senses the barrier": every short arm's row (seeds,
+    held-out median and range, robust count, p against the same robot's FS arm, exact
+    start, CPU) from the compact stores in results/rays/."""
+    import re
+
+    rows = _what_it_takes_rows(11, "`search-v2-half27-rays")
+    assert len(rows) >= 12
+    tables: dict[str, dict] = {}
+    for cells in rows:
+        key = re.search(r"`([^`]+)`", cells[-1]).group(1)
+        experiment = key.split("/")[0]
+        store = "rays/" + experiment.removeprefix("search-v2-half27-") + ".db"
+        if experiment not in tables:
+            tables[experiment], _ = search_rows(tmp_path, [store], "--against", f"{experiment}/fs")
+        entry = tables[experiment][key]
+        d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+        seeds, median_range, robust, p, exact, cpu = cells[4:10]
+        assert int(seeds) == entry["n"], key
+        low, high = min(d_ends), max(d_ends)
+        assert median_range == f"{entry['held_out_median']:.2f} ({low:.2f} - {high:.2f})", key
+        assert int(robust) == entry["robust"], key
+        if key.endswith("/fs"):
+            assert p == "", key
+        else:
+            assert float(p.split()[0]) == float(f"{entry['against']['p']:.2g}"), key
+        assert exact == f"{entry['exact_start_median']:.2f} m", key
+        assert cpu == f"{entry['cpu_seconds_median']:.0f} s", key
+
+
+def test_the_rays_upper_bounds_are_what_their_records_give():
+    """what-it-takes.md, the upper bound with rays: each row's checks and end from its
+    find_reference.py record, and the blinded outcome from blind_rays.py's record."""
+    import json
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    blinded = {
+        Path(row["weights"]).name: row
+        for row in json.loads((root / "docs/robustness/v2-half27-rays-blinded.json").read_text())
+    }
+    rows = _what_it_takes_rows(8, "`docs/robustness/v2-half27-")
+    assert len(rows) >= 4
+    for cells in rows:
+        record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
+        record = json.loads((root / record_path).read_text())
+        seed, generations, checks, end, blind = cells[2:7]
+        assert int(seed) == record["args"]["seed"], record_path
+        assert int(generations) == record["args"]["generations"], record_path
+        assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
+        final = record["final"]
+        assert end == f"{final['at_light']} ({final['mean_d_end']:.2f} m)", record_path
+        row = blinded[Path(record["args"]["out"]).name]
+        expected = (
+            f"{row['seeing_0.5deg']['at_the_light']} / {row['blinded_0.5deg']['at_the_light']}; "
+            f"{row['seeing_2deg']['at_the_light']} / {row['blinded_2deg']['at_the_light']}"
+        )
+        assert row["seeing_0.5deg"]["at_the_light"] == final["at_light"], record_path
+        assert blind == expected, record_path
