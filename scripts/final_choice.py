@@ -36,14 +36,11 @@ from typing import Any
 
 import numpy as np
 
+from prefevo.analysis.report.arms import arm_name
 from prefevo.config import stored_trial_config
 from prefevo.run.final_choice import final_robot_index, validation_d_ends
 from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
 from prefevo.store import Store, StoreError
-
-
-def arm_name(row: Any) -> str:
-    return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
 
 
 def trial_choice(store: Store, row: Any, validate: int = 0) -> dict[str, Any]:

@@ -1,13 +1,13 @@
 """What the peers' table (docs/measurements/peers.md) still lacks, and the one command
 that runs a row on towards it.
 
-Every row of ``peers_table.ROWS`` made on this project's engine is an experiment file
-with a compact store (committed) and a full one (checkpoints and snapshots; made here,
-never committed). A row's planned seeds: 20 on v2, 10 for the rows at four times the
-runs; on v2-half27 with four fresh starts, 20 for FS (the yardstick) and 10 for the
-others, taken to 20 where their first ten differ from FS's first ten at p < 0.1
-(two-sided Mann-Whitney of the held-out mean dEnd). The grid's rows (another engine,
-complete) are not planned here.
+Every row of the peers' table (``prefevo.analysis.report.peers.ROWS``) made on this
+project's engine is an experiment file with a compact store (committed) and a full one
+(checkpoints and snapshots; made here, never committed). A row's planned seeds: 20 on
+v2, 10 for the rows at four times the runs; on v2-half27 with four fresh starts, 20 for
+FS (the yardstick) and 10 for the others, taken to 20 where their first ten differ from
+FS's first ten at p < 0.1 (two-sided Mann-Whitney of the held-out mean dEnd). The grid's
+rows (another engine, complete) are not planned here.
 
     python scripts/peers_plan.py                      # each row: planned, stored, CPU left
     python scripts/peers_plan.py --run v2-novelty-4x  # run it on to its plan, then ingest
@@ -33,10 +33,9 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from peers_table import ROWS
-from search_rows import rows_of
-
+from prefevo.analysis.report.arms import rows_of
 from prefevo.analysis.report.held_out import StoreSaver
+from prefevo.analysis.report.peers import ROWS
 from prefevo.analysis.report.stats import compare
 from prefevo.store import Store, StoreError
 

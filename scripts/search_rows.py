@@ -27,6 +27,9 @@ final mean from the same 20 held-out starts, so that they compare with the store
 ``--first EXPERIMENT/ARM=N`` judges an arm by its first N replicates only: the arm as
 it stood when a section was measured against it (search.md's sections were measured
 against FS's first ten seeds, before its store held twenty).
+
+The arms and their summaries are :mod:`prefevo.analysis.report.arms`'s (the peers' table
+reads them too); this script adds the probes, ``--first`` and the table it prints.
 """
 
 from __future__ import annotations
@@ -37,53 +40,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from prefevo.analysis.report.held_out import StoreSaver, trial_outcomes
-from prefevo.analysis.report.stats import compare
+from prefevo.analysis.report.arms import rows_of, summary
+from prefevo.analysis.report.held_out import StoreSaver
 from prefevo.run.robustness import ROBUST_SHARE, ROBUST_STARTS
 from prefevo.store import Store, StoreError
-
-
-def arm_name(row: Any) -> str:
-    return row.variant if row.variant == "fs" else f"{row.variant}-{row.user_model}"
-
-
-def rows_of(
-    store: Store, experiments: list[str], saver: StoreSaver
-) -> dict[str, list[dict[str, Any]]]:
-    """``experiment/arm`` -> its finished trials, by replicate, with their outcomes."""
-    rows = [row for name in experiments for row in store.trials(name) if row.status == "done"]
-    outcomes = trial_outcomes(store, rows, save=saver)
-    cpu = {
-        int(r["id"]): r["cpu_seconds"]
-        for r in store.query("SELECT id, cpu_seconds FROM trials WHERE status = 'done'")
-    }
-    runs = {  # the simulated runs of the whole trial: its last generation's count
-        int(r["trial_id"]): int(r["runs"])
-        for r in store.query(
-            "SELECT trial_id, MAX(evaluations) AS runs FROM generations GROUP BY trial_id"
-        )
-    }
-    arms: dict[str, list[dict[str, Any]]] = {}
-    for row in sorted(rows, key=lambda r: r.replicate):
-        final = outcomes[row.id].final
-        arms.setdefault(f"{row.experiment}/{arm_name(row)}", []).append(
-            {
-                "replicate": row.replicate,
-                "seed": row.seed,
-                "held_out_mean_d_end": final.mean_d_end,
-                "held_out_at_light": int(round(final.share * ROBUST_STARTS)),
-                "robust": final.robust,
-                "exact_start_d_end": row.best_d_end,
-                "user_stopped_at": row.user_stopped_at,
-                "cpu_seconds": cpu[row.id],
-                "evaluations": runs.get(row.id),
-                # the arena's cells reached (None for trials stored before they were kept)
-                "coverage": store.result(row.id)["summary"].get("coverage_cells"),
-            }
-        )
-    return arms
 
 
 def probe_trials(files: list[Path]) -> list[dict[str, Any]]:
@@ -111,54 +71,6 @@ def probe_trials(files: list[Path]) -> list[dict[str, Any]]:
             }
         )
     return sorted(trials, key=lambda t: t["seed"])
-
-
-def _median(values: list[Any]) -> float | None:
-    known = [v for v in values if v is not None]
-    return float(np.median(known)) if known else None
-
-
-def _count(cells: list[int] | None) -> int | None:
-    return None if cells is None else len(cells)
-
-
-def _union(cell_lists: list[list[int] | None]) -> int | None:
-    """The cells any trial of the arm reached (None unless every trial kept them)."""
-    if not cell_lists or any(cells is None for cells in cell_lists):
-        return None
-    return len(set().union(*cell_lists))
-
-
-def _mean(values: list[Any]) -> float | None:
-    known = [v for v in values if v is not None]
-    return float(np.mean(known)) if known else None
-
-
-def summary(
-    arms: dict[str, list[dict[str, Any]]], against: str | None
-) -> dict[str, dict[str, Any]]:
-    out = {}
-    for key, trials in arms.items():
-        held_out = [t["held_out_mean_d_end"] for t in trials]
-        baseline = against or f"{key.split('/')[0]}/fs"  # a probe arm: against = None
-        entry: dict[str, Any] = {
-            "n": len(trials),
-            "held_out_median": float(np.median(held_out)),
-            "robust": sum(t["robust"] for t in trials),
-            "exact_start_median": _median([t["exact_start_d_end"] for t in trials]),
-            "cpu_seconds_median": _median([t["cpu_seconds"] for t in trials]),
-            "evaluations_mean": _mean([t.get("evaluations") for t in trials]),
-            "coverage_median": _median([_count(t.get("coverage")) for t in trials]),
-            "coverage_union": _union([t.get("coverage") for t in trials]),
-            "trials": trials,
-        }
-        if baseline != key and baseline in arms:
-            test = compare(
-                baseline, [t["held_out_mean_d_end"] for t in arms[baseline]], key, held_out
-            )
-            entry["against"] = {"arm": baseline, "p": test.p, "cliffs_delta": test.delta}
-        out[key] = entry
-    return out
 
 
 def _numbers(values: list[Any], digits: int = 2) -> str:

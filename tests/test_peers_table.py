@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from test_scripts import RESULTS, SCRIPTS, run
+from test_scripts import RESULTS, run
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "measurements" / "peers.md"
 
@@ -57,13 +57,10 @@ def test_the_peers_table_is_what_the_stores_give(tmp_path):
         assert "| " + " | ".join(cells) + " |" == printed[arm], arm
 
 
-def test_a_row_whose_older_trials_lack_the_coverage_says_whose_it_is(monkeypatch):
+def test_a_row_whose_older_trials_lack_the_coverage_says_whose_it_is():
     """A row whose store predates the coverage measure for some trials (FS on v2-half27):
     the median of the trials that kept it, and how many, never a union of some."""
-    import importlib
-
-    monkeypatch.syspath_prepend(str(SCRIPTS))  # the script imports search_rows beside it
-    _coverage = importlib.import_module("peers_table")._coverage
+    from prefevo.analysis.report.peers import _coverage
 
     trials = [{"coverage": None}, {"coverage": [1, 2]}, {"coverage": [2, 3, 4]}]
     entry = {"coverage_median": 2.5, "coverage_union": None, "trials": trials}

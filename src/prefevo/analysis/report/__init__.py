@@ -13,6 +13,10 @@
   :mod:`~prefevo.analysis.report.plots` (Fig. 3) and
   :mod:`~prefevo.analysis.report.pictures` (robot paths);
   :mod:`~prefevo.analysis.report.demo_page` is ``prefevo demo``'s page.
+* Across experiments: :mod:`~prefevo.analysis.report.arms` judges each arm (an
+  experiment's cell) of any stores held-out and tests it against a baseline arm;
+  :mod:`~prefevo.analysis.report.peers` is the peers' table and its picture
+  (docs/measurements/peers.md, and the demo's page).
 * :mod:`~prefevo.analysis.report.export`: flat tables for pandas or R, and the compact
   store; :mod:`~prefevo.analysis.report.calibration`: ``prefevo calibrate``'s table.
 
