@@ -417,6 +417,55 @@ def test_the_report_of_a_study_store_is_the_studys(study_run, study, tmp_path, c
     )
 
 
+def test_a_compact_store_of_a_study_is_the_same_study(study_run, study, cli_numbers, tmp_path):
+    """``prefevo export --format store`` of a study keeps its participants' tags (not
+    their secrets) and answers: the compact store's report has the same participants,
+    answers, crowd agreement and conditions; the rule's agreement, which needs the
+    checkpoints, is left out and counted. ``prefevo study`` refuses to go on in it."""
+    from prefevo.analysis.report.export import WEB_TAGS_KEPT
+
+    out = tmp_path / "compact"
+    assert main(["export", str(study_run["db"]), "--format", "store", "--out", str(out)]) == 0
+    (compact,) = out.glob("*.db")
+    assert main(["compact", str(compact)]) == 0
+    left_out = {"salt", study_store.SECRET_KEY, study_store.ARRIVAL_KEY, "session", "created"}
+    for table in ("web_meta", "web_members"):
+        keys = {k for (k,) in stored(study_run["db"], f"SELECT DISTINCT key FROM {table}")}
+        assert keys <= set(WEB_TAGS_KEPT) | left_out, (table, keys)  # a new key is decided
+        kept = {k for (k,) in stored(compact, f"SELECT DISTINCT key FROM {table}")}
+        assert kept == keys - left_out, table
+    hidden = [
+        value
+        for table in ("web_meta", "web_members")
+        for (value,) in stored(
+            study_run["db"],
+            f"SELECT value FROM {table} WHERE key IN (?, ?, ?)",
+            "salt",
+            study_store.SECRET_KEY,
+            study_store.ARRIVAL_KEY,
+        )
+    ]
+    held = compact.read_bytes()
+    assert hidden and not any(value.encode() in held for value in hidden)
+    with Store(compact, readonly=True) as store:
+        again = load_study(store)
+    assert [p.participant for p in again.participants] == [
+        p.participant for p in study.participants
+    ]
+    for full, small in zip(study.participants, again.participants, strict=True):
+        assert (small.answers, small.undone, small.state) == (full.answers, full.undone, full.state)
+        assert small.crowd == full.crowd
+        assert small.held_out_d_end == full.held_out_d_end
+        rule = small.rule_agreement
+        assert rule.judged == 0 and rule.unknown + rule.cant_tell == small.answers
+    assert [len(c.done) for c in again.cells] == [len(c.done) for c in study.cells]
+    from prefevo.cli.study import compact_store_problem
+
+    problem = compact_store_problem(compact)
+    assert problem is not None and "is a compact store" in problem and "\n" not in problem
+    assert compact_store_problem(study_run["db"]) is None
+
+
 # --- bad input -----------------------------------------------------------------------------
 
 

@@ -63,8 +63,10 @@ def cmd_study(args: argparse.Namespace) -> int:
 
     study = load_study(args.study_file)
     db = Path(args.db)
-    problem = database_problem(db, "results", write=True) or stored_study_problem(
-        db, study, args.allow_engine_change
+    problem = (
+        database_problem(db, "results", write=True)
+        or compact_store_problem(db)
+        or stored_study_problem(db, study, args.allow_engine_change)
     )
     if problem is not None:
         raise UsageError(problem)
@@ -139,6 +141,26 @@ def cmd_study(args: argparse.Namespace) -> int:
         if isinstance(work, WorkerPool):
             work.close()
     return 0
+
+
+def compact_store_problem(db: Path) -> str | None:
+    """Why a study cannot go on in ``db``: a compact store (``prefevo export --format
+    store``) keeps its participants' answers and tags, not the checkpoints their trials
+    resume from nor the secrets of their tokens. None for any other file."""
+    from prefevo.store import Store
+    from prefevo.store.files import Kind, identify
+
+    if identify(db).kind is not Kind.RESULTS:
+        return None
+    with Store(db, readonly=True) as store:
+        made_from = store.compact_of
+    if made_from is None:
+        return None
+    return (
+        f"{str(db)!r} is a compact store (made from {made_from}): it keeps no checkpoints "
+        "and no secrets of the participants' tokens, so a study cannot go on in it; serve "
+        "the full store, or give another --db"
+    )
 
 
 def _tidy(server: Any, stop: threading.Event) -> None:

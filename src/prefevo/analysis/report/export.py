@@ -16,15 +16,16 @@ Trials that are still running are exported too (filter on ``status == "done"``
 for comparable results).
 
 ``store`` format (:func:`export_compact_store`): a compact copy of the results store
-itself, what the project commits. Every table the analysis reads (experiments,
-trials, generations, preferences, final populations, a person's answers) is kept;
-the web page's secrets and checkpoints, population
-snapshots and the pickled user models are left out (they are large, and pickles load
-only in the scikit-learn version that wrote them and are unsafe from a stranger).
-Every reader works on it (``report``, ``plot``, ``export``, ``show`` of the final
-population), and ``prefevo experiment`` extends it with new trials; ``explain`` and
-``show --generation`` need the full store. CSV uses the standard library (empty field for a missing
-value); Parquet needs pyarrow (extra ``export``) and keeps the column types below.
+itself, what the project commits. Every table the analysis reads (experiments, trials,
+generations, preferences, final populations, a person's answers) is kept; a person's
+tags (a study's participants) are kept without the web page's secrets; its checkpoints,
+population snapshots and the pickled user models are left out (they are large, and
+pickles load only in the scikit-learn version that wrote them and are unsafe from a
+stranger). Every reader works on it (``report``, ``plot``, ``export``, ``show`` of the
+final population), and ``prefevo experiment`` extends it with new trials; ``explain``
+and ``show --generation`` need the full store. CSV uses the standard library (empty
+field for a missing value); Parquet needs pyarrow (extra ``export``) and keeps the
+column types below.
 """
 
 from __future__ import annotations
@@ -244,13 +245,31 @@ _COMPACT_TABLES = (
     "held_out",
 )
 
+#: The tags of a study's trials (``web_meta``) and of a crowd's members
+#: (``web_members``) a compact store keeps: what a study's report reads
+#: (prefevo.web.study.store's keys: the study, the condition, the crowd, the pseudonym,
+#: the platform id, when they agreed, whom a crowd's member replaces). The rest stays
+#: home: the secret the tokens are derived from, the salt of the left/right order, the
+#: arrival id a consent form resumes by, the session's name and when it was made
+#: (tests/test_study_report.py checks that every key is one or the other).
+WEB_TAGS_KEPT = (
+    "study",
+    "condition",
+    "crowd",
+    "pseudonym",
+    "platform_id",
+    "consented_at",
+    "replaces",
+)
+
 
 def _copy_compact(
     source: Store, target: Store, experiments: list[str], trial_ids: list[int], compact_of: str
 ) -> None:
     """Copy ``source``'s experiments and trials, without checkpoints, snapshots or
-    pickled user models, into the new store ``target``. Of the web's tables only a
-    person's answers come along (a session's secret stays home)."""
+    pickled user models, into the new store ``target``. Of the web's tables a person's
+    answers come along, and of their tags :data:`WEB_TAGS_KEPT` (a session's secret
+    stays home), so that a study stays a study."""
     marks = ", ".join("?" * len(trial_ids)) or "NULL"
     names = ", ".join("?" * len(experiments)) or "NULL"
     present = source.tables()  # a store of version 1 has no web_answers, < 4 no held_out
@@ -267,6 +286,18 @@ def _copy_compact(
             present_columns = {r[1] for r in source.query(f"PRAGMA table_info({table})")}
             selected = [c if c in present_columns else "NULL" for c in columns]
             rows = source.query(f"SELECT {', '.join(selected)} FROM {table} WHERE {where}", args)
+            insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
+            db.executemany(insert, [tuple(r) for r in rows])
+        tags = ", ".join("?" * len(WEB_TAGS_KEPT))
+        for table in ("web_meta", "web_members"):
+            if table not in present:  # before crowds, no web_members
+                continue
+            columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
+            rows = source.query(
+                f"SELECT {', '.join(columns)} FROM {table} "
+                f"WHERE trial_id IN ({marks}) AND key IN ({tags})",
+                [*trial_ids, *WEB_TAGS_KEPT],
+            )
             insert = f"INSERT INTO {table} VALUES ({', '.join('?' * len(columns))})"
             db.executemany(insert, [tuple(r) for r in rows])
         columns = [r[1] for r in db.execute("PRAGMA table_info(results)")]
