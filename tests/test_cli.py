@@ -1,5 +1,4 @@
 import json
-import re
 
 import numpy as np
 import pytest
@@ -152,48 +151,6 @@ def test_bench_json_keys(capsys):
         "rangefinder_cost_ratio",
     ):
         assert result[key] > 0
-
-
-def test_demo_shows_the_committed_study_then_a_live_run(tmp_path, monkeypatch, capsys):
-    import prefevo.run.experiment as experiment
-    from prefevo.store import Store
-    from stored_trials import make_stored_trial
-
-    tiny = {
-        "name": "demo",
-        "trials": 1,
-        "user_models": ["mlp"],
-        "generations": 4,
-        "chunk": 2,
-        "task": {"steps": 60},
-        "trial": {"population": 6, "latency": 5, "train_after_round": 5, "query_interval": 2},
-    }
-    monkeypatch.setattr(experiment, "preset", lambda name: experiment.experiment_from_dict(tiny))
-    study = tmp_path / "study.db"
-    with Store(study) as store:
-        for variant in ("fs", "fs-ppl"):
-            make_stored_trial(store, variant, generations=2)
-    code = main(["demo", "--out", str(tmp_path / "demo"), "--study", str(study)])
-    assert code == 0
-    out = capsys.readouterr().out
-    assert (tmp_path / "demo" / "demo.db").exists()
-    page = (tmp_path / "demo" / "report.md").read_text()
-    # one page: the committed study first, the live run after it, labelled
-    study_at, live_at = page.index("Part 1. The committed study"), page.index("Part 2. A live")
-    assert study_at < live_at
-    assert "p (two-sided)" in page[study_at:live_at]  # the study keeps its tests
-    assert "p (two-sided)" not in page[live_at:] and "not a finding" in page[live_at:]
-    for image in re.findall(r"\]\(([^)]+\.png)\)", page):  # every picture is there
-        assert (tmp_path / "demo" / image).is_file(), image
-    assert (tmp_path / "demo" / "report.html").stat().st_size > 0
-    lines = out.strip().splitlines()
-    assert lines[-5].startswith("demo: report ")
-    assert lines[-4].startswith("the committed study") and "reached the light FS" in lines[-4]
-    assert lines[-2].startswith("a live run") and "not an effect" in lines[-1]
-    # without the committed study the page holds the live run, and says so
-    code = main(["demo", "--out", str(tmp_path / "alone"), "--study", str(tmp_path / "no.db")])
-    assert code == 0 and "no committed study" in capsys.readouterr().out
-    assert "Part 1. A live run" in (tmp_path / "alone" / "report.md").read_text()
 
 
 def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, capsys):

@@ -1,11 +1,14 @@
-"""The demo's one page: the committed study first, then this machine's live run.
+"""The demo's one page: the committed results first, then this machine's live run.
 
-``prefevo demo`` shows two different things and must not confuse them. The
-committed study (the Fig. 3 grid in ``results/``, 20 trials per cell) is the
-project's result; the live run (the demo preset, four trials per cell) shows the
-machinery at work: progress, a resumable store, a report. Four replicates cannot
-show an effect, so the live run's tables count what each trial reached and leave out
-the tests (:func:`prefevo.analysis.report.write.render_report`, ``compare_variants``).
+``prefevo demo`` shows different things and must not confuse them. The committed
+results are the project's: the paper's study (the Fig. 3 grid in ``results/``, 20
+trials per cell), which method to use (the peers' held-out table,
+:mod:`prefevo.analysis.report.peers`) and what a study with people produces (a study of
+simulated participants, with its report). The live run (the demo preset, four trials
+per cell) shows the machinery at work: progress, a resumable store, a report. Four
+replicates cannot show an effect, so the live run's tables count what each trial
+reached and leave out the tests (:func:`prefevo.analysis.report.write.render_report`,
+``compare_variants``).
 """
 
 from __future__ import annotations
@@ -30,11 +33,18 @@ def _label(key: str) -> str:
 
 @dataclass(frozen=True)
 class DemoPart:
-    """One part of the page: its heading, what it is, and its rendered report."""
+    """One part of the page: its heading, what it is, and its content."""
 
     heading: str
     introduction: str
-    report: RenderedReport
+    document: Document
+    data: ExperimentData | None = None
+    """An experiment report's data, for the terminal's summary (None: another part)."""
+
+    @classmethod
+    def of_report(cls, heading: str, introduction: str, report: RenderedReport) -> DemoPart:
+        """A part that is an experiment's rendered report."""
+        return cls(heading, introduction, report.document, report.data)
 
 
 def reached_line(data: ExperimentData) -> str:
@@ -79,24 +89,35 @@ def premise_test(data: ExperimentData) -> str | None:
     return None
 
 
-def write_demo_page(parts: list[DemoPart], out_dir: Path) -> tuple[Path, Path]:
-    """``report.md`` and ``report.html`` in ``out_dir``, holding every part in order."""
-    page = Document("prefevo demo: the committed study and a live run")
+NUMBERS = ("One", "Two", "Three", "Four", "Five", "Six")
+
+
+def write_demo_page(
+    parts: list[DemoPart], out_dir: Path, missing: list[str] | None = None
+) -> tuple[Path, Path]:
+    """``report.md`` and ``report.html`` in ``out_dir``, holding every part in order;
+    ``missing``: a line for each committed part that could not be shown, and why."""
+    page = Document("prefevo demo: the committed results and a live run")
+    count = NUMBERS[len(parts) - 1] if len(parts) <= len(NUMBERS) else str(len(parts))
     page.paragraph(
-        "Two parts, not to be confused. "
+        f"{count} part{'s' if len(parts) != 1 else ''}, not to be confused. "
         + " ".join(
             f"Part {i}, {part.heading}: {part.introduction}"
             for i, part in enumerate(parts, start=1)
         )
     )
+    if missing:
+        page.bullets(missing)
     for i, part in enumerate(parts, start=1):
         title = part.heading[:1].upper() + part.heading[1:]
-        page.include(part.report.document, f"Part {i}. {title}")
+        page.include(part.document, f"Part {i}. {title}")
     return write_document(page, out_dir)
 
 
 def summary_lines(part: DemoPart, extra: str) -> list[str]:
-    """Two lines for the terminal: what the part counted, and what it means."""
-    data = part.report.data
+    """Two lines for the terminal: what an experiment's part counted, and what it means."""
+    data = part.data
+    if data is None:
+        return [part.heading, extra]
     done = data.counts()["done"]
     return [f"{part.heading} ({done} trials): reached the light {reached_line(data)}", extra]
