@@ -380,20 +380,26 @@ def test_unreachable_scheduler_is_a_clear_error(tmp_path):
 
 
 def test_every_committed_experiment_and_world_file_loads():
-    """Each experiment file under experiments/ (its folders too: search, peers, crowds)
-    and each candidate world under experiments/worlds/ is valid: a file the docs cite
-    always runs."""
+    """Each experiment file under experiments/ (its folders too: search, peers, crowds),
+    each candidate world under experiments/worlds/ and each study file under
+    experiments/studies/ is valid: a file the docs cite always runs."""
     from pathlib import Path
 
     from prefevo.run.experiment import load_experiment
+    from prefevo.web.study.file import load_study
     from prefevo.world import load_world
 
     root = Path(__file__).resolve().parents[1] / "experiments"
-    experiments = sorted(path for path in root.rglob("*.toml") if path.parent.name != "worlds")
+    experiments = sorted(
+        path for path in root.rglob("*.toml") if path.parent.name not in ("worlds", "studies")
+    )
     assert {path.parent.name for path in experiments} >= {"search", "peers", "crowds"}
     worlds = sorted((root / "worlds").glob("*.toml"))
-    assert experiments and worlds
+    studies = sorted((root / "studies").glob("*.toml"))
+    assert experiments and worlds and studies
     for path in experiments:
         assert load_experiment(path).name, path
     for path in worlds:
         assert load_world(path).name == path.stem, path
+    for path in studies:
+        assert load_study(path).name == path.stem, path
