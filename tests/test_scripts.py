@@ -1149,3 +1149,23 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
         )
         assert row["seeing_0.5deg"]["at_the_light"] == final["at_light"], record_path
         assert blind == expected, record_path
+
+
+def test_the_nsga2_seeds_quoted_in_peers_are_what_their_store_gives(tmp_path):
+    """docs/measurements/peers.md, "Not measured yet": NSGA-II's first seeds, each
+    trial's held-out mean dEnd and starts at the light, the median and p against FS."""
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/peers.md").read_text()
+    text = " ".join(page.split())
+    table, _ = search_rows(
+        tmp_path, ["peers/v2-half27-k4-nsga2-novelty-fitness.db", "search-k4/fs.db"],
+        "--against", "search-v2-half27-cmaes-k4-fs/fs",
+    )  # fmt: skip
+    entry = table["peers-v2-half27-k4-nsga2-novelty-fitness/fs"]
+    d_ends = [f"{t['held_out_mean_d_end']:.2f}" for t in entry["trials"]]
+    reached = [str(t["held_out_at_light"]) for t in entry["trials"]]
+    assert f"Its first {entry['n']} seeds" in text
+    assert f"held-out mean dEnd {', '.join(d_ends[:-1])} and {d_ends[-1]} m" in text
+    assert f"(median {entry['held_out_median']:.2f} m)" in text
+    assert f"at the light from {', '.join(reached[:-1])} and {reached[-1]} of the 20" in text
+    assert f"against FS's twenty p {entry['against']['p']:.2g}" in text
+    assert entry["robust"] == 0 and "robust in none" in text
