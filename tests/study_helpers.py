@@ -115,8 +115,10 @@ class Clock:
 @functools.cache
 def shared_workers() -> WorkerPool:
     """The worker processes every test's study server hands its simulations and fits
-    to, as a server hands them to its own: spawned once for the tests, not per server."""
-    pool = WorkerPool(2)
+    to, as a server hands them to its own: spawned once for the tests, not per server,
+    and not niced (a server's are: tests/test_offload.py checks it), so that the other
+    test workers running beside them do not starve them."""
+    pool = WorkerPool(2, nice=0)
     atexit.register(pool.close)
     return pool
 
