@@ -951,10 +951,7 @@ def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
     median, CPU a trial) from the committed stores and probe records."""
     import re
 
-    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
-    table = [[cell.strip() for cell in line.strip("|").split("|")]
-             for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
-    rows = [cells for cells in table if len(cells) == 9 and "`" in cells[-1]]
+    rows = _what_it_takes_rows(9, "`")
     folders = [RESULTS / "search-k4", RESULTS / "search-relay"]
     grouped = [str(p.relative_to(RESULTS)) for f in folders for p in sorted(f.glob("*.db"))]
     stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db", *grouped]

@@ -98,7 +98,7 @@ class Readout:
     def touch(self) -> np.ndarray:
         return sensors.touch(self.contact_force)
 
-    def ranges(self) -> np.ndarray:
+    def ranges(self, out: np.ndarray | None = None) -> np.ndarray:
         return sensors.rangefinders(
             self.torso_xyz,
             self.rotation,
@@ -107,6 +107,7 @@ class Readout:
             self.obstacle_slabs,
             self.ray_reach,
             self.ray_height,
+            out=out,
         )
 
     def read_into(self, row: InputRow) -> None:
@@ -129,7 +130,7 @@ class Readout:
             np.multiply(row.photo, gain, out=row.photo)
         sensors.compass(self.forward, out=row.compass, scratch=self._compass_scratch)
         if self.n_rays:
-            np.copyto(row.ranges, self.ranges())
+            self.ranges(out=row.ranges)
 
     def pose(self) -> np.ndarray:
         assert self.xquat is not None, "made with poses=True"
