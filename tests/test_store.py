@@ -11,6 +11,9 @@ ROOT = Path(prefevo.__file__).resolve().parents[2]
 
 
 def test_a_stored_trial_names_the_commit_that_made_it(tmp_path):
+    # read afresh: the version is cached for the process's life, and a commit made while
+    # the suite runs would otherwise leave it naming the commit before
+    prefevo.code_version.cache_clear()
     version = prefevo.code_version()
     assert version.startswith(prefevo.__version__)
     if (ROOT / ".git").exists():  # a checkout: the version names its commit
