@@ -1088,33 +1088,30 @@ def _what_it_takes_rows(cells_per_row: int, marker: str) -> list[list[str]]:
 
 
 def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
-    """what-it-takes.md, "A robot that senses the barrier": every short arm's row (seeds,
+    """what-it-takes.md, "A robot that senses the barrier": the short arms' table is the
+    one scripts/rays_table.py prints from the compact stores in results/rays/ (seeds,
     held-out median and range, robust count, p against the same robot's FS arm, exact
-    start, CPU) from the compact stores in results/rays/."""
-    import re
+    start, CPU), every row of it, in its order."""
+    import shutil
 
-    rows = _what_it_takes_rows(11, "`search-v2-half27-rays")
-    assert len(rows) >= 12
-    tables: dict[str, dict] = {}
-    for cells in rows:
-        key = re.search(r"`([^`]+)`", cells[-1]).group(1)
-        experiment = key.split("/")[0]
-        store = "rays/" + experiment.removeprefix("search-v2-half27-") + ".db"
-        if experiment not in tables:
-            tables[experiment], _ = search_rows(tmp_path, [store], "--against", f"{experiment}/fs")
-        entry = tables[experiment][key]
-        d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
-        seeds, median_range, robust, p, exact, cpu = cells[4:10]
-        assert int(seeds) == entry["n"], key
-        low, high = min(d_ends), max(d_ends)
-        assert median_range == f"{entry['held_out_median']:.2f} ({low:.2f} - {high:.2f})", key
-        assert int(robust) == entry["robust"], key
-        if key.endswith("/fs"):
-            assert p == "", key
-        else:
-            assert float(p.split()[0]) == float(f"{entry['against']['p']:.2g}"), key
-        assert exact == f"{entry['exact_start_median']:.2f} m", key
-        assert cpu == f"{entry['cpu_seconds_median']:.0f} s", key
+    copies = []
+    for store in sorted((RESULTS / "rays").glob("*.db")):
+        copies.append(tmp_path / store.name)
+        shutil.copy(store, copies[-1])
+    assert len(copies) >= 11
+    done = run("rays_table.py", *copies)
+    assert done.returncode == 0, done.stderr
+    printed = done.stdout.splitlines()[2:]
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
+    on_the_page = [line for line in page.splitlines() if "`search-v2-half27-rays" in line]
+    assert len(printed) == 2 * len(copies)
+    assert on_the_page == printed
+
+
+def test_the_rays_table_names_a_missing_store(tmp_path):
+    done = run("rays_table.py", tmp_path / "absent.db")
+    assert done.returncode == 2
+    assert done.stderr.strip() == f"rays_table: error: {tmp_path / 'absent.db'}: no such results store"
 
 
 def test_the_rays_upper_bounds_are_what_their_records_give():

@@ -1,0 +1,114 @@
+"""The short arms' table of docs/measurements/what-it-takes.md ("A robot that senses the
+barrier"): one row an arm of each rays store, judged where selection never looked.
+
+Each store holds one experiment of ``experiments/rays/``: one robot (its rangefinders,
+their range, its controller class) and two arms on the same seeds, FS and the relay of
+perfect information. A row gives the arm's seeds, its held-out mean dEnd (median and
+range), the trials robust from >= 80 % of the held-out starts, the two-sided
+Mann-Whitney p against the same robot's FS arm, the exact-start median and the median
+CPU a trial (:mod:`prefevo.analysis.report.arms`, as scripts/search_rows.py reads them).
+Held-out outcomes a store lacks are computed and kept in it.
+
+    python scripts/rays_table.py results/rays/*.db
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from prefevo.analysis.report.arms import rows_of, summary
+from prefevo.analysis.report.held_out import StoreSaver
+from prefevo.store import Store, StoreError
+
+HEADER = (
+    "| rays | range | controller | arm | seeds | held-out mean dEnd: median (range) | robust "
+    "| p | exact start | CPU a trial | arm in the stores |\n"
+    "|---|---|---|---|---|---|---|---|---|---|---|"
+)
+
+
+def rays_of(robot: dict[str, Any]) -> str:
+    """``2 at +-25``, ``4 at +-15, +-45``, ``6 over +-90``: the rays' angles in words."""
+    angles = robot.get("rangefinder_angles_deg", [])
+    magnitudes = sorted({abs(a) for a in angles})
+    if len(magnitudes) <= 2:
+        return f"{len(angles)} at " + ", ".join(f"+-{m:g}" for m in magnitudes)
+    return f"{len(angles)} over +-{magnitudes[-1]:g}"
+
+
+def arm_of(key: str, trial: dict[str, Any]) -> str:
+    if key.endswith("/fs"):
+        return "FS"
+    return (
+        "relay, perfect information, handover at generation "
+        f"{trial.get('stop_at_generation')}"
+    )
+
+
+def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], str]]:
+    """Each arm's row with its sort key (controller class, rays, range, arm)."""
+    lines = []
+    for path in paths:
+        saver = StoreSaver(path)
+        with saver, Store(path, readonly=True) as store:
+            for name in store.experiments():
+                config = store.experiment_config(name)
+                robot, trial = config.get("robot", {}), config.get("trial", {})
+                if not robot.get("rangefinder_angles_deg"):
+                    continue
+                arms = rows_of(store, [name], saver)
+                against = f"{name}/fs"
+                for key, entry in summary(arms, against if against in arms else None).items():
+                    d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+                    test = entry.get("against")
+                    p = "" if key == against or test is None else f"{test['p']:.2g}"
+                    rhythm = bool(robot.get("rangefinder_clock_products"))
+                    controller = "a rhythm the rays modulate" if rhythm else "the paper's network"
+                    cells = [
+                        rays_of(robot),
+                        f"{robot['rangefinder_range']:g} m",
+                        controller,
+                        arm_of(key, trial),
+                        str(entry["n"]),
+                        f"{entry['held_out_median']:.2f} ({min(d_ends):.2f} - {max(d_ends):.2f})",
+                        str(entry["robust"]),
+                        p,
+                        f"{entry['exact_start_median']:.2f} m",
+                        f"{entry['cpu_seconds_median']:.0f} s",
+                        f"`{key}`",
+                    ]
+                    order = (
+                        rhythm,
+                        len(robot["rangefinder_angles_deg"]),
+                        robot["rangefinder_range"],
+                        key != against,
+                    )
+                    lines.append((order, "| " + " | ".join(cells) + " |"))
+    return sorted(lines)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="rays stores")
+    args = parser.parse_args()
+    missing = [path for path in args.stores if not path.is_file()]
+    for path in missing:
+        sys.stderr.write(f"rays_table: error: {path}: no such results store\n")
+    if missing:
+        return 2
+    try:
+        rows = table(args.stores)
+    except StoreError as error:
+        sys.stderr.write(f"rays_table: error: {error}\n")
+        return 2
+    print(HEADER)
+    for _, line in rows:
+        print(line)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
