@@ -42,10 +42,7 @@ def rays_of(robot: dict[str, Any]) -> str:
 def arm_of(key: str, trial: dict[str, Any]) -> str:
     if key.endswith("/fs"):
         return "FS"
-    return (
-        "relay, perfect information, handover at generation "
-        f"{trial.get('stop_at_generation')}"
-    )
+    return f"relay, perfect information, handover at generation {trial.get('stop_at_generation')}"
 
 
 def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], str]]:

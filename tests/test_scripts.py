@@ -1111,7 +1111,8 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
 def test_the_rays_table_names_a_missing_store(tmp_path):
     done = run("rays_table.py", tmp_path / "absent.db")
     assert done.returncode == 2
-    assert done.stderr.strip() == f"rays_table: error: {tmp_path / 'absent.db'}: no such results store"
+    absent = tmp_path / "absent.db"
+    assert done.stderr.strip() == f"rays_table: error: {absent}: no such results store"
 
 
 def test_the_rays_upper_bounds_are_what_their_records_give():
