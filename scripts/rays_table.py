@@ -10,6 +10,12 @@ CPU a trial (:mod:`prefevo.analysis.report.arms`, as scripts/search_rows.py read
 Held-out outcomes a store lacks are computed and kept in it.
 
     python scripts/rays_table.py results/rays/*.db
+    python scripts/rays_table.py results/rays/*.db --figure docs/measurements/rays-short-arms.png
+
+``--figure`` also draws the table as the peers' table is drawn
+(:func:`prefevo.analysis.report.peers.draw`): a panel a robot, its two arms' trials as
+dots at their held-out mean dEnd (a robust trial filled), each arm's median a bar, the
+robot's FS median dashed.
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from typing import Any
 
 from prefevo.analysis.report.arms import rows_of, summary
 from prefevo.analysis.report.held_out import StoreSaver
+from prefevo.analysis.report.peers import draw
 from prefevo.store import Store, StoreError
 
 HEADER = (
@@ -45,8 +52,9 @@ def arm_of(key: str, trial: dict[str, Any]) -> str:
     return f"relay, perfect information, handover at generation {trial.get('stop_at_generation')}"
 
 
-def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], str]]:
-    """Each arm's row with its sort key (controller class, rays, range, arm)."""
+def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], list[str], dict[str, Any]]]:
+    """Each arm's sort key (controller class, rays, range, arm), its row's cells and its
+    summary (:func:`prefevo.analysis.report.arms.summary`'s entry)."""
     lines = []
     for path in paths:
         saver = StoreSaver(path)
@@ -83,13 +91,14 @@ def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], str]]:
                         robot["rangefinder_range"],
                         key != against,
                     )
-                    lines.append((order, "| " + " | ".join(cells) + " |"))
-    return sorted(lines)
+                    lines.append((order, cells, entry))
+    return sorted(lines, key=lambda line: line[0])
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="rays stores")
+    parser.add_argument("--figure", type=Path, metavar="PNG", help="also draw the table here")
     args = parser.parse_args()
     missing = [path for path in args.stores if not path.is_file()]
     for path in missing:
@@ -101,9 +110,17 @@ def main() -> int:
     except StoreError as error:
         sys.stderr.write(f"rays_table: error: {error}\n")
         return 2
+    if args.figure is not None:
+        draw(
+            [
+                {**entry, "group": ", ".join(cells[:3]), "method": cells[3].split(",")[0]}
+                for _, cells, entry in rows
+            ],
+            args.figure,
+        )
     print(HEADER)
-    for _, line in rows:
-        print(line)
+    for _, cells, _ in rows:
+        print("| " + " | ".join(cells) + " |")
     return 0
 
 

@@ -1099,8 +1099,9 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
         copies.append(tmp_path / store.name)
         shutil.copy(store, copies[-1])
     assert len(copies) >= 11
-    done = run("rays_table.py", *copies)
+    done = run("rays_table.py", *copies, "--figure", tmp_path / "arms.png")
     assert done.returncode == 0, done.stderr
+    assert (tmp_path / "arms.png").read_bytes().startswith(b"\x89PNG")
     printed = done.stdout.splitlines()[2:]
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
     on_the_page = [line for line in page.splitlines() if "`search-v2-half27-rays" in line]
