@@ -1080,6 +1080,75 @@ def test_blind_rays_compares_a_controller_seeing_and_blinded(tmp_path):
         assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
 
 
+def test_barrier_shift_moves_the_barrier_and_nothing_else(tmp_path):
+    """scripts/barrier_shift.py: a walk too short to reach the barrier ends where it ends
+    wherever the barrier is, unless it reads the barrier with rays; a shift beyond 5 m
+    and a genome of another robot are refused in one line."""
+    import json
+
+    import numpy as np
+
+    rays = tmp_path / "rays.toml"
+    rays.write_text(
+        'name = "rays"\nbase = "v2"\n\n[robot]\nrangefinder_angles_deg = [25.0, -25.0]\n'
+        "rangefinder_range = 4.0\n\n[task]\nsteps = 60\n"
+    )
+    blind = tmp_path / "blind.toml"
+    blind.write_text('name = "blind"\nbase = "v2"\n\n[task]\nsteps = 60\n')
+    rng = np.random.default_rng(1)
+    np.save(tmp_path / "rays.npy", rng.uniform(-1, 1, 4 * 12))
+    np.save(tmp_path / "blind.npy", rng.uniform(-1, 1, 4 * 10))
+    ends = {}
+    for name in ("rays", "blind"):
+        out = tmp_path / f"{name}.json"
+        done = run(
+            "barrier_shift.py", "--world-file", tmp_path / f"{name}.toml",
+            tmp_path / f"{name}.npy", "--lateral", "0", "1", "--forward", "-0.5", "--json", out,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        (row,) = json.loads(out.read_text())
+        assert [(s["lateral"], s["forward"]) for s in row["shifts"]] == [(0, 0), (1, 0), (0, -0.5)]
+        ends[name] = [s["mean_d_end"] for s in row["shifts"]]
+    assert len(set(ends["blind"])) == 1  # 60 steps never reach the barrier
+    assert len(set(ends["rays"])) == 3  # but the rays read where it is
+    for refused in (
+        run("barrier_shift.py", "--world-file", blind, tmp_path / "blind.npy", "--lateral", "9"),
+        run("barrier_shift.py", "--world-file", blind, tmp_path / "rays.npy"),
+    ):
+        assert refused.returncode == 2 and len(refused.stderr.strip().splitlines()) == 1
+
+
+def test_the_barrier_moved_table_is_what_its_records_give():
+    """what-it-takes.md, "Does a walk round the barrier find the barrier, or a place?":
+    each row's counts from its barrier_shift.py record, the rows citing a record in its
+    order, and each record's walk in place as blind_rays.py's record has it."""
+    import json
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    rows = _what_it_takes_rows(16, "-barrier-moved.json`")
+    assert len(rows) == 4
+    seen: dict[str, int] = {}
+    for cells in rows:
+        path = re.search(r"`([^`]+)`", cells[-1]).group(1)
+        record = json.loads((root / path).read_text())[seen.get(path, 0)]
+        seen[path] = seen.get(path, 0) + 1
+        shifts = record["shifts"]
+        assert [(s["lateral"], s["forward"]) for s in shifts] == [
+            (dx, 0.0) for dx in (-1.0, -0.5, -0.25, -0.1, 0.0, 0.1, 0.25, 0.5, 1.0)
+        ] + [(0.0, dy) for dy in (-0.5, -0.25, 0.25, 0.5)]
+        assert cells[2:15] == [str(s["at_the_light"]) for s in shifts], path
+    blinded = {
+        Path(row["weights"]).name: row["seeing_0.5deg"]["at_the_light"]
+        for row in json.loads((root / "docs/robustness/v2-half27-rays-blinded.json").read_text())
+    }
+    for record in json.loads(
+        (root / "docs/robustness/v2-half27-rays6-range4-barrier-moved.json").read_text()
+    ):
+        in_place = next(s for s in record["shifts"] if s["lateral"] == s["forward"] == 0.0)
+        assert in_place["at_the_light"] == blinded[Path(record["weights"]).name]
+
+
 def _what_it_takes_rows(cells_per_row: int, marker: str) -> list[list[str]]:
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
     table = [[cell.strip() for cell in line.strip("|").split("|")]
