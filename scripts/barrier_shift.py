@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefevo.cli.argtypes import add_world_options, chosen_world
+from prefevo.cli.argtypes import add_world_options, chosen_world, weights_file
 from prefevo.errors import ConfigError, UsageError
 from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
 from prefevo.task import Task
@@ -68,26 +68,21 @@ def main(argv: list[str] | None = None) -> int:
         too_far = [s for s in args.lateral + args.forward if not abs(s) <= 5.0]
         if too_far:
             raise UsageError(f"shifts {too_far}: give shifts within +-5 m")
-        genomes = []
-        for path in args.weights:
-            try:
-                genome = np.load(path, allow_pickle=False).astype(np.float64).ravel()
-            except (OSError, ValueError) as error:
-                raise UsageError(f"{path}: not a weights file ({error})") from None
-            if genome.shape != (robot.n_weights,):
-                raise UsageError(
-                    f"{path}: {genome.size} weights, world {world.name!r}'s robot has "
-                    f"{robot.n_weights}"
-                )
-            genomes.append(genome)
+        controllers = [
+            (str(path) if len(rows_of_file) == 1 else f"{path} {i}", genome)
+            for path in args.weights
+            for rows_of_file in [weights_file(path, robot.n_weights)]
+            for i, genome in enumerate(rows_of_file)
+        ]
     except (UsageError, ConfigError) as error:
         print(f"barrier_shift.py: error: {error}", file=sys.stderr)
         return 2
-    rows: list[dict[str, object]] = []
-    for path in args.weights:
-        rows.append({"weights": str(path), "world": world.name, "shifts": []})
+    rows: list[dict[str, object]] = [
+        {"weights": label, "world": world.name, "shifts": []} for label, _ in controllers
+    ]
+    genomes = np.stack([genome for _, genome in controllers])
     for dx, dy in shifts:
-        d_ends = held_out_d_ends(np.stack(genomes), moved(task, dx, dy), robot)
+        d_ends = held_out_d_ends(genomes, moved(task, dx, dy), robot)
         for row, ends in zip(rows, d_ends, strict=True):
             reached = int((ends < REACHED_WITHIN).sum())
             row["shifts"].append(  # type: ignore[attr-defined]

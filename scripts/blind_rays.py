@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefevo.cli.argtypes import add_world_options, chosen_world
+from prefevo.cli.argtypes import add_world_options, chosen_world, weights_file
 from prefevo.errors import ConfigError, UsageError
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.parameters import RobotParameters
@@ -62,17 +62,14 @@ def main(argv: list[str] | None = None) -> int:
         if not robot.n_rangefinders:
             raise UsageError(f"world {world.name!r}'s robot has no rangefinders to blind")
         rows = []
-        for path in args.weights:
-            try:
-                genome = np.load(path, allow_pickle=False).astype(np.float64).ravel()
-            except (OSError, ValueError) as error:
-                raise UsageError(f"{path}: not a weights file ({error})") from None
-            if genome.shape != (robot.n_weights,):
-                raise UsageError(
-                    f"{path}: {genome.size} weights, world {world.name!r}'s robot has "
-                    f"{robot.n_weights}"
-                )
-            row: dict[str, object] = {"weights": str(path)}
+        controllers = [
+            (str(path) if len(rows_of_file) == 1 else f"{path} {i}", genome)
+            for path in args.weights
+            for rows_of_file in [weights_file(path, robot.n_weights)]
+            for i, genome in enumerate(rows_of_file)
+        ]
+        for label, genome in controllers:
+            row: dict[str, object] = {"weights": label}
             for degrees in DEGREES:
                 pair = np.stack([genome, blinded(genome, robot)])
                 d_ends = held_out_d_ends(pair, task, robot, degrees=degrees)

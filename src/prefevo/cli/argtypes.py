@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import Any
 
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
@@ -113,3 +114,25 @@ def world_fields(args: argparse.Namespace, *, carry: bool = False) -> dict[str, 
         fields.update(world.trial)  # a candidate's search setting (a registered world's
         # comes with its name); the command's own options, applied after, override it
     return fields
+
+
+def weights_file(path: str | Path, n_weights: int) -> Any:
+    """The controllers of a ``.npy`` file of ``(n_weights,)`` or ``(k, n_weights)`` weights
+    (what ``scripts/find_reference.py`` saves), as a ``(k, n_weights)`` float64 array; a
+    file that is not one raises UsageError, one line naming it."""
+    import numpy as np
+
+    from prefevo.errors import UsageError
+
+    try:
+        weights = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as error:
+        raise UsageError(f"{str(path)!r}: not a readable .npy file ({error})") from None
+    if weights.ndim not in (1, 2) or weights.shape[-1] != n_weights:
+        raise UsageError(
+            f"{str(path)!r}: shape {weights.shape}; this world's robot has "
+            f"{n_weights} weights, so ({n_weights},) or (k, {n_weights})"
+        )
+    if not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)):
+        raise UsageError(f"{str(path)!r}: the weights must be finite numbers")
+    return np.atleast_2d(weights.astype(np.float64))

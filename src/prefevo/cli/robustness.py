@@ -20,6 +20,7 @@ from prefevo.cli.argtypes import (
     non_negative_int,
     positive_float,
     positive_int,
+    weights_file,
 )
 from prefevo.errors import UsageError
 
@@ -78,24 +79,14 @@ def _controllers(args: argparse.Namespace, world: Any) -> list[tuple[str, Any, A
 
 
 def _weights_file(path: str, n_weights: int) -> list[tuple[str, Any]]:
-    """The controllers of a ``.npy`` file of ``(n_weights,)`` or ``(k, n_weights)``
-    weights (what ``scripts/find_reference.py`` saves), labelled by the file's name."""
+    """The controllers of a weights file (:func:`prefevo.cli.argtypes.weights_file`),
+    labelled by the file's name."""
     from pathlib import Path
 
-    import numpy as np
-
     try:
-        weights = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as error:
-        raise UsageError(f"--weights {path!r}: not a readable .npy file ({error})") from None
-    if weights.ndim not in (1, 2) or weights.shape[-1] != n_weights:
-        raise UsageError(
-            f"--weights {path!r}: shape {weights.shape}; this world's robot has "
-            f"{n_weights} weights, so ({n_weights},) or (k, {n_weights})"
-        )
-    if not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)):
-        raise UsageError(f"--weights {path!r}: the weights must be finite numbers")
-    rows = np.atleast_2d(weights.astype(np.float64))
+        rows = weights_file(path, n_weights)
+    except UsageError as error:
+        raise UsageError(f"--weights {error}") from None
     name = Path(path).stem
     if len(rows) == 1:
         return [(name, rows[0])]
