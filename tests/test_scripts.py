@@ -1216,21 +1216,44 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
         assert blind == expected, record_path
 
 
-def test_the_nsga2_seeds_quoted_in_peers_are_what_their_store_gives(tmp_path):
-    """docs/measurements/peers.md, "Not measured yet": NSGA-II's first seeds, each
-    trial's held-out mean dEnd and starts at the light, the median and p against FS."""
+def test_the_nsga2_row_quoted_in_peers_is_what_its_store_gives(tmp_path):
+    """docs/measurements/peers.md, NSGA-II's novelty with fitness: its held-out median and
+    range, p against FS and against the AFPO row, the starts at the light, its nearest
+    trial, stored dEnd and CPU, as the stores give them."""
+    import re
+    import statistics
+
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/peers.md").read_text()
     text = " ".join(page.split())
-    table, _ = search_rows(
-        tmp_path, ["peers/v2-half27-k4-nsga2-novelty-fitness.db", "search-k4/fs.db"],
-        "--against", "search-v2-half27-cmaes-k4-fs/fs",
-    )  # fmt: skip
-    entry = table["peers-v2-half27-k4-nsga2-novelty-fitness/fs"]
-    d_ends = [f"{t['held_out_mean_d_end']:.2f}" for t in entry["trials"]]
-    reached = [str(t["held_out_at_light"]) for t in entry["trials"]]
-    assert f"Its first {entry['n']} seeds" in text
-    assert f"held-out mean dEnd {', '.join(d_ends[:-1])} and {d_ends[-1]} m" in text
-    assert f"(median {entry['held_out_median']:.2f} m)" in text
-    assert f"at the light from {', '.join(reached[:-1])} and {reached[-1]} of the 20" in text
-    assert f"against FS's twenty p {entry['against']['p']:.2g}" in text
-    assert entry["robust"] == 0 and "robust in none" in text
+    stores = [
+        "peers/v2-half27-k4-nsga2-novelty-fitness.db",
+        "search-k4/fs.db",
+        "peers/v2-half27-k4-novelty-fitness.db",
+    ]
+    against_fs, _ = search_rows(tmp_path, stores, "--against", "search-v2-half27-cmaes-k4-fs/fs")
+    against_afpo, _ = search_rows(
+        tmp_path, stores, "--against", "peers-v2-half27-k4-novelty-fitness/fs"
+    )
+    arm = "peers-v2-half27-k4-nsga2-novelty-fitness/fs"
+    entry, afpo = against_fs[arm], against_afpo[arm]
+    d_ends = [t["held_out_mean_d_end"] for t in entry["trials"]]
+    reached = [t["held_out_at_light"] for t in entry["trials"]]
+    nearest = min(entry["trials"], key=lambda t: t["held_out_mean_d_end"])
+    assert entry["n"] == 20 and entry["robust"] == 0
+    assert (
+        f"Held-out it ends at {entry['held_out_median']:.2f} m "
+        f"({min(d_ends):.2f} - {max(d_ends):.2f}, 20 seeds)"
+    ) in text
+    assert f"at p {entry['against']['p']:.2g} and than the AFPO row" in text
+    quoted = re.search(r"age \(3\.44 m\) at p ([0-9.]+)", text)
+    assert quoted and float(quoted.group(1)) == float(f"{afpo['against']['p']:.1g}")
+    at_some = sum(r > 0 for r in reached)
+    words = {19: "Nineteen", 20: "Twenty", 18: "Eighteen"}
+    assert f"{words[at_some]} of its twenty final robots reach the light" in text
+    median = statistics.median(reached)
+    assert f"(from {min(reached)} - {max(reached)} of the 20, median {median:g})" in text
+    assert (
+        f"the nearest, {nearest['held_out_mean_d_end']:.2f} m, from {nearest['held_out_at_light']}"
+    ) in text
+    assert f"is {entry['exact_start_median']:.2f} m against" in text
+    assert f"({entry['cpu_seconds_median']:.0f} s a trial" in text

@@ -57,6 +57,11 @@ ROWS: tuple[tuple[str, str, str], ...] = (
     ("v2-half27, 4 fresh starts", "novelty with fitness", "peers-v2-half27-k4-novelty-fitness/fs"),
     (
         "v2-half27, 4 fresh starts",
+        "novelty with fitness as Mouret and Doncieux ran it: NSGA-II, no age",
+        "peers-v2-half27-k4-nsga2-novelty-fitness/fs",
+    ),
+    (
+        "v2-half27, 4 fresh starts",
         "novelty, fitness and eq. 4's oracle",
         "peers-v2-half27-k4-novelty-fitness-oracle/fs-ppl-oracle",
     ),
