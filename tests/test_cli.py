@@ -181,3 +181,26 @@ def test_trial_out_stores_snapshots_and_resumes_an_interrupted_trial(tmp_path, c
         assert bytes(stored["final_genomes"]) == alone.final_genomes.tobytes()
         generations = [s["generation"] for s in store.snapshots(trial_id)]
         assert generations == [*range(SNAPSHOT_EVERY, 12, SNAPSHOT_EVERY), 12]
+
+
+def test_a_reader_gone_away_ends_the_command_quietly():
+    """`prefevo engine | head -1`: the pipe closed before the output is written ends the
+    command with the shell's code for it (141), and no traceback."""
+    import os
+    import subprocess
+    import sys
+
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        done = subprocess.run(
+            [sys.executable, "-m", "prefevo", "engine"],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            check=False,
+        )
+    finally:
+        os.close(write_end)
+    assert done.returncode == 141
+    assert done.stderr == ""

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 from typing import NoReturn
@@ -75,7 +76,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.handler(args))
+        code = int(args.handler(args))
+        sys.stdout.flush()  # here, where a reader gone away is caught, not at exit
+        return code
     except StoreError as error:
         sys.stderr.write(f"prefevo {args.command}: error: {error}\n")
         return EXIT_USAGE
@@ -89,6 +92,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         sys.stderr.write(f"prefevo {args.command}: interrupted\n")
         return 130
+    except BrokenPipeError:
+        # the reader went away (`prefevo engine | head -1`): nothing more to say; point
+        # stdout at nothing so that the interpreter's own flush at exit is quiet too
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports a command a pipe cut off
 
 
 if __name__ == "__main__":
