@@ -22,8 +22,11 @@ from stored_trials import small_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
-RESULTS_BOUND = 40 * 2**20
-"""The most the files under results/ may hold together (bytes)."""
+RESULTS_BOUND = 44 * 2**20
+"""The most the files under results/ may hold together (bytes). 40 MiB when the stores
+were first tightened (37 MB); 44 once the rays' short arms ran on to five seeds and
+NSGA-II's row to twenty (about 2.5 MB of compact stores more: each keeps its trials'
+final populations, which the final-choice what-ifs run again)."""
 
 SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
 
@@ -194,7 +197,13 @@ def test_the_committed_stores_are_tightened(path):
 
 
 def test_the_committed_results_are_within_bounds():
-    held = sum(p.stat().st_size for p in RESULTS.rglob("*") if p.is_file())
+    # SQLite's -shm and -wal files beside a store a reader left open are not committed
+    transient = ("-shm", "-wal")
+    held = sum(
+        p.stat().st_size
+        for p in RESULTS.rglob("*")
+        if p.is_file() and not p.name.endswith(transient)
+    )
     assert held < RESULTS_BOUND, (
         f"results/ holds {held / 2**20:.1f} MB, over {RESULTS_BOUND / 2**20:.0f} MB: "
         "tighten new stores with prefevo compact (docs/replication.md)"
