@@ -88,6 +88,31 @@ def test_outcomes_are_computed_once_stored_and_recomputed_only_when_asked(stored
         assert trial_outcomes(Store(db, readonly=True), rows, compute=False).keys() == first.keys()
 
 
+def test_held_out_runs_for_trials_of_another_engine_are_warned_of(stored):
+    """Outcomes computed here for a trial made under another numpy SIMD level are this
+    engine's, not the trial's: one warning names the difference and the trials; a
+    trial of this engine, or an outcome already stored, is computed with no warning."""
+    import sqlite3
+    import warnings
+
+    db, ids = stored
+    other = "X86_V2" if current_engine()["simd"] != "X86_V2" else "X86_V3"
+    raw = sqlite3.connect(db)
+    (engine_json,) = raw.execute(
+        "SELECT engine_json FROM trials WHERE id = ?", (ids[0],)
+    ).fetchone()
+    engine = {**json.loads(engine_json), "simd": other}
+    raw.execute("UPDATE trials SET engine_json = ? WHERE id = ?", (json.dumps(engine), ids[0]))
+    raw.commit()
+    raw.close()
+    with Store(db) as store:
+        with pytest.warns(UserWarning, match=f"numpy SIMD {other} -> .* \\(1 trials\\)"):
+            trial_outcomes(store, [store.trial(ids[0])], save=store.save_held_out)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            trial_outcomes(store, [store.trial(i) for i in ids], save=store.save_held_out)
+
+
 def test_the_held_out_curve_takes_the_snapshots_best_robots(stored):
     db, ids = stored
     with Store(db) as store:
@@ -162,3 +187,39 @@ def test_a_compact_store_keeps_the_held_out_outcomes(stored, tmp_path, capsys):
         whole = trial_outcomes(full, full.trials(), compute=False, every=5)
         assert {i: o.curve for i, o in kept.items()} == {i: o.curve for i, o in whole.items()}
         assert len(kept[ids[0]].curve) == 2
+
+
+#: committed stores whose held-out outcomes of some trials were computed under another
+#: engine than the trials': results/replication-learned.db's replicates 0 - 9 ran on
+#: the AVX2 machine and were judged on the AVX-512 one (docs/replication.md says so)
+JUDGED_ELSEWHERE = {"replication-learned.db": 50}
+
+
+def test_the_committed_held_out_outcomes_are_their_trials_engines():
+    """Every held-out outcome in results/ was computed under the engine its trial ran
+    under (MuJoCo, numpy, its SIMD level, numba, Python), but for the rows named above:
+    a table's row must not mix engines unsaid."""
+    import sqlite3
+
+    from prefevo.engine import engine_differences
+
+    elsewhere = {}
+    for path in sorted((ROOT / "results").rglob("*.db")):
+        db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
+        try:
+            tables = {name for (name,) in db.execute("SELECT name FROM sqlite_master")}
+            if "held_out" not in tables:
+                continue
+            sql = (
+                "SELECT h.engine_json, t.engine_json FROM held_out h "
+                "JOIN trials t ON t.id = h.trial_id WHERE t.engine_json IS NOT NULL"
+            )
+            count = sum(
+                bool(engine_differences(json.loads(trial), json.loads(judged), learning=False))
+                for judged, trial in db.execute(sql)
+            )
+        finally:
+            db.close()
+        if count:
+            elsewhere[path.name] = count
+    assert elsewhere == JUDGED_ELSEWHERE

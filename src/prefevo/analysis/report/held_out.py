@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from prefevo.engine import current_engine, deciding_for
+from prefevo.engine import current_engine, deciding_for, engine_differences
 from prefevo.run.final_choice import final_robot_index
 from prefevo.run.robustness import (
     REACHED_WITHIN,
@@ -156,6 +156,8 @@ def trial_outcomes(
         worlds[key] = (config.task, config.robot)
         wanted.setdefault(key, []).extend((row.id, g, genome) for g, genome in robots)
     total = sum(len(v) for v in wanted.values())
+    computing = {trial_id for members in wanted.values() for trial_id, _, _ in members}
+    _warn_of_other_engines(store, [row for row in done if row.id in computing])
     finished = 0
     for key, members in wanted.items():
         task, robot = worlds[key]
@@ -184,6 +186,28 @@ def trial_outcomes(
         ]
         outcomes[row.id] = TrialOutcome(have[row.generations_done], curve)
     return outcomes
+
+
+def _warn_of_other_engines(store: Any, rows: Sequence[Any]) -> None:
+    """A warning, one line, where held-out runs are about to be computed for trials made
+    under another engine: the outcomes are this engine's (as each row records), not
+    their trials', and a row of a table should not mix the two. Held-out runs train no
+    user model, so BLAS does not count."""
+    current = current_engine()
+    differing: dict[str, int] = {}
+    for row in rows:
+        for change in engine_differences(store.engine_of(row.id), current, learning=False):
+            differing[change] = differing.get(change, 0) + 1
+    if differing:
+        import warnings
+
+        changes = "; ".join(f"{change} ({count} trials)" for change, count in differing.items())
+        warnings.warn(
+            f"held-out runs computed under another engine than their trials': {changes}. "
+            "Hold the engine that made them (prefevo engine; NPY_DISABLE_CPU_FEATURES for "
+            "numpy's SIMD level) to compute them on theirs",
+            stacklevel=3,
+        )
 
 
 class StoreSaver:
