@@ -35,6 +35,7 @@ PARTS = (
     "Part 4. A live run on this machine",
 )
 VALIDATED = "CMA-MAE, its final robot chosen from 60 validation starts"
+NSGA2 = "novelty with fitness as Mouret and Doncieux ran it: NSGA-II, no age"
 
 
 def committed_bytes() -> dict[Path, str]:
@@ -110,7 +111,8 @@ def test_demo_shows_the_committed_study_then_a_live_run(demo):
 
 def test_the_peers_part_is_the_peers_table_from_the_committed_stores(demo):
     """Which method to use: the table of docs/measurements/peers.md, row for row, its
-    picture, and the answer it gives: the validated final choice nearer than FS."""
+    picture, and the answer it gives: NSGA-II's novelty with fitness and the validated
+    final choice nearer than FS."""
     from test_peers_table import page_rows
 
     peers = sections((demo["folder"] / "report.md").read_text())[PARTS[1]]
@@ -123,7 +125,7 @@ def test_the_peers_part_is_the_peers_table_from_the_committed_stores(demo):
     ]
     assert [line.replace("\\", "") for line in shown] == expected
     (answer,) = [line for line in peers.splitlines() if line.startswith("- v2-half27")]
-    assert f"nearer the light: {VALIDATED} (2.27 m" in answer
+    assert f"nearer the light: {NSGA2} (2.37 m" in answer and f"; {VALIDATED} (2.27 m" in answer
     (v2,) = [line for line in peers.splitlines() if line.startswith("- v2, against")]
     assert "no row nearer the light" in v2
     assert "Robust at the light" in peers and " 0 of " in peers
