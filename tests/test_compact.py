@@ -24,9 +24,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results"
 RESULTS_BOUND = 44 * 2**20
 """The most the files under results/ may hold together (bytes). 40 MiB when the stores
-were first tightened (37 MB); 44 once the rays' short arms ran on to five seeds and
-NSGA-II's row to twenty (about 2.5 MB of compact stores more: each keeps its trials'
-final populations, which the final-choice what-ifs run again)."""
+were first tightened (37 MB); 44 for the rays' short arms at five seeds and NSGA-II's
+row at twenty (41.5 MB with seven of the eleven arms at five; the other four add about
+0.8 MB: each store keeps its trials' final populations, which the final-choice
+what-ifs run again)."""
 
 SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
 
