@@ -25,8 +25,8 @@ RESULTS = ROOT / "results"
 RESULTS_BOUND = 44 * 2**20
 """The most the files under results/ may hold together (bytes). 40 MiB when the stores
 were first tightened (37 MB); 44 for the rays' short arms at five seeds and NSGA-II's
-row at twenty (41.5 MB with seven of the eleven arms at five; the other four add about
-0.8 MB: each store keeps its trials' final populations, which the final-choice
+row at twenty (41.7 MB with eight of the eleven arms at five; the other three add about
+0.6 MB: each store keeps its trials' final populations, which the final-choice
 what-ifs run again)."""
 
 SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
