@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefevo.cli.argtypes import add_world_options, chosen_world, weights_file
+from prefevo.cli.argtypes import add_world_options, chosen_world, labelled_weights
 from prefevo.errors import ConfigError, UsageError
 from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
 from prefevo.task import Task
@@ -68,12 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         too_far = [s for s in args.lateral + args.forward if not abs(s) <= 5.0]
         if too_far:
             raise UsageError(f"shifts {too_far}: give shifts within +-5 m")
-        controllers = [
-            (str(path) if len(rows_of_file) == 1 else f"{path} {i}", genome)
-            for path in args.weights
-            for rows_of_file in [weights_file(path, robot.n_weights)]
-            for i, genome in enumerate(rows_of_file)
-        ]
+        controllers = labelled_weights(args.weights, robot.n_weights)
     except (UsageError, ConfigError) as error:
         print(f"barrier_shift.py: error: {error}", file=sys.stderr)
         return 2

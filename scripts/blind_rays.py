@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from prefevo.cli.argtypes import add_world_options, chosen_world, weights_file
+from prefevo.cli.argtypes import add_world_options, chosen_world, labelled_weights
 from prefevo.errors import ConfigError, UsageError
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.parameters import RobotParameters
@@ -62,12 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         if not robot.n_rangefinders:
             raise UsageError(f"world {world.name!r}'s robot has no rangefinders to blind")
         rows = []
-        controllers = [
-            (str(path) if len(rows_of_file) == 1 else f"{path} {i}", genome)
-            for path in args.weights
-            for rows_of_file in [weights_file(path, robot.n_weights)]
-            for i, genome in enumerate(rows_of_file)
-        ]
+        controllers = labelled_weights(args.weights, robot.n_weights)
         for label, genome in controllers:
             row: dict[str, object] = {"weights": label}
             for degrees in DEGREES:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -136,3 +137,16 @@ def weights_file(path: str | Path, n_weights: int) -> Any:
     if not np.issubdtype(weights.dtype, np.number) or not np.all(np.isfinite(weights)):
         raise UsageError(f"{str(path)!r}: the weights must be finite numbers")
     return np.atleast_2d(weights.astype(np.float64))
+
+
+def labelled_weights(paths: Sequence[str | Path], n_weights: int) -> list[tuple[str, Any]]:
+    """Every controller of the weights files (:func:`weights_file`), each labelled by its
+    file's path, and by its row too where a file holds several (``PATH 2``)."""
+    controllers = []
+    for path in paths:
+        rows = weights_file(path, n_weights)
+        controllers += [
+            (str(path) if len(rows) == 1 else f"{path} {i}", genome)
+            for i, genome in enumerate(rows)
+        ]
+    return controllers
