@@ -33,6 +33,15 @@ FRESH_STARTS_KEY = 5
 """The spawn key of a trial's fresh starts under its seed (prefevo.run.trial spawns
 keys 0 - 4 for its search, user, queries, model and committee)."""
 
+HIP_COLUMNS = 4
+"""A start's hip angles: the first four columns of a start row."""
+PLACEMENT_COLUMN = 4
+"""In a start row of five columns, the run's obstacle shift along x (Task.placement_x_m)."""
+PLACEMENT_STREAM = 1
+"""The last spawn key of the stream a start's placements are drawn from, beside the
+stream of its hip angles (so that a world that places its obstacles draws the same
+hip angles as the same world without)."""
+
 
 class _Frozen(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -116,6 +125,16 @@ class Task(_Frozen):
     model's score averages the starts as fitness does. The user is shown the first run
     either way, and the model learns from it."""
 
+    placement_x_m: Annotated[float, Field(ge=0, le=10, allow_inf_nan=False)] = 0.0
+    """Each run places the obstacles anew: every obstacle, and eq. 6's edge point with
+    them, moved along x by a shift uniform in +/- this many metres, drawn with the run's
+    start (the task's starts, a trial's fresh starts, the held-out starts), so that a
+    walk must find the barrier where it is, not where it was (0: the obstacles where the
+    task puts them, as the paper). A start is then a row of five: the four hip angles
+    and the shift (:data:`PLACEMENT_COLUMN`). Beyond the paper: a world in which a detour
+    timed from the start cannot serve every start (docs/measurements/what-it-takes.md,
+    "A barrier placed anew at each start")."""
+
     @field_validator("steps")
     @classmethod
     def _even_steps(cls, value: int) -> int:
@@ -146,6 +165,16 @@ class Task(_Frozen):
             raise ValueError("fresh_starts needs start_noise_deg > 0 (new starts must differ)")
         return self
 
+    @model_validator(mode="after")
+    def _noise_for_placements(self) -> Task:
+        if self.placement_x_m > 0 and self.start_noise_deg == 0:
+            raise ValueError(
+                "placement_x_m needs start_noise_deg > 0 (placements are drawn with the starts)"
+            )
+        if self.placement_x_m > 0 and not self.obstacles:
+            raise ValueError("placement_x_m needs an obstacle to place")
+        return self
+
     @model_serializer(mode="wrap")
     def _leave_out_the_paper_default(self, handler: SerializerFunctionWrapHandler) -> Any:
         # Every task stored before fitness_steps (and the evaluation noise) existed
@@ -163,6 +192,8 @@ class Task(_Frozen):
                     data.pop(key, None)
             if data.get("fresh_score") == "shown":
                 del data["fresh_score"]  # the stored form of fresh-start tasks before it
+            if data.get("placement_x_m") == 0.0:
+                del data["placement_x_m"]  # the stored form of every task before it
         return data
 
     @property
@@ -177,19 +208,57 @@ class Task(_Frozen):
         5, beside the five the trial's parts use) and the epoch, so that a resumed trial
         draws the same ones."""
         bound = math.radians(self.start_noise_deg)
-        sequence = np.random.SeedSequence(trial_seed, spawn_key=(FRESH_STARTS_KEY, epoch))
-        return np.random.default_rng(sequence).uniform(
-            -bound, bound, size=(self.evaluation_starts, 4)
+        key = (FRESH_STARTS_KEY, epoch)
+        sequence = np.random.SeedSequence(trial_seed, spawn_key=key)
+        hips = np.random.default_rng(sequence).uniform(
+            -bound, bound, size=(self.evaluation_starts, HIP_COLUMNS)
         )
+        placements = np.random.SeedSequence(trial_seed, spawn_key=(*key, PLACEMENT_STREAM))
+        return self.with_placements(hips, placements)
 
     def start_angles(self) -> np.ndarray:
         """The hips' start angles of each evaluation's runs, ``(evaluation_starts, 4)``
-        radians, uniform in +/- ``start_noise_deg`` (all zero for a noiseless task)."""
+        radians, uniform in +/- ``start_noise_deg`` (all zero for a noiseless task);
+        five columns in a task that places its obstacles (:meth:`with_placements`)."""
         if not self.noisy:
-            return np.zeros((1, 4))
+            return np.zeros((1, HIP_COLUMNS))
         bound = math.radians(self.start_noise_deg)
         rng = np.random.default_rng(np.random.SeedSequence(self.start_noise_seed))
-        return rng.uniform(-bound, bound, size=(self.evaluation_starts, 4))
+        hips = rng.uniform(-bound, bound, size=(self.evaluation_starts, HIP_COLUMNS))
+        placements = np.random.SeedSequence(self.start_noise_seed, spawn_key=(PLACEMENT_STREAM,))
+        return self.with_placements(hips, placements)
+
+    @property
+    def places_obstacles(self) -> bool:
+        """Whether each run places the obstacles anew (``placement_x_m``)."""
+        return self.placement_x_m > 0
+
+    def with_placements(self, hips: np.ndarray, sequence: np.random.SeedSequence) -> np.ndarray:
+        """``hips`` ``(k, 4)`` as start rows: unchanged where the task keeps its
+        obstacles in place, else ``(k, 5)`` with each run's shift along x, uniform in
+        +/- ``placement_x_m``, drawn from ``sequence`` (a stream of its own)."""
+        if not self.places_obstacles:
+            return hips
+        shifts = np.random.default_rng(sequence).uniform(
+            -self.placement_x_m, self.placement_x_m, size=hips.shape[0]
+        )
+        return np.column_stack([hips, shifts])
+
+    def placed(self, shift_x: float) -> Task:
+        """The world of one run: every obstacle, eq. 6's edge point with them, moved
+        along x by ``shift_x``; its obstacles then stay where they are
+        (``placement_x_m`` 0). The light, the start and the line a walk clears
+        (``cleared_y``) do not move."""
+        return self.model_copy(
+            update={
+                "obstacles": tuple(
+                    box.model_copy(update={"center": (box.center[0] + shift_x, box.center[1])})
+                    for box in self.obstacles
+                ),
+                "edge_point": (self.edge_point[0] + shift_x, self.edge_point[1]),
+                "placement_x_m": 0.0,
+            }
+        )
 
     @property
     def fitness_start(self) -> int:
@@ -212,6 +281,8 @@ class Task(_Frozen):
         for box in self.obstacles:
             xs.extend(box.x_range)
             ys.extend(box.y_range)
+        if self.places_obstacles:  # the obstacles anywhere they can be placed
+            xs.extend([min(xs) - self.placement_x_m, max(xs) + self.placement_x_m])
         return (
             (float(min(xs) - margin), float(max(xs) + margin)),
             (float(min(ys) - margin), float(max(ys) + margin)),
@@ -264,6 +335,8 @@ def task_to_toml(task: Task) -> str:
         lines.append(f"evaluation_starts = {task.evaluation_starts}")
         lines.append(f"start_noise_deg = {task.start_noise_deg!r}")
         lines.append(f"start_noise_seed = {task.start_noise_seed}")
+    if task.places_obstacles:
+        lines.append(f"placement_x_m = {task.placement_x_m!r}")
     if task.fresh_starts:
         lines.append("fresh_starts = true")
         lines.append(f"fresh_every = {task.fresh_every}")

@@ -41,6 +41,10 @@ class Episodes:
         n: simulations stepped together.
         threads: MuJoCo's threads for the batch; results do not depend on them.
 
+    One fixed world: in a task that places its obstacles at each start
+    (``Task.placement_x_m``) they stay where the task puts them, as in its rest start;
+    ``task.placed(shift)`` gives the world of another placement.
+
     After :meth:`reset` and after every :meth:`step`, :attr:`inputs` holds the
     controller's 10 inputs per simulation ``(n, 10)`` (touch x4, photo x5, compass),
     read as :func:`evaluate` reads them: readings after step t are s^(t) of eq. 1.

@@ -45,7 +45,7 @@ from prefevo.robot.readout import (
     Readout,
     rhythm_products,
 )
-from prefevo.task import Task
+from prefevo.task import PLACEMENT_COLUMN, Task
 
 if TYPE_CHECKING:
     from prefevo.robot.kernel import FusedKernel
@@ -152,7 +152,9 @@ def evaluate(
         threads: simulation threads; default, the cores available.
         pose_every: record body poses every this many control steps, for replay.
         hip_angles: ``(n, 4)`` start angles of the hips in radians, one row per genome
-            (a perturbed start: :mod:`prefevo.run.robustness`), one run each; None starts
+            (a perturbed start: :mod:`prefevo.run.robustness`), one run each, or
+            ``(n, 5)``: start rows whose fifth column moves the obstacles along x for
+            that run (a world that places them, :attr:`Task.placement_x_m`); None starts
             every robot from the rest pose, as the paper does, or, in a task with noise
             in evaluation (``task.noisy``), from each of the task's start angles
             (:meth:`Task.start_angles`), its behaviour the mean of those runs
@@ -179,9 +181,16 @@ def evaluate(
     starts = None
     if hip_angles is not None:
         starts = np.asarray(hip_angles, dtype=np.float64)
-        if starts.shape != (weights.shape[0], N_MOTORS) or not np.isfinite(starts).all():
+        columns = (N_MOTORS, N_MOTORS + 1)
+        if (
+            starts.ndim != 2
+            or starts.shape[0] != weights.shape[0]
+            or starts.shape[1] not in columns
+            or not np.isfinite(starts).all()
+        ):
             raise ValueError(
-                f"hip_angles must be finite, shape ({weights.shape[0]}, {N_MOTORS}), "
+                f"hip_angles must be finite, shape ({weights.shape[0]}, {N_MOTORS}) or "
+                f"({weights.shape[0]}, {N_MOTORS + 1}) with each run's obstacle shift, "
                 f"got shape {starts.shape}"
             )
     runs = 1
@@ -191,6 +200,50 @@ def evaluate(
         weights = np.repeat(weights, runs, axis=0)
         starts = np.tile(angles, (weights.shape[0] // runs, 1))
     kernel = _kernel()  # loaded (or compiled) once, before the threads start
+    if starts is not None and starts.shape[1] > PLACEMENT_COLUMN:
+        behaviors = _simulate_placed(weights, starts, task, robot, threads, pose_every, kernel)
+    else:
+        behaviors = _simulate_threads(weights, starts, task, robot, threads, pose_every, kernel)
+    return behaviors if runs == 1 else behaviors.mean_over(runs)
+
+
+def _simulate_placed(
+    weights: np.ndarray,
+    starts: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    threads: int,
+    pose_every: int | None,
+    kernel: FusedKernel | None,
+) -> Behaviors:
+    """Runs whose starts place the obstacles (a fifth column, Task.placement_x_m): the
+    runs of each placement together in the world it makes (Task.placed), their
+    behaviours back in the order of the rows. A run's result does not depend on the
+    others simulated with it, so grouping changes no bit."""
+    shifts, placement_of_row = np.unique(starts[:, PLACEMENT_COLUMN], return_inverse=True)
+    parts, order = [], []
+    for index, shift in enumerate(shifts):
+        rows = np.flatnonzero(placement_of_row == index)
+        hips = np.ascontiguousarray(starts[rows, :PLACEMENT_COLUMN])
+        placed = task.placed(float(shift))
+        parts.append(
+            _simulate_threads(weights[rows], hips, placed, robot, threads, pose_every, kernel)
+        )
+        order.append(rows)
+    behaviors = parts[0] if len(parts) == 1 else _concatenate(parts)
+    return behaviors.take(np.argsort(np.concatenate(order), kind="stable"))
+
+
+def _simulate_threads(
+    weights: np.ndarray,
+    starts: np.ndarray | None,
+    task: Task,
+    robot: RobotParameters,
+    threads: int,
+    pose_every: int | None,
+    kernel: FusedKernel | None,
+) -> Behaviors:
+    """The robots split into one group per thread, each group in its own batch."""
     target_photo = end_state_photo(task, robot)
 
     def simulate(group: tuple[np.ndarray, np.ndarray | None]) -> Behaviors:
@@ -205,11 +258,9 @@ def evaluate(
         (g, h) for g, h in zip(np.array_split(weights, count), split_starts, strict=True) if len(g)
     ]
     if len(groups) == 1:
-        behaviors = simulate(groups[0])
-    else:
-        with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-            behaviors = _concatenate(list(pool.map(simulate, groups)))
-    return behaviors if runs == 1 else behaviors.mean_over(runs)
+        return simulate(groups[0])
+    with ThreadPoolExecutor(max_workers=len(groups)) as pool:
+        return _concatenate(list(pool.map(simulate, groups)))
 
 
 def _recorded_controls(

@@ -78,6 +78,22 @@ def start_angles(count: int, degrees: float, seed: int = ROBUSTNESS_SEED) -> np.
     return np.random.default_rng(sequence).uniform(-bound, bound, size=(count, 4))
 
 
+HELD_OUT_PLACEMENTS = 2
+"""The spawn key, under a held-out seed, of the starts' obstacle placements in a world
+that places its obstacles (Task.placement_x_m); 0 and 1 are the hip angles' and the
+weight factors'."""
+
+
+def held_out_starts(
+    task: Task, count: int, degrees: float, seed: int = ROBUSTNESS_SEED
+) -> np.ndarray:
+    """The start rows of :func:`start_angles`, with each run's obstacle placement where
+    ``task`` places its obstacles (drawn from the same seed, a stream of its own: the
+    same placements at every ``degrees``); ``(count, 4)`` or ``(count, 5)``."""
+    placements = np.random.SeedSequence(seed, spawn_key=(HELD_OUT_PLACEMENTS,))
+    return task.with_placements(start_angles(count, degrees, seed), placements)
+
+
 def weight_factors(
     count: int, scale: float, n_weights: int, seed: int = ROBUSTNESS_SEED
 ) -> np.ndarray:
@@ -97,13 +113,13 @@ def held_out_d_ends(
     seed: int = ROBUSTNESS_SEED,
 ) -> np.ndarray:
     """``(n, starts)``: each genome's dEnd (eq. 7) from each of the ``starts`` perturbed
-    starts (:func:`start_angles`): the held-out starts, drawn from a seed no search
+    starts (:func:`held_out_starts`): the held-out starts, drawn from a seed no search
     uses, so that no selection ever looked at them (another ``seed``: another set of
     such starts, as prefevo.run.final_choice's validation starts)."""
     from prefevo.robot.evaluate import evaluate
 
     genomes = np.atleast_2d(np.asarray(genomes, dtype=np.float64))
-    angles = start_angles(starts, degrees, seed)
+    angles = held_out_starts(task, starts, degrees, seed)
     repeated = np.repeat(genomes, starts, axis=0)
     hips = np.tile(angles, (genomes.shape[0], 1))
     behaviors = evaluate(repeated, task, robot, threads=threads, hip_angles=hips)
@@ -208,29 +224,34 @@ def _measure_chunk(
     n, n_weights = genomes.shape
     rows: list[np.ndarray] = []  # every run of every controller, one batch
     hips: list[np.ndarray] = []
-    rest = np.zeros((1, 4))
     factors = {scale: weight_factors(draws, scale, n_weights) for scale in WEIGHT_SCALES}
-    angles = {degrees: start_angles(starts, degrees) for degrees in START_DEGREES}
+    angles = {degrees: held_out_starts(task, starts, degrees) for degrees in START_DEGREES}
+    columns = angles[START_DEGREES[0]].shape[1]  # a fifth: the obstacles' placement
+    rest = np.zeros((1, columns))  # the task's own start, its obstacles where it puts them
     for genome in genomes:
         rows.append(genome[None])
         hips.append(rest)
         for scale in WEIGHT_SCALES:
             rows.append(genome[None] * factors[scale])
-            hips.append(np.zeros((draws, 4)))
+            hips.append(np.zeros((draws, columns)))
         for degrees in START_DEGREES:
             rows.append(np.repeat(genome[None], starts, axis=0))
             hips.append(angles[degrees])
     per_controller = 1 + draws * len(WEIGHT_SCALES) + starts * len(START_DEGREES)
+    starts_of_runs = np.concatenate(hips)
     behaviors = evaluate(
         np.concatenate(rows),
         task,
         robot,
         threads=threads,
-        hip_angles=np.concatenate(hips),
+        hip_angles=starts_of_runs,
         pose_every=CLEARANCE_POSE_EVERY if task.obstacles else None,
     )
+    shifts = starts_of_runs[:, 4] if columns > 4 else None
     clearances = (
-        None if behaviors.poses is None else closest_approach(behaviors.poses, task.obstacles)
+        None
+        if behaviors.poses is None
+        else closest_approach(behaviors.poses, task.obstacles, shifts)
     )
     divergence = divergence_steps(genomes, task, robot, threads=threads)
     contacts = contact_rates(genomes, task, robot)
@@ -276,10 +297,16 @@ def _measure_chunk(
     return out
 
 
-def closest_approach(poses: np.ndarray, obstacles: Sequence[Any]) -> np.ndarray:
+def closest_approach(
+    poses: np.ndarray, obstacles: Sequence[Any], shifts: np.ndarray | None = None
+) -> np.ndarray:
     """``(n,)``: for each run of ``poses`` ``(n, frames, 5, 7)``, the least horizontal
-    distance from the torso's centre to any of the boxes ``obstacles`` (0 inside one)."""
-    xy = poses[:, :, 0, :2]
+    distance from the torso's centre to any of the boxes ``obstacles`` (0 inside one);
+    ``shifts`` ``(n,)``: each run's obstacles moved along x by this (a world that
+    places them, Task.placement_x_m)."""
+    xy = poses[:, :, 0, :2].copy()
+    if shifts is not None:  # the torso relative to its run's obstacles
+        xy[..., 0] -= np.asarray(shifts, dtype=np.float64)[:, None]
     nearest = np.full(xy.shape[:2], np.inf)
     for box in obstacles:
         outside = np.maximum(np.abs(xy - np.asarray(box.center)) - np.asarray(box.half_size[:2]), 0)

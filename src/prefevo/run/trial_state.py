@@ -69,7 +69,7 @@ class PopulationBehaviors:
         slot: int,
         key: int,
         genome: np.ndarray,
-        start_hips: tuple[float, float, float, float] | None = None,
+        start_hips: tuple[float, ...] | None = None,
     ) -> ShownPolicy:
         """The member in ``slot`` as the user sees it (``key``: its genome id;
         ``start_hips``: the start of the run it did, where not the task's own)."""
@@ -111,7 +111,7 @@ class SeenMember:
 
     seen: PopulationBehaviors
     """Its row of what the user sees (TrialUser.seen), one row."""
-    start: tuple[float, float, float, float] | None
+    start: tuple[float, ...] | None
     """Under fresh starts, the start of the run the user is shown; else None."""
 
 
@@ -146,10 +146,7 @@ class QueryPool:
 
     def policy(self, row: int) -> ShownPolicy:
         """The member in ``row`` as the user sees it."""
-        start = None
-        if self.starts is not None:
-            a, b, c, d = (float(v) for v in self.starts[row])
-            start = (a, b, c, d)
+        start = None if self.starts is None else tuple(float(v) for v in self.starts[row])
         return self.seen.policy(row, int(self.ids[row]), self.genomes[row], start)
 
 
@@ -199,16 +196,18 @@ class FreshStarts:
     asked: np.ndarray | None = None
     """The slots of the last ask, one per ``runs`` rows (None between generations)."""
     first_hips: np.ndarray | None = None
-    """Per slot, the hip angles of its latest evaluation's first run (what a person's
-    replay starts from)."""
+    """Per slot, the start of its latest evaluation's first run (what a person's
+    replay starts from): its hip angles, and its obstacles' shift in a world that
+    places them (Task.placement_x_m)."""
     current: np.ndarray | None = None
-    """The starts of the last ask's epoch, ``(runs, 4)``."""
+    """The starts of the last ask's epoch, ``(runs, 4)`` (``(runs, 5)`` in a world that
+    places its obstacles)."""
 
-    def shown_start(self, slot: int) -> tuple[float, float, float, float]:
-        """The start of the run the user is shown of the member in ``slot``."""
+    def shown_start(self, slot: int) -> tuple[float, ...]:
+        """The start of the run the user is shown of the member in ``slot``: four hip
+        angles, and the obstacles' shift where the world places them."""
         assert self.first_hips is not None
-        a, b, c, d = (float(v) for v in self.first_hips[slot])
-        return (a, b, c, d)
+        return tuple(float(v) for v in self.first_hips[slot])
 
     @classmethod
     def start(cls, seed: int, task: Any, population: int) -> FreshStarts:
@@ -230,7 +229,8 @@ class FreshStarts:
         return np.asarray(pending)
 
     def angles(self, task: Any, generation: int, members: int) -> np.ndarray:
-        """``(members * runs, 4)``: the epoch's starts, for each member in turn."""
+        """``(members * runs, 4)`` (or 5 columns): the epoch's starts, for each member in
+        turn."""
         self.current = task.fresh_start_angles(self.seed, generation // self.every)
         return np.tile(self.current, (members, 1))
 
@@ -246,9 +246,9 @@ class FreshStarts:
         first = runs.take(slice(0, None, self.runs))
         mean = runs.mean_over(self.runs)
         self.first_runs.update(slots, first)
-        if self.first_hips is None:
-            self.first_hips = np.zeros((len(self.counts), 4))
         assert self.current is not None
+        if self.first_hips is None:
+            self.first_hips = np.zeros((len(self.counts), self.current.shape[1]))
         self.first_hips[slots] = self.current[0]
         for name in PopulationBehaviors.__dataclass_fields__:
             getattr(self.sums, name)[slots] += getattr(mean, name) * self.runs

@@ -30,10 +30,11 @@ class ShownPolicy:
     position_end: tuple[float, float]
     genome: np.ndarray
     """The 40 weights, so that a replay can be simulated for a person."""
-    start_hips: tuple[float, float, float, float] | None = None
+    start_hips: tuple[float, ...] | None = None
     """The hips' start angles (radians) of the run shown: under fresh starts its latest
     evaluation's first (``Task.fresh_starts``), so that a person's replay is the walk
-    the surrogate would judge; None: the task's own start."""
+    the surrogate would judge; a fifth value, the obstacles' shift along x, in a world
+    that places them (``Task.placement_x_m``); None: the task's own start."""
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,18 @@ from prefevo.task import Task
 BODY_NAMES = ("torso", *LEG_NAMES)
 
 
+def served_world_problem(task: Task) -> str | None:
+    """Why a person cannot be shown this task's walks, or None. The page draws one
+    scene for every replay, so a world that places its obstacles anew at each start
+    (Task.placement_x_m) would show each walk beside a barrier it did not meet."""
+    if task.places_obstacles:
+        return (
+            f"the world places its obstacles anew at each start (placement_x_m = "
+            f"{task.placement_x_m}), which the page cannot draw yet: surrogate users only"
+        )
+    return None
+
+
 def pose_every(task: Task, at_most: int = 5) -> int:
     """Control steps between two frames: at most ``at_most``, dividing T/2 so that the
     T/2 instant (eq. 6) is a frame. T = 1000 gives 200 frames of 0.1 s."""
@@ -162,11 +174,11 @@ class ReplayCache:
         self,
         keys: list[int],
         genomes: list[np.ndarray],
-        starts: list[tuple[float, float, float, float] | None] | None = None,
+        starts: list[tuple[float, ...] | None] | None = None,
     ) -> list[dict[str, Any]]:
         """The replays of ``keys``, simulating (together) those not cached yet; a policy
         with a start of its own (``starts``, ShownPolicy.start_hips) runs from it."""
-        own: list[tuple[float, float, float, float] | None] = (
+        own: list[tuple[float, ...] | None] = (
             list(starts) if starts is not None else [None] * len(keys)
         )
         with self._lock:
@@ -185,7 +197,7 @@ class ReplayCache:
         return [item for item in found if item is not None]
 
     def _replays(
-        self, genomes: list[np.ndarray], starts: list[tuple[float, float, float, float] | None]
+        self, genomes: list[np.ndarray], starts: list[tuple[float, ...] | None]
     ) -> list[dict[str, Any]]:
         """Replays of ``genomes`` in order: those with a start of their own in one batch
         from it, the others in one from the task's (evaluate takes starts for all or none)."""

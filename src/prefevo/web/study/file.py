@@ -261,7 +261,13 @@ def condition_trial(
         raw["task"] = {**world_task, **study.trial["task"]}
     if source is None:
         source = f"study {study.name!r}: condition {condition.name!r}"
-    return trial_config(raw, source=source)
+    config = trial_config(raw, source=source)
+    from prefevo.web.replay import served_world_problem  # the page's limit (imports MuJoCo)
+
+    problem = served_world_problem(config.task)
+    if problem is not None:
+        raise ConfigError(f"{source}: {problem}")
+    return config
 
 
 def study_from_dict(raw: Any, source: str = "study") -> StudyConfig:
