@@ -12,6 +12,12 @@ Held-out outcomes a store lacks are computed and kept in it.
     python scripts/rays_table.py results/rays/*.db
     python scripts/rays_table.py results/rays/*.db --figure docs/measurements/rays-short-arms.png
 
+``--placed`` gives the table of the worlds that place the barrier anew at each start
+(Task.placement_x_m; ``experiments/placed/``), the robot without rays among them (the
+control), and leaves the others out, as the default leaves these out.
+
+    python scripts/rays_table.py --placed results/placed/*.db
+
 ``--figure`` also draws the table as the peers' table is drawn
 (:func:`prefevo.analysis.report.peers.draw`): a panel a robot, its two arms' trials as
 dots at their held-out mean dEnd (a robust trial filled), each arm's median a bar, the
@@ -40,6 +46,8 @@ HEADER = (
 def rays_of(robot: dict[str, Any]) -> str:
     """``2 at +-25``, ``4 at +-15, +-45``, ``6 over +-90``: the rays' angles in words."""
     angles = robot.get("rangefinder_angles_deg", [])
+    if not angles:
+        return "none"
     magnitudes = sorted({abs(a) for a in angles})
     if len(magnitudes) <= 2:
         return f"{len(angles)} at " + ", ".join(f"+-{m:g}" for m in magnitudes)
@@ -52,9 +60,13 @@ def arm_of(key: str, trial: dict[str, Any]) -> str:
     return f"relay, perfect information, handover at generation {trial.get('stop_at_generation')}"
 
 
-def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], list[str], dict[str, Any]]]:
+def table(
+    paths: list[Path], placed: bool = False
+) -> list[tuple[tuple[Any, ...], list[str], dict[str, Any]]]:
     """Each arm's sort key (controller class, rays, range, arm), its row's cells and its
-    summary (:func:`prefevo.analysis.report.arms.summary`'s entry)."""
+    summary (:func:`prefevo.analysis.report.arms.summary`'s entry): of the robots with
+    rays in a world that keeps its barrier in place, or (``placed``) of every robot in a
+    world that places it anew at each start."""
     lines = []
     for path in paths:
         saver = StoreSaver(path)
@@ -62,7 +74,8 @@ def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], list[str], dict[str,
             for name in store.experiments():
                 config = store.experiment_config(name)
                 robot, trial = config.get("robot", {}), config.get("trial", {})
-                if not robot.get("rangefinder_angles_deg"):
+                places = bool(config.get("task", {}).get("placement_x_m", 0.0))
+                if places != placed or not (placed or robot.get("rangefinder_angles_deg")):
                     continue
                 arms = rows_of(store, [name], saver)
                 against = f"{name}/fs"
@@ -74,7 +87,9 @@ def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], list[str], dict[str,
                     controller = "a rhythm the rays modulate" if rhythm else "the paper's network"
                     cells = [
                         rays_of(robot),
-                        f"{robot['rangefinder_range']:g} m",
+                        f"{robot['rangefinder_range']:g} m"
+                        if robot.get("rangefinder_angles_deg")
+                        else "",
                         controller,
                         arm_of(key, trial),
                         str(entry["n"]),
@@ -87,8 +102,8 @@ def table(paths: list[Path]) -> list[tuple[tuple[Any, ...], list[str], dict[str,
                     ]
                     order = (
                         rhythm,
-                        len(robot["rangefinder_angles_deg"]),
-                        robot["rangefinder_range"],
+                        len(robot.get("rangefinder_angles_deg", [])),
+                        robot.get("rangefinder_range", 0.0),
                         key != against,
                     )
                     lines.append((order, cells, entry))
@@ -99,6 +114,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("stores", type=Path, nargs="+", metavar="STORE", help="rays stores")
     parser.add_argument("--figure", type=Path, metavar="PNG", help="also draw the table here")
+    parser.add_argument(
+        "--placed", action="store_true", help="the worlds that place the barrier at each start"
+    )
     args = parser.parse_args()
     missing = [path for path in args.stores if not path.is_file()]
     for path in missing:
@@ -106,7 +124,7 @@ def main() -> int:
     if missing:
         return 2
     try:
-        rows = table(args.stores)
+        rows = table(args.stores, args.placed)
     except StoreError as error:
         sys.stderr.write(f"rays_table: error: {error}\n")
         return 2
