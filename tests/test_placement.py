@@ -163,16 +163,20 @@ def test_bad_placements_are_one_line_each(fields, problem):
         placing_task(**fields)
 
 
-def test_a_person_is_not_shown_a_placing_world(tmp_path, capsys):
-    from prefevo.cli.main import main
+def test_a_replay_carries_the_barrier_its_run_met():
+    from prefevo.web.replay import frame_ranges, scene, simulate
 
-    world = tmp_path / "placed.toml"
-    world.write_text(
-        'name = "placed"\ndescription = "v2 with its barrier placed anew"\nbase = "v2"\n'
-        "[task]\nevaluation_starts = 2\nstart_noise_deg = 2.0\nplacement_x_m = 1.0\n"
-    )
-    db = tmp_path / "session.db"
-    assert main(["serve", "--world-file", str(world), "--db", str(db)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "places its obstacles anew" in err[0]
-    assert not db.exists()
+    task = placing_task()
+    starts = held_out_starts(task, 2, 0.5)
+    replays = simulate(genomes(2), task, ROBOT, starts)
+    for shown, start in zip(replays, starts, strict=True):
+        placed = task.placed(float(start[4]))
+        assert shown["obstacles"] == scene(placed, ROBOT)["obstacles"]
+        assert shown["obstacles"][0]["center"] == [float(start[4]), 1.0]
+        assert shown["edge_point"] == [1.0 + float(start[4]), 1.0]
+        poses = np.asarray(shown["poses"]).reshape(shown["frames"], 5, 7)
+        assert np.allclose(shown["ranges"], frame_ranges(poses, placed, ROBOT), atol=2e-3)
+    (own,) = simulate(genomes(1), task, ROBOT)  # the task's own starts: the first one's
+    assert own["obstacles"][0]["center"][0] == task.start_angles()[0, 4]
+    (kept,) = simulate(genomes(1), task.model_copy(update={"placement_x_m": 0.0}), ROBOT)
+    assert "obstacles" not in kept  # the scene's are the walk's

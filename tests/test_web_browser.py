@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urljoin, urlparse
 
+import numpy as np
 import pytest
 
 #: Debian's chromium; PREFEVO_CHROMIUM names another executable.
@@ -68,11 +69,13 @@ def open_page(playwright: Any, errors: list[str]) -> tuple[Any, Any]:
     return browser, page
 
 
-def start_server(tmp_path: Path, port: int = 0) -> tuple[subprocess.Popen, str, Path]:
+def start_server(
+    tmp_path: Path, port: int = 0, task_toml: str = "steps = 200\n"
+) -> tuple[subprocess.Popen, str, Path]:
     """``prefevo serve`` on the session file in ``tmp_path`` (run again to resume it);
     port 0 picks a free one."""
     task = tmp_path / "task.toml"
-    task.write_text("steps = 200\n")
+    task.write_text(task_toml)
     db = tmp_path / "session.db"
     command = [
         sys.executable,
@@ -213,6 +216,36 @@ def test_a_person_answers_in_a_real_browser(browser_ready, tmp_path):
         conn.close()
     assert [(q, c) for q, c, _, _ in rows] == [(0, "left"), (1, "right"), (2, "cant_tell")]
     assert all(left != right for _, _, left, right in rows)
+
+
+def test_each_walk_is_drawn_beside_the_barrier_it_met(browser_ready, tmp_path):
+    """A world that places its barrier anew at each start (Task.placement_x_m): each 3D
+    view moves the barrier to where its walk's run met it."""
+    from playwright.sync_api import sync_playwright
+
+    placing = (
+        "steps = 200\nevaluation_starts = 2\nstart_noise_deg = 2.0\nfresh_starts = true\n"
+        "placement_x_m = 1.5\n"
+    )
+    server, url, _ = start_server(tmp_path, task_toml=placing)
+    errors: list[str] = []
+    try:
+        with sync_playwright() as p:
+            browser, page = open_page(p, errors)
+            page.goto(url)
+            wait_question(page, 0)
+            robots_drawn(page)
+            pair = page.request.get(urljoin(page.url, "/api/pair")).json()["pair"]
+            drawn = {side: page.evaluate(f"() => window.prefevo.wallCentres('{side}')")
+                     for side in ("left", "right")}  # fmt: skip
+            browser.close()
+    finally:
+        stop_server(server)
+    assert errors == []
+    for side in ("left", "right"):
+        met = [box["center"] for box in pair[side]["replay"]["obstacles"]]
+        assert np.allclose(drawn[side], met), side
+        assert met[0][0] != 0.0, side  # moved from where the scene has it, (0, 3)
 
 
 #: True in the page when none of the three answer buttons can be pressed.

@@ -239,7 +239,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     from prefevo.web.app import create_app, session_tokens
     from prefevo.web.db import SessionDBError
-    from prefevo.web.replay import served_world_problem
     from prefevo.web.session import Session
 
     # the model trains in short bursts that never "converge": not news for the console
@@ -247,9 +246,6 @@ def cmd_serve(args: argparse.Namespace) -> int:
     warnings.filterwarnings("ignore", category=ConvergenceWarning)
     db = Path(args.db)
     config = session_config(db, _requested(args), args.session, _flags(args))
-    problem = served_world_problem(config.task)
-    if problem is not None:
-        raise UsageError(f"cannot serve this trial: {problem}")
     sock = bind(args.host, args.port)
     port = int(sock.getsockname()[1])
     try:

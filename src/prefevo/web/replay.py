@@ -18,22 +18,10 @@ from prefevo.robot import sensors
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.model import DEFAULT_ROBOT, LEG_CORNERS, LEG_NAMES, RobotParameters, leg_axis
 from prefevo.run.offload import IN_PROCESS, Work
-from prefevo.task import Task
+from prefevo.task import PLACEMENT_COLUMN, Task
 
 #: Bodies of a pose row, in ``Behaviors.poses`` order.
 BODY_NAMES = ("torso", *LEG_NAMES)
-
-
-def served_world_problem(task: Task) -> str | None:
-    """Why a person cannot be shown this task's walks, or None. The page draws one
-    scene for every replay, so a world that places its obstacles anew at each start
-    (Task.placement_x_m) would show each walk beside a barrier it did not meet."""
-    if task.places_obstacles:
-        return (
-            f"the world places its obstacles anew at each start (placement_x_m = "
-            f"{task.placement_x_m}), which the page cannot draw yet: surrogate users only"
-        )
-    return None
 
 
 def pose_every(task: Task, at_most: int = 5) -> int:
@@ -45,12 +33,9 @@ def pose_every(task: Task, at_most: int = 5) -> int:
 def scene(task: Task, robot: RobotParameters = DEFAULT_ROBOT) -> dict[str, Any]:
     """The static world and the robot's shape, for the 3D view and the map."""
     return {
-        "obstacles": [
-            {"center": list(box.center), "half_size": list(box.half_size)} for box in task.obstacles
-        ],
+        **_placed_scene(task),
         "target": list(task.target),
         "start": list(task.start),
-        "edge_point": list(task.edge_point),
         "cleared_y": task.cleared_y,
         "steps": task.steps,
         "half_step": task.half_step,
@@ -134,13 +119,38 @@ def simulate(
 ) -> list[dict[str, Any]]:
     """Replays of ``(n, 40)`` genomes (one simulation batch, one thread); ``starts``:
     ``(n, 4)`` hip start angles, one run each from them (a policy shown under fresh
-    starts: the run it was judged by), else the task's own start."""
+    starts: the run it was judged by), else the task's own start. In a world that
+    places its obstacles at each start (``(n, 5)`` starts, or the task's own first
+    start's placement), each replay carries the obstacles and the edge point of the
+    world its run met, which the page draws in place of the scene's."""
     every = pose_every(task)
     behaviors = evaluate(
         np.atleast_2d(genomes), task, robot, threads=1, pose_every=every, hip_angles=starts
     )
     assert behaviors.poses is not None
-    return [replay(p, every, task, robot) for p in behaviors.poses]
+    if not task.places_obstacles and (starts is None or starts.shape[1] <= PLACEMENT_COLUMN):
+        return [replay(p, every, task, robot) for p in behaviors.poses]
+    # the poses of a noisy task's mean are its first start's (Behaviors.mean_over)
+    shifts = (
+        task.start_angles()[[0] * len(behaviors.poses), PLACEMENT_COLUMN]
+        if starts is None
+        else starts[:, PLACEMENT_COLUMN]
+    )
+    out = []
+    for poses, shift in zip(behaviors.poses, shifts, strict=True):
+        world = task.placed(float(shift))
+        out.append({**replay(poses, every, world, robot), **_placed_scene(world)})
+    return out
+
+
+def _placed_scene(task: Task) -> dict[str, Any]:
+    """The parts of :func:`scene` that a placement moves."""
+    return {
+        "obstacles": [
+            {"center": list(box.center), "half_size": list(box.half_size)} for box in task.obstacles
+        ],
+        "edge_point": list(task.edge_point),
+    }
 
 
 class ReplayCache:

@@ -422,6 +422,7 @@ window.prefevo = {
   },
   renderedFrames: (side) => (views[side] ? views[side].renderedFrames : 0),
   robotPixels: (side) => (views[side] ? views[side].robotPixels() : 0),
+  wallCentres: (side) => (views[side] ? views[side].wallCentres() : []),
 };
 
 main().catch((error) => {

@@ -4,7 +4,9 @@
 export function mapBounds(scene, replays) {
   const xs = [scene.start[0], scene.target[0], scene.edge_point[0]];
   const ys = [scene.start[1], scene.target[1], scene.edge_point[1]];
-  for (const box of scene.obstacles) {
+  const boxes = [...scene.obstacles];
+  for (const replay of replays) if (replay && replay.obstacles) boxes.push(...replay.obstacles);
+  for (const box of boxes) {
     xs.push(box.center[0] - box.half_size[0], box.center[0] + box.half_size[0]);
     ys.push(box.center[1] - box.half_size[1], box.center[1] + box.half_size[1]);
   }
@@ -45,7 +47,8 @@ export function drawMap(canvas, scene, replay, t, bounds) {
     ctx.beginPath(); ctx.moveTo(0, py(y)); ctx.lineTo(w, py(y)); ctx.stroke();
   }
   ctx.fillStyle = "#8c8c99";
-  for (const box of scene.obstacles) {
+  // a world that places its obstacles at each start: the barrier this walk met
+  for (const box of (replay && replay.obstacles) || scene.obstacles) {
     const [cx, cy] = box.center;
     const [hx, hy] = box.half_size;
     ctx.fillRect(px(cx - hx), py(cy + hy), 2 * hx * scale, 2 * hy * scale);

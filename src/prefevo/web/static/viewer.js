@@ -40,11 +40,14 @@ export class RobotView {
     grid.position.z = 0.002;
     this.scene.add(grid);
     const wall = new THREE.MeshLambertMaterial({ color: 0x8c8c99 });
+    this.sceneObstacles = scene.obstacles;
+    this.walls = [];
     for (const box of scene.obstacles) {
       const [hx, hy, hz] = box.half_size;
       const mesh = new THREE.Mesh(new THREE.BoxGeometry(2 * hx, 2 * hy, 2 * hz), wall);
       mesh.position.set(box.center[0], box.center[1], hz);
       this.scene.add(mesh);
+      this.walls.push(mesh);
     }
     const light = new THREE.Mesh(
       new THREE.SphereGeometry(0.15, 24, 16),
@@ -148,6 +151,9 @@ export class RobotView {
 
   setReplay(replay) {
     this.replay = replay;
+    // a world that places its obstacles at each start: the barrier this walk met
+    const boxes = replay.obstacles || this.sceneObstacles;
+    boxes.forEach((box, k) => this.walls[k].position.set(box.center[0], box.center[1], box.half_size[2]));
     const half = replay.poses[replay.half_frame];
     this.halfMarker.position.x = half[0];
     this.halfMarker.position.y = half[1];
@@ -193,6 +199,11 @@ export class RobotView {
   render() {
     this.renderer.render(this.scene, this.camera);
     this.renderedFrames += 1;
+  }
+
+  /** Where each obstacle is drawn now, [x, y] (for tests: the walk's own barrier?). */
+  wallCentres() {
+    return this.walls.map((mesh) => [mesh.position.x, mesh.position.y]);
   }
 
   /** Pixels of the torso's blue in the last frame drawn (for tests: did a robot render?). */

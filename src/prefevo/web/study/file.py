@@ -261,13 +261,7 @@ def condition_trial(
         raw["task"] = {**world_task, **study.trial["task"]}
     if source is None:
         source = f"study {study.name!r}: condition {condition.name!r}"
-    config = trial_config(raw, source=source)
-    from prefevo.web.replay import served_world_problem  # the page's limit (imports MuJoCo)
-
-    problem = served_world_problem(config.task)
-    if problem is not None:
-        raise ConfigError(f"{source}: {problem}")
-    return config
+    return trial_config(raw, source=source)
 
 
 def study_from_dict(raw: Any, source: str = "study") -> StudyConfig:
