@@ -951,7 +951,7 @@ def test_the_what_it_takes_table_is_what_the_stores_give(tmp_path):
     median, CPU a trial) from the committed stores and probe records."""
     import re
 
-    rows = _what_it_takes_rows(9, "`")
+    rows = _table_rows("what-it-takes.md", 9, "`")
     folders = [RESULTS / "search-k4", RESULTS / "search-relay"]
     grouped = [str(p.relative_to(RESULTS)) for f in folders for p in sorted(f.glob("*.db"))]
     stores = ["search.db", "search-k1.db", "search-criterion.db", "search-estimate.db", *grouped]
@@ -1119,14 +1119,14 @@ def test_barrier_shift_moves_the_barrier_and_nothing_else(tmp_path):
 
 
 def test_the_barrier_moved_table_is_what_its_records_give():
-    """what-it-takes.md, "Does a walk round the barrier find the barrier, or a place?":
+    """sensing.md, "Does a walk round the barrier find the barrier, or a place?":
     each row's counts from its barrier_shift.py record, the rows citing a record in its
     order, and each record's walk in place as blind_rays.py's record has it."""
     import json
     import re
 
     root = Path(__file__).resolve().parents[1]
-    rows = _what_it_takes_rows(16, "-barrier-moved.json`")
+    rows = _table_rows("sensing.md", 16, "-barrier-moved.json`")
     assert len(rows) == 4
     seen: dict[str, int] = {}
     for cells in rows:
@@ -1149,15 +1149,17 @@ def test_the_barrier_moved_table_is_what_its_records_give():
         assert in_place["at_the_light"] == blinded[Path(record["weights"]).name]
 
 
-def _what_it_takes_rows(cells_per_row: int, marker: str) -> list[list[str]]:
-    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
+def _table_rows(page_name: str, cells_per_row: int, marker: str) -> list[list[str]]:
+    """The rows of the tables on ``docs/measurements/PAGE_NAME`` with ``cells_per_row``
+    cells whose last cell holds ``marker``."""
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements" / page_name).read_text()
     table = [[cell.strip() for cell in line.strip("|").split("|")]
              for line in page.splitlines() if line.startswith("| ")]  # fmt: skip
     return [cells for cells in table if len(cells) == cells_per_row and marker in cells[-1]]
 
 
 def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
-    """what-it-takes.md, "A robot that senses the barrier": the short arms' table is the
+    """sensing.md, "The short arms": the short arms' table is the
     one scripts/rays_table.py prints from the compact stores in results/rays/ (seeds,
     held-out median and range, robust count, p against the same robot's FS arm, exact
     start, CPU), every row of it, in its order."""
@@ -1172,7 +1174,7 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "arms.png").read_bytes().startswith(b"\x89PNG")
     printed = done.stdout.splitlines()[2:]
-    page = (Path(__file__).resolve().parents[1] / "docs/measurements/what-it-takes.md").read_text()
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/sensing.md").read_text()
     on_the_page = [line for line in page.splitlines() if "`search-v2-half27-rays" in line]
     assert len(printed) == 2 * len(copies)
     assert on_the_page == printed
@@ -1186,7 +1188,7 @@ def test_the_rays_table_names_a_missing_store(tmp_path):
 
 
 def test_the_rays_upper_bounds_are_what_their_records_give():
-    """what-it-takes.md, the upper bound with rays: each row's checks and end from its
+    """sensing.md, the upper bounds with rays: each row's checks and end from its
     find_reference.py record, and the blinded outcome from blind_rays.py's record."""
     import json
     import re
@@ -1194,10 +1196,11 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
     root = Path(__file__).resolve().parents[1]
     blinded = {
         Path(row["weights"]).name: row
-        for row in json.loads((root / "docs/robustness/v2-half27-rays-blinded.json").read_text())
+        for record in sorted((root / "docs/robustness").glob("v2-half27-*blinded.json"))
+        for row in json.loads(record.read_text())
     }
-    rows = _what_it_takes_rows(8, "`docs/robustness/v2-half27-")
-    assert len(rows) >= 4
+    rows = _table_rows("sensing.md", 8, "`docs/robustness/v2-half27-")
+    assert len(rows) >= 8
     for cells in rows:
         record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
         record = json.loads((root / record_path).read_text())
@@ -1207,6 +1210,12 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
         assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
         final = record["final"]
         assert end == f"{final['at_light']} ({final['mean_d_end']:.2f} m)", record_path
+        if blind == "no rays":  # nothing to blind: the robot has none
+            from prefevo.world import load_world
+
+            world = load_world(root / record["args"]["world_file"])
+            assert not world.robot.rangefinder_angles_deg, record_path
+            continue
         row = blinded[Path(record["args"]["out"]).name]
         expected = (
             f"{row['seeing_0.5deg']['at_the_light']} / {row['blinded_0.5deg']['at_the_light']}; "

@@ -132,7 +132,7 @@ class Task(_Frozen):
     walk must find the barrier where it is, not where it was (0: the obstacles where the
     task puts them, as the paper). A start is then a row of five: the four hip angles
     and the shift (:data:`PLACEMENT_COLUMN`). Beyond the paper: a world in which a detour
-    timed from the start cannot serve every start (docs/measurements/what-it-takes.md,
+    timed from the start cannot serve every start (docs/measurements/sensing.md,
     "A barrier placed anew at each start")."""
 
     @field_validator("steps")
