@@ -189,16 +189,10 @@ def test_a_compact_store_keeps_the_held_out_outcomes(stored, tmp_path, capsys):
         assert len(kept[ids[0]].curve) == 2
 
 
-#: committed stores whose held-out outcomes of some trials were computed under another
-#: engine than the trials': results/replication-learned.db's replicates 0 - 9 ran on
-#: the AVX2 machine and were judged on the AVX-512 one (docs/replication.md says so)
-JUDGED_ELSEWHERE = {"replication-learned.db": 50}
-
-
 def test_the_committed_held_out_outcomes_are_their_trials_engines():
     """Every held-out outcome in results/ was computed under the engine its trial ran
-    under (MuJoCo, numpy, its SIMD level, numba, Python), but for the rows named above:
-    a table's row must not mix engines unsaid."""
+    under (MuJoCo, numpy, its SIMD level, numba, Python): a table's row must not mix
+    engines."""
     import sqlite3
 
     from prefevo.engine import engine_differences
@@ -222,4 +216,4 @@ def test_the_committed_held_out_outcomes_are_their_trials_engines():
             db.close()
         if count:
             elsewhere[path.name] = count
-    assert elsewhere == JUDGED_ELSEWHERE
+    assert elsewhere == {}
