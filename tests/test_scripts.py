@@ -1175,9 +1175,37 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
     assert (tmp_path / "arms.png").read_bytes().startswith(b"\x89PNG")
     printed = done.stdout.splitlines()[2:]
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/sensing.md").read_text()
-    on_the_page = [line for line in page.splitlines() if "`search-v2-half27-rays" in line]
+    on_the_page = [
+        line
+        for line in page.splitlines()
+        if "`search-v2-half27-rays" in line and "-placed" not in line  # the placed: below
+    ]
     assert len(printed) == 2 * len(copies)
     assert on_the_page == printed
+
+
+def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
+    """sensing.md, "A barrier placed anew at each start": the arms' table is the one
+    ``rays_table.py --placed`` prints from results/placed/ (the robot without rays
+    among them), and the default table leaves those stores out."""
+    import shutil
+
+    copies = []
+    for store in sorted((RESULTS / "placed").glob("*.db")):
+        copies.append(tmp_path / store.name)
+        shutil.copy(store, copies[-1])
+    assert len(copies) >= 2
+    done = run("rays_table.py", "--placed", *copies)
+    assert done.returncode == 0, done.stderr
+    printed = done.stdout.splitlines()[2:]
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/sensing.md").read_text()
+    on_the_page = [
+        line for line in page.splitlines() if "-placed15/" in line and "| `search-" in line
+    ]
+    assert len(printed) == 2 * len(copies)
+    assert on_the_page == printed
+    assert any(line.startswith("| none |") for line in printed)
+    assert run("rays_table.py", *copies).stdout.splitlines()[2:] == []
 
 
 def test_the_rays_table_names_a_missing_store(tmp_path):
