@@ -94,7 +94,7 @@ def main() -> None:
         message = "this script needs the 'cma' package: pip install 'prefevo[search]'"
         raise SystemExit(message) from None
     try:
-        world = chosen_world(args)
+        world = chosen_world(args, fixed_obstacles=True)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None

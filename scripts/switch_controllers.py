@@ -73,7 +73,7 @@ def main() -> None:
     args = parser.parse_args()
     problems = []
     try:
-        world = chosen_world(args)
+        world = chosen_world(args, fixed_obstacles=True)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -1,7 +1,10 @@
 """A world that places its obstacles anew at each start (Task.placement_x_m): a start is
 a row of four hip angles and the run's obstacle shift; each run meets its own barrier,
 in evaluation, in a trial's fresh starts and in the held-out starts; the same bits as
-the placed world run alone; refused where a person would be shown the walks."""
+the placed world run alone; the page draws each replay beside its own barrier; refused
+by the measures that step one fixed world."""
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,3 +183,19 @@ def test_a_replay_carries_the_barrier_its_run_met():
     assert own["obstacles"][0]["center"][0] == task.start_angles()[0, 4]
     (kept,) = simulate(genomes(1), task.model_copy(update={"placement_x_m": 0.0}), ROBOT)
     assert "obstacles" not in kept  # the scene's are the walk's
+
+
+def test_a_measure_of_one_fixed_world_refuses_a_placing_world():
+    import argparse
+
+    from prefevo.cli.argtypes import chosen_world
+
+    world_file = Path(__file__).resolve().parents[1] / "experiments/worlds/v2-half27-placed15.toml"
+    args = argparse.Namespace(world=None, world_file=str(world_file))
+    assert chosen_world(args).task.places_obstacles
+    with pytest.raises(ConfigError) as refused:
+        chosen_world(args, fixed_obstacles=True)
+    assert refused.value.problems == [
+        "world 'v2-half27-placed15' places its obstacles anew at each start "
+        "(placement_x_m), and this measure steps one fixed world"
+    ]

@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from prefevo.errors import ConfigError
 from prefevo.vocabulary import DEFAULT_WORLD, WORLD_NAMES
 
 
@@ -80,9 +81,11 @@ def add_world_options(
     )
 
 
-def chosen_world(args: argparse.Namespace) -> Any:
+def chosen_world(args: argparse.Namespace, *, fixed_obstacles: bool = False) -> Any:
     """The :class:`prefevo.world.World` of :func:`add_world_options`' arguments (a bad
-    world file raises ConfigError, one line per problem)."""
+    world file raises ConfigError, one line per problem). ``fixed_obstacles``: for a
+    measure that steps one fixed world (prefevo.robot.episodes), which a world that
+    places its obstacles anew at each start (Task.placement_x_m) is not: refused."""
     from prefevo.config import trial_config
     from prefevo.world import load_world, world_named
 
@@ -90,8 +93,16 @@ def chosen_world(args: argparse.Namespace) -> Any:
         world = load_world(args.world_file)
         # its search setting's values, checked as a trial's (one line per problem)
         trial_config({**world.trial, "world": world.base}, source=f"{args.world_file}: trial")
-        return world
-    return world_named(args.world or DEFAULT_WORLD)
+    else:
+        world = world_named(args.world or DEFAULT_WORLD)
+    if fixed_obstacles and world.task.places_obstacles:
+        raise ConfigError(
+            [
+                f"world {world.name!r} places its obstacles anew at each start "
+                "(placement_x_m), and this measure steps one fixed world"
+            ]
+        )
+    return world
 
 
 def world_fields(args: argparse.Namespace, *, carry: bool = False) -> dict[str, Any]:
