@@ -130,12 +130,15 @@ def simulate(
     assert behaviors.poses is not None
     if not task.places_obstacles and (starts is None or starts.shape[1] <= PLACEMENT_COLUMN):
         return [replay(p, every, task, robot) for p in behaviors.poses]
-    # the poses of a noisy task's mean are its first start's (Behaviors.mean_over)
-    shifts = (
-        task.start_angles()[[0] * len(behaviors.poses), PLACEMENT_COLUMN]
-        if starts is None
-        else starts[:, PLACEMENT_COLUMN]
-    )
+    # the poses of a noisy task's mean are its first start's (Behaviors.mean_over);
+    # hip angles alone keep the obstacles where the task puts them
+    count = len(behaviors.poses)
+    if starts is None:
+        shifts = np.full(count, task.start_angles()[0, PLACEMENT_COLUMN])
+    elif starts.shape[1] > PLACEMENT_COLUMN:
+        shifts = starts[:, PLACEMENT_COLUMN]
+    else:
+        shifts = np.zeros(count)
     out = []
     for poses, shift in zip(behaviors.poses, shifts, strict=True):
         world = task.placed(float(shift))
