@@ -193,6 +193,35 @@ def test_world_keyword_sets_the_episode():
         BarrierQuadrupedEnv(world="v0")
 
 
+def test_each_episode_meets_its_own_barrier_in_a_placing_world():
+    world = world_from_dict(
+        {
+            "name": "placing",
+            "task": {
+                "steps": 40,
+                "evaluation_starts": 2,
+                "start_noise_deg": 2.0,
+                "placement_x_m": 1.5,
+            },
+        }
+    )
+    env = BarrierQuadrupedEnv(world=world, reset_noise_deg=0.5)
+    policy = controller(reference_genome())
+    a = run_episode(env, policy, seed=5)
+    shift = a[3]["obstacle_shift"]
+    assert 0 < abs(shift) <= 1.5 and env.episodes.task.obstacles[0].center[0] == shift
+    b = run_episode(env, policy, seed=5)
+    assert b[3]["obstacle_shift"] == shift and np.array_equal(a[2], b[2])
+    assert run_episode(env, policy, seed=6)[3]["obstacle_shift"] != shift
+    env.reset(seed=5)  # the episode's start: its hip angles as reset set them, its shift
+    start = np.append(env.episodes.qpos[0, 7:], shift)[None, :]
+    behavior = evaluate(reference_genome(), world.task, world.robot, hip_angles=start)
+    assert a[3]["d_end"] == behavior.d_end[0] and a[3]["fitness"] == behavior.fitness[0]
+    assert a[3]["d_edge"] == behavior.d_edge[0]  # to the placed edge
+    with pytest.raises(ValueError, match="places its obstacles anew at each start"):
+        BarrierQuadrupedVectorEnv(num_envs=2, world=world)
+
+
 def test_bad_calls_are_clear_errors():
     env = BarrierQuadrupedEnv(world=world_from_dict({"name": "w", "task": {"steps": 2}}))
     with pytest.raises(RuntimeError, match="reset"):

@@ -26,6 +26,10 @@ is what makes the task a benchmark for preference learning.
 The start is the paper's fixed pose, so an episode is deterministic; ``reset_noise_deg``
 turns each hip by a uniform angle in [-noise, +noise] degrees at reset, drawn from the
 environment's ``np_random`` (seeded by ``reset(seed=...)``, Gymnasium's convention).
+In a world that places its obstacles anew at each start (``Task.placement_x_m``) each
+reset draws the episode's shift from ``np_random`` too, after the hips, and ``info``
+carries it (``obstacle_shift``); the vector env, one model for all its environments,
+refuses such a world.
 """
 
 from __future__ import annotations
@@ -189,6 +193,8 @@ class BarrierQuadrupedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         control_step = self.world.robot.timestep * self.world.robot.substeps
         self.metadata = {**self.metadata, "render_fps": round(1.0 / control_step)}
         self._frames = Frames(self.episodes.model, width, height) if render_mode else None
+        self._size = (width, height)
+        self._shift = 0.0
         self._started = False
 
     def reset(
@@ -196,9 +202,22 @@ class BarrierQuadrupedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         hips = hip_noise(self.np_random, self.reset_noise_deg)
+        task = self.world.task
+        if task.places_obstacles:  # each episode its own barrier (Task.placement_x_m)
+            self._shift = float(self.np_random.uniform(-task.placement_x_m, task.placement_x_m))
+            self.episodes = Episodes(task.placed(self._shift), self.world.robot, n=1)
+            if self._frames is not None:
+                self._frames.close()
+                self._frames = Frames(self.episodes.model, *self._size)
         observation = self.episodes.reset(None if hips is None else hips[None, :])
         self._started = True
-        return observation[0].copy(), _first(step_infos(self.episodes))
+        return observation[0].copy(), self._info()
+
+    def _info(self) -> dict[str, Any]:
+        info = _first(step_infos(self.episodes))
+        if self.world.task.places_obstacles:
+            info["obstacle_shift"] = self._shift
+        return info
 
     def step(
         self, action: np.ndarray
@@ -211,7 +230,7 @@ class BarrierQuadrupedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             )
         deviation = self.episodes.step(validate_actions(action, 1))
         reward = float(reward_of(deviation, self.world.task.fitness_count)[0])
-        info = _first(step_infos(self.episodes))
+        info = self._info()
         observation = self.episodes.inputs[0].copy()
         return observation, reward, False, self.episodes.done, info
 

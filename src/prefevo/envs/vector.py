@@ -78,6 +78,12 @@ class BarrierQuadrupedVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.num_envs = num_envs
         self.world = resolve_world(world)
+        if self.world.task.places_obstacles:
+            raise ValueError(
+                f"world {self.world.name!r} places its obstacles anew at each start, and the "
+                "vector env steps all its environments in one model: use "
+                "prefevo/BarrierQuadruped-v0, one environment a placement"
+            )
         self.reset_noise_deg = validate_noise(reset_noise_deg)
         self.render_mode = render_mode
         self.single_observation_space = observation_space(self.world.robot)
