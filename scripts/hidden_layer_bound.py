@@ -7,7 +7,9 @@ hidden layer of ``--hidden`` tanh units between the sensors and the motors, and 
 ``--recurrent`` of one whose hidden units also read their own values of the step
 before (memory: a network that can do two things in turn). No biases, as the paper's.
 The robots are stepped one control step at a time (prefevo.robot.episodes), so the
-engine's compiled step is not touched.
+engine's compiled step is not touched; in a world that places its obstacles at each
+start (Task.placement_x_m) each placement's runs in the world it makes, the starts'
+placements drawn as the trials' and the held-out starts' are.
 
 CMA-ES (the ``cma`` package, popsize ``--popsize``) scores each candidate by dEdge +
 dEnd (eq. 6 and 7), each the mean over ``--starts`` runs from fresh starts with the
@@ -33,8 +35,8 @@ from prefevo.errors import ConfigError
 from prefevo.robot.controller import N_MOTORS
 from prefevo.robot.episodes import Episodes
 from prefevo.robot.parameters import RobotParameters
-from prefevo.run.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, start_angles
-from prefevo.task import Task
+from prefevo.run.robustness import REACHED_WITHIN, ROBUST_DEGREES, ROBUST_STARTS, held_out_starts
+from prefevo.task import PLACEMENT_COLUMN, Task
 
 
 class HiddenLayerNetwork:
@@ -57,7 +59,17 @@ class HiddenLayerNetwork:
         return out
 
     def walk(self, genomes: np.ndarray, task: Task, robot: RobotParameters, hips: np.ndarray):
-        """dEdge and dEnd ``(n,)`` of each genome's run from its row of ``hips``."""
+        """dEdge and dEnd ``(n,)`` of each genome's run from its row of ``hips``: four hip
+        angles, or start rows of five in a world that places its obstacles at each start
+        (Task.placement_x_m), each placement's runs stepped in the world it makes."""
+        if hips.shape[1] > PLACEMENT_COLUMN:
+            d_edge, d_end = np.empty(len(genomes)), np.empty(len(genomes))
+            for shift in np.unique(hips[:, PLACEMENT_COLUMN]):
+                rows = hips[:, PLACEMENT_COLUMN] == shift
+                d_edge[rows], d_end[rows] = self.walk(
+                    genomes[rows], task.placed(float(shift)), robot, hips[rows, :PLACEMENT_COLUMN]
+                )
+            return d_edge, d_end
         first, *rest = self.matrices(genomes)
         recurrence = rest[0] if self.recurrent else None
         second = rest[-1]
@@ -94,7 +106,7 @@ def main() -> None:
         message = "this script needs the 'cma' package: pip install 'prefevo[search]'"
         raise SystemExit(message) from None
     try:
-        world = chosen_world(args, fixed_obstacles=True)
+        world = chosen_world(args)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         raise SystemExit(2) from None
@@ -105,7 +117,7 @@ def main() -> None:
         args.sigma,
         {"popsize": args.popsize, "seed": args.seed, "verbose": -9},
     )
-    robust_hips = start_angles(ROBUST_STARTS, ROBUST_DEGREES)
+    robust_hips = held_out_starts(task, ROBUST_STARTS, ROBUST_DEGREES)
     kind = "recurrent" if args.recurrent else "feed-forward"
     print(f"world {world.name}; {kind}, {args.hidden} hidden units, {network.n_weights} weights")
     began = time.time()

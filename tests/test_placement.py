@@ -13,6 +13,7 @@ from prefevo.config import trial_config
 from prefevo.errors import ConfigError
 from prefevo.robot.evaluate import evaluate
 from prefevo.robot.measures import distance
+from prefevo.robot.model import build_model
 from prefevo.robot.parameters import RobotParameters
 from prefevo.run.lockstep import run_trial
 from prefevo.run.robustness import closest_approach, held_out_starts, start_angles
@@ -69,6 +70,7 @@ def test_the_placed_world_moves_the_obstacles_and_the_edge_not_the_light():
     assert placed.edge_point == (1.75, 1.0)
     assert (placed.target, placed.start, placed.cleared_y) == (task.target, task.start, 3.0)
     assert not placed.places_obstacles
+    assert build_model(task.placed(np.float64(0.25)), ROBOT).ngeom  # a numpy shift builds too
     assert task.arena()[0][1] - task.model_copy(update={"placement_x_m": 0}).arena()[0][1] == (
         pytest.approx(PLACEMENT)
     )

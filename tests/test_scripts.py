@@ -495,6 +495,18 @@ def test_hidden_layer_bound_lays_out_its_weights_and_searches(tmp_path):
     hips = np.radians([[0.5, -0.5, 0.5, -0.5]])
     d_edge, d_end = still.walk(np.zeros((1, still.n_weights)), task, world.robot, hips)
     assert abs(d_end[0] - np.hypot(*task.target)) < 0.05  # it stays at the start
+    # a world that places its obstacles: each run in its own placement's world
+    placing = task.model_copy(
+        update={"evaluation_starts": 2, "start_noise_deg": 2.0, "placement_x_m": 1.0}
+    )
+    genomes = np.random.default_rng(0).uniform(-1, 1, (2, still.n_weights))
+    rows = np.array([[0.01, 0, 0, 0, 0.5], [0, 0.01, 0, 0, -0.5]])
+    edges, ends = still.walk(genomes, placing, world.robot, rows)
+    for k in range(2):
+        alone = still.walk(
+            genomes[k : k + 1], placing.placed(rows[k, 4]), world.robot, rows[k : k + 1, :4]
+        )
+        assert (alone[0][0], alone[1][0]) == (edges[k], ends[k])
     out = tmp_path / "mean.npy"
     done = run("hidden_layer_bound.py", "--world-file", tmp_path / "w.toml")
     assert done.returncode == 2 and "Traceback" not in done.stderr

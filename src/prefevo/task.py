@@ -249,6 +249,7 @@ class Task(_Frozen):
         along x by ``shift_x``; its obstacles then stay where they are
         (``placement_x_m`` 0). The light, the start and the line a walk clears
         (``cleared_y``) do not move."""
+        shift_x = float(shift_x)  # a numpy scalar would print as one in the model's XML
         return self.model_copy(
             update={
                 "obstacles": tuple(
