@@ -15,8 +15,8 @@ for bit.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, NamedTuple
 
 import mujoco
@@ -24,6 +24,7 @@ import mujoco.batch
 import numpy as np
 
 from prefevo.robot import sensors
+from prefevo.robot.behaviors import Behaviors, concatenate
 from prefevo.robot.controller import N_MOTORS, motor_outputs, validate_genomes
 from prefevo.robot.measures import (
     add_photo_error,
@@ -52,74 +53,6 @@ if TYPE_CHECKING:
 
 #: Number of user-model features per read-out: five photosensors and the compass.
 N_FEATURES = sensors.N_PHOTO + 1
-
-
-@dataclass(frozen=True)
-class Behaviors:
-    """What ``n`` evaluated controllers did. Every array has ``n`` rows."""
-
-    fitness: np.ndarray
-    """Eq. 1, ``(n,)``, in (0, 1]; higher is better."""
-    position_half: np.ndarray
-    """Torso (x, y) at T/2, ``(n, 2)``."""
-    position_end: np.ndarray
-    """Torso (x, y) at T, ``(n, 2)``."""
-    d_edge: np.ndarray
-    """Eq. 6: distance at T/2 to the task's edge point, ``(n,)``."""
-    d_end: np.ndarray
-    """Eq. 7: distance at T to the target, ``(n,)``."""
-    max_y: np.ndarray
-    """Highest torso y at any control step, ``(n,)``."""
-    sensors_half: np.ndarray
-    """Photosensors s1..s5 and compass s6 at T/2, ``(n, 6)``."""
-    sensors_end: np.ndarray
-    """Photosensors s1..s5 and compass s6 at T, ``(n, 6)``."""
-    poses: np.ndarray | None = None
-    """Optional replay: ``(n, frames, 5, 7)`` position and quaternion of the torso and
-    the four legs, every ``pose_every`` control steps starting at step 0."""
-    pose_every: int | None = None
-
-    def __len__(self) -> int:
-        return int(self.fitness.shape[0])
-
-    def mean_over(self, runs: int) -> Behaviors:
-        """The behaviours of ``len(self) / runs`` robots, each the mean of its ``runs``
-        consecutive rows (noise in evaluation: each robot run from several starts).
-        Fitness, distances, positions and sensor readings are means over the runs (a
-        distance is the mean of the runs' distances, not the distance of their mean
-        position); the replay poses are the first run's."""
-        n = len(self) // runs
-
-        def mean(values: np.ndarray) -> np.ndarray:
-            return np.asarray(values.reshape(n, runs, *values.shape[1:]).mean(axis=1))
-
-        return Behaviors(
-            fitness=mean(self.fitness),
-            position_half=mean(self.position_half),
-            position_end=mean(self.position_end),
-            d_edge=mean(self.d_edge),
-            d_end=mean(self.d_end),
-            max_y=mean(self.max_y),
-            sensors_half=mean(self.sensors_half),
-            sensors_end=mean(self.sensors_end),
-            poses=None if self.poses is None else self.poses[::runs].copy(),
-            pose_every=self.pose_every,
-        )
-
-    def take(self, index: np.ndarray | list[int] | slice) -> Behaviors:
-        """The behaviours of a subset of the robots (rows ``index``)."""
-        return Behaviors(
-            fitness=self.fitness[index],
-            position_half=self.position_half[index],
-            position_end=self.position_end[index],
-            d_edge=self.d_edge[index],
-            d_end=self.d_end[index],
-            max_y=self.max_y[index],
-            sensors_half=self.sensors_half[index],
-            sensors_end=self.sensors_end[index],
-            poses=None if self.poses is None else self.poses[index],
-            pose_every=self.pose_every,
-        )
 
 
 def default_threads() -> int:
@@ -200,21 +133,21 @@ def evaluate(
         weights = np.repeat(weights, runs, axis=0)
         starts = np.tile(angles, (weights.shape[0] // runs, 1))
     kernel = _kernel()  # loaded (or compiled) once, before the threads start
+
+    def simulate(rows: np.ndarray | slice, hips: np.ndarray | None, world: Task) -> Behaviors:
+        return _simulate_threads(weights[rows], hips, world, robot, threads, pose_every, kernel)
+
     if starts is not None and starts.shape[1] > PLACEMENT_COLUMN:
-        behaviors = _simulate_placed(weights, starts, task, robot, threads, pose_every, kernel)
+        behaviors = _by_placement(starts, task, simulate)
     else:
-        behaviors = _simulate_threads(weights, starts, task, robot, threads, pose_every, kernel)
+        behaviors = simulate(slice(None), starts, task)
     return behaviors if runs == 1 else behaviors.mean_over(runs)
 
 
-def _simulate_placed(
-    weights: np.ndarray,
+def _by_placement(
     starts: np.ndarray,
     task: Task,
-    robot: RobotParameters,
-    threads: int,
-    pose_every: int | None,
-    kernel: FusedKernel | None,
+    simulate: Callable[[np.ndarray, np.ndarray, Task], Behaviors],
 ) -> Behaviors:
     """Runs whose starts place the obstacles (a fifth column, Task.placement_x_m): the
     runs of each placement together in the world it makes (Task.placed), their
@@ -225,12 +158,9 @@ def _simulate_placed(
     for index, shift in enumerate(shifts):
         rows = np.flatnonzero(placement_of_row == index)
         hips = np.ascontiguousarray(starts[rows, :PLACEMENT_COLUMN])
-        placed = task.placed(float(shift))
-        parts.append(
-            _simulate_threads(weights[rows], hips, placed, robot, threads, pose_every, kernel)
-        )
+        parts.append(simulate(rows, hips, task.placed(float(shift))))
         order.append(rows)
-    behaviors = parts[0] if len(parts) == 1 else _concatenate(parts)
+    behaviors = parts[0] if len(parts) == 1 else concatenate(parts)
     return behaviors.take(np.argsort(np.concatenate(order), kind="stable"))
 
 
@@ -260,7 +190,7 @@ def _simulate_threads(
     if len(groups) == 1:
         return simulate(groups[0])
     with ThreadPoolExecutor(max_workers=len(groups)) as pool:
-        return _concatenate(list(pool.map(simulate, groups)))
+        return concatenate(list(pool.map(simulate, groups)))
 
 
 def _recorded_controls(
@@ -286,24 +216,6 @@ def _kernel() -> FusedKernel | None:
     from prefevo.robot.kernel import fused_kernel  # imports numba: only when simulating
 
     return fused_kernel()
-
-
-def _concatenate(parts: list[Behaviors]) -> Behaviors:
-    def join(name: str) -> np.ndarray:
-        return np.concatenate([getattr(part, name) for part in parts])
-
-    return Behaviors(
-        fitness=join("fitness"),
-        position_half=join("position_half"),
-        position_end=join("position_end"),
-        d_edge=join("d_edge"),
-        d_end=join("d_end"),
-        max_y=join("max_y"),
-        sensors_half=join("sensors_half"),
-        sensors_end=join("sensors_end"),
-        poses=None if parts[0].poses is None else join("poses"),
-        pose_every=parts[0].pose_every,
-    )
 
 
 class _Run(NamedTuple):
