@@ -28,21 +28,9 @@ import numpy as np
 from prefevo.cli.argtypes import add_world_options, chosen_world, labelled_weights
 from prefevo.errors import ConfigError, UsageError
 from prefevo.run.robustness import REACHED_WITHIN, ROBUST_SHARE, held_out_d_ends
-from prefevo.task import Task
 
 LATERAL = (-1.0, -0.5, -0.25, -0.1, 0.0, 0.1, 0.25, 0.5, 1.0)
 FORWARD = (-0.5, -0.25, 0.25, 0.5)
-
-
-def moved(task: Task, dx: float, dy: float) -> Task:
-    """``task`` with every obstacle moved by ``(dx, dy)``, and the edge it asks for with
-    them (eq. 6's point and the line a walk clears)."""
-    fields = task.model_dump()
-    for box in fields["obstacles"]:
-        box["center"] = (box["center"][0] + dx, box["center"][1] + dy)
-    fields["edge_point"] = (task.edge_point[0] + dx, task.edge_point[1] + dy)
-    fields["cleared_y"] = task.cleared_y + dy
-    return Task.model_validate(fields)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     genomes = np.stack([genome for _, genome in controllers])
     for dx, dy in shifts:
-        d_ends = held_out_d_ends(genomes, moved(task, dx, dy), robot)
+        d_ends = held_out_d_ends(genomes, task.placed(dx, dy), robot)
         for row, ends in zip(rows, d_ends, strict=True):
             reached = int((ends < REACHED_WITHIN).sum())
             row["shifts"].append(  # type: ignore[attr-defined]

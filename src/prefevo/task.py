@@ -244,19 +244,21 @@ class Task(_Frozen):
         )
         return np.column_stack([hips, shifts])
 
-    def placed(self, shift_x: float) -> Task:
-        """The world of one run: every obstacle, eq. 6's edge point with them, moved
-        along x by ``shift_x``; its obstacles then stay where they are
-        (``placement_x_m`` 0). The light, the start and the line a walk clears
-        (``cleared_y``) do not move."""
-        shift_x = float(shift_x)  # a numpy scalar would print as one in the model's XML
+    def placed(self, shift_x: float, shift_y: float = 0.0) -> Task:
+        """The world of one run: every obstacle, eq. 6's edge point with them, moved by
+        ``(shift_x, shift_y)`` (a placement is along x; scripts/barrier_shift.py moves
+        the barrier towards the light too, and the line a walk clears, ``cleared_y``,
+        with it); its obstacles then stay where they are (``placement_x_m`` 0). The
+        light and the start do not move."""
+        dx, dy = float(shift_x), float(shift_y)  # a numpy scalar would print as one in XML
         return self.model_copy(
             update={
                 "obstacles": tuple(
-                    box.model_copy(update={"center": (box.center[0] + shift_x, box.center[1])})
+                    box.model_copy(update={"center": (box.center[0] + dx, box.center[1] + dy)})
                     for box in self.obstacles
                 ),
-                "edge_point": (self.edge_point[0] + shift_x, self.edge_point[1]),
+                "edge_point": (self.edge_point[0] + dx, self.edge_point[1] + dy),
+                "cleared_y": self.cleared_y + dy,
                 "placement_x_m": 0.0,
             }
         )
