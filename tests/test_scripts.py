@@ -472,8 +472,8 @@ def test_switch_controllers_is_the_plain_walk_when_both_are_the_same(tmp_path):
     assert "none.npy" in refused.stderr and "Traceback" not in refused.stderr
 
 
-def test_hidden_layer_bound_lays_out_its_weights_and_searches(tmp_path):
-    """scripts/hidden_layer_bound.py: the weights' layout (a recurrent network's
+def test_controller_bound_lays_out_a_hidden_layer_and_searches(tmp_path):
+    """scripts/controller_bound.py --controller hidden: the weights' layout (a recurrent network's
     matrices in order), a network of zero weights stands still from a turned start, a
     tiny search prints its robust count and saves the mean."""
     import importlib.util
@@ -482,7 +482,7 @@ def test_hidden_layer_bound_lays_out_its_weights_and_searches(tmp_path):
 
     from prefevo.world import world_named
 
-    spec = importlib.util.spec_from_file_location("bound", SCRIPTS / "hidden_layer_bound.py")
+    spec = importlib.util.spec_from_file_location("bound", SCRIPTS / "controller_bound.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     network = module.HiddenLayerNetwork(10, 3, recurrent=True)
@@ -508,15 +508,94 @@ def test_hidden_layer_bound_lays_out_its_weights_and_searches(tmp_path):
         )
         assert (alone[0][0], alone[1][0]) == (edges[k], ends[k])
     out = tmp_path / "mean.npy"
-    done = run("hidden_layer_bound.py", "--world-file", tmp_path / "w.toml")
+    done = run("controller_bound.py", "--world-file", tmp_path / "w.toml")
     assert done.returncode == 2 and "Traceback" not in done.stderr
     (tmp_path / "w.toml").write_text('name = "s"\nbase = "v2"\n[task]\nsteps = 40\n')
-    done = run("hidden_layer_bound.py", "--world-file", tmp_path / "w.toml", "--hidden", "2",
+    done = run("controller_bound.py", "--world-file", tmp_path / "w.toml", "--hidden", "2",
                "--recurrent", "--generations", "1", "--popsize", "4", "--starts", "2",
                "--check-every", "1", "--out", out)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "recurrent, 2 hidden units, 32 weights" in done.stdout
     assert "mean at the light from" in done.stdout and np.load(out).shape == (32,)
+
+
+def _controller_bound():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bound", SCRIPTS / "controller_bound.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_steered_gait_keeps_the_gait_and_steers_by_the_rays(tmp_path):
+    """scripts/controller_bound.py --controller steer: the rays never touch the gait's
+    weights; with nothing in range (or the steer blinded) the commands are the gait's;
+    with a ray reading, --steer sides raises one side's stride gain by what it lowers
+    the other's; and the gait-only start, the held gait and the bad inputs."""
+    import json
+
+    import numpy as np
+
+    from prefevo.robot.parameters import RobotParameters
+
+    module = _controller_bound()
+    robot = RobotParameters(rangefinder_angles_deg=(18.0, -18.0), rangefinder_range=4.0)
+    sides = module.SteeredGait(robot, "sides")
+    legs = module.SteeredGait(robot, "legs")
+    assert (sides.n_gait, sides.n_steer, legs.n_steer) == (40, 2, 8)
+    assert list(sides.gait_columns) == list(range(10))  # the rays are columns 10, 11
+    rng = np.random.default_rng(0)
+    genome = rng.uniform(-1, 1, (1, sides.n_weights))
+    inputs = rng.uniform(0, 1, (1, robot.n_inputs))
+    gait = np.tanh(genome[:, :40].reshape(4, 10) @ inputs[0, :10])
+    blind = inputs.copy()
+    blind[:, 10:] = 0.0  # nothing in range
+    alone = sides.policy(genome)(blind)[0]  # the gain is exactly 1: the gait's commands
+    assert np.array_equal(alone, sides.policy(sides.blinded(genome[0])[None])(inputs)[0])
+    assert np.allclose(alone, gait) and not np.allclose(sides.policy(genome)(inputs)[0], gait)
+    steer = sides.steer_matrix(genome)[0]
+    left, right = module.LEFT_SIDE > 0, module.LEFT_SIDE < 0
+    assert list(module.LEFT_SIDE) == [1.0, -1.0, -1.0, 1.0]  # front_left .. back_left
+    assert np.array_equal(steer[left], -steer[right][[1, 0]])  # the sides against each other
+    gain = 1 + np.tanh(steer @ inputs[0, 10:])
+    assert np.allclose(gain[left] + gain[right][[1, 0]], 2.0)
+    assert np.allclose(sides.policy(genome)(inputs)[0], np.clip(gait * gain, -1, 1))
+    start = module.first_genome(legs, np.arange(40.0))
+    assert start.shape == (48,) and np.array_equal(start[40:], np.zeros(8))
+    world = tmp_path / "w.toml"
+    world.write_text(
+        'name = "s"\nbase = "v2"\n[robot]\nrangefinder_angles_deg = [18.0, -18.0]\n'
+        "rangefinder_range = 4.0\n[task]\nsteps = 40\nstart_noise_deg = 2.0\n"
+        "placement_x_m = 1.0\n"
+    )
+    gait_file = tmp_path / "gait.npy"
+    np.save(gait_file, rng.uniform(-1, 1, 40))
+    out, record = tmp_path / "mean.npy", tmp_path / "record.json"
+    done = run("controller_bound.py", "--world-file", world, "--controller", "steer",
+               "--steer-only", "--x0", gait_file, "--generations", "1", "--popsize", "4",
+               "--starts", "2", "--check-every", "1", "--out", out, "--record", record)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "a steered gait (sides), 40 + 2 weights, the gait held" in done.stdout
+    mean = np.load(out)
+    assert np.array_equal(mean[:40], np.load(gait_file)) and mean.shape == (42,)
+    summary = json.loads(record.read_text())
+    assert summary["checks"][0]["generation"] == 1
+    assert set(summary["final"]) == {
+        "generation", "seeing at 0.5 degrees", "blinded at 0.5 degrees",
+        "seeing at 2.0 degrees", "blinded at 2.0 degrees",
+    }  # fmt: skip
+    steer = ["--controller", "steer", "--world-file", world]
+    for bad, says in (
+        (["--controller", "steer", "--world", "v2"], "needs a robot with rangefinders"),
+        ([*steer, "--steer-only"], "needs --controller steer and --x0"),
+        ([*steer, "--x0", tmp_path / "none.npy"], "--x0"),
+        ([*steer, "--x0", record], "--x0"),
+        ([*steer, "--x0", out, "--steer", "legs"], "this controller takes 48 or the gait's 40"),
+    ):
+        refused = run("controller_bound.py", *bad, "--generations", "1")
+        assert refused.returncode == 2 and says in refused.stderr, refused.stderr
+        assert "Traceback" not in refused.stderr
 
 
 def test_compare_calibrations_tests_each_arm(tmp_path):
