@@ -10,7 +10,8 @@ class:
   their own values of the step before (memory: a network that can do two things in
   turn). No biases, as the paper's.
 - ``--controller steer`` (a robot with rangefinders): a steer the rays set on a gait
-  they do not touch. The gait is the paper's network on every input but the rays,
+  they do not touch. The gait is the paper's network on every input but the rays (and
+  their products with a clock),
   ``g = tanh(W x)``; the rays set each leg's stride gain, ``1 + tanh(U r)`` in (0, 2),
   and the motor command is ``clip(g * gain, -1, 1)``. With nothing in range the gain
   is 1 and the walk is the gait's alone. ``--steer sides`` ties ``U`` so that a
@@ -18,6 +19,15 @@ class:
   legs' gain up where the right legs' goes down); ``--steer legs`` frees it (four a
   ray). In the paper's network a reading adds to each motor's target, so a steer must
   be found inside the gait; here the search can keep a gait and learn a steer.
+
+- ``--controller paper``: the paper's network itself, ``tanh(W x)`` on every input (for
+  ``--sense placement``).
+
+``--sense placement`` is the what-if with perfect information on a world that places
+its obstacles anew (Task.placement_x_m): one more input, the run's shift over
+``placement_x_m`` (in -1 .. 1, constant through the run), read as a ray is (a steered
+gait steers by it). No sense tells the robot more about where the barrier is; a class
+that cannot use it cannot use a ray.
 
 The robots are stepped one control step at a time (prefevo.robot.episodes), so the
 engine's compiled step is not touched; in a world that places its obstacles at each
@@ -81,8 +91,9 @@ class HiddenLayerNetwork:
         self.n_inputs, self.hidden, self.recurrent = n_inputs, hidden, recurrent
         self.shapes = [(hidden, n_inputs)] + [(hidden, hidden)] * recurrent + [(N_MOTORS, hidden)]
         self.n_weights = sum(rows * columns for rows, columns in self.shapes)
-        self.rays = slice(0, 0)
-        """The rangefinders' input columns, blinded by :meth:`blinded` (none unless set)."""
+        self.sensing: np.ndarray = np.zeros(0, dtype=int)
+        """The input columns of the barrier's senses (rays, a placement), which
+        :meth:`blinded` cuts (none unless set)."""
 
     def describe(self) -> str:
         kind = "recurrent" if self.recurrent else "feed-forward"
@@ -114,35 +125,67 @@ class HiddenLayerNetwork:
         return commands
 
     def blinded(self, genome: np.ndarray) -> np.ndarray:
-        """The genome with the first layer's weights from the rays 0."""
+        """The genome with the first layer's weights from the senses 0."""
         out = genome.copy()
-        out[: self.hidden * self.n_inputs].reshape(self.hidden, self.n_inputs)[:, self.rays] = 0
+        out[: self.hidden * self.n_inputs].reshape(self.hidden, self.n_inputs)[:, self.sensing] = 0
         return out
 
     def walk(self, genomes: np.ndarray, task: Task, robot: RobotParameters, hips: np.ndarray):
         return walk(self, genomes, task, robot, hips)
 
 
-class SteeredGait:
-    """The gait ``tanh(W x)`` on every input but the rays, times a stride gain per leg
-    that the rays set, ``1 + tanh(U r)``; a genome is ``W`` ``(4, gait inputs)`` then
-    the steer's weights (``sides``: one a ray, ``U = LEFT_SIDE v``; ``legs``: ``U``
-    ``(4, rays)``), each flattened row-major."""
+class PaperNetwork:
+    """The paper's network, ``tanh(W x)``, ``W`` ``(4, inputs)`` flattened row-major."""
 
-    def __init__(self, robot: RobotParameters, steer: str) -> None:
-        if not robot.n_rangefinders:
-            raise ConfigError(["--controller steer needs a robot with rangefinders"])
-        if robot.rangefinder_clock_products:
-            raise ConfigError(["--controller steer takes no rangefinder_clock_products"])
+    def __init__(self, n_inputs: int, sensing: np.ndarray) -> None:
+        self.n_inputs, self.sensing = n_inputs, sensing
+        self.n_weights = N_MOTORS * n_inputs
+        self.gait_columns = np.setdiff1d(np.arange(n_inputs), sensing)
+
+    def from_gait(self, gait: np.ndarray) -> np.ndarray:
+        """The genome of a network that reads no sense: ``gait`` ``(4 x others,)`` on the
+        other columns, 0 from the senses."""
+        weights = np.zeros((N_MOTORS, self.n_inputs))
+        weights[:, self.gait_columns] = gait.reshape(N_MOTORS, -1)
+        return weights.ravel()
+
+    def describe(self) -> str:
+        return f"the paper's network, {self.n_weights} weights"
+
+    def policy(self, genomes: np.ndarray) -> Policy:
+        weights = genomes.reshape(len(genomes), N_MOTORS, self.n_inputs)
+        return lambda inputs: np.tanh(np.einsum("nmi,ni->nm", weights, inputs))
+
+    def blinded(self, genome: np.ndarray) -> np.ndarray:
+        """The genome with the weights from the senses 0."""
+        out = genome.copy()
+        out.reshape(N_MOTORS, self.n_inputs)[:, self.sensing] = 0
+        return out
+
+
+class SteeredGait:
+    """The gait ``tanh(W x)`` on every input but the senses of the barrier (``sensing``:
+    the rays, a placement), times a stride gain per leg that they set, ``1 + tanh(U
+    r)``; a genome is ``W`` ``(4, gait inputs)`` then the steer's weights (``sides``:
+    one a sense, ``U = LEFT_SIDE v``; ``legs``: ``U`` ``(4, senses)``), each flattened
+    row-major."""
+
+    def __init__(self, n_inputs: int, sensing: np.ndarray, steer: str) -> None:
+        if not len(sensing):
+            raise ConfigError(
+                ["--controller steer needs a robot with rangefinders (or --sense placement)"]
+            )
         if steer not in ("sides", "legs"):
             raise ConfigError([f"--steer must be sides or legs, got {steer!r}"])
-        self.steer, self.rays = steer, robot.rangefinder_columns
-        columns = np.arange(robot.n_inputs)
-        self.gait_columns = np.setdiff1d(columns, columns[self.rays])
+        self.steer, self.sensing, self.n_inputs = steer, sensing, n_inputs
+        self.gait_columns = np.setdiff1d(np.arange(n_inputs), sensing)
         self.n_gait = N_MOTORS * len(self.gait_columns)
-        n_rays = robot.n_rangefinders
-        self.n_steer = n_rays if steer == "sides" else N_MOTORS * n_rays
+        self.n_steer = len(sensing) * (1 if steer == "sides" else N_MOTORS)
         self.n_weights = self.n_gait + self.n_steer
+
+    def from_gait(self, gait: np.ndarray) -> np.ndarray:
+        """The genome of ``gait`` ``(n_gait,)`` with the steer's weights 0."""
+        return np.concatenate([gait, np.zeros(self.n_steer)])
 
     def describe(self) -> str:
         return f"a steered gait ({self.steer}), {self.n_gait} + {self.n_steer} weights"
@@ -160,7 +203,7 @@ class SteeredGait:
 
         def commands(inputs: np.ndarray) -> np.ndarray:
             stride = np.tanh(np.einsum("nmi,ni->nm", gait, inputs[:, self.gait_columns]))
-            gain = 1.0 + np.tanh(np.einsum("nmk,nk->nm", steer, inputs[:, self.rays]))
+            gain = 1.0 + np.tanh(np.einsum("nmk,nk->nm", steer, inputs[:, self.sensing]))
             return np.clip(stride * gain, -1.0, 1.0)
 
         return commands
@@ -175,10 +218,18 @@ class SteeredGait:
         return walk(self, genomes, task, robot, hips)
 
 
-def walk(controller, genomes: np.ndarray, task: Task, robot: RobotParameters, hips: np.ndarray):
+def walk(
+    controller,
+    genomes: np.ndarray,
+    task: Task,
+    robot: RobotParameters,
+    hips: np.ndarray,
+    told: float = 0.0,
+):
     """dEdge and dEnd ``(n,)`` of each genome's run from its row of ``hips``: four hip
     angles, or start rows of five in a world that places its obstacles at each start
-    (Task.placement_x_m), each placement's runs stepped in the world it makes."""
+    (Task.placement_x_m), each placement's runs stepped in the world it makes (and, for
+    a controller that senses the placement, told its shift over placement_x_m)."""
     if hips.shape[1] > PLACEMENT_COLUMN:
         d_edge, d_end = np.empty(len(genomes)), np.empty(len(genomes))
         for shift in np.unique(hips[:, PLACEMENT_COLUMN]):
@@ -189,13 +240,16 @@ def walk(controller, genomes: np.ndarray, task: Task, robot: RobotParameters, hi
                 task.placed(float(shift)),
                 robot,
                 hips[rows, :PLACEMENT_COLUMN],
+                float(shift) / task.placement_x_m,
             )
         return d_edge, d_end
     commands = controller.policy(genomes)
     episodes = Episodes(task, robot, n=len(genomes))
     inputs = episodes.reset(hips)
+    told_inputs = np.full((len(genomes), controller.n_inputs), told)
     while not episodes.done:
-        episodes.step(commands(inputs))
+        told_inputs[:, : robot.n_inputs] = inputs  # the placement's column stays
+        episodes.step(commands(told_inputs))
         inputs = episodes.inputs
     return episodes.d_edge, episodes.d_end()
 
@@ -208,23 +262,27 @@ def held_out(controller, genome: np.ndarray, task: Task, robot: RobotParameters,
 
 
 def first_genome(controller, x0: np.ndarray | None) -> np.ndarray:
-    """CMA-ES's start: zeros, ``x0``, or a steer's gait ``x0`` with the steer at 0."""
+    """CMA-ES's start: zeros, ``x0``, or (the paper's network, the steered gait) a gait
+    ``x0`` on the inputs other than the senses, which then start at 0."""
     if x0 is None:
         return np.zeros(controller.n_weights)
     if x0.shape == (controller.n_weights,):
         return x0.astype(np.float64)
-    if isinstance(controller, SteeredGait) and x0.shape == (controller.n_gait,):
-        return np.concatenate([x0, np.zeros(controller.n_steer)])
-    sizes = f"{controller.n_weights}" + (
-        f" or the gait's {controller.n_gait}" if isinstance(controller, SteeredGait) else ""
-    )
+    gait = N_MOTORS * len(getattr(controller, "gait_columns", ()))
+    if gait and x0.shape == (gait,):
+        return controller.from_gait(x0.astype(np.float64))
+    sizes = f"{controller.n_weights}" + (f" or a gait's {gait}" if gait else "")
     raise ConfigError([f"--x0 holds {x0.shape} weights; this controller takes {sizes}"])
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     add_world_options(parser)
-    parser.add_argument("--controller", choices=("hidden", "steer"), default="hidden")
+    parser.add_argument("--controller", choices=("hidden", "steer", "paper"), default="hidden")
+    parser.add_argument(
+        "--sense", choices=("placement",),
+        help="one more input: the run's obstacle shift (perfect information; a placing world)",
+    )  # fmt: skip
     parser.add_argument("--hidden", type=positive_int, default=6, help="hidden units (6)")
     parser.add_argument("--recurrent", action="store_true", help="hidden units read their past")
     parser.add_argument(
@@ -253,11 +311,22 @@ def main() -> None:
         world = chosen_world(args)
         if args.steer_only and (args.controller != "steer" or not args.x0):
             raise ConfigError(["--steer-only needs --controller steer and --x0 (the gait)"])
+        if args.sense and not world.task.places_obstacles:
+            raise ConfigError(["--sense placement needs a world with placement_x_m > 0"])
+        n_inputs = world.robot.n_inputs + (args.sense is not None)
+        columns = np.arange(n_inputs)
+        robot_senses = (world.robot.rangefinder_columns, world.robot.product_columns)
+        sensing = np.concatenate([columns[each] for each in robot_senses])
+        if args.sense:
+            sensing = np.append(sensing, n_inputs - 1)
+        controller: HiddenLayerNetwork | PaperNetwork | SteeredGait
         if args.controller == "steer":
-            controller: HiddenLayerNetwork | SteeredGait = SteeredGait(world.robot, args.steer)
+            controller = SteeredGait(n_inputs, sensing, args.steer)
+        elif args.controller == "paper":
+            controller = PaperNetwork(n_inputs, sensing)
         else:
-            controller = HiddenLayerNetwork(world.robot.n_inputs, args.hidden, args.recurrent)
-            controller.rays = world.robot.rangefinder_columns
+            controller = HiddenLayerNetwork(n_inputs, args.hidden, args.recurrent)
+            controller.sensing = sensing
         try:
             x0 = np.load(args.x0) if args.x0 else None
         except (OSError, ValueError) as error:
@@ -278,7 +347,9 @@ def main() -> None:
     strategy = cma.CMAEvolutionStrategy(
         start[free], args.sigma, {"popsize": args.popsize, "seed": args.seed, "verbose": -9}
     )
-    print(f"world {world.name}; {controller.describe()}" + (", the gait held" * args.steer_only))
+    told = ", told its placement" if args.sense else ""
+    held = ", the gait held" if args.steer_only else ""
+    print(f"world {world.name}; {controller.describe()}{told}{held}")
     checks: list[dict[str, object]] = []
     began = time.time()
     for generation in range(args.generations):

@@ -541,8 +541,9 @@ def test_the_steered_gait_keeps_the_gait_and_steers_by_the_rays(tmp_path):
 
     module = _controller_bound()
     robot = RobotParameters(rangefinder_angles_deg=(18.0, -18.0), rangefinder_range=4.0)
-    sides = module.SteeredGait(robot, "sides")
-    legs = module.SteeredGait(robot, "legs")
+    rays = np.arange(12)[robot.rangefinder_columns]
+    sides = module.SteeredGait(12, rays, "sides")
+    legs = module.SteeredGait(12, rays, "legs")
     assert (sides.n_gait, sides.n_steer, legs.n_steer) == (40, 2, 8)
     assert list(sides.gait_columns) == list(range(10))  # the rays are columns 10, 11
     rng = np.random.default_rng(0)
@@ -563,6 +564,11 @@ def test_the_steered_gait_keeps_the_gait_and_steers_by_the_rays(tmp_path):
     assert np.allclose(sides.policy(genome)(inputs)[0], np.clip(gait * gain, -1, 1))
     start = module.first_genome(legs, np.arange(40.0))
     assert start.shape == (48,) and np.array_equal(start[40:], np.zeros(8))
+    # the paper's network told its placement: a gait of 40 reads neither ray nor shift
+    paper = module.PaperNetwork(13, np.append(rays, 12))
+    start = module.first_genome(paper, np.arange(40.0)).reshape(4, 13)
+    assert np.array_equal(start[:, :10].ravel(), np.arange(40.0)) and not start[:, 10:].any()
+    assert np.array_equal(paper.blinded(np.ones(52)).reshape(4, 13)[:, 10:], np.zeros((4, 3)))
     world = tmp_path / "w.toml"
     world.write_text(
         'name = "s"\nbase = "v2"\n[robot]\nrangefinder_angles_deg = [18.0, -18.0]\n'
@@ -585,13 +591,31 @@ def test_the_steered_gait_keeps_the_gait_and_steers_by_the_rays(tmp_path):
         "generation", "seeing at 0.5 degrees", "blinded at 0.5 degrees",
         "seeing at 2.0 degrees", "blinded at 2.0 degrees",
     }  # fmt: skip
+    # told its placement: each run's last input is its shift over placement_x_m (1 m)
+    from prefevo.world import load_world
+
+    placing, seen = load_world(world), []
+
+    class Recorder(module.PaperNetwork):
+        def policy(self, genomes):
+            def commands(inputs):
+                seen.append(inputs[:, -1].copy())
+                return np.zeros((len(inputs), 4))
+
+            return commands
+
+    rows = np.array([[0.01, 0, 0, 0, 0.5], [0, 0.01, 0, 0, -0.25], [0, 0, 0, 0, 0.5]])
+    told = Recorder(13, np.array([10, 11, 12]))
+    module.walk(told, np.zeros((3, 52)), placing.task, placing.robot, rows)
+    assert sorted({float(v) for each in seen for v in each}) == [-0.25, 0.5]
     steer = ["--controller", "steer", "--world-file", world]
     for bad, says in (
         (["--controller", "steer", "--world", "v2"], "needs a robot with rangefinders"),
         ([*steer, "--steer-only"], "needs --controller steer and --x0"),
         ([*steer, "--x0", tmp_path / "none.npy"], "--x0"),
         ([*steer, "--x0", record], "--x0"),
-        ([*steer, "--x0", out, "--steer", "legs"], "this controller takes 48 or the gait's 40"),
+        ([*steer, "--x0", out, "--steer", "legs"], "this controller takes 48 or a gait's 40"),
+        (["--world", "v2", "--sense", "placement"], "needs a world with placement_x_m > 0"),
     ):
         refused = run("controller_bound.py", *bad, "--generations", "1")
         assert refused.returncode == 2 and says in refused.stderr, refused.stderr
