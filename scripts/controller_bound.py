@@ -130,9 +130,6 @@ class HiddenLayerNetwork:
         out[: self.hidden * self.n_inputs].reshape(self.hidden, self.n_inputs)[:, self.sensing] = 0
         return out
 
-    def walk(self, genomes: np.ndarray, task: Task, robot: RobotParameters, hips: np.ndarray):
-        return walk(self, genomes, task, robot, hips)
-
 
 class PaperNetwork:
     """The paper's network, ``tanh(W x)``, ``W`` ``(4, inputs)`` flattened row-major."""
@@ -213,9 +210,6 @@ class SteeredGait:
         out = genome.copy()
         out[self.n_gait :] = 0
         return out
-
-    def walk(self, genomes: np.ndarray, task: Task, robot: RobotParameters, hips: np.ndarray):
-        return walk(self, genomes, task, robot, hips)
 
 
 def walk(
@@ -363,7 +357,7 @@ def main() -> None:
         )
         hips = np.tile(noisy.start_angles(), (len(candidates), 1))
         runs = np.repeat(genomes_of(candidates), args.starts, axis=0)
-        d_edge, d_end = controller.walk(runs, task, robot, hips)
+        d_edge, d_end = walk(controller, runs, task, robot, hips)
         loss = (d_edge + d_end).reshape(len(candidates), args.starts).mean(axis=1)
         strategy.tell(list(candidates), list(loss))
         if (generation + 1) % args.check_every == 0:

@@ -493,7 +493,7 @@ def test_controller_bound_lays_out_a_hidden_layer_and_searches(tmp_path):
     task = world.task.model_copy(update={"steps": 40})
     still = module.HiddenLayerNetwork(10, 3, recurrent=False)
     hips = np.radians([[0.5, -0.5, 0.5, -0.5]])
-    d_edge, d_end = still.walk(np.zeros((1, still.n_weights)), task, world.robot, hips)
+    d_edge, d_end = module.walk(still, np.zeros((1, still.n_weights)), task, world.robot, hips)
     assert abs(d_end[0] - np.hypot(*task.target)) < 0.05  # it stays at the start
     # a world that places its obstacles: each run in its own placement's world
     placing = task.model_copy(
@@ -501,10 +501,10 @@ def test_controller_bound_lays_out_a_hidden_layer_and_searches(tmp_path):
     )
     genomes = np.random.default_rng(0).uniform(-1, 1, (2, still.n_weights))
     rows = np.array([[0.01, 0, 0, 0, 0.5], [0, 0.01, 0, 0, -0.5]])
-    edges, ends = still.walk(genomes, placing, world.robot, rows)
+    edges, ends = module.walk(still, genomes, placing, world.robot, rows)
     for k in range(2):
-        alone = still.walk(
-            genomes[k : k + 1], placing.placed(rows[k, 4]), world.robot, rows[k : k + 1, :4]
+        alone = module.walk(
+            still, genomes[k : k + 1], placing.placed(rows[k, 4]), world.robot, rows[k : k + 1, :4]
         )
         assert (alone[0][0], alone[1][0]) == (edges[k], ends[k])
     out = tmp_path / "mean.npy"
@@ -585,6 +585,11 @@ def test_the_steered_gait_keeps_the_gait_and_steers_by_the_rays(tmp_path):
     assert "a steered gait (sides), 40 + 2 weights, the gait held" in done.stdout
     mean = np.load(out)
     assert np.array_equal(mean[:40], np.load(gait_file)) and mean.shape == (42,)
+    done = run("controller_bound.py", "--world-file", world, "--controller", "paper",
+               "--sense", "placement", "--x0", gait_file, "--generations", "1", "--popsize",
+               "4", "--starts", "2", "--check-every", "1", "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "the paper's network, 52 weights, told its placement" in done.stdout
     summary = json.loads(record.read_text())
     assert summary["checks"][0]["generation"] == 1
     assert set(summary["final"]) == {
