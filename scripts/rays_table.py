@@ -18,6 +18,12 @@ control), and leaves the others out, as the default leaves these out.
 
     python scripts/rays_table.py --placed results/placed/*.db
 
+``--barrier HALF`` gives the table of the stores whose barrier reaches HALF metres either
+side of its centre (default 2.7, v2-half27's; 3.6 is v2's longer barrier), so that each
+barrier's arms are one table.
+
+    python scripts/rays_table.py --barrier 3.6 results/rays/*.db
+
 ``--figure`` also draws the table as the peers' table is drawn
 (:func:`prefevo.analysis.report.peers.draw`): a panel a robot, its two arms' trials as
 dots at their held-out mean dEnd (a robust trial filled), each arm's median a bar, the
@@ -34,6 +40,7 @@ from typing import Any
 from prefevo.analysis.report.arms import rows_of, summary
 from prefevo.analysis.report.held_out import StoreSaver
 from prefevo.analysis.report.peers import draw
+from prefevo.cli.argtypes import positive_float
 from prefevo.store import Store, StoreError
 
 HEADER = (
@@ -60,13 +67,24 @@ def arm_of(key: str, trial: dict[str, Any]) -> str:
     return f"relay, perfect information, handover at generation {trial.get('stop_at_generation')}"
 
 
+V2_HALF27_BARRIER = 2.7
+"""Metres either side of its centre: the barrier of the worlds the short arms ran in."""
+
+
+def barrier_half(task: dict[str, Any]) -> float | None:
+    """How far the task's first obstacle reaches either side of its centre (None: none)."""
+    obstacles = task.get("obstacles") or []
+    return float(obstacles[0]["half_size"][0]) if obstacles else None
+
+
 def table(
-    paths: list[Path], placed: bool = False
+    paths: list[Path], placed: bool = False, barrier: float = V2_HALF27_BARRIER
 ) -> list[tuple[tuple[Any, ...], list[str], dict[str, Any]]]:
     """Each arm's sort key (controller class, rays, range, arm), its row's cells and its
     summary (:func:`prefevo.analysis.report.arms.summary`'s entry): of the robots with
     rays in a world that keeps its barrier in place, or (``placed``) of every robot in a
-    world that places it anew at each start."""
+    world that places it anew at each start; in either, of the worlds whose barrier
+    reaches ``barrier`` metres either side of its centre."""
     lines = []
     for path in paths:
         saver = StoreSaver(path)
@@ -76,6 +94,8 @@ def table(
                 robot, trial = config.get("robot", {}), config.get("trial", {})
                 places = bool(config.get("task", {}).get("placement_x_m", 0.0))
                 if places != placed or not (placed or robot.get("rangefinder_angles_deg")):
+                    continue
+                if barrier_half(config.get("task", {})) != barrier:
                     continue
                 arms = rows_of(store, [name], saver)
                 against = f"{name}/fs"
@@ -117,6 +137,10 @@ def main() -> int:
     parser.add_argument(
         "--placed", action="store_true", help="the worlds that place the barrier at each start"
     )
+    parser.add_argument(
+        "--barrier", type=positive_float, default=V2_HALF27_BARRIER, metavar="HALF",
+        help="the stores whose barrier reaches HALF m either side of its centre (2.7)",
+    )  # fmt: skip
     args = parser.parse_args()
     missing = [path for path in args.stores if not path.is_file()]
     for path in missing:
@@ -124,7 +148,7 @@ def main() -> int:
     if missing:
         return 2
     try:
-        rows = table(args.stores, args.placed)
+        rows = table(args.stores, args.placed, args.barrier)
     except StoreError as error:
         sys.stderr.write(f"rays_table: error: {error}\n")
         return 2

@@ -1302,6 +1302,8 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
     ]
     assert len(printed) == 2 * len(copies)
     assert on_the_page == printed
+    # another barrier's table leaves these out
+    assert run("rays_table.py", "--barrier", "3.6", *copies).stdout.splitlines()[2:] == []
 
 
 def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
