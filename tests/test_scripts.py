@@ -1375,6 +1375,38 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
         assert blind == expected, record_path
 
 
+def test_the_sense_controller_and_world_instruments_are_what_their_records_give():
+    """sensing.md, "Is it the sense, the controller, or the world?": each row's seed,
+    generations, checks, end and seeing / blinded cells from its record (a
+    controller_bound.py record, or find_reference.py's for a specialist)."""
+    import json
+    import re
+
+    root = Path(__file__).resolve().parents[1]
+    rows = _table_rows("sensing.md", 9, "`docs/robustness/v2-half27-")
+    assert len(rows) >= 9
+    for cells in rows:
+        record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
+        record = json.loads((root / record_path).read_text())
+        seed, generations, checks, end, blind = cells[3:8]
+        assert int(seed) == record["args"]["seed"], record_path
+        assert int(generations) == record["args"]["generations"], record_path
+        assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
+        assert (root / record["args"]["out"]).is_file(), record_path
+        final = record["final"]
+        if blind == "nothing to blind":  # a specialist: the paper's robot, no sense
+            assert end == f"{final['at_light']} ({final['mean_d_end']:.2f} m)", record_path
+            continue
+        seeing = final["seeing at 0.5 degrees"]
+        assert end == f"{seeing['at_light']} ({seeing['mean_d_end']:.2f} m)", record_path
+        counts = [
+            final[f"{sight} at {degrees} degrees"]["at_light"]
+            for degrees in ("0.5", "2.0")
+            for sight in ("seeing", "blinded")
+        ]
+        assert blind == "{} / {}; {} / {}".format(*counts), record_path
+
+
 def test_the_nsga2_row_quoted_in_peers_is_what_its_store_gives(tmp_path):
     """docs/measurements/peers.md, NSGA-II's novelty with fitness: its held-out median and
     range, p against FS and against the AFPO row, the starts at the light, its nearest
