@@ -1,5 +1,5 @@
-"""The short arms' tables of docs/measurements/sensing.md: one row an arm of each rays
-store, judged where selection never looked.
+"""The short arms' tables of docs/measurements/sensing.md and placed.md: one row an arm
+of each rays store, judged where selection never looked.
 
 Each store holds one experiment of ``experiments/rays/``: one robot (its rangefinders,
 their range, its controller class) and two arms on the same seeds, FS and the relay of

@@ -1307,7 +1307,7 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
 
 
 def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
-    """sensing.md, "A barrier placed anew at each start": the arms' table is the one
+    """placed.md, "A barrier placed anew at each start": the arms' table is the one
     ``rays_table.py --placed`` prints from results/placed/ (the robot without rays
     among them), and the default table leaves those stores out."""
     import shutil
@@ -1320,7 +1320,7 @@ def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
     done = run("rays_table.py", "--placed", *copies)
     assert done.returncode == 0, done.stderr
     printed = done.stdout.splitlines()[2:]
-    page = (Path(__file__).resolve().parents[1] / "docs/measurements/sensing.md").read_text()
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/placed.md").read_text()
     on_the_page = [
         line for line in page.splitlines() if "-placed15/" in line and "| `search-" in line
     ]
@@ -1338,8 +1338,8 @@ def test_the_rays_table_names_a_missing_store(tmp_path):
 
 
 def test_the_rays_upper_bounds_are_what_their_records_give():
-    """sensing.md, the upper bounds with rays: each row's checks and end from its
-    find_reference.py record, and the blinded outcome from blind_rays.py's record."""
+    """sensing.md and placed.md, the upper bounds with rays: each row's checks and end
+    from its find_reference.py record, and the blinded outcome from blind_rays.py's record."""
     import json
     import re
 
@@ -1349,8 +1349,11 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
         for record in sorted((root / "docs/robustness").glob("v2-half27-*blinded.json"))
         for row in json.loads(record.read_text())
     }
-    rows = _table_rows("sensing.md", 8, "`docs/robustness/v2-half27-")
-    assert len(rows) >= 8
+    rows = [
+        *_table_rows("sensing.md", 8, "`docs/robustness/v2-half27-"),
+        *_table_rows("placed.md", 8, "`docs/robustness/v2-half27-"),
+    ]
+    assert len(rows) >= 12
     for cells in rows:
         record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
         record = json.loads((root / record_path).read_text())
@@ -1376,14 +1379,14 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
 
 
 def test_the_sense_controller_and_world_instruments_are_what_their_records_give():
-    """sensing.md, "Is it the sense, the controller, or the world?": each row's seed,
+    """placed.md, "Is it the sense, the controller, or the world?": each row's seed,
     generations, checks, end and seeing / blinded cells from its record (a
     controller_bound.py record, or find_reference.py's for a specialist)."""
     import json
     import re
 
     root = Path(__file__).resolve().parents[1]
-    rows = _table_rows("sensing.md", 9, "`docs/robustness/v2-half27-")
+    rows = _table_rows("placed.md", 9, "`docs/robustness/v2-half27-")
     assert len(rows) >= 9
     for cells in rows:
         record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
