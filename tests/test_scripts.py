@@ -1289,7 +1289,8 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
     for store in sorted((RESULTS / "rays").glob("*.db")):
         copies.append(tmp_path / store.name)
         shutil.copy(store, copies[-1])
-    assert len(copies) >= 11
+    longer = [path for path in copies if path.name.startswith("v2-")]  # v2's barrier
+    assert len(copies) - len(longer) >= 11
     done = run("rays_table.py", *copies, "--figure", tmp_path / "arms.png")
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "arms.png").read_bytes().startswith(b"\x89PNG")
@@ -1300,10 +1301,13 @@ def test_the_rays_short_arms_are_what_their_stores_give(tmp_path):
         for line in page.splitlines()
         if "`search-v2-half27-rays" in line and "-placed" not in line  # the placed: below
     ]
-    assert len(printed) == 2 * len(copies)
+    assert len(printed) == 2 * (len(copies) - len(longer))
     assert on_the_page == printed
-    # another barrier's table leaves these out
-    assert run("rays_table.py", "--barrier", "3.6", *copies).stdout.splitlines()[2:] == []
+    # v2's longer barrier: its own table, every row of it on the page, in its order
+    printed = run("rays_table.py", "--barrier", "3.6", *copies).stdout.splitlines()[2:]
+    on_the_page = [line for line in page.splitlines() if "| `search-v2-rays" in line]
+    assert len(longer) >= 1 and len(printed) == 2 * len(longer)
+    assert on_the_page == printed
 
 
 def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
