@@ -9,17 +9,16 @@ class:
   sensors and the motors, and with ``--recurrent`` one whose hidden units also read
   their own values of the step before (memory: a network that can do two things in
   turn). No biases, as the paper's.
-- ``--controller steer`` (a robot with rangefinders): a steer the rays set on a gait
-  they do not touch. The gait is the paper's network on every input but the rays (and
-  their products with a clock),
-  ``g = tanh(W x)``; the rays set each leg's stride gain, ``1 + tanh(U r)`` in (0, 2),
-  and the motor command is ``clip(g * gain, -1, 1)``. With nothing in range the gain
-  is 1 and the walk is the gait's alone. ``--steer sides`` ties ``U`` so that a
-  reading shifts the two sides' strides against each other (one weight a ray, the left
-  legs' gain up where the right legs' goes down); ``--steer legs`` frees it (four a
-  ray). In the paper's network a reading adds to each motor's target, so a steer must
-  be found inside the gait; here the search can keep a gait and learn a steer.
-
+- ``--controller steer`` (a robot with rangefinders, or ``--sense placement``): a steer
+  the senses set on a gait they do not touch. The gait is the paper's network on every
+  input but the rays (and their products with a clock), ``g = tanh(W x)``; the rays
+  set each leg's stride gain, ``1 + tanh(U r)`` in (0, 2), and the motor command is
+  ``clip(g * gain, -1, 1)``. With nothing in range the gain is 1 and the walk is the
+  gait's alone. ``--steer sides`` ties ``U`` so that a reading shifts the two sides'
+  strides against each other (one weight a ray, the left legs' gain up where the right
+  legs' goes down); ``--steer legs`` frees it (four a ray). In the paper's network a
+  reading adds to each motor's target, so a steer must be found inside the gait; here
+  the search can keep a gait and learn a steer.
 - ``--controller paper``: the paper's network itself, ``tanh(W x)`` on every input (for
   ``--sense placement``).
 
@@ -40,11 +39,12 @@ hips turned by up to ``--start-degrees`` (seeds 10000 + generation, as
 find_reference.py's), and every ``--check-every`` generations prints from how many of
 the robust count's 20 held-out starts at 0.5 degrees CMA-ES's mean ends within 1 m of
 the light, and saves the mean to ``--out``. ``--x0 FILE.npy`` starts CMA-ES there: a
-genome of the class, or for the steer a gait alone (the steer's weights then start at
-0: the v2-half27 reference is such a gait); ``--steer-only`` holds the gait at
+genome of the class, or (the steer, the paper's network) a gait alone on the inputs
+other than the senses, whose weights then start at 0 (the v2-half27 reference is such a
+gait); ``--steer-only`` holds the gait at
 ``--x0`` and searches the steer's weights alone (does a steer exist for that walk?).
 ``--record FILE.json`` writes each check's outcome and, at the end, the mean's
-outcomes at 0.5 and 2 degrees seeing and with its rays blinded (their weights 0).
+outcomes at 0.5 and 2 degrees seeing and with its senses blinded (their weights 0).
 
     python scripts/controller_bound.py --world v2 --hidden 6 --generations 600
     python scripts/controller_bound.py --world v2 --hidden 4 --recurrent
