@@ -1341,11 +1341,25 @@ def test_the_rays_table_names_a_missing_store(tmp_path):
     assert done.stderr.strip() == f"rays_table: error: {absent}: no such results store"
 
 
+def _row_record(root: Path, cells: list[str], first: int) -> tuple[str, dict]:
+    """The record a table row of a search's checks names in its last cell, after checking
+    the row's seed, generations and checks (``cells[first : first + 3]``) against it."""
+    import json
+    import re
+
+    record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
+    record = json.loads((root / record_path).read_text())
+    seed, generations, checks = cells[first : first + 3]
+    assert int(seed) == record["args"]["seed"], record_path
+    assert int(generations) == record["args"]["generations"], record_path
+    assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
+    return record_path, record
+
+
 def test_the_rays_upper_bounds_are_what_their_records_give():
     """sensing.md and placed.md, the upper bounds with rays: each row's checks and end
     from its find_reference.py record, and the blinded outcome from blind_rays.py's record."""
     import json
-    import re
 
     root = Path(__file__).resolve().parents[1]
     blinded = {
@@ -1359,12 +1373,8 @@ def test_the_rays_upper_bounds_are_what_their_records_give():
     ]
     assert len(rows) >= 12
     for cells in rows:
-        record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
-        record = json.loads((root / record_path).read_text())
-        seed, generations, checks, end, blind = cells[2:7]
-        assert int(seed) == record["args"]["seed"], record_path
-        assert int(generations) == record["args"]["generations"], record_path
-        assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
+        record_path, record = _row_record(root, cells, 2)
+        end, blind = cells[5:7]
         final = record["final"]
         assert end == f"{final['at_light']} ({final['mean_d_end']:.2f} m)", record_path
         if blind == "no rays":  # nothing to blind: the robot has none
@@ -1386,19 +1396,13 @@ def test_the_sense_controller_and_world_instruments_are_what_their_records_give(
     """placed.md, "Is it the sense, the controller, or the world?": each row's seed,
     generations, checks, end and seeing / blinded cells from its record (a
     controller_bound.py record, or find_reference.py's for a specialist)."""
-    import json
-    import re
 
     root = Path(__file__).resolve().parents[1]
     rows = _table_rows("placed.md", 9, "`docs/robustness/v2-half27-")
     assert len(rows) >= 9
     for cells in rows:
-        record_path = re.search(r"`([^`]+\.json)`", cells[-1]).group(1)
-        record = json.loads((root / record_path).read_text())
-        seed, generations, checks, end, blind = cells[3:8]
-        assert int(seed) == record["args"]["seed"], record_path
-        assert int(generations) == record["args"]["generations"], record_path
-        assert checks == ", ".join(str(c["at_light"]) for c in record["checks"]), record_path
+        record_path, record = _row_record(root, cells, 3)
+        end, blind = cells[6:8]
         assert (root / record["args"]["out"]).is_file(), record_path
         final = record["final"]
         if blind == "nothing to blind":  # a specialist: the paper's robot, no sense
