@@ -40,8 +40,9 @@ NSGA2 = "novelty with fitness as Mouret and Doncieux ran it: NSGA-II, no age"
 
 def committed_bytes() -> dict[Path, str]:
     """Every committed store the demo reads, by its digest: it must write none."""
-    stores = [*sorted((RESULTS / "peers").glob("*.db")), RESULTS / "search-k4" / "fs.db"]
-    stores += [RESULTS / "replication.db", RESULTS / "study" / "simulated.db"]
+    from prefevo.analysis.report.peers import committed_stores
+
+    stores = [*committed_stores(RESULTS), RESULTS / "study" / "simulated.db"]
     return {path: hashlib.sha256(path.read_bytes()).hexdigest() for path in stores}
 
 
@@ -124,7 +125,7 @@ def test_the_peers_part_is_the_peers_table_from_the_committed_stores(demo):
         "| " + " | ".join([*cells[:-1], cells[-1].strip("`")]) + " |" for cells in page_rows()
     ]
     assert [line.replace("\\", "") for line in shown] == expected
-    (answer,) = [line for line in peers.splitlines() if line.startswith("- v2-half27")]
+    (answer,) = [line for line in peers.splitlines() if line.startswith("- v2-half27, 4 ")]
     assert f"nearer the light: {NSGA2} (2.37 m" in answer and f"; {VALIDATED} (2.27 m" in answer
     (v2,) = [line for line in peers.splitlines() if line.startswith("- v2, against")]
     assert "no row nearer the light" in v2

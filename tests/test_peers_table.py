@@ -29,8 +29,9 @@ def page_rows() -> list[list[str]]:
 
 
 def test_the_peers_table_is_what_the_stores_give(tmp_path):
-    stores = [RESULTS / "replication.db", *sorted((RESULTS / "peers").glob("*.db"))]
-    stores.append(RESULTS / "search-k4" / "fs.db")
+    from prefevo.analysis.report.peers import committed_stores
+
+    stores = committed_stores(RESULTS)
     copies = []
     for store in stores:  # the script keeps the held-out outcomes it computes: copies
         copies.append(tmp_path / f"{store.parent.name}-{store.name}")

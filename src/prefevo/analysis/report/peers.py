@@ -30,6 +30,9 @@ from prefevo.analysis.report.document import Document
 from prefevo.analysis.report.held_out import StoreSaver
 from prefevo.store import Store
 
+PLACED = "v2-half27, barrier placed anew, six rays"
+"""The group of the robot with rangefinders on the world whose barrier each start places."""
+
 # (group, method, arm); a group's first row is the FS row its others are tested against
 ROWS: tuple[tuple[str, str, str], ...] = (
     # the peers against FS on their own engine: the grid's FS row run again beside them
@@ -78,6 +81,33 @@ ROWS: tuple[tuple[str, str, str], ...] = (
         "MAP-Elites, re-run elites",
         "peers-v2-half27-k4-map-elites-reevaluated/fs",
     ),
+    # the best candidate of a robot that senses the barrier (docs/measurements/placed.md):
+    # v2-half27's barrier placed anew at each start, six rangefinders; the paper's arms
+    # and the peers on the FS row's 15,000 runs
+    (PLACED, "fitness alone (FS), CMA-ES", "search-v2-half27-rays6-range4-placed15/fs"),
+    (PLACED, "fitness alone (FS), AFPO", "search-v2-half27-rays6-range4-placed15-afpo/fs"),
+    (
+        PLACED,
+        "relay, perfect information (an upper bound)",
+        "search-v2-half27-rays6-range4-placed15/fs-ppl-oracle",
+    ),
+    (
+        PLACED,
+        "FS-PPL, eq. 4's oracle",
+        "search-v2-half27-rays6-range4-placed15-oracle/fs-ppl-oracle",
+    ),
+    (
+        PLACED,
+        "FS-PPL, the 6-3-1 model",
+        "search-v2-half27-rays6-range4-placed15-mlp/fs-ppl-mlp",
+    ),
+    (PLACED, "FS-PPL, the GP", "search-v2-half27-rays6-range4-placed15-gp/fs-ppl-gp"),
+    (
+        PLACED,
+        "novelty with fitness as Mouret and Doncieux ran it: NSGA-II, no age",
+        "search-v2-half27-rays6-range4-placed15-nsga2-novelty-fitness/fs",
+    ),
+    (PLACED, "CMA-MAE", "search-v2-half27-rays6-range4-placed15-cma-mae/fs"),
 )
 
 COLUMNS = (
@@ -101,11 +131,12 @@ SIGNIFICANT = 0.05
 
 def committed_stores(results: Path) -> list[Path]:
     """The committed stores that hold the table's rows, under ``results/``: the grid,
-    every peer's compact store, and v2-half27's FS row."""
+    every peer's compact store, v2-half27's FS row and the placed world's FS row."""
     return [
         results / "replication.db",
         *sorted((results / "peers").glob("*.db")),
         results / "search-k4" / "fs.db",
+        results / "placed" / "rays6-range4-placed15.db",
     ]
 
 
@@ -303,8 +334,10 @@ def peers_document(rows: list[dict[str, Any]], figure: str | None) -> Document:
         "with a user's guidance too, MAP-Elites, CMA-MAE, local competition), each against "
         "fitness alone (FS) at FS's number of simulated runs, judged where selection never "
         "looked: each trial's final robot from the 20 held-out starts (hips turned by up "
-        "to 0.5 degrees). Computed here from the committed compact stores (results/peers/, "
-        "results/replication.db, results/search-k4/fs.db), by the code that writes "
+        "to 0.5 degrees; on the placed world each start with its own placement). Computed "
+        "here from the committed compact stores (results/peers/, results/replication.db, "
+        "results/search-k4/fs.db, results/placed/rays6-range4-placed15.db), by the code "
+        "that writes "
         "docs/measurements/peers.md; what it means is there."
     )
     doc.paragraph(
