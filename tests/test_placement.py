@@ -201,3 +201,31 @@ def test_a_measure_of_one_fixed_world_refuses_a_placing_world():
         "world 'v2-half27-placed15' places its obstacles anew at each start "
         "(placement_x_m), and this measure steps one fixed world"
     ]
+
+
+def test_the_instrument_tells_the_placements_part_of_the_spread_from_the_hips():
+    """In a placing world every perturbed start moves the barrier too; ``measure`` runs
+    the same starts' placements with the hips exact beside them ("0"), whose ends are
+    those of the placed worlds run alone; in a fixed world there is no such column."""
+    from prefevo.cli.robustness import format_table
+    from prefevo.run.robustness import measure, start_degrees
+
+    task = placing_task()
+    weights = genomes(1)
+    (result,) = measure(weights, ["w"], task, ROBOT, draws=1, starts=3)
+    assert list(result.start_spread) == ["0", "0.1", "0.5", "2"] == list(result.light_share)
+    shifts = held_out_starts(task, 3, 0.5)[:, 4]
+    assert np.array_equal(shifts, held_out_starts(task, 3, 0.0)[:, 4])  # the same placements
+    rest = evaluate(weights, task, ROBOT, hip_angles=np.zeros((1, 5)))
+    ends = [
+        evaluate(weights, task.placed(float(s)), ROBOT, hip_angles=np.zeros((1, 4))).position_end[0]
+        for s in shifts
+    ]
+    spread = np.median(np.linalg.norm(np.array(ends) - rest.position_end[0], axis=1))
+    assert result.start_spread["0"] == float(spread) and spread > 0
+    assert "placed, hips exact" in format_table([result])
+    fixed = task.model_copy(update={"placement_x_m": 0.0})
+    assert start_degrees(fixed) == (0.1, 0.5, 2.0)
+    (plain,) = measure(weights, ["w"], fixed, ROBOT, draws=1, starts=3)
+    assert list(plain.start_spread) == ["0.1", "0.5", "2"]
+    assert "placed, hips exact" not in format_table([plain])

@@ -26,7 +26,9 @@ from prefevo.errors import UsageError
 
 HELP = (
     "Perturb each controller's weights (relative 1e-9, 1e-6, 1e-3) and its start (hips "
-    "turned by up to 0.1, 0.5, 2 degrees) and report how far its end moves, how often it "
+    "turned by up to 0.1, 0.5, 2 degrees; in a world that places its obstacles anew, "
+    "their placements too, and beside them the placements alone) and report how far its "
+    "end moves, how often it "
     "still ends at the light (dEnd < 1 m) and at the edge at T/2, when two runs 1e-9 "
     "apart part by 1 cm, and whether it reaches the light robustly (from 80% of 20 "
     "starts at 0.5 degrees). Default controllers: the shipped ones and 8 random ones."
@@ -224,28 +226,35 @@ def cmd_robustness(args: argparse.Namespace) -> int:
 
 def format_table(results: list[Any]) -> str:
     """Two tables: how far the end moves, and what the perturbed runs reach."""
-    from prefevo.run.robustness import ROBUST_DEGREES, START_DEGREES, WEIGHT_SCALES
+    from prefevo.run.robustness import PLACEMENT_ALONE, ROBUST_DEGREES, WEIGHT_SCALES
 
     def spread(metres: float, moved: float) -> str:
         share = f" ({metres / moved:.2f})" if moved > 0 else ""
         return f"{metres:.4f}{share}"
 
+    # the starts measured, as the results keep them ("0": a placing world's placements alone)
+    degrees = list(results[0].start_spread) if results else []
+    placed = f"{PLACEMENT_ALONE:g}" in degrees
+
+    def start(d: str) -> str:
+        return "placed, hips exact" if d == f"{PLACEMENT_ALONE:g}" else f"start {d} deg"
+
     head = ["controller", "dEnd", "moved"]
-    head += [f"w {s:g}" for s in WEIGHT_SCALES] + [f"start {d:g} deg" for d in START_DEGREES]
+    head += [f"w {s:g}" for s in WEIGHT_SCALES] + [start(d) for d in degrees]
     rows = []
     for r in results:
         cells = [r.label, f"{r.d_end:.2f}", f"{r.displacement:.2f}"]
         cells += [spread(r.weight_spread[f"{s:g}"], r.displacement) for s in WEIGHT_SCALES]
-        cells += [spread(r.start_spread[f"{d:g}"], r.displacement) for d in START_DEGREES]
+        cells += [spread(r.start_spread[d], r.displacement) for d in degrees]
         rows.append(cells)
     first = _lines(head, rows)
-    head = ["controller"] + [f"light {d:g}" for d in START_DEGREES]
-    head += [f"edge {d:g}" for d in START_DEGREES]
+    head = ["controller"] + [f"light {d}" for d in degrees]
+    head += [f"edge {d}" for d in degrees]
     head += ["parts at step", "contact/s", "clearance", "robust"]
     rows = []
     for r in results:
-        cells = [r.label] + [f"{r.light_share[f'{d:g}']:.2f}" for d in START_DEGREES]
-        cells += [f"{r.edge_share[f'{d:g}']:.2f}" for d in START_DEGREES]
+        cells = [r.label] + [f"{r.light_share[d]:.2f}" for d in degrees]
+        cells += [f"{r.edge_share[d]:.2f}" for d in degrees]
         cells += ["never" if r.divergence_step is None else str(r.divergence_step)]
         clearance = "-" if r.barrier_clearance is None else f"{r.barrier_clearance:.2f}"
         cells += [f"{r.contact_switches_per_s:.1f}", clearance, "yes" if r.robust else "no"]
@@ -257,6 +266,11 @@ def format_table(results: list[Any]) -> str:
         f"the torso centre's closest approach to the barrier, metres, median over the "
         f"{ROBUST_DEGREES:g} deg starts (at 0.35 v1's and v2's torso touches it)"
     )
+    if placed:
+        note += (
+            "; each start moves the obstacles too (this world places them anew): "
+            "'placed, hips exact' and 'light 0' are the same starts' placements alone"
+        )
     return f"{note}\n{first}\n\n{shares}\n{_lines(head, rows)}"
 
 

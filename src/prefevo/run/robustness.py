@@ -18,6 +18,11 @@ For each controller, against its own unperturbed run:
   within :data:`REACHED_WITHIN` of the light (dEnd, eq. 7) and within it of the
   barrier's edge at T/2 (dEdge, eq. 6): the two things the paper's user and fitness
   care about;
+* **placement alone**: in a world that places its obstacles anew at each start
+  (``Task.placement_x_m``), every perturbed start also moves them, so that the spread
+  and shares at d degrees are the hips' and the placements' together; the same starts'
+  placements with the hips exact (:func:`start_degrees`' 0) measure the placements'
+  part alone, beside them;
 * **clearance**: how close the torso's centre comes to an obstacle (the barrier) in
   the walks from the :data:`ROBUST_DEGREES` starts, the median of their closest
   approaches (horizontal, to the box's side; at v1's and v2's torso half-width,
@@ -52,6 +57,8 @@ WEIGHT_SCALES = (1e-9, 1e-6, 1e-3)
 """Relative weight perturbations measured."""
 START_DEGREES = (0.1, 0.5, 2.0)
 """Hip-angle start perturbations measured, degrees (uniform in +/- this)."""
+PLACEMENT_ALONE = 0.0
+"""The "degrees" of the starts that move a placing world's obstacles and not the hips."""
 WEIGHT_DRAWS = 8
 """Perturbed runs per weight scale."""
 ROBUST_STARTS = 20
@@ -92,6 +99,16 @@ def held_out_starts(
     same placements at every ``degrees``); ``(count, 4)`` or ``(count, 5)``."""
     placements = np.random.SeedSequence(seed, spawn_key=(HELD_OUT_PLACEMENTS,))
     return task.with_placements(start_angles(count, degrees, seed), placements)
+
+
+def start_degrees(task: Task) -> tuple[float, ...]:
+    """The start perturbations :func:`measure` runs on ``task``, degrees: those of
+    :data:`START_DEGREES`, and first :data:`PLACEMENT_ALONE` where the task places its
+    obstacles anew at each start (the held-out starts' placements, the hips exact), so
+    that the placements' part of the spread is told from the hips'."""
+    if task.places_obstacles:
+        return (PLACEMENT_ALONE, *START_DEGREES)
+    return START_DEGREES
 
 
 def weight_factors(
@@ -158,7 +175,8 @@ class ControllerRobustness:
     weight_spread: dict[str, float]
     """Scale (as text, "1e-09") -> median end-position distance, metres."""
     start_spread: dict[str, float]
-    """Degrees (as text, "0.5") -> median end-position distance, metres."""
+    """Degrees (as text, "0.5") -> median end-position distance, metres; in a world
+    that places its obstacles, "0" too: the placements alone (:func:`start_degrees`)."""
     light_share: dict[str, float]
     """Degrees -> share of perturbed starts ending within 1 m of the light."""
     edge_share: dict[str, float]
@@ -225,7 +243,7 @@ def _measure_chunk(
     rows: list[np.ndarray] = []  # every run of every controller, one batch
     hips: list[np.ndarray] = []
     factors = {scale: weight_factors(draws, scale, n_weights) for scale in WEIGHT_SCALES}
-    angles = {degrees: held_out_starts(task, starts, degrees) for degrees in START_DEGREES}
+    angles = {degrees: held_out_starts(task, starts, degrees) for degrees in start_degrees(task)}
     columns = angles[START_DEGREES[0]].shape[1]  # a fifth: the obstacles' placement
     rest = np.zeros((1, columns))  # the task's own start, its obstacles where it puts them
     for genome in genomes:
@@ -234,10 +252,10 @@ def _measure_chunk(
         for scale in WEIGHT_SCALES:
             rows.append(genome[None] * factors[scale])
             hips.append(np.zeros((draws, columns)))
-        for degrees in START_DEGREES:
+        for degrees in angles:
             rows.append(np.repeat(genome[None], starts, axis=0))
             hips.append(angles[degrees])
-    per_controller = 1 + draws * len(WEIGHT_SCALES) + starts * len(START_DEGREES)
+    per_controller = 1 + draws * len(WEIGHT_SCALES) + starts * len(angles)
     starts_of_runs = np.concatenate(hips)
     behaviors = evaluate(
         np.concatenate(rows),
@@ -270,7 +288,7 @@ def _measure_chunk(
             cursor += draws
         start_spread, light_share, edge_share = {}, {}, {}
         clearance = None
-        for degrees in START_DEGREES:
+        for degrees in angles:
             chosen = slice(first + cursor, first + cursor + starts)
             part = ends[cursor : cursor + starts]
             start_spread[_key(degrees)] = float(np.median(np.linalg.norm(part - base_end, axis=1)))
