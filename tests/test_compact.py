@@ -27,7 +27,9 @@ RESULTS_BOUND = 44 * 2**20
 were first tightened (37 MB); 44 for the rays' short arms at five seeds and NSGA-II's
 row at twenty (41.7 MB with eight of the eleven arms at five; the other three add about
 0.6 MB: each store keeps its trials' final populations, which the final-choice
-what-ifs run again)."""
+what-ifs run again). 42.0 MB with the placed world's stores, and 40.6 MB once paper.db
+and ablation.db, the stores of schema version 1, were rebuilt WITHOUT ROWID as the
+others are (1.3 MB less)."""
 
 SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
 
@@ -157,17 +159,60 @@ def test_a_row_that_would_differ_leaves_the_store_as_it_was(stores, tmp_path, mo
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r.db"]
 
 
-def test_a_version_1_store_keeps_its_tables(tmp_path):
-    """results/paper.db, loosened again: tightened, its tables keep their definitions
-    (tests/test_store.py reads its generations table as the first schema's)."""
-    loose = tmp_path / "paper.db"
-    shutil.copy(RESULTS / "paper.db", loose)
-    db = sqlite3.connect(loose)
-    db.execute("PRAGMA page_size = 4096")
-    db.execute("VACUUM")
-    db.close()
-    assert tighten(loose).rebuilt == ()
-    assert definitions(loose) == definitions(RESULTS / "paper.db")
+def loosened_version_1_store(path, trials=(1, 2, 5)):
+    """A small store of schema version 1 as ``prefevo export`` wrote one, before it was
+    tightened: ``results/paper.db``'s first FS, PPL and FS-PPL trials (the rest deleted),
+    its ``generations`` and ``preferences`` rowid tables again, on 4 KiB pages."""
+    shutil.copy(RESULTS / "paper.db", path)
+    db = sqlite3.connect(path, isolation_level=None)
+    try:
+        assert dict(db.execute("SELECT key, value FROM meta"))["schema_version"] == "1"
+        db.execute("BEGIN")
+        for table in WITHOUT_ROWID_TABLES:
+            (sql,) = db.execute("SELECT sql FROM sqlite_master WHERE name = ?", (table,)).fetchone()
+            db.execute(f"ALTER TABLE {table} RENAME TO _old_{table}")
+            db.execute(sql.removesuffix(" WITHOUT ROWID"))
+            db.execute(f"INSERT INTO {table} SELECT * FROM _old_{table}")
+            db.execute(f"DROP TABLE _old_{table}")
+        keep = ", ".join(str(i) for i in trials)
+        for table in ("generations", "preferences", "results"):
+            db.execute(f"DELETE FROM {table} WHERE trial_id NOT IN ({keep})")
+        db.execute(f"DELETE FROM trials WHERE id NOT IN ({keep})")
+        db.execute("COMMIT")
+        db.execute("PRAGMA page_size = 4096")
+        db.execute("VACUUM")
+    finally:
+        db.close()
+    return path
+
+
+def test_a_version_1_store_is_tightened_and_stays_version_1(tmp_path, capsys):
+    """A store of the first schema is rebuilt as a newer one is: every row reads back
+    the same, its tables are its definitions WITHOUT ROWID, and its schema_version says
+    it is still the first schema's (a reader reads it as before)."""
+    loose = loosened_version_1_store(tmp_path / "loose.db")
+    tight = tmp_path / "tight" / "paper.db"
+    tight.parent.mkdir()
+    shutil.copy(loose, tight)
+    old = definitions(loose)
+    assert not any(old[table].endswith("WITHOUT ROWID") for table in WITHOUT_ROWID_TABLES)
+    before = everything(loose)
+    assert len(before[0]) == 3 and all(len(g) == 150 for _, g, _, _ in before[0])
+    assert sum(len(p) for _, _, p, _ in before[0]) > 0
+    done = tighten(tight)
+    assert done.rebuilt == WITHOUT_ROWID_TABLES and done.deflated == 0
+    assert done.after < done.before
+    assert same(everything(tight), before)
+    assert compact_module.same_rows(loose, tight, WITHOUT_ROWID_TABLES) == done.rows
+    new = definitions(tight)
+    for table in WITHOUT_ROWID_TABLES:
+        assert new.pop(table) == old.pop(table) + " WITHOUT ROWID"
+    assert new == old
+    with Store(tight, readonly=True) as store:
+        assert store.query("SELECT value FROM meta WHERE key = 'schema_version'")[0][0] == "1"
+    data = tight.read_bytes()
+    assert tighten(tight).rebuilt == () and tight.read_bytes() == data
+    assert [p.name for p in tight.parent.iterdir()] == ["paper.db"]
 
 
 def committed_stores():
@@ -185,9 +230,8 @@ def test_the_committed_stores_are_tightened(path):
         assert db.execute("PRAGMA page_size").fetchone()[0] == PAGE_SIZE
         assert db.execute("PRAGMA freelist_count").fetchone()[0] == 0
         tables = dict(db.execute("SELECT name, sql FROM sqlite_master WHERE type = 'table'"))
-        for table in WITHOUT_ROWID_TABLES:
-            rowid = not tables[table].endswith("WITHOUT ROWID")
-            assert rowid == (meta["schema_version"] == "1"), table
+        for table in WITHOUT_ROWID_TABLES:  # of every schema version, the first's too
+            assert tables[table].endswith(" WITHOUT ROWID"), table
         for table, columns in ARRAY_COLUMNS.items():
             for column in columns if table in tables else ():
                 sql = f"SELECT {column} FROM {table} WHERE {column} IS NOT NULL"

@@ -31,26 +31,32 @@ def test_a_stored_trial_names_the_commit_that_made_it(tmp_path):
 
 def test_the_generations_table_is_the_record_and_unchanged(tmp_path):
     """The table is derived from GenerationRecord: same columns, in order, and the
-    same definition as the stores committed before it was derived."""
+    same columns, types, constraints and primary key as results/paper.db, the record of
+    the first schema, written before it was derived (tightened, paper.db's table is
+    that definition WITHOUT ROWID: the same columns and key, stored on the key)."""
     import sqlite3
     from dataclasses import fields
 
     from prefevo.store.records import GenerationRecord
 
-    def definition(path):
+    def table(path):
+        """The definition (less a WITHOUT ROWID) and every column's PRAGMA table_info:
+        position, name, type, NOT NULL, default and place in the primary key."""
         db = sqlite3.connect(f"file:{path}?immutable=1", uri=True)
         try:
             sql = "SELECT sql FROM sqlite_master WHERE name = 'generations'"
-            return db.execute(sql).fetchone()[0]
+            definition = db.execute(sql).fetchone()[0].removesuffix(" WITHOUT ROWID")
+            return definition, db.execute("PRAGMA table_info(generations)").fetchall()
         finally:
             db.close()
 
     Store(tmp_path / "new.db").close()
-    assert definition(tmp_path / "new.db") == definition(ROOT / "results" / "paper.db")
-    db = sqlite3.connect(tmp_path / "new.db")
-    columns = [row[1] for row in db.execute("PRAGMA table_info(generations)")]
-    db.close()
-    assert columns == ["trial_id", *(f.name for f in fields(GenerationRecord))]
+    new, first = table(tmp_path / "new.db"), table(ROOT / "results" / "paper.db")
+    assert new == first
+    info = new[1]
+    assert [row[1] for row in info] == ["trial_id", *(f.name for f in fields(GenerationRecord))]
+    key = [row[1] for row in sorted(info, key=lambda row: row[5]) if row[5] > 0]
+    assert key == ["trial_id", "generation"]
 
 
 def test_configs_and_the_store_load_without_the_engines():

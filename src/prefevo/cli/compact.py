@@ -23,7 +23,7 @@ def register(commands: Any) -> None:
         description="Tighten compact results stores in place, as results/ is committed: "
         "every table, row and value kept (read back and compared before the store is "
         "replaced), the final populations' and held-out arrays deflated, generations and "
-        "preferences WITHOUT ROWID tables (not in a store of schema version 1), 1 KiB "
+        "preferences WITHOUT ROWID tables on their primary key, 1 KiB "
         "pages. A full store is refused; a tightened one is left as it is.",
     )
     compact.add_argument("stores", nargs="+", metavar="STORE.db", help="compact stores")

@@ -12,10 +12,12 @@ stores it in less room; it is how the stores under ``results/`` are committed:
   reader reads either). A final population deflates to about half: its members
   are children of a few parents, and share most of their weights;
 * ``generations`` and ``preferences`` become ``WITHOUT ROWID`` tables on the
-  primary key they already had, so that the rows are the key's index and not a
-  second copy beside it. A store of schema version 1 keeps the tables it was written
-  with: it is the record of the first schema (tests/test_store.py checks that a new
-  store's ``generations`` is defined as ``results/paper.db``'s);
+  primary key they already had: a rowid table keeps its rows in rowid order and the
+  key in an index beside them, a second copy of every key; keyed on it, the rows are
+  the key's index. A store of every schema version is rebuilt, version 1
+  (``results/paper.db``, ``results/ablation.db``) too: the definition is the one it
+  was written with and ``WITHOUT ROWID``, the columns and key the same, and its
+  ``schema_version`` stays the version that wrote it (a reader reads it as before);
 * the pages are 1 KiB, not SQLite's 4 KiB (a compact store's many empty tables take
   a page each), and the file is vacuumed.
 
@@ -96,7 +98,7 @@ def tighten(path: str | Path) -> Tightened:
     store as it was. StoreError for a store that is not a compact one, or where a
     row would differ."""
     path = Path(path)
-    version, tight = _compact_store(path)
+    tight = _compact_store(path)
     work = path.with_name(path.name + ".tightening")
     work.unlink(missing_ok=True)
     before = path.stat().st_size
@@ -107,7 +109,7 @@ def tighten(path: str | Path) -> Tightened:
         try:
             db.execute("PRAGMA journal_mode = DELETE")
             db.execute("BEGIN IMMEDIATE")
-            rebuilt = () if version == 1 else _rebuild_without_rowid(db)
+            rebuilt = _rebuild_without_rowid(db)
             deflated = _deflate_arrays(db)
             db.execute("COMMIT")
             db.execute(f"PRAGMA page_size = {PAGE_SIZE}")
@@ -125,9 +127,9 @@ def tighten(path: str | Path) -> Tightened:
     return Tightened(path, before, path.stat().st_size, rebuilt, deflated, rows)
 
 
-def _compact_store(path: Path) -> tuple[int, bool]:
-    """The schema version of the compact store at ``path``, and whether its pages are
-    :data:`PAGE_SIZE` with none free; StoreError for another file."""
+def _compact_store(path: Path) -> bool:
+    """Whether the pages of the compact store at ``path`` are :data:`PAGE_SIZE` with
+    none free; StoreError for another file."""
     if not path.exists():
         raise StoreError(f"{str(path)!r} does not exist")
     problem = database_problem(path, "results", write=True)
@@ -148,7 +150,7 @@ def _compact_store(path: Path) -> tuple[int, bool]:
             f"{str(path)!r} is a full store, not a compact one; tighten the compact store "
             "prefevo export --format store writes of it"
         )
-    return int(meta["schema_version"]), pages == PAGE_SIZE and free == 0
+    return pages == PAGE_SIZE and free == 0
 
 
 def _rebuild_without_rowid(db: sqlite3.Connection) -> tuple[str, ...]:
