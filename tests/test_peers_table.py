@@ -56,6 +56,13 @@ def test_the_peers_table_is_what_the_stores_give(tmp_path):
         assert arm in entries, f"{arm}: not in the stores"
         assert int(cells[2]) == entries[arm]["n"], arm
         assert "| " + " | ".join(cells) + " |" == printed[arm], arm
+    # placed.md shows the placed world's group as this table prints it, every row in order
+    from prefevo.analysis.report.peers import PLACED
+
+    placed = (PAGE.parent / "placed.md").read_text().splitlines()
+    group = [line for line in printed.values() if line.startswith(f"| {PLACED} |")]
+    assert len(group) >= 2
+    assert [line for line in placed if line.startswith(f"| {PLACED} |")] == group
 
 
 def test_a_row_whose_older_trials_lack_the_coverage_says_whose_it_is():

@@ -1334,6 +1334,42 @@ def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
     assert run("rays_table.py", *copies).stdout.splitlines()[2:] == []
 
 
+def placing_stores() -> list[Path]:
+    """The committed stores of the worlds that place the barrier anew at each start: the
+    short arms' (results/placed/) and the best candidate's yardstick (results/peers/placed-*)."""
+    return [*sorted((RESULTS / "placed").glob("*.db")), *sorted(RESULTS.glob("peers/placed-*.db"))]
+
+
+def test_where_the_placed_arms_get_round_is_what_their_stores_give(tmp_path):
+    """placed.md, by placement: the table of each arm's held-out starts reached, binned by
+    the barrier's right end, is the one scripts/placement_outcomes.py prints from the
+    placing worlds' stores, every row in its order; a world that keeps its barrier in
+    place is refused in one line."""
+    import shutil
+
+    copies = []
+    for store in placing_stores():
+        copies.append(tmp_path / f"{store.parent.name}-{store.name}")
+        shutil.copy(store, copies[-1])
+    done = run("placement_outcomes.py", *copies)
+    assert done.returncode == 0, done.stderr
+    printed = [line for line in done.stdout.splitlines() if line.startswith("| `")]
+    page = (Path(__file__).resolve().parents[1] / "docs/measurements/placed.md").read_text()
+    on_the_page = [line for line in page.splitlines() if line.startswith("| `search-v2-half27-")]
+    assert len(printed) >= 4 and on_the_page == printed
+    for line in printed:  # each row's bins add up to its whole
+        cells = [cell.strip() for cell in line.strip("|").split("|")]
+        reached = [tuple(map(int, cell.split(" / "))) for cell in cells[2:]]
+        whole = tuple(map(sum, zip(*reached[:-1], strict=True)))
+        assert whole == reached[-1] and whole[1] == 20 * int(cells[1])
+    fixed = tmp_path / "fixed.db"
+    shutil.copy(RESULTS / "search-k4" / "fs.db", fixed)
+    refused = run("placement_outcomes.py", fixed)
+    assert refused.returncode == 2
+    assert refused.stderr.strip().endswith("keeps its barrier in place")
+    assert len(refused.stderr.strip().splitlines()) == 1
+
+
 def test_the_rays_table_names_a_missing_store(tmp_path):
     done = run("rays_table.py", tmp_path / "absent.db")
     assert done.returncode == 2
