@@ -1325,8 +1325,12 @@ def test_the_placed_short_arms_are_what_their_stores_give(tmp_path):
     assert done.returncode == 0, done.stderr
     printed = done.stdout.splitlines()[2:]
     page = (Path(__file__).resolve().parents[1] / "docs/measurements/placed.md").read_text()
-    on_the_page = [
-        line for line in page.splitlines() if "-placed15/" in line and "| `search-" in line
+    on_the_page = [  # the short arms' rows (the yardstick's and the by-placement rows: below)
+        line
+        for line in page.splitlines()
+        if "-placed15/" in line
+        and "| `search-" in line
+        and not line.startswith(("| `", "| v2-half27, barrier placed anew"))
     ]
     assert len(printed) == 2 * len(copies)
     assert on_the_page == printed
