@@ -104,10 +104,7 @@ def main() -> int:
         for path in args.stores:
             arms.update(arm_counts(path))
         lines = table(arms, args.bins)
-    except StoreError as error:
-        sys.stderr.write(f"placement_outcomes: error: {error}\n")
-        return 2
-    except ValueError as error:
+    except (StoreError, ValueError) as error:  # not a store; a world that does not place
         sys.stderr.write(f"placement_outcomes: error: {error}\n")
         return 2
     print("\n".join(lines))
