@@ -1499,3 +1499,36 @@ def test_the_nsga2_row_quoted_in_peers_is_what_its_store_gives(tmp_path):
     ) in text
     assert f"is {entry['exact_start_median']:.2f} m against" in text
     assert f"({entry['cpu_seconds_median']:.0f} s a trial" in text
+
+
+def test_the_cma_mae_walks_on_the_placed_world_are_their_stores_and_read_their_rays():
+    """placed.md, row (d): the ten CMA-MAE final robots in docs/robustness/ are the
+    committed store's final best robots, and their record (blind_rays.py --json) says
+    what the page does: 59 of 200 held-out runs at the light seeing, 5 blinded, the
+    best robot 15 of 20 and none blinded."""
+    import json
+
+    import numpy as np
+
+    from prefevo.analysis.report.held_out import final_robot_index
+    from prefevo.store import Store
+
+    docs = Path(__file__).resolve().parents[1] / "docs" / "robustness"
+    weights = np.load(docs / "v2-half27-rays6-range4-placed15-cma-mae-final.npy")
+    with Store(RESULTS / "peers" / "placed-rays6-cma-mae.db", readonly=True) as store:
+        (name,) = store.experiments()
+        rows = sorted(
+            (r for r in store.trials(name) if r.status == "done"), key=lambda r: r.replicate
+        )[: len(weights)]
+        for row, genome in zip(rows, weights, strict=True):
+            result = store.result(row.id)
+            best = result["final_genomes"][
+                final_robot_index(result["summary"], result["final_d_end"])
+            ]
+            assert np.array_equal(best, genome), row.replicate
+    record = json.loads((docs / "v2-half27-rays6-range4-placed15-cma-mae-blinded.json").read_text())
+    seeing = [r["seeing_0.5deg"]["at_the_light"] for r in record]
+    blinded = [r["blinded_0.5deg"]["at_the_light"] for r in record]
+    assert len(record) == 10 and sum(seeing) == 59 and sum(blinded) == 5
+    best = int(np.argmax(seeing))
+    assert (seeing[best], blinded[best]) == (15, 0)
