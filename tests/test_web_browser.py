@@ -124,8 +124,8 @@ def start_server(
 
 def stop_server(server: subprocess.Popen) -> int:
     server.send_signal(signal.SIGINT)
-    try:
-        return server.wait(timeout=20)
+    try:  # a clean stop finishes the generation in hand: on a loaded machine, seconds more
+        return server.wait(timeout=60)
     except subprocess.TimeoutExpired:
         server.kill()
         return server.wait(timeout=10)
