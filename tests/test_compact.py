@@ -30,7 +30,7 @@ row at twenty (41.7 MB with eight of the eleven arms at five; the other three ad
 what-ifs run again). 42.0 MB with the placed world's stores, and 40.6 MB once paper.db
 and ablation.db, the stores of schema version 1, were rebuilt WITHOUT ROWID as the
 others are (1.3 MB less); 42.8 MB with the placed world's yardstick (its FS and relay at
-twenty seeds and six more arms in results/peers/placed-*.db)."""
+twenty seeds and five more arms in results/peers/placed-*.db)."""
 
 SMALL = small_experiment("t", generations=3, variants=["fs", "ppl"], user_models=["mlp"])
 
